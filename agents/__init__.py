@@ -1,0 +1,1 @@
+"""One quadrotor's brain: its optimal control problem and its process loop."""

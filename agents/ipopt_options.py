@@ -1,0 +1,53 @@
+"""Ipopt options for the agents' OCPs, built in one place so none vanish silently."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def ipopt_options(
+    *,
+    max_iter: int,
+    tol: float,
+    max_wall_time_s: float,
+    linear_solver: str,
+    quadratic: bool,
+    warm_start: bool,
+) -> dict[str, Any]:
+    """The ``nlpsol`` options dict for Ipopt.
+
+    Parameters
+    ----------
+    quadratic : bool
+        The problem is a QP (the leader's): its Hessian is constant, so Ipopt evaluates it
+        once.  The constraints are the linear dynamics for every agent, so their Jacobian is
+        constant either way.
+    warm_start : bool
+        Start from the given primal and dual point instead of Ipopt's own initialisation.
+    """
+    ipopt: dict[str, Any] = {
+        "print_level": 0,
+        "sb": "yes",
+        "max_iter": int(max_iter),
+        "tol": float(tol),
+        "acceptable_tol": float(tol) * 100,
+        "max_wall_time": float(max_wall_time_s),
+        "linear_solver": linear_solver,
+        "jac_c_constant": "yes",
+        "jac_d_constant": "yes",
+        "hessian_constant": "yes" if quadratic else "no",
+        "mu_strategy": "adaptive",
+    }
+    if warm_start:
+        ipopt.update(
+            {
+                "warm_start_init_point": "yes",
+                "warm_start_bound_push": 1e-9,
+                "warm_start_bound_frac": 1e-9,
+                "warm_start_slack_bound_frac": 1e-9,
+                "warm_start_slack_bound_push": 1e-9,
+                "warm_start_mult_bound_push": 1e-9,
+                "mu_init": 1e-6,
+            }
+        )
+    return {"ipopt": ipopt, "print_time": False, "error_on_fail": False}

@@ -1,0 +1,294 @@
+"""Each agent's own finite-horizon optimal control problem (paper, eqs. J_i and its
+augmented Lagrangian), built once with CasADi and solved with Ipopt every step.
+
+Transcription: multiple shooting on the exact ZOH model, so the dynamics are linear
+equality constraints (constant Jacobian).  Decision variables are the states
+``X`` (N+1, 6) and the inputs, scaled by their bounds so Ipopt sees O(1) numbers (the
+torque bound is about 2e-6 N m).  Parameters, written per solve and never rebuilt:
+
+- ``x0`` (6,): the agent's measured state;
+- ``ref`` (N+1, 6): the leader's reference states, or a follower's slot states (the
+  leader's predicted states shifted by the slot offset);
+- ``nbr`` (n, N+1, 2): the neighbours' predicted positions (m), followers only;
+- ``w`` (N, 6): a disturbance preview (zero in closed loop; the paper's w when the noise
+  is known to the plan).
+
+Cost (running terms integrated with dt, as the paper's integral)::
+
+    sum_k dt [ (u_k - u_h)' R (u_k - u_h)
+             + (Gamma_k - Gamma_r,k)' Q (Gamma_k - Gamma_r,k)           (leader)
+             + beta sum_j (d_j - ||Gamma_k - Gamma_j,k||)^2             (follower)
+             + s ||Gamma_k - slot_k||^2 ]                              (follower, s >= 0)
+    + (x_N - ref_N)' P (x_N - ref_N)
+
+with the hover input u_h = (m g, 0).  The choices behind it are in docs/architecture.md.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from agents.ipopt_options import ipopt_options
+from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams
+from common.scenario import CostSpec, SolverSpec
+
+_DIST_EPS_M2 = 1e-12  # keeps the distance's gradient finite when two plans coincide
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """One OCP solve."""
+
+    control: np.ndarray
+    """First input to apply, (2,) in (N, N m)."""
+    states: np.ndarray
+    """Predicted states, (N+1, 6), row 0 is the initial state."""
+    inputs: np.ndarray
+    """Predicted inputs, (N, 2) in (N, N m)."""
+    status: str
+    """Ipopt's return status, or the reason for the fallback."""
+    success: bool
+    """True when Ipopt converged; False when ``control`` is the safe fallback."""
+    iterations: int
+    solve_s: float
+    """Wall time of the Ipopt call (s)."""
+    cost: float
+
+
+@dataclass(frozen=True)
+class OcpShape:
+    """What the problem is built for (fixed for the problem's lifetime)."""
+
+    horizon_steps: int
+    n_neighbours: int
+    leader: bool
+
+    def __post_init__(self) -> None:
+        if self.horizon_steps < 1:
+            raise ValueError(f"horizon_steps: must be >= 1, got {self.horizon_steps}")
+        if self.n_neighbours < 0 or (self.leader and self.n_neighbours):
+            raise ValueError("n_neighbours: the leader has none; a follower has >= 0")
+
+
+class AgentOCP:
+    """The parameterised OCP of one agent; ``solve`` warm-starts from the last solution."""
+
+    def __init__(
+        self,
+        model: DiscreteModel,
+        params: QuadrotorParams,
+        cost: CostSpec,
+        shape: OcpShape,
+        solver: SolverSpec,
+        neighbour_distances_m: tuple[float, ...] = (),
+        warm_start: bool = True,
+    ) -> None:
+        if len(neighbour_distances_m) != shape.n_neighbours:
+            raise ValueError(
+                f"neighbour_distances_m: expected {shape.n_neighbours}, got {len(neighbour_distances_m)}"
+            )
+        self.shape = shape
+        self.params = params
+        self._model = model
+        self._warm = warm_start
+        self._scale = params.input_bounds
+        self._hover = params.hover_input
+        self._build(model, cost, shape, solver, np.asarray(neighbour_distances_m, dtype=float))
+        self._last: dict[str, np.ndarray] | None = None
+        self._fallback_age = 0
+
+    # -- construction -------------------------------------------------------------------
+    def _build(
+        self, model: DiscreteModel, cost: CostSpec, shape: OcpShape, solver: SolverSpec, dist: np.ndarray
+    ) -> None:
+        n, nb = shape.horizon_steps, shape.n_neighbours
+        x = ca.SX.sym("x", NX, n + 1)
+        v = ca.SX.sym("v", NU, n)  # inputs scaled by their bounds
+        x0 = ca.SX.sym("x0", NX)
+        ref = ca.SX.sym("ref", NX, n + 1)
+        nbr = ca.SX.sym("nbr", 2 * nb, n + 1)
+        w = ca.SX.sym("w", NX, n)
+        u = ca.diag(ca.DM(self._scale)) @ v
+        ad, bd, cd, ed = (ca.DM(m) for m in (model.Ad, model.Bd, model.cd, model.Ed))
+        dt = model.dt_s
+
+        g = [x[:, 0] - x0]
+        g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd + ed @ w[:, k]) for k in range(n)]
+
+        du = u - ca.DM(self._hover)
+        r = ca.DM(np.diag(cost.r_diag))
+        j = dt * ca.sum2(ca.sum1(du * (r @ du)))
+        pos = x[list(POSITION), 1:]
+        pos_ref = ref[list(POSITION), 1:]
+        err = pos - pos_ref
+        if shape.leader:
+            q = ca.DM(np.diag(cost.q_diag))
+            j += dt * ca.sum2(ca.sum1(err * (q @ err)))
+        else:
+            j += dt * cost.slot_weight * ca.sumsqr(err)
+            for i in range(nb):
+                rel = pos - nbr[2 * i : 2 * i + 2, 1:]
+                dist_k = ca.sqrt(ca.sum1(rel * rel) + _DIST_EPS_M2)
+                j += dt * cost.beta * ca.sumsqr(dist[i] - dist_k)
+        e_n = x[:, n] - ref[:, n]
+        j += ca.dot(e_n, ca.DM(np.diag(cost.p_diag)) @ e_n)
+
+        dec = ca.veccat(x, v)
+        par = ca.veccat(x0, ref, nbr, w)
+        quadratic = shape.leader
+        opts = ipopt_options(
+            max_iter=solver.max_iter,
+            tol=solver.tol,
+            max_wall_time_s=solver.max_wall_time_s,
+            linear_solver=solver.linear_solver,
+            quadratic=quadratic,
+            warm_start=self._warm,
+        )
+        self.ipopt_options = opts
+        self._solver = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+        self._n_dec = dec.numel()
+        self._n_g = NX * (n + 1)
+        self._n_par = par.numel()
+        lower = np.zeros(NU)
+        lower[0] = 0.0  # rotors cannot pull: thrust >= 0 N
+        lower[1] = -1.0
+        lbv = np.tile(lower, n)
+        ubv = np.ones(NU * n)
+        inf = np.full(NX * (n + 1), np.inf)
+        self._lbx = np.concatenate([-inf, lbv])
+        self._ubx = np.concatenate([inf, ubv])
+        self._zeros_g = np.zeros(self._n_g)
+
+    # -- solving ------------------------------------------------------------------------
+    def solve(
+        self,
+        x0: np.ndarray,
+        reference: np.ndarray,
+        neighbours: np.ndarray | None = None,
+        disturbance: np.ndarray | None = None,
+    ) -> SolveResult:
+        """Solve from state ``x0`` (6,) against ``reference`` (N+1, 6).
+
+        ``neighbours`` (n, N+1, 2) are the neighbours' predicted positions (m);
+        ``disturbance`` (N, 6) a known w.  Never raises on a solver failure: the result then
+        carries the safe control (shifted previous plan, else hover) and ``success=False``.
+        """
+        n, nb = self.shape.horizon_steps, self.shape.n_neighbours
+        x0 = np.asarray(x0, dtype=float)
+        reference = np.asarray(reference, dtype=float)
+        if reference.shape != (n + 1, NX):
+            raise ValueError(f"reference: expected shape {(n + 1, NX)}, got {reference.shape}")
+        nbr = np.zeros((nb, n + 1, 2)) if neighbours is None else np.asarray(neighbours, dtype=float)
+        if nbr.shape != (nb, n + 1, 2):
+            raise ValueError(f"neighbours: expected shape {(nb, n + 1, 2)}, got {nbr.shape}")
+        w = np.zeros((n, NX)) if disturbance is None else np.asarray(disturbance, dtype=float)
+        if w.shape != (n, NX):
+            raise ValueError(f"disturbance: expected shape {(n, NX)}, got {w.shape}")
+        # CasADi matrices are column-major: a (NX, n+1) symbol is the row-major (n+1, NX) array.
+        p = np.concatenate([x0, reference.ravel(), nbr.transpose(1, 0, 2).reshape(-1), w.ravel()])
+        guess = self._initial_guess(x0, reference)
+        start = time.perf_counter()
+        sol = self._solver(
+            x0=guess["x"],
+            p=p,
+            lbx=self._lbx,
+            ubx=self._ubx,
+            lbg=self._zeros_g,
+            ubg=self._zeros_g,
+            lam_x0=guess["lam_x"],
+            lam_g0=guess["lam_g"],
+        )
+        elapsed = time.perf_counter() - start
+        stats = self._solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        iterations = int(stats.get("iter_count", -1))
+        z = np.asarray(sol["x"]).ravel()
+        ok = bool(stats.get("success", False)) and np.all(np.isfinite(z))
+        if not ok:
+            return self._fallback(x0, status, iterations, elapsed)
+        self._last = {
+            "x": z,
+            "lam_x": np.asarray(sol["lam_x"]).ravel(),
+            "lam_g": np.asarray(sol["lam_g"]).ravel(),
+        }
+        self._fallback_age = 0
+        states, inputs = self._unpack(z)
+        return SolveResult(
+            control=inputs[0].copy(),
+            states=states,
+            inputs=inputs,
+            status=status,
+            success=True,
+            iterations=iterations,
+            solve_s=elapsed,
+            cost=float(sol["f"]),
+        )
+
+    def reset(self) -> None:
+        """Forget the previous solution (next solve starts cold)."""
+        self._last = None
+        self._fallback_age = 0
+
+    def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.shape.horizon_steps
+        states = z[: NX * (n + 1)].reshape(n + 1, NX)
+        inputs = z[NX * (n + 1) :].reshape(n, NU) * self._scale
+        return states, inputs
+
+    def _pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        return np.concatenate([states.ravel(), (inputs / self._scale).ravel()])
+
+    def _initial_guess(self, x0: np.ndarray, reference: np.ndarray) -> dict[str, np.ndarray]:
+        n = self.shape.horizon_steps
+        if not self._warm or self._last is None:
+            states = reference.copy()
+            states[0] = x0
+            inputs = np.tile(self._hover, (n, 1))
+            return {"x": self._pack(states, inputs), "lam_x": np.zeros(self._n_dec), "lam_g": np.zeros(self._n_g)}
+        states, inputs = self._unpack(self._last["x"])
+        states = _shift_rows(states)
+        states[-1] = self._model.Ad @ states[-2] + self._model.Bd @ inputs[-1] + self._model.cd
+        states[0] = x0
+        inputs = _shift_rows(inputs)
+        lam_x = self._last["lam_x"]
+        nxs = NX * (n + 1)
+        lam_x = np.concatenate(
+            [_shift_rows(lam_x[:nxs].reshape(n + 1, NX)).ravel(), _shift_rows(lam_x[nxs:].reshape(n, NU)).ravel()]
+        )
+        lam_g = _shift_rows(self._last["lam_g"].reshape(n + 1, NX)).ravel()
+        return {"x": self._pack(states, inputs), "lam_x": lam_x, "lam_g": lam_g}
+
+    def _fallback(self, x0: np.ndarray, status: str, iterations: int, elapsed: float) -> SolveResult:
+        """Safe control after a failed solve: the previous good plan, shifted, else hover."""
+        n = self.shape.horizon_steps
+        self._fallback_age += 1
+        if self._last is not None and self._fallback_age < n:
+            states, inputs = self._unpack(self._last["x"])
+            inputs = np.vstack([inputs[self._fallback_age :], np.tile(self._hover, (self._fallback_age, 1))])
+            reason = f"{status}: shifted previous plan (age {self._fallback_age})"
+        else:
+            inputs = np.tile(self._hover, (n, 1))
+            reason = f"{status}: hover failsafe"
+        states = np.empty((n + 1, NX))
+        states[0] = x0
+        for k in range(n):
+            states[k + 1] = self._model.Ad @ states[k] + self._model.Bd @ inputs[k] + self._model.cd
+        return SolveResult(
+            control=inputs[0].copy(),
+            states=states,
+            inputs=inputs,
+            status=reason,
+            success=False,
+            iterations=iterations,
+            solve_s=elapsed,
+            cost=float("nan"),
+        )
+
+
+def _shift_rows(a: np.ndarray) -> np.ndarray:
+    """Drop the first row, repeat the last: the receding-horizon shift."""
+    return np.concatenate([a[1:], a[-1:]], axis=0)

@@ -1,0 +1,1 @@
+"""What every process shares: model, scenario, reference, formation geometry, wire schema, bus."""

@@ -1,0 +1,419 @@
+"""Scenario files: every parameter of a mission, loaded from TOML and validated.
+
+A scenario is a tree of frozen dataclasses.  Loading walks the TOML tables against the
+dataclass fields, so an unknown key, a wrong type or a bad value is reported with its full
+path (``time.dt_s: must be > 0, got -0.05``) as a :class:`ScenarioError`.
+"""
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common.formation import Formation, triangle
+from common.model import NX, QuadrotorParams
+from common.reference import SineReference
+
+NOISE_KINDS = ("none", "process", "localisation", "both")
+DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be flown; ``path`` names the offending field."""
+
+    def __init__(self, path: str, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.path = path
+        self.reason = reason
+
+
+def _positive(path: str, value: float) -> None:
+    if not value > 0:
+        raise ScenarioError(path, f"must be > 0, got {value!r}")
+
+
+def _non_negative(path: str, value: float) -> None:
+    if not value >= 0:
+        raise ScenarioError(path, f"must be >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TimeSpec:
+    """Sampling and horizons."""
+
+    dt_s: float = 0.05
+    """Control interval (s)."""
+    duration_s: float = 10.0
+    """Mission length T (s)."""
+    horizon_s: float = 1.5
+    """MPC prediction horizon (s)."""
+
+    def validate(self, path: str) -> None:
+        _positive(f"{path}.dt_s", self.dt_s)
+        _positive(f"{path}.duration_s", self.duration_s)
+        _positive(f"{path}.horizon_s", self.horizon_s)
+        if self.horizon_s < self.dt_s:
+            raise ScenarioError(
+                f"{path}.horizon_s", f"{self.horizon_s} s is shorter than dt_s = {self.dt_s} s"
+            )
+        if self.duration_s < self.dt_s:
+            raise ScenarioError(
+                f"{path}.duration_s", f"{self.duration_s} s is shorter than dt_s = {self.dt_s} s"
+            )
+
+    @property
+    def steps(self) -> int:
+        """Control intervals in the mission."""
+        return round(self.duration_s / self.dt_s)
+
+    @property
+    def horizon_steps(self) -> int:
+        """Control intervals in the MPC horizon."""
+        return round(self.horizon_s / self.dt_s)
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """Quadrotor parameters (paper, Tables I and II)."""
+
+    mass_kg: float = 0.028
+    ixx_kg_m2: float = 6.4893e-6
+    gravity_m_s2: float = 9.81
+    thrust_max_over_hover: float = 1.2
+    """u1_max as a multiple of hover thrust m g."""
+    torque_max_over_ixx_rad_s2: float = math.pi / 10
+    """u2_max / Ixx (rad/s^2); the paper's u2_max = Ixx pi / 10."""
+
+    def validate(self, path: str) -> None:
+        for name in ("mass_kg", "ixx_kg_m2", "gravity_m_s2", "torque_max_over_ixx_rad_s2"):
+            _positive(f"{path}.{name}", getattr(self, name))
+        if not self.thrust_max_over_hover >= 1.0:
+            raise ScenarioError(
+                f"{path}.thrust_max_over_hover",
+                f"must be >= 1 to hold hover, got {self.thrust_max_over_hover!r}",
+            )
+
+    def params(self) -> QuadrotorParams:
+        """The physical parameters in SI units."""
+        return QuadrotorParams(
+            mass_kg=self.mass_kg,
+            ixx_kg_m2=self.ixx_kg_m2,
+            gravity_m_s2=self.gravity_m_s2,
+            thrust_max_n=self.thrust_max_over_hover * self.mass_kg * self.gravity_m_s2,
+            torque_max_n_m=self.torque_max_over_ixx_rad_s2 * self.ixx_kg_m2,
+        )
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """White Gaussian noise N(mean, sigma^2): one sample per axis per control interval."""
+
+    kind: str = "none"
+    """none | process (K w in the dynamics) | localisation (on the measured state) | both."""
+    mean: float = 0.0
+    sigma: float = 0.2
+    process_gain_diag: tuple[float, ...] = (1.0,) * NX
+    """Diagonal of the paper's K; w enters the rate rows (m/s^2, m/s^2, rad/s^2)."""
+    localisation_gain_diag: tuple[float, ...] = (1.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    """Per-state gain of the localisation noise (default: position y, z only, in m)."""
+
+    def validate(self, path: str) -> None:
+        if self.kind not in NOISE_KINDS:
+            raise ScenarioError(f"{path}.kind", f"must be one of {NOISE_KINDS}, got {self.kind!r}")
+        _non_negative(f"{path}.sigma", self.sigma)
+        for name in ("process_gain_diag", "localisation_gain_diag"):
+            if len(getattr(self, name)) != NX:
+                raise ScenarioError(f"{path}.{name}", f"needs {NX} entries, got {len(getattr(self, name))}")
+
+    @property
+    def process(self) -> bool:
+        return self.kind in ("process", "both")
+
+    @property
+    def localisation(self) -> bool:
+        return self.kind in ("localisation", "both")
+
+
+@dataclass(frozen=True)
+class CostSpec:
+    """Weights of each agent's OCP (paper, Table II)."""
+
+    q_diag: tuple[float, ...] = (1.0, 1.0)
+    """Leader's tracking weight Q on Gamma - Gamma_r (1/m^2)."""
+    r_diag: tuple[float, ...] = (1.0, 1.0)
+    """Control weight R on (u1 - m g, u2) (1/N^2, 1/(N m)^2)."""
+    p_diag: tuple[float, ...] = (1.0,) * NX
+    """Terminal weight P on the error to the reference (leader) or slot (follower) state."""
+    beta: float = 1.0
+    """Follower's inter-agent distance penalty weight (1/m^2)."""
+    slot_weight: float = 0.0
+    """Follower's running weight on the slot position error (1/m^2); 0 leaves it to P."""
+
+    def validate(self, path: str) -> None:
+        for name, n in (("q_diag", 2), ("r_diag", 2), ("p_diag", NX)):
+            values = getattr(self, name)
+            if len(values) != n:
+                raise ScenarioError(f"{path}.{name}", f"needs {n} entries, got {len(values)}")
+            if any(v < 0 for v in values):
+                raise ScenarioError(f"{path}.{name}", f"weights must be >= 0, got {list(values)}")
+        if any(v <= 0 for v in self.r_diag):
+            raise ScenarioError(f"{path}.r_diag", f"R must be positive definite, got {list(self.r_diag)}")
+        _non_negative(f"{path}.beta", self.beta)
+        _non_negative(f"{path}.slot_weight", self.slot_weight)
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """The leader's reference, Gamma_r(t) = (y0 + v t, z0 + a sin(omega t))."""
+
+    kind: str = "sine"
+    y_speed_m_s: float = 0.5
+    y_start_m: float = 0.0
+    z_offset_m: float = 1.0
+    z_amplitude_m: float = 0.5
+    z_omega_rad_s: float = 0.5
+
+    def validate(self, path: str) -> None:
+        if self.kind != "sine":
+            raise ScenarioError(f"{path}.kind", f"must be 'sine', got {self.kind!r}")
+        _non_negative(f"{path}.z_omega_rad_s", self.z_omega_rad_s)
+
+    def trajectory(self) -> SineReference:
+        return SineReference(
+            y_speed_m_s=self.y_speed_m_s,
+            y_start_m=self.y_start_m,
+            z_offset_m=self.z_offset_m,
+            z_amplitude_m=self.z_amplitude_m,
+            z_omega_rad_s=self.z_omega_rad_s,
+        )
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """The formation the followers hold behind the leader."""
+
+    kind: str = "triangle"
+    d_leader_follower_m: float = 0.5
+    d_follower_follower_m: float = 0.5
+
+    def validate(self, path: str) -> None:
+        if self.kind != "triangle":
+            raise ScenarioError(f"{path}.kind", f"must be 'triangle', got {self.kind!r}")
+        _positive(f"{path}.d_leader_follower_m", self.d_leader_follower_m)
+        _positive(f"{path}.d_follower_follower_m", self.d_follower_follower_m)
+        if self.d_leader_follower_m <= self.d_follower_follower_m / 2:
+            raise ScenarioError(
+                f"{path}.d_leader_follower_m",
+                "must exceed d_follower_follower_m / 2 for a triangle",
+            )
+
+
+@dataclass(frozen=True)
+class AgentsSpec:
+    """Who flies: agent ids and which one leads."""
+
+    ids: tuple[str, ...] = ("leader", "f1", "f2")
+    leader: str = "leader"
+    """An id from ``ids``, or "random" to draw one from the scenario seed (paper, assumption ii)."""
+
+    def validate(self, path: str) -> None:
+        if len(self.ids) < 2:
+            raise ScenarioError(f"{path}.ids", f"needs at least 2 agents, got {len(self.ids)}")
+        seen: set[str] = set()
+        for agent in self.ids:
+            if not agent or not agent.replace("_", "").replace("-", "").isalnum():
+                raise ScenarioError(f"{path}.ids", f"agent id {agent!r} must be alphanumeric, '-' or '_'")
+            if agent in seen:
+                raise ScenarioError(f"{path}.ids", f"duplicate agent id {agent!r}")
+            seen.add(agent)
+        if self.leader != "random" and self.leader not in self.ids:
+            raise ScenarioError(f"{path}.leader", f"{self.leader!r} is not among the agents {list(self.ids)}")
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    """Ipopt settings of every agent's OCP."""
+
+    max_iter: int = 200
+    tol: float = 1e-8
+    max_wall_time_s: float = 0.5
+    """Time cap on one solve (s); past it the agent applies its safe control."""
+    linear_solver: str = "mumps"
+
+    def validate(self, path: str) -> None:
+        if self.max_iter < 1:
+            raise ScenarioError(f"{path}.max_iter", f"must be >= 1, got {self.max_iter}")
+        _positive(f"{path}.tol", self.tol)
+        _positive(f"{path}.max_wall_time_s", self.max_wall_time_s)
+
+
+@dataclass(frozen=True)
+class RuntimeSpec:
+    """Distributed runtime timing."""
+
+    step_deadline_s: float = 2.0
+    """Lockstep: how long the plant waits for a step's controls before the failsafe (s)."""
+    start_timeout_s: float = 60.0
+    """How long the plant waits for every participant before step 0 (s)."""
+
+    def validate(self, path: str) -> None:
+        _positive(f"{path}.step_deadline_s", self.step_deadline_s)
+        _positive(f"{path}.start_timeout_s", self.start_timeout_s)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One mission.  ``agents.leader`` is always a concrete id once loaded."""
+
+    name: str = "paper"
+    seed: int = 2024
+    time: TimeSpec = field(default_factory=TimeSpec)
+    vehicle: VehicleSpec = field(default_factory=VehicleSpec)
+    noise: NoiseSpec = field(default_factory=NoiseSpec)
+    cost: CostSpec = field(default_factory=CostSpec)
+    reference: ReferenceSpec = field(default_factory=ReferenceSpec)
+    formation: FormationSpec = field(default_factory=FormationSpec)
+    agents: AgentsSpec = field(default_factory=AgentsSpec)
+    solver: SolverSpec = field(default_factory=SolverSpec)
+    runtime: RuntimeSpec = field(default_factory=RuntimeSpec)
+
+    @property
+    def leader(self) -> str:
+        return self.agents.leader
+
+    @property
+    def followers(self) -> tuple[str, ...]:
+        return tuple(a for a in self.agents.ids if a != self.agents.leader)
+
+    def formation_geometry(self) -> Formation:
+        """Slots and distance graph for these agents."""
+        if len(self.followers) != 2:
+            raise ScenarioError(
+                "agents.ids", f"the triangle formation needs exactly 3 agents, got {len(self.agents.ids)}"
+            )
+        f = self.formation
+        return triangle(self.leader, self.followers, f.d_leader_follower_m, f.d_follower_follower_m)
+
+    def initial_states(self) -> dict[str, np.ndarray]:
+        """Leader on the reference state at t = 0; followers on their slots at its velocity."""
+        ref0 = self.reference.trajectory().state(0.0)
+        geometry = self.formation_geometry()
+        out = {}
+        for agent in self.agents.ids:
+            x0 = ref0.copy()
+            x0[[0, 2]] += geometry.offset(agent)
+            out[agent] = x0
+        return out
+
+
+def _check_type(path: str, hint: Any, value: Any) -> Any:
+    """Coerce ``value`` to the field type ``hint`` or raise a ScenarioError naming ``path``."""
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        if not isinstance(value, list | tuple):
+            raise ScenarioError(path, f"expected a list, got {type(value).__name__}")
+        return tuple(_check_type(f"{path}[{i}]", item, v) for i, v in enumerate(value))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ScenarioError(path, f"expected a number, got {type(value).__name__} {value!r}")
+        if not math.isfinite(value):
+            raise ScenarioError(path, f"must be finite, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(path, f"expected an integer, got {type(value).__name__} {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(path, f"expected a string, got {type(value).__name__} {value!r}")
+        return value
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return _build(hint, value, path)
+    raise TypeError(f"unsupported scenario field type {hint!r} at {path}")  # a bug, not bad input
+
+
+def _build(cls: type, table: Any, path: str) -> Any:
+    if not isinstance(table, dict):
+        raise ScenarioError(path or "<root>", f"expected a table, got {type(table).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in names:
+            raise ScenarioError(_join(path, key), f"unknown key (known: {', '.join(sorted(names))})")
+    values = {k: _check_type(_join(path, k), hints[k], v) for k, v in table.items()}
+    obj = cls(**values)
+    if hasattr(obj, "validate"):
+        obj.validate(path)
+    return obj
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def from_dict(raw: dict[str, Any]) -> Scenario:
+    """Validate a raw (TOML-shaped) dict into a Scenario; resolves ``agents.leader = "random"``."""
+    scenario: Scenario = _build(Scenario, raw, "")
+    if scenario.agents.leader == "random":
+        rng = np.random.default_rng(scenario.seed)
+        leader = scenario.agents.ids[int(rng.integers(len(scenario.agents.ids)))]
+        scenario = dataclasses.replace(
+            scenario, agents=dataclasses.replace(scenario.agents, leader=leader)
+        )
+    scenario.formation_geometry()  # the agents must fit the formation
+    return scenario
+
+
+def to_dict(scenario: Scenario) -> dict[str, Any]:
+    """The scenario as a TOML-shaped dict (tuples as lists); ``from_dict`` inverts it."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        if isinstance(value, tuple | list):
+            return [plain(v) for v in value]
+        return value
+
+    return plain(dataclasses.asdict(scenario))
+
+
+def load(path: str | Path = DEFAULT_SCENARIO, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read a TOML scenario, apply ``overrides`` (dotted keys, e.g. ``{"noise.kind": "none"}``)."""
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(str(p), "no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(p), f"not valid TOML: {exc}") from None
+    return from_dict(apply_overrides(raw, overrides or {}))
+
+
+def apply_overrides(raw: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """A copy of ``raw`` with dotted-key overrides applied (``None`` values are skipped)."""
+    out = _deep_copy(raw)
+    for dotted, value in overrides.items():
+        if value is None:
+            continue
+        *parents, leaf = dotted.split(".")
+        table = out
+        for part in parents:
+            table = table.setdefault(part, {})
+        table[leaf] = value
+    return out
+
+
+def _deep_copy(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _deep_copy(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_deep_copy(v) for v in value]
+    return value
+
+
