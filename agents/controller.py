@@ -1,0 +1,89 @@
+"""One agent's receding-horizon controller: the numerics its process loop calls every step.
+
+It knows its own measured state and its neighbours' broadcast plans, never ground truth.
+The same class runs inside ``formation sim`` and inside ``python -m agents.run``, which is
+what makes the distributed run reproduce the single-process one bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.ocp import AgentOCP, OcpShape, SolveResult
+from common.model import POSITION, continuous_model, discretise
+from common.plan import Plan, aged, prior_plan
+from common.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What an agent publishes for one step."""
+
+    control: np.ndarray
+    """(2,) input (N, N m)."""
+    plan: Plan
+    result: SolveResult
+
+
+class AgentController:
+    """Solves agent ``agent_id``'s OCP each step from its measurement and neighbours' plans."""
+
+    def __init__(self, scenario: Scenario, agent_id: str, warm_start: bool = True) -> None:
+        if agent_id not in scenario.agents.ids:
+            raise ValueError(f"agent id {agent_id!r} is not in the scenario {list(scenario.agents.ids)}")
+        self.agent = agent_id
+        self.scenario = scenario
+        self.is_leader = agent_id == scenario.leader
+        self.horizon_steps = scenario.time.horizon_steps
+        self.dt_s = scenario.time.dt_s
+        self.params = scenario.vehicle.params()
+        # Plans are predicted with the nominal model: the agent does not know the noise.
+        self.model = discretise(continuous_model(self.params), self.dt_s)
+        self._reference = scenario.reference.trajectory()
+        geometry = scenario.formation_geometry()
+        self.neighbours: dict[str, float] = {} if self.is_leader else geometry.neighbours(agent_id)
+        self._offset = geometry.offset(agent_id)
+        shape = OcpShape(self.horizon_steps, len(self.neighbours), self.is_leader)
+        self.ocp = AgentOCP(
+            self.model,
+            self.params,
+            scenario.cost,
+            shape,
+            scenario.solver,
+            tuple(self.neighbours.values()),
+            warm_start=warm_start,
+        )
+
+    @property
+    def plan_sources(self) -> tuple[str, ...]:
+        """Agents whose plans this controller needs: its neighbours and, for a follower, the leader."""
+        needed = list(self.neighbours)
+        if not self.is_leader and self.scenario.leader not in needed:
+            needed.append(self.scenario.leader)
+        return tuple(needed)
+
+    def prior_plan(self, step: int, measurement: np.ndarray) -> Plan:
+        """The plan announced before the first solve (own state propagated under hover)."""
+        return prior_plan(self.agent, step, measurement, self.model, self.horizon_steps)
+
+    def step(self, step: int, measurement: np.ndarray, plans: dict[str, Plan]) -> Decision:
+        """Solve step ``step`` from ``measurement`` (6,) and the latest ``plans`` of the sources.
+
+        A follower missing a neighbour's plan flies against that neighbour's prior (if any)
+        via ``plans``; the caller decides what "latest" means (lockstep or real time).
+        """
+        if self.is_leader:
+            t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
+            result = self.ocp.solve(measurement, self._reference.state(t))
+        else:
+            leader = aged(plans[self.scenario.leader], step, self.model)
+            reference = leader.copy()
+            reference[:, list(POSITION)] += self._offset
+            nbr = np.stack(
+                [aged(plans[n], step, self.model)[:, list(POSITION)] for n in self.neighbours]
+            )
+            result = self.ocp.solve(measurement, reference, nbr)
+        plan = Plan(agent=self.agent, step=step, states=result.states)
+        return Decision(control=result.control, plan=plan, result=result)

@@ -1,0 +1,42 @@
+"""A predicted trajectory that an agent broadcasts, and how a neighbour ages it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.model import POSITION, DiscreteModel, hover_rollout
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Predicted states of ``agent``; row 0 is the state at step ``step`` (t = step dt)."""
+
+    agent: str
+    step: int
+    states: np.ndarray
+    """(N+1, 6) in SI units (see common.model.STATE_NAMES)."""
+
+    def positions(self) -> np.ndarray:
+        """Predicted Gamma = (y, z), (N+1, 2) in m."""
+        return self.states[:, list(POSITION)]
+
+
+def prior_plan(agent: str, step: int, x: np.ndarray, model: DiscreteModel, horizon_steps: int) -> Plan:
+    """The plan an agent announces before its first solve: its state propagated under hover."""
+    return Plan(agent=agent, step=step, states=hover_rollout(model, np.asarray(x, float), horizon_steps))
+
+
+def aged(plan: Plan, step: int, model: DiscreteModel) -> np.ndarray:
+    """``plan``'s states re-indexed so row 0 is step ``step``: drop the elapsed rows and extend
+    the tail under hover (the Jacobi shift of distributed MPC).  Shape unchanged, (N+1, 6).
+    """
+    lag = step - plan.step
+    if lag < 0:
+        raise ValueError(f"plan of {plan.agent} is for step {plan.step}, after step {step}")
+    if lag == 0:
+        return plan.states
+    n = plan.states.shape[0] - 1
+    extended = np.vstack([plan.states, hover_rollout(model, plan.states[-1], lag)[1:]])
+    return extended[lag : lag + n + 1]

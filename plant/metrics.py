@@ -1,0 +1,97 @@
+"""The paper's Table III figures, made precise (DESIGN.md, "Metrics"), on ground truth.
+
+- Leader tracking RMSE: sqrt(mean_k ||Gamma_L(t_k) - Gamma_r(t_k)||^2).
+- Follower formation RMSE: sqrt(mean over k and over the follower's neighbours j of
+  (||Gamma_f(t_k) - Gamma_j(t_k)|| - d_fj)^2).
+- Pair distance RMSE: the same, for each edge of the distance graph.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from common.formation import Formation
+
+
+def tracking_rmse(leader_positions: np.ndarray, reference_positions: np.ndarray) -> float:
+    """RMSE (m) of the leader's positions (K, 2) against the reference (K, 2)."""
+    err = np.asarray(leader_positions) - np.asarray(reference_positions)
+    return float(np.sqrt(np.mean(np.sum(err * err, axis=-1))))
+
+
+def distance_errors(positions: dict[str, np.ndarray], formation: Formation) -> dict[str, np.ndarray]:
+    """Per edge, ``||Gamma_a - Gamma_b|| - d_ab`` at each sample (m), shape (K,)."""
+    return {
+        e.name: np.linalg.norm(positions[e.a] - positions[e.b], axis=-1) - e.distance_m
+        for e in formation.edges
+    }
+
+
+def pair_distance_rmse(positions: dict[str, np.ndarray], formation: Formation) -> dict[str, float]:
+    """RMSE (m) of each edge's distance error."""
+    return {k: float(np.sqrt(np.mean(v * v))) for k, v in distance_errors(positions, formation).items()}
+
+
+def formation_rmse(
+    positions: dict[str, np.ndarray], formation: Formation, followers: tuple[str, ...]
+) -> dict[str, float]:
+    """Per follower, RMSE (m) of its distance errors to all its neighbours over all samples."""
+    errors = distance_errors(positions, formation)
+    out = {}
+    for f in followers:
+        mine = [errors[e.name] for e in formation.edges if f in (e.a, e.b)]
+        stacked = np.concatenate(mine) if mine else np.zeros(1)
+        out[f] = float(np.sqrt(np.mean(stacked * stacked)))
+    return out
+
+
+def timing_summary(samples_s: list[float] | np.ndarray) -> dict[str, float]:
+    """Median, p95 and max of durations given in s, reported in ms."""
+    a = np.asarray(samples_s, dtype=float) * 1e3
+    if a.size == 0:
+        return {}
+    return {
+        "median": float(np.median(a)),
+        "p95": float(np.percentile(a, 95)),
+        "max": float(np.max(a)),
+    }
+
+
+def metrics_document(
+    *,
+    scenario_name: str,
+    run: str,
+    dt_s: float,
+    leader: str,
+    followers: tuple[str, ...],
+    formation: Formation,
+    positions: dict[str, np.ndarray],
+    reference_positions: np.ndarray,
+    solve_s: dict[str, list[float]],
+    deadline_misses: dict[str, int],
+    rejected_messages: dict[str, int],
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The one metrics document (DESIGN.md) every producer writes.
+
+    ``positions`` are true positions (K, 2) per agent at the scored samples, and
+    ``reference_positions`` (K, 2) Gamma_r at the same samples.
+    """
+    doc: dict[str, Any] = {
+        "scenario": scenario_name,
+        "run": run,
+        "steps": int(reference_positions.shape[0]),
+        "dt_s": float(dt_s),
+        "leader": leader,
+        "tracking_rmse_m": tracking_rmse(positions[leader], reference_positions),
+        "formation_rmse_m": formation_rmse(positions, formation, followers),
+        "pair_distance_rmse_m": pair_distance_rmse(positions, formation),
+        "solve_ms": {a: timing_summary(s) for a, s in solve_s.items()},
+        "deadline_misses": dict(deadline_misses),
+        "rejected_messages": dict(rejected_messages),
+    }
+    if extra:
+        doc.update(extra)
+    return doc

@@ -1,0 +1,55 @@
+"""Seeded white Gaussian noise: one stream per agent and per kind.
+
+Streams are independent of which kinds are switched on, so enabling localisation noise
+does not change the process-noise realisation of the same seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.model import DPHI, NX, VY, VZ
+from common.scenario import NoiseSpec
+
+PROCESS_ROWS = (VY, VZ, DPHI)
+"""The paper's w = [0, w1, 0, w2, 0, w3]: noise enters the rate rows."""
+
+
+@dataclass
+class AgentNoise:
+    """The two noise streams of one agent."""
+
+    process: np.random.Generator
+    localisation: np.random.Generator
+
+
+def noise_streams(seed: int, agents: tuple[str, ...]) -> dict[str, AgentNoise]:
+    """Independent generators per agent (in scenario order) and per kind, from ``seed``."""
+    root = np.random.SeedSequence(seed)
+    out = {}
+    for agent, child in zip(agents, root.spawn(len(agents)), strict=True):
+        proc, loc = child.spawn(2)
+        out[agent] = AgentNoise(np.random.default_rng(proc), np.random.default_rng(loc))
+    return out
+
+
+def process_sample(rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:
+    """One held w for a control interval, (6,) with entries on the rate rows."""
+    w = np.zeros(NX)
+    w[list(PROCESS_ROWS)] = rng.normal(spec.mean, spec.sigma, size=len(PROCESS_ROWS))
+    return w
+
+
+def localisation_sample(rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:
+    """One localisation error on the measured state, (6,), scaled per state."""
+    return rng.normal(spec.mean, spec.sigma, size=NX) * np.asarray(spec.localisation_gain_diag)
+
+
+def process_sequence(rng: np.random.Generator, spec: NoiseSpec, steps: int) -> np.ndarray:
+    """``steps`` held process-noise samples at once, (steps, 6); same draws as repeated
+    :func:`process_sample` calls."""
+    w = np.zeros((steps, NX))
+    w[:, list(PROCESS_ROWS)] = rng.normal(spec.mean, spec.sigma, size=(steps, len(PROCESS_ROWS)))
+    return w
