@@ -81,9 +81,7 @@ class AgentController:
             leader = aged(plans[self.scenario.leader], step, self.model)
             reference = leader.copy()
             reference[:, list(POSITION)] += self._offset
-            nbr = np.stack(
-                [aged(plans[n], step, self.model)[:, list(POSITION)] for n in self.neighbours]
-            )
+            nbr = np.stack([aged(plans[n], step, self.model)[:, list(POSITION)] for n in self.neighbours])
             result = self.ocp.solve(measurement, reference, nbr)
         plan = Plan(agent=self.agent, step=step, states=result.states)
         return Decision(control=result.control, plan=plan, result=result)

@@ -248,7 +248,11 @@ class AgentOCP:
             states = reference.copy()
             states[0] = x0
             inputs = np.tile(self._hover, (n, 1))
-            return {"x": self._pack(states, inputs), "lam_x": np.zeros(self._n_dec), "lam_g": np.zeros(self._n_g)}
+            return {
+                "x": self._pack(states, inputs),
+                "lam_x": np.zeros(self._n_dec),
+                "lam_g": np.zeros(self._n_g),
+            }
         states, inputs = self._unpack(self._last["x"])
         states = _shift_rows(states)
         states[-1] = self._model.Ad @ states[-2] + self._model.Bd @ inputs[-1] + self._model.cd
@@ -257,7 +261,10 @@ class AgentOCP:
         lam_x = self._last["lam_x"]
         nxs = NX * (n + 1)
         lam_x = np.concatenate(
-            [_shift_rows(lam_x[:nxs].reshape(n + 1, NX)).ravel(), _shift_rows(lam_x[nxs:].reshape(n, NU)).ravel()]
+            [
+                _shift_rows(lam_x[:nxs].reshape(n + 1, NX)).ravel(),
+                _shift_rows(lam_x[nxs:].reshape(n, NU)).ravel(),
+            ]
         )
         lam_g = _shift_rows(self._last["lam_g"].reshape(n + 1, NX)).ravel()
         return {"x": self._pack(states, inputs), "lam_x": lam_x, "lam_g": lam_g}

@@ -48,9 +48,9 @@ class Formation:
         return out
 
 
-def triangle_slots(d_leader_follower_m: float, d_follower_follower_m: float) -> tuple[
-    tuple[float, float], tuple[float, float]
-]:
+def triangle_slots(
+    d_leader_follower_m: float, d_follower_follower_m: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
     """The paper's triangle: two followers behind the leader, symmetric about its Y line.
 
     The followers sit ``d_ff / 2`` above and below the leader's altitude, at the depth that

@@ -55,8 +55,7 @@ class QuadrotorParams:
                 raise ValueError(f"{name}: must be a positive finite number, got {value!r}")
         if self.thrust_max_n < self.hover_thrust_n:
             raise ValueError(
-                f"thrust_max_n: {self.thrust_max_n} N cannot hold hover thrust "
-                f"{self.hover_thrust_n} N"
+                f"thrust_max_n: {self.thrust_max_n} N cannot hold hover thrust {self.hover_thrust_n} N"
             )
 
     @property

@@ -363,9 +363,7 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
     if scenario.agents.leader == "random":
         rng = np.random.default_rng(scenario.seed)
         leader = scenario.agents.ids[int(rng.integers(len(scenario.agents.ids)))]
-        scenario = dataclasses.replace(
-            scenario, agents=dataclasses.replace(scenario.agents, leader=leader)
-        )
+        scenario = dataclasses.replace(scenario, agents=dataclasses.replace(scenario.agents, leader=leader))
     scenario.formation_geometry()  # the agents must fit the formation
     return scenario
 
@@ -415,5 +413,3 @@ def _deep_copy(value: Any) -> Any:
     if isinstance(value, list):
         return [_deep_copy(v) for v in value]
     return value
-
-

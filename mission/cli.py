@@ -37,7 +37,8 @@ class _Progress:
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled and sys.stderr.isatty()
 
-    def __call__(self, done: int, total: int) -> None:
+    def __call__(self, k: int, total: int, _decisions: object = None) -> None:
+        done = k + 1
         if self.enabled and (done % 10 == 0 or done == total):
             end = "\n" if done == total else ""
             print(f"\rstep {done}/{total}", end=end, file=sys.stderr, flush=True)
@@ -45,9 +46,13 @@ class _Progress:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
-    result = run_closed_loop(scenario, warm_start=not args.cold, progress=_Progress(not args.quiet))
+    result = run_closed_loop(scenario, warm_start=not args.cold, on_step=_Progress(not args.quiet))
     doc = closed_loop_metrics(scenario, result, run=args.run)
-    print(rmse_table(doc, title=f"formation sim: {scenario.name}, noise {scenario.noise.kind}, seed {scenario.seed}"))
+    print(
+        rmse_table(
+            doc, title=f"formation sim: {scenario.name}, noise {scenario.noise.kind}, seed {scenario.seed}"
+        )
+    )
     if args.json:
         _write_json(args.json, doc)
     return 0
@@ -62,13 +67,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("paper", help="the paper's open-loop FHOCP and its Table III beside ours", formatter_class=fmt)
+    p = sub.add_parser(
+        "paper", help="the paper's open-loop FHOCP and its Table III beside ours", formatter_class=fmt
+    )
     add_scenario_arguments(p)
     p.add_argument("--json", metavar="FILE", help="write the metrics documents of every case")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_paper)
 
-    s = sub.add_parser("sim", help="receding-horizon closed loop, every agent in this one process", formatter_class=fmt)
+    s = sub.add_parser(
+        "sim", help="receding-horizon closed loop, every agent in this one process", formatter_class=fmt
+    )
     add_scenario_arguments(s)
     s.add_argument("--json", metavar="FILE", help="write the metrics document")
     s.add_argument("--run", default="sim", help="run name recorded in the metrics document")

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.controller import AgentController
+from agents.controller import AgentController, Decision
 from common.plan import Plan
 from common.scenario import Scenario
 from plant.metrics import metrics_document
@@ -39,9 +39,12 @@ class ClosedLoopResult:
 def run_closed_loop(
     scenario: Scenario,
     warm_start: bool = True,
-    progress: Callable[[int, int], None] | None = None,
+    on_step: Callable[[int, int, dict[str, Decision]], None] | None = None,
 ) -> ClosedLoopResult:
-    """Fly ``scenario`` for its duration with every agent in this process."""
+    """Fly ``scenario`` for its duration with every agent in this process.
+
+    ``on_step(k, steps, decisions)`` is called after each step with what every agent decided.
+    """
     plant = Plant(scenario)
     ids = scenario.agents.ids
     controllers = {a: AgentController(scenario, a, warm_start=warm_start) for a in ids}
@@ -69,8 +72,8 @@ def run_closed_loop(
             solve_s[a].append(d.result.solve_s)
             iterations[a].append(d.result.iterations)
             failures[a] += not d.result.success
-        if progress is not None:
-            progress(k + 1, steps)
+        if on_step is not None:
+            on_step(k, steps, decisions)
     times = np.arange(steps + 1) * scenario.time.dt_s
     return ClosedLoopResult(times, states, controls, solve_s, failures, iterations)
 

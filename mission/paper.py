@@ -55,16 +55,22 @@ def solve_open_loop(
 ) -> OpenLoopPlans:
     """The paper's FHOCP for every agent over the mission duration (one horizon, t = 0..T)."""
     params = scenario.vehicle.params()
-    model = discretise(continuous_model(params, np.diag(scenario.noise.process_gain_diag)), scenario.time.dt_s)
+    model = discretise(
+        continuous_model(params, np.diag(scenario.noise.process_gain_diag)), scenario.time.dt_s
+    )
     steps = scenario.time.steps
     x0 = scenario.initial_states()
     geometry = scenario.formation_geometry()
     w = disturbances or {}
     solves: dict[str, list[SolveResult]] = {a: [] for a in scenario.agents.ids}
     # Cold starts: each solve is a different problem, the warm start would only mislead Ipopt.
-    leader_ocp = AgentOCP(model, params, scenario.cost, OcpShape(steps, 0, True), scenario.solver, warm_start=False)
+    leader_ocp = AgentOCP(
+        model, params, scenario.cost, OcpShape(steps, 0, True), scenario.solver, warm_start=False
+    )
     t = np.arange(steps + 1) * scenario.time.dt_s
-    lead = leader_ocp.solve(x0[scenario.leader], scenario.reference.trajectory().state(t), disturbance=w.get(scenario.leader))
+    lead = leader_ocp.solve(
+        x0[scenario.leader], scenario.reference.trajectory().state(t), disturbance=w.get(scenario.leader)
+    )
     solves[scenario.leader].append(lead)
     plans = {scenario.leader: lead.states}
     inputs = {scenario.leader: lead.inputs}
@@ -102,10 +108,14 @@ def solve_open_loop(
     return OpenLoopPlans(plans, inputs, solves, sweeps)
 
 
-def replay(scenario: Scenario, inputs: dict[str, np.ndarray], disturbances: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
+def replay(
+    scenario: Scenario, inputs: dict[str, np.ndarray], disturbances: dict[str, np.ndarray] | None
+) -> dict[str, np.ndarray]:
     """Fly the planned inputs open loop on the plant (with ``disturbances`` if given)."""
     params = scenario.vehicle.params()
-    model = discretise(continuous_model(params, np.diag(scenario.noise.process_gain_diag)), scenario.time.dt_s)
+    model = discretise(
+        continuous_model(params, np.diag(scenario.noise.process_gain_diag)), scenario.time.dt_s
+    )
     out = {}
     for a, x0 in scenario.initial_states().items():
         xs = np.empty((inputs[a].shape[0] + 1, 6))
@@ -116,7 +126,9 @@ def replay(scenario: Scenario, inputs: dict[str, np.ndarray], disturbances: dict
     return out
 
 
-def _metrics(scenario: Scenario, case: str, truth: dict[str, np.ndarray], plans: OpenLoopPlans) -> dict[str, Any]:
+def _metrics(
+    scenario: Scenario, case: str, truth: dict[str, np.ndarray], plans: OpenLoopPlans
+) -> dict[str, Any]:
     t = np.arange(scenario.time.steps + 1) * scenario.time.dt_s
     return metrics_document(
         scenario_name=scenario.name,
@@ -145,7 +157,10 @@ def paper_experiment(scenario: Scenario, log: Callable[[str], None] | None = Non
     "process_noise_replayed", "paper"}``."""
     nominal = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"))
     streams = noise_streams(scenario.seed, scenario.agents.ids)
-    w = {a: process_sequence(streams[a].process, scenario.noise, scenario.time.steps) for a in scenario.agents.ids}
+    w = {
+        a: process_sequence(streams[a].process, scenario.noise, scenario.time.steps)
+        for a in scenario.agents.ids
+    }
     if log:
         log("nominal: solving")
     nominal_plans = solve_open_loop(nominal, log=log)

@@ -12,7 +12,9 @@ def _fmt(value: float | None) -> str:
 def rmse_table(doc: dict[str, Any], title: str | None = None) -> str:
     """Leader tracking RMSE, follower formation RMSE, pair distances, solve times, misses."""
     lines = [title] if title else []
-    lines.append(f"{'agent':<10} {'role':<9} {'RMSE [m]':>11} {'solve median/p95/max [ms]':>28} {'misses':>7}")
+    lines.append(
+        f"{'agent':<10} {'role':<9} {'RMSE [m]':>11} {'solve median/p95/max [ms]':>28} {'misses':>7}"
+    )
     roles = {doc["leader"]: "leader"}
     rmse = {doc["leader"]: doc["tracking_rmse_m"], **doc["formation_rmse_m"]}
     for agent, value in rmse.items():
@@ -33,9 +35,14 @@ def paper_table(result: dict[str, Any]) -> str:
     """The paper's Table III beside ours."""
     paper = result["paper"]
     cases = ("nominal", "process_noise", "process_noise_replayed")
-    head = f"{'RMSE [m]':<8} {'paper nominal':>14} {'ours nominal':>13} {'paper with w':>13} {'ours w known':>13} {'ours w replayed':>16}"
+    head = (
+        f"{'RMSE [m]':<8} {'paper nominal':>14} {'ours nominal':>13} {'paper with w':>13} "
+        f"{'ours w known':>13} {'ours w replayed':>16}"
+    )
     lines = ["Table III: leader tracking RMSE and follower formation RMSE", head]
-    ours = {c: {result[c]["leader"]: result[c]["tracking_rmse_m"], **result[c]["formation_rmse_m"]} for c in cases}
+    ours = {
+        c: {result[c]["leader"]: result[c]["tracking_rmse_m"], **result[c]["formation_rmse_m"]} for c in cases
+    }
     for agent in ours["nominal"]:
         key = "leader" if agent == result["nominal"]["leader"] else agent
         lines.append(

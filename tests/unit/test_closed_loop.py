@@ -1,0 +1,57 @@
+"""The single-process closed loop and the paper's open-loop experiment."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common import scenario as scn
+from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.paper import paper_experiment
+
+
+@pytest.fixture(scope="module")
+def nominal_doc(nominal: scn.Scenario) -> dict:
+    return closed_loop_metrics(nominal, run_closed_loop(nominal), run="t")
+
+
+def test_nominal_closed_loop_tracks_and_holds_formation(nominal_doc: dict) -> None:
+    assert nominal_doc["steps"] == 200
+    assert nominal_doc["tracking_rmse_m"] < 1e-4
+    assert all(v < 1e-3 for v in nominal_doc["formation_rmse_m"].values())
+    assert set(nominal_doc["pair_distance_rmse_m"]) == {"leader-f1", "leader-f2", "f1-f2"}
+    assert nominal_doc["solver_failures"] == {"leader": 0, "f1": 0, "f2": 0}
+
+
+def test_closed_loop_is_deterministic(nominal: scn.Scenario) -> None:
+    short = scn.load(overrides={"noise.kind": "both", "time.duration_s": 1.0, "seed": 5})
+    a, b = run_closed_loop(short), run_closed_loop(short)
+    for agent in short.agents.ids:
+        np.testing.assert_array_equal(a.states[agent], b.states[agent])
+
+
+@pytest.mark.parametrize("kind", ["process", "localisation", "both"])
+def test_noisy_closed_loop_stays_in_a_band(kind: str) -> None:
+    """Noisy saturated loops are sensitive to the seed: assert a band over seeds."""
+    tracking = []
+    formation = []
+    for seed in (1, 2):
+        s = scn.load(overrides={"noise.kind": kind, "seed": seed})
+        doc = closed_loop_metrics(s, run_closed_loop(s), run="t")
+        tracking.append(doc["tracking_rmse_m"])
+        formation.extend(doc["formation_rmse_m"].values())
+    # noise of sigma 0.2 leaves a visible error, yet the swarm keeps on the reference
+    assert 1e-3 < np.median(tracking) < 0.6, tracking
+    assert 1e-3 < np.median(formation) < 0.8, formation
+
+
+def test_paper_experiment_nominal_and_noisy(paper: scn.Scenario) -> None:
+    result = paper_experiment(paper)
+    nominal = result["nominal"]
+    assert nominal["tracking_rmse_m"] < 1e-4
+    assert all(v < 1e-3 for v in nominal["formation_rmse_m"].values())
+    # noise known to the plan: compensated up to the roll channel's authority
+    assert result["process_noise"]["tracking_rmse_m"] < 0.05
+    # the nominal plan replayed open loop drifts away: no feedback, no tracking
+    assert result["process_noise_replayed"]["tracking_rmse_m"] > 1.0
+    assert result["paper"]["nominal"]["leader"] == 1.18e-7

@@ -1,0 +1,126 @@
+"""Each agent's OCP: bounds, slot distances, warm start and the failure path."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from agents.ipopt_options import ipopt_options
+from agents.ocp import AgentOCP, OcpShape
+from common import scenario as scn
+from common.model import continuous_model, discretise
+from common.plan import aged
+from mission.closed_loop import closed_loop_metrics, run_closed_loop
+
+
+def _bounds_hold(inputs: np.ndarray, scenario: scn.Scenario) -> bool:
+    p = scenario.vehicle.params()
+    tol = 1e-9
+    return bool(
+        np.all(inputs[:, 0] >= -tol)
+        and np.all(inputs[:, 0] <= p.thrust_max_n * (1 + tol))
+        and np.all(np.abs(inputs[:, 1]) <= p.torque_max_n_m * (1 + tol))
+    )
+
+
+@pytest.fixture(scope="module")
+def noisy_run(paper: scn.Scenario):
+    scenario = scn.load(overrides={"noise.kind": "both", "seed": 11})
+    return scenario, run_closed_loop(scenario)
+
+
+def test_bounds_hold_in_every_solution(noisy_run) -> None:
+    scenario, result = noisy_run
+    for agent, u in result.controls.items():
+        assert _bounds_hold(u, scenario), agent
+    # the noisy loop does reach the bounds, so the check is not vacuous
+    torque = np.concatenate([u[:, 1] for u in result.controls.values()])
+    assert np.max(np.abs(torque)) == pytest.approx(scenario.vehicle.params().torque_max_n_m, rel=1e-6)
+
+
+def test_follower_plans_hold_slot_distances(nominal: scn.Scenario) -> None:
+    """Every follower plan of the nominal closed loop keeps its distances within 1e-3 m of d
+    to the neighbours' plans it was solved against (their step k-1 plans, shifted), once
+    the first exchanges have replaced the hover priors of step 0 (k >= 5)."""
+    worst: dict[tuple[str, str], float] = {}
+    previous: dict = {}
+    geometry = nominal.formation_geometry()
+    model = discretise(continuous_model(nominal.vehicle.params()), nominal.time.dt_s)
+
+    def check(k: int, _total: int, decisions: dict) -> None:
+        for f in nominal.followers if k >= 5 else ():
+            for n, d in geometry.neighbours(f).items():
+                against = aged(previous[n].plan, k, model)[:, [0, 2]]
+                gap = np.linalg.norm(decisions[f].plan.positions() - against, axis=1)
+                worst[(f, n)] = max(worst.get((f, n), 0.0), float(np.max(np.abs(gap - d))))
+        previous.update(decisions)
+
+    short = dataclasses.replace(nominal, time=dataclasses.replace(nominal.time, duration_s=3.0))
+    run_closed_loop(short, on_step=check)
+    assert len(worst) == 4
+    assert max(worst.values()) < 1e-3, worst
+
+
+def test_warm_start_gives_the_cold_solution(nominal: scn.Scenario) -> None:
+    """The leader's QP has one optimum: warm and cold starts agree.  The followers' problem
+    is flat in the (nearly free) torque, so there only the figures are compared."""
+    short = dataclasses.replace(nominal, time=dataclasses.replace(nominal.time, duration_s=2.0))
+    warm = run_closed_loop(short)
+    cold = run_closed_loop(short, warm_start=False)
+    np.testing.assert_allclose(warm.states["leader"], cold.states["leader"], atol=1e-7)
+    assert np.mean(warm.iterations["f1"]) < np.mean(cold.iterations["f1"])
+    a = closed_loop_metrics(short, warm, "w")["formation_rmse_m"]
+    b = closed_loop_metrics(short, cold, "c")["formation_rmse_m"]
+    assert max(a.values()) < 1e-3 and max(b.values()) < 1e-3
+
+
+def test_failure_returns_the_shifted_plan_then_hover(nominal: scn.Scenario) -> None:
+    params = nominal.vehicle.params()
+    model = discretise(continuous_model(params), nominal.time.dt_s)
+    n = nominal.time.horizon_steps
+    ocp = AgentOCP(model, params, nominal.cost, OcpShape(n, 0, True), nominal.solver)
+    t = np.arange(n + 1) * nominal.time.dt_s
+    ref = nominal.reference.trajectory()
+    x0 = nominal.initial_states()["leader"]
+    good = ocp.solve(x0, ref.state(t))
+    assert good.success
+    bad_x0 = x0.copy()
+    bad_x0[2] = np.nan  # Ipopt cannot evaluate the problem
+    first = ocp.solve(bad_x0, ref.state(t + nominal.time.dt_s))
+    assert not first.success and "shifted previous plan" in first.status
+    np.testing.assert_array_equal(first.control, good.inputs[1])
+    for _ in range(n):
+        last = ocp.solve(bad_x0, ref.state(t))
+    assert "hover" in last.status
+    np.testing.assert_array_equal(last.control, params.hover_input)
+    recovered = ocp.solve(x0, ref.state(t))
+    assert recovered.success
+
+
+def test_time_cap_gives_the_safe_control(nominal: scn.Scenario) -> None:
+    params = nominal.vehicle.params()
+    model = discretise(continuous_model(params), nominal.time.dt_s)
+    n = nominal.time.horizon_steps
+    capped = dataclasses.replace(nominal.solver, max_iter=1)
+    ocp = AgentOCP(model, params, nominal.cost, OcpShape(n, 2, False), capped, (0.5, 0.5), warm_start=False)
+    x0 = nominal.initial_states()["f1"]
+    ref = np.tile(x0, (n + 1, 1))
+    far = np.full((2, n + 1, 2), 5.0)
+    res = ocp.solve(x0, ref, far)
+    assert not res.success and "hover failsafe" in res.status
+    np.testing.assert_array_equal(res.control, params.hover_input)
+
+
+def test_ipopt_options_are_complete() -> None:
+    leader = ipopt_options(
+        max_iter=10, tol=1e-8, max_wall_time_s=0.1, linear_solver="mumps", quadratic=True, warm_start=True
+    )
+    follower = ipopt_options(
+        max_iter=10, tol=1e-8, max_wall_time_s=0.1, linear_solver="mumps", quadratic=False, warm_start=False
+    )
+    assert leader["ipopt"]["hessian_constant"] == "yes" and follower["ipopt"]["hessian_constant"] == "no"
+    assert leader["ipopt"]["jac_c_constant"] == "yes" and leader["ipopt"]["warm_start_init_point"] == "yes"
+    assert "warm_start_init_point" not in follower["ipopt"]
+    assert leader["ipopt"]["max_wall_time"] == 0.1 and leader["print_time"] is False

@@ -1,0 +1,113 @@
+"""Scenario files: the paper's parameters, and every kind of mistake named by its field."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common import scenario as scn
+
+
+def test_paper_file_holds_tables_i_and_ii(paper: scn.Scenario) -> None:
+    p = paper.vehicle.params()
+    assert p.mass_kg == 0.028 and p.ixx_kg_m2 == 6.4893e-6 and p.gravity_m_s2 == 9.81
+    assert p.thrust_max_n == pytest.approx(1.2 * 0.028 * 9.81)
+    assert p.torque_max_n_m == pytest.approx(6.4893e-6 * math.pi / 10)
+    assert (paper.noise.mean, paper.noise.sigma) == (0.0, 0.2)
+    assert paper.cost.q_diag == paper.cost.r_diag == (1.0, 1.0)
+    assert paper.cost.p_diag == paper.noise.process_gain_diag == (1.0,) * 6
+    assert paper.cost.beta == 1.0 and paper.time.duration_s == 10.0
+    assert paper.formation.d_leader_follower_m == paper.formation.d_follower_follower_m == 0.5
+    assert paper.time.steps == 200 and paper.time.horizon_steps == 30
+    assert paper.agents.ids == ("leader", "f1", "f2") and paper.leader == "leader"
+
+
+def test_initial_states(paper: scn.Scenario) -> None:
+    x0 = paper.initial_states()
+    assert x0["leader"].tolist() == [0.0, 0.5, 1.0, 0.25, 0.0, 0.0]
+    for f in paper.followers:
+        assert x0[f][[1, 3]].tolist() == [0.5, 0.25]
+
+
+def test_round_trip_through_dict(paper: scn.Scenario) -> None:
+    assert scn.from_dict(scn.to_dict(paper)) == paper
+
+
+def test_random_leader_is_seeded() -> None:
+    leaders = {scn.from_dict({"seed": s, "agents": {"leader": "random"}}).leader for s in range(20)}
+    assert leaders == {"leader", "f1", "f2"}
+    first = scn.from_dict({"seed": 3, "agents": {"leader": "random"}}).leader
+    assert scn.from_dict({"seed": 3, "agents": {"leader": "random"}}).leader == first
+
+
+BAD = [
+    ({"time": {"dt_s": -0.05}}, "time.dt_s", "> 0"),
+    ({"time": {"horizon_s": 0.01}}, "time.horizon_s", "shorter than dt_s"),
+    ({"vehicle": {"mass_kg": -0.028}}, "vehicle.mass_kg", "> 0"),
+    ({"vehicle": {"mass_kg": "heavy"}}, "vehicle.mass_kg", "expected a number"),
+    ({"vehicle": {"thrust_max_over_hover": 0.5}}, "vehicle.thrust_max_over_hover", "hold hover"),
+    ({"agents": {"ids": ["a", "a", "b"], "leader": "a"}}, "agents.ids", "duplicate"),
+    ({"agents": {"leader": "nobody"}}, "agents.leader", "not among"),
+    ({"agents": {"ids": ["a", "b", "c", "d"], "leader": "a"}}, "agents.ids", "exactly 3"),
+    ({"noise": {"kind": "loud"}}, "noise.kind", "one of"),
+    ({"noise": {"sigma": -1}}, "noise.sigma", ">= 0"),
+    ({"cost": {"r_diag": [1.0, 0.0]}}, "cost.r_diag", "positive definite"),
+    ({"cost": {"p_diag": [1.0]}}, "cost.p_diag", "6 entries"),
+    ({"cost": {"q_diag": "big"}}, "cost.q_diag", "expected a list"),
+    ({"solver": {"max_iter": 1.5}}, "solver.max_iter", "integer"),
+    ({"time": {"dt": 0.05}}, "time.dt", "unknown key"),
+    ({"colour": "red"}, "colour", "unknown key"),
+    ({"time": 3}, "time", "expected a table"),
+    ({"formation": {"d_leader_follower_m": 0.1}}, "formation.d_leader_follower_m", "exceed"),
+]
+
+
+@pytest.mark.parametrize(("raw", "path", "reason"), BAD, ids=[b[1] + ":" + b[2] for b in BAD])
+def test_mistakes_name_the_field(raw: dict, path: str, reason: str) -> None:
+    with pytest.raises(scn.ScenarioError) as info:
+        scn.from_dict(raw)
+    assert info.value.path == path
+    assert reason in info.value.reason
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    section=st.sampled_from(["time", "vehicle", "noise", "cost"]),
+    value=st.one_of(
+        st.text(max_size=5),
+        st.booleans(),
+        st.lists(st.integers(), max_size=3),
+        st.floats().filter(lambda v: not (math.isfinite(v) and v >= 0)),
+    ),
+)
+def test_any_bad_value_is_a_scenario_error(section: str, value: object) -> None:
+    field = {"time": "dt_s", "vehicle": "mass_kg", "noise": "sigma", "cost": "beta"}[section]
+    with pytest.raises(scn.ScenarioError) as info:
+        scn.from_dict({section: {field: value}})
+    assert info.value.path == f"{section}.{field}"
+
+
+def test_malformed_file_exits_2_with_the_field(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(Path(scn.DEFAULT_SCENARIO).read_text().replace("mass_kg = 0.028", "mass_kg = -1"))
+    proc = subprocess.run(
+        [sys.executable, "-m", "mission.cli", "sim", "--scenario", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "vehicle.mass_kg" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_not_toml_is_named(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[time\n")
+    with pytest.raises(scn.ScenarioError, match="not valid TOML"):
+        scn.load(bad)
