@@ -1,0 +1,37 @@
+# Two commands do everything on a fresh clone: `make mission` and `make test`.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv mission paper sim test lint bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+## the paper's mission, every process on this machine
+mission: $(STAMP)
+	$(VENV)/bin/formation up
+
+## the paper's open-loop experiment (Table III) and the single-process closed loop
+paper: $(STAMP)
+	$(VENV)/bin/formation paper
+	$(VENV)/bin/formation sim
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+test: lint
+	$(VENV)/bin/pytest
+
+bench: $(STAMP)
+	$(PY) bench/ocp.py
+	$(PY) bench/mission.py
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache
