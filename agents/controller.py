@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.ocp import AgentOCP, OcpShape, SolveResult
-from common.model import POSITION, continuous_model, discretise
+from common.model import POSITION, continuous_model, discretise, hover_rollout
 from common.plan import Plan, aged, prior_plan
 from common.scenario import Scenario
 
@@ -71,17 +71,26 @@ class AgentController:
     def step(self, step: int, measurement: np.ndarray, plans: dict[str, Plan]) -> Decision:
         """Solve step ``step`` from ``measurement`` (6,) and the latest ``plans`` of the sources.
 
-        A follower missing a neighbour's plan flies against that neighbour's prior (if any)
-        via ``plans``; the caller decides what "latest" means (lockstep or real time).
+        A source missing from ``plans`` is flown without: a missing neighbour's distance term
+        is switched off, and without the leader's plan a follower holds its own course
+        (its state propagated under hover is its reference).
         """
         if self.is_leader:
             t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
             result = self.ocp.solve(measurement, self._reference.state(t))
         else:
-            leader = aged(plans[self.scenario.leader], step, self.model)
-            reference = leader.copy()
-            reference[:, list(POSITION)] += self._offset
-            nbr = np.stack([aged(plans[n], step, self.model)[:, list(POSITION)] for n in self.neighbours])
-            result = self.ocp.solve(measurement, reference, nbr)
+            leader_plan = plans.get(self.scenario.leader)
+            if leader_plan is not None:
+                reference = aged(leader_plan, step, self.model).copy()
+                reference[:, list(POSITION)] += self._offset
+            else:
+                reference = hover_rollout(self.model, measurement, self.horizon_steps)
+            known = [plans.get(n) for n in self.neighbours]
+            nbr = np.zeros((len(known), self.horizon_steps + 1, 2))
+            for i, plan in enumerate(known):
+                if plan is not None:
+                    nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
+            weights = np.array([p is not None for p in known], dtype=float)
+            result = self.ocp.solve(measurement, reference, nbr, neighbour_weights=weights)
         plan = Plan(agent=self.agent, step=step, states=result.states)
         return Decision(control=result.control, plan=plan, result=result)

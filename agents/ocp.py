@@ -11,7 +11,8 @@ torque bound is about 2e-6 N m).  Parameters, written per solve and never rebuil
   leader's predicted states shifted by the slot offset);
 - ``nbr`` (n, N+1, 2): the neighbours' predicted positions (m), followers only;
 - ``w`` (N, 6): a disturbance preview (zero in closed loop; the paper's w when the noise
-  is known to the plan).
+  is known to the plan);
+- ``nbw`` (n,): 1 per neighbour whose plan is known, 0 to leave a missing one out.
 
 Cost (running terms integrated with dt, as the paper's integral)::
 
@@ -112,6 +113,7 @@ class AgentOCP:
         ref = ca.SX.sym("ref", NX, n + 1)
         nbr = ca.SX.sym("nbr", 2 * nb, n + 1)
         w = ca.SX.sym("w", NX, n)
+        nbw = ca.SX.sym("nbw", nb)  # 1 for a neighbour whose plan is known, 0 to drop its term
         u = ca.diag(ca.DM(self._scale)) @ v
         ad, bd, cd, ed = (ca.DM(m) for m in (model.Ad, model.Bd, model.cd, model.Ed))
         dt = model.dt_s
@@ -133,12 +135,12 @@ class AgentOCP:
             for i in range(nb):
                 rel = pos - nbr[2 * i : 2 * i + 2, 1:]
                 dist_k = ca.sqrt(ca.sum1(rel * rel) + _DIST_EPS_M2)
-                j += dt * cost.beta * ca.sumsqr(dist[i] - dist_k)
+                j += dt * cost.beta * nbw[i] * ca.sumsqr(dist[i] - dist_k)
         e_n = x[:, n] - ref[:, n]
         j += ca.dot(e_n, ca.DM(np.diag(cost.p_diag)) @ e_n)
 
         dec = ca.veccat(x, v)
-        par = ca.veccat(x0, ref, nbr, w)
+        par = ca.veccat(x0, ref, nbr, w, nbw)
         quadratic = shape.leader
         opts = ipopt_options(
             max_iter=solver.max_iter,
@@ -170,10 +172,12 @@ class AgentOCP:
         reference: np.ndarray,
         neighbours: np.ndarray | None = None,
         disturbance: np.ndarray | None = None,
+        neighbour_weights: np.ndarray | None = None,
     ) -> SolveResult:
         """Solve from state ``x0`` (6,) against ``reference`` (N+1, 6).
 
-        ``neighbours`` (n, N+1, 2) are the neighbours' predicted positions (m);
+        ``neighbours`` (n, N+1, 2) are the neighbours' predicted positions (m), and
+        ``neighbour_weights`` (n,) scale their distance terms (0 for an unknown neighbour);
         ``disturbance`` (N, 6) a known w.  Never raises on a solver failure: the result then
         carries the safe control (shifted previous plan, else hover) and ``success=False``.
         """
@@ -189,7 +193,10 @@ class AgentOCP:
         if w.shape != (n, NX):
             raise ValueError(f"disturbance: expected shape {(n, NX)}, got {w.shape}")
         # CasADi matrices are column-major: a (NX, n+1) symbol is the row-major (n+1, NX) array.
-        p = np.concatenate([x0, reference.ravel(), nbr.transpose(1, 0, 2).reshape(-1), w.ravel()])
+        nbw = np.ones(nb) if neighbour_weights is None else np.asarray(neighbour_weights, dtype=float)
+        if nbw.shape != (nb,):
+            raise ValueError(f"neighbour_weights: expected shape {(nb,)}, got {nbw.shape}")
+        p = np.concatenate([x0, reference.ravel(), nbr.transpose(1, 0, 2).reshape(-1), w.ravel(), nbw])
         guess = self._initial_guess(x0, reference)
         start = time.perf_counter()
         sol = self._solver(

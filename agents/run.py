@@ -1,0 +1,270 @@
+"""One quadrotor as its own OS process: ``python -m agents.run --id leader``.
+
+Per step: wait for its own measurement (from the plant), wait for the step k-1 plans of
+its live plan sources (lockstep Jacobi scheme; at its first step, their prior plans),
+solve its OCP, publish plan then control.  It never reads ground truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import queue
+import sys
+import threading
+import time
+
+import zenoh
+
+from agents.controller import AgentController
+from common import scenario as scn
+from common import wire
+from common.bus import BusConfig, BusError, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.lifecycle import setup_logging, stop_on_signals
+from common.plan import Plan
+from common.presence import Presence
+from common.scenario_cli import add_scenario_arguments, overrides_from_args
+
+FETCH_TIMEOUT_S = 60.0
+
+
+def fetch_scenario(
+    session: zenoh.Session, keys: Keys, timeout_s: float, stop: threading.Event
+) -> scn.Scenario:
+    """Ask the plant's queryable for the scenario, retrying until ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set() and time.monotonic() < deadline:
+        for reply in session.get(keys.scenario, timeout=1.0):
+            if reply.ok is not None:
+                body = wire.decode_document(reply.ok.payload.to_bytes(), "scenario")
+                return scn.from_dict(body)
+        time.sleep(0.1)
+    raise TimeoutError(f"no plant answered on {keys.scenario} within {timeout_s:.0f} s")
+
+
+class PlanBook:
+    """Neighbours' plans by step, filled by the subscriber thread, read by the loop."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self._solved: dict[str, dict[int, wire.PlanMsg]] = {}
+        self._prior: dict[str, wire.PlanMsg] = {}
+
+    def add(self, msg: wire.PlanMsg) -> None:
+        with self.cond:
+            if msg.prior:
+                self._prior[msg.agent] = msg
+            else:
+                book = self._solved.setdefault(msg.agent, {})
+                book[msg.step] = msg
+                for old in [s for s in book if s < msg.step - 8]:
+                    del book[old]
+            self.cond.notify_all()
+
+    def ready(self, source: str, step: int) -> bool:
+        """The plan for ``step`` is here: the solved one of step-1, or a prior made at step."""
+        solved = self._solved.get(source, {})
+        prior = self._prior.get(source)
+        return (step - 1) in solved or (prior is not None and prior.step == step)
+
+    def select(self, source: str, step: int) -> wire.PlanMsg | None:
+        """The latest solved plan before ``step``, else the latest prior not after it."""
+        solved = [s for s in self._solved.get(source, {}) if s < step]
+        if solved:
+            return self._solved[source][max(solved)]
+        prior = self._prior.get(source)
+        return prior if prior is not None and prior.step <= step else None
+
+
+class AgentProcess:
+    """The glue between one AgentController and the bus."""
+
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, scenario: scn.Scenario, agent: str, log: logging.Logger
+    ):
+        self.keys = keys
+        self.log = log
+        self.agent = agent
+        self.ctl = AgentController(scenario, agent)
+        self.expect = wire.Expect(frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1)
+        self.rejects = wire.RejectCounter(log)
+        self.book = PlanBook()
+        self.measurements: queue.Queue[wire.Measurement] = queue.Queue(maxsize=64)
+        self.end = threading.Event()
+        self.presence = Presence(session, keys, on_change=self._presence_changed)
+        self._subs = [
+            session.declare_subscriber(keys.measurement(agent), self._on_measurement),
+            session.declare_subscriber(keys.event, self._on_event),
+            *[session.declare_subscriber(keys.plan(src), self._on_plan) for src in self.ctl.plan_sources],
+        ]
+        self.pub_plan = session.declare_publisher(keys.plan(agent))
+        self.pub_control = session.declare_publisher(keys.control(agent))
+        self.steps_done = 0
+        self.failures = 0
+
+    def _presence_changed(self, name: str, arrived: bool) -> None:
+        if name in self.ctl.plan_sources:
+            self.log.info("%s %s", name, "joined" if arrived else "left")
+        with self.book.cond:
+            self.book.cond.notify_all()
+
+    def _on_measurement(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = wire.decode(sample.payload.to_bytes(), "measurement", self.expect, self.agent)
+        except wire.WireError as exc:
+            self.rejects.reject("measurement", exc)
+            return
+        try:
+            self.measurements.put_nowait(msg)
+        except queue.Full:
+            self.rejects.reject("measurement", wire.WireError("queue_full"))
+
+    def _on_plan(self, sample: zenoh.Sample) -> None:
+        try:
+            key_agent = self.keys.last_segment(str(sample.key_expr))
+            msg = wire.decode(sample.payload.to_bytes(), "plan", self.expect, key_agent)
+        except wire.WireError as exc:
+            self.rejects.reject("plan", exc)
+            return
+        self.book.add(msg)
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = wire.decode(sample.payload.to_bytes(), "event", self.expect)
+        except wire.WireError as exc:
+            self.rejects.reject("event", exc)
+            return
+        if msg.event == "end":
+            self.end.set()
+
+    def _next_measurement(self, stop: threading.Event, after: int) -> wire.Measurement | None:
+        while not (stop.is_set() or self.end.is_set()):
+            try:
+                msg = self.measurements.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if msg.step > after:
+                # a backlog after a stall: fly from the freshest localisation
+                while not self.measurements.empty():
+                    newer = self.measurements.get_nowait()
+                    msg = newer if newer.step > msg.step else msg
+                return msg
+            self.rejects.reject("measurement", wire.WireError("stale_step", str(msg.step)))
+        return None
+
+    def _plans_for(self, step: int, wait_s: float) -> dict[str, Plan]:
+        deadline = time.monotonic() + wait_s
+        sources = self.ctl.plan_sources
+        with self.book.cond:
+            self.book.cond.wait_for(
+                lambda: all(self.book.ready(s, step) or not self.presence.is_alive(s) for s in sources),
+                timeout=max(0.0, deadline - time.monotonic()),
+            )
+            chosen = {s: self.book.select(s, step) for s in sources}
+        return {s: Plan(m.agent, m.step, m.states) for s, m in chosen.items() if m is not None}
+
+    def run(self, stop: threading.Event, plan_wait_s: float) -> None:
+        last = -1
+        while True:
+            m = self._next_measurement(stop, last)
+            if m is None:
+                return
+            if last < 0 or m.step != last + 1:
+                prior = self.ctl.prior_plan(m.step, m.state)
+                self.pub_plan.put(wire.encode(wire.PlanMsg(self.agent, m.step, prior.states, True)))
+                if last >= 0:
+                    self.log.info("resuming at step %d after step %d", m.step, last)
+            plans = self._plans_for(m.step, plan_wait_s)
+            decision = self.ctl.step(m.step, m.state, plans)
+            res = decision.result
+            self.pub_plan.put(wire.encode(wire.PlanMsg(self.agent, m.step, decision.plan.states, False)))
+            self.pub_control.put(
+                wire.encode(
+                    wire.Control(
+                        self.agent, m.step, decision.control, res.solve_s, res.iterations, res.success
+                    )
+                )
+            )
+            if not res.success:
+                self.failures += 1
+                self.log.warning("step %d: %s", m.step, res.status)
+            self.steps_done += 1
+            last = m.step
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self.presence.undeclare()
+
+
+def main(
+    agent: str,
+    bus: BusConfig,
+    scenario_file: str | None = None,
+    overrides: dict | None = None,
+    verbose: bool = False,
+) -> int:
+    """Run agent ``agent`` until the plant announces the end or a signal arrives."""
+    log = setup_logging(f"agent[{agent}]", verbose)
+    stop = stop_on_signals()
+    keys = Keys(bus.run)
+    try:
+        local = scn.load(scenario_file, overrides) if scenario_file else None
+        with open_session(bus) as session:
+            scenario = local or fetch_scenario(session, keys, FETCH_TIMEOUT_S, stop)
+            if agent not in scenario.agents.ids:
+                log.error("unknown agent id %r; the scenario has %s", agent, list(scenario.agents.ids))
+                return 2
+            proc = AgentProcess(session, keys, scenario, agent, log)
+            role = "leader" if proc.ctl.is_leader else "follower"
+            token = session.liveliness().declare_token(keys.alive(agent))
+            log.info(
+                "ready as %s of %r (run %s, plan sources %s)",
+                role,
+                scenario.name,
+                bus.run,
+                proc.ctl.plan_sources,
+            )
+            try:
+                proc.run(stop, plan_wait_s=scenario.runtime.step_deadline_s)
+            finally:
+                token.undeclare()
+                proc.close()
+            log.info(
+                "done: %d steps, %d solver fallbacks, rejected %s",
+                proc.steps_done,
+                proc.failures,
+                proc.rejects.counts() or "none",
+            )
+        return 0
+    except scn.ScenarioError as exc:
+        log.error("scenario error: %s", exc)
+        return 2
+    except (BusError, TimeoutError) as exc:
+        log.error("%s", exc)
+        return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.run",
+        description="One quadrotor agent: solves its own OCP every step from the bus.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument(
+        "--id", required=True, dest="agent", help="agent id from the scenario (e.g. leader, f1)"
+    )
+    add_scenario_arguments(parser, file_default=False)
+    add_bus_arguments(parser)
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
+    try:
+        bus_cfg = bus_config_from_args(args)
+    except ValueError as exc:
+        print(f"agents.run: {exc}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(main(args.agent, bus_cfg, args.scenario, overrides_from_args(args), args.verbose))

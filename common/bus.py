@@ -1,0 +1,183 @@
+"""Zenoh sessions from a small config, the key space of a run, and the shared bus flags.
+
+Defaults suit one machine: peer mode on 127.0.0.1 with multicast scouting off; the plant
+listens on ``tcp/127.0.0.1:7447`` and every other peer connects to it and learns the rest
+of the mesh by gossip.  ``--mode client --connect tcp/HOST:7447`` goes through a router.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MODES = ("peer", "client", "router")
+
+
+class BusError(RuntimeError):
+    """The bus cannot be opened (bad endpoint, unreachable router)."""
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the Zenoh network."""
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    run: str = "mission"
+    """Key prefix: all keys live under ``formation/<run>/``."""
+    lease_ms: int = 1000
+    """Transport lease: how soon a hung peer is declared gone (ms)."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
+        if not self.run or any(c in self.run for c in "/*$?#"):
+            raise ValueError(f"run: {self.run!r} must be a non-empty name without / * $ ? #")
+        for ep in (*self.connect, *self.listen):
+            if "/" not in ep:
+                raise ValueError(f"endpoint {ep!r} must look like tcp/HOST:PORT")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("connect: client mode needs a router endpoint (--connect tcp/HOST:PORT)")
+
+    def zenoh_config(self) -> zenoh.Config:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        conf.insert_json5("scouting/gossip/enabled", "true")
+        conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        elif self.mode == "peer":
+            conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+        return conf
+
+
+class Keys:
+    """The key expressions of one run (see docs/protocol.md)."""
+
+    def __init__(self, run: str) -> None:
+        self.prefix = f"formation/{run}"
+
+    def measurement(self, agent: str) -> str:
+        return f"{self.prefix}/measurement/{agent}"
+
+    def truth(self, agent: str) -> str:
+        return f"{self.prefix}/truth/{agent}"
+
+    def control(self, agent: str) -> str:
+        return f"{self.prefix}/control/{agent}"
+
+    def plan(self, agent: str) -> str:
+        return f"{self.prefix}/plan/{agent}"
+
+    def alive(self, name: str) -> str:
+        return f"{self.prefix}/alive/{name}"
+
+    def all(self, topic: str) -> str:
+        return f"{self.prefix}/{topic}/*"
+
+    @property
+    def scenario(self) -> str:
+        return f"{self.prefix}/scenario"
+
+    @property
+    def event(self) -> str:
+        return f"{self.prefix}/event"
+
+    @property
+    def metrics(self) -> str:
+        return f"{self.prefix}/metrics"
+
+    def last_segment(self, key: str) -> str:
+        """The agent (or process) id at the end of a key expression."""
+        return str(key).rsplit("/", 1)[-1]
+
+
+def open_session(config: BusConfig) -> zenoh.Session:
+    """Open a Zenoh session; use it in a ``with`` block so it is always closed.
+
+    A client whose router does not answer raises :class:`BusError` naming the endpoint.
+    """
+    if config.mode == "client":
+        for ep in config.connect:
+            if not _reachable(ep):
+                raise BusError(f"router {ep} is not reachable")
+    try:
+        return zenoh.open(config.zenoh_config())
+    except zenoh.ZError as exc:
+        raise BusError(f"cannot open the Zenoh session ({config.mode}): {exc}") from None
+
+
+def _reachable(endpoint: str, timeout_s: float = 2.0) -> bool:
+    """Whether a tcp endpoint accepts connections (other protocols are left to Zenoh)."""
+    proto, _, addr = endpoint.partition("/")
+    if proto != "tcp":
+        return True
+    host, _, port = addr.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def wait_listening(endpoint: str, timeout_s: float) -> bool:
+    """Wait until a tcp endpoint accepts connections; False after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if _reachable(endpoint, timeout_s=0.5):
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_default: tuple[str, ...] = ()) -> None:
+    """The bus flags every process shares."""
+    group = parser.add_argument_group("bus (Zenoh)")
+    group.add_argument("--mode", choices=MODES, default="peer", help="Zenoh session mode")
+    group.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to, repeatable (default for peers: {DEFAULT_ENDPOINT})",
+    )
+    group.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="endpoint to listen on, repeatable"
+        + (f" (default: {', '.join(listen_default)})" if listen_default else ""),
+    )
+    group.add_argument(
+        "--multicast-scouting", action="store_true", help="find peers by UDP multicast (off by default)"
+    )
+    group.add_argument("--run", default="mission", help="run name: the key prefix formation/<run>/")
+    group.add_argument("--lease-ms", type=int, default=1000, help="Zenoh transport lease (ms)")
+    parser.set_defaults(_listen_default=listen_default)
+
+
+def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
+    """A BusConfig from the flags of :func:`add_bus_arguments`; raises ValueError."""
+    listen = tuple(args.listen or args._listen_default)
+    connect = tuple(args.connect or ())
+    is_hub = bool(args._listen_default)  # the plant listens; everyone else connects to it
+    if not connect and args.mode != "router" and not is_hub:
+        connect = (DEFAULT_ENDPOINT,)
+    return BusConfig(
+        mode=args.mode,
+        connect=connect,
+        listen=listen if args.mode != "client" else (),
+        multicast_scouting=args.multicast_scouting,
+        run=args.run,
+        lease_ms=args.lease_ms,
+    )

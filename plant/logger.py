@@ -1,0 +1,197 @@
+"""The logger as its own OS process: ``python -m plant.logger``.
+
+Subscribes to everything of a run, scores ground truth online and, when the plant
+announces the end, writes ``<out>/<run>/metrics.json`` (the metrics document of
+DESIGN.md) and ``trajectories.npz`` (true states per agent), publishes the metrics and
+prints the RMSE table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from common import scenario as scn
+from common import wire
+from common.bus import BusConfig, BusError, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.lifecycle import setup_logging, stop_on_signals
+from common.model import POSITION
+from common.scenario_cli import add_scenario_arguments, overrides_from_args
+from mission.report import rmse_table
+from plant.metrics import metrics_document
+from plant.run import LOGGER_NAME
+
+FETCH_TIMEOUT_S = 60.0
+
+
+class Recorder:
+    """What the logger has seen, filled by subscriber threads."""
+
+    def __init__(self, scenario: scn.Scenario, log: logging.Logger) -> None:
+        self.scenario = scenario
+        self.lock = threading.Lock()
+        self.expect = wire.Expect(frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1)
+        self.rejects = wire.RejectCounter(log)
+        steps = scenario.time.steps
+        self.states = {a: np.full((steps + 1, 6), np.nan) for a in scenario.agents.ids}
+        for a, x0 in scenario.initial_states().items():
+            self.states[a][0] = x0
+        self.controls = {a: np.full((steps, 2), np.nan) for a in scenario.agents.ids}
+        self.failsafe = {a: np.zeros(steps, dtype=bool) for a in scenario.agents.ids}
+        self.solve_s: dict[str, dict[int, float]] = {a: {} for a in scenario.agents.ids}
+        self.end: wire.Event | None = None
+        self.ended = threading.Event()
+
+    def handler(self, kind: str, keys: Keys):
+        def on_sample(sample: zenoh.Sample) -> None:
+            key_agent = keys.last_segment(str(sample.key_expr)) if kind != "event" else None
+            try:
+                msg = wire.decode(sample.payload.to_bytes(), kind, self.expect, key_agent)
+            except wire.WireError as exc:
+                self.rejects.reject(kind, exc)
+                return
+            self._record(msg)
+
+        return on_sample
+
+    def _record(self, msg: wire.Message) -> None:
+        steps = self.scenario.time.steps
+        with self.lock:
+            if isinstance(msg, wire.Truth) and 1 <= msg.step <= steps:
+                self.states[msg.agent][msg.step] = msg.state
+                self.controls[msg.agent][msg.step - 1] = msg.control
+                self.failsafe[msg.agent][msg.step - 1] = msg.failsafe
+            elif isinstance(msg, wire.Control) and 0 <= msg.step < steps:
+                self.solve_s[msg.agent][msg.step] = msg.solve_s
+            elif isinstance(msg, wire.Event) and msg.event == "end":
+                self.end = msg
+                self.ended.set()
+
+    def truth_complete(self, steps: int) -> bool:
+        with self.lock:
+            return all(not np.isnan(s[1 : steps + 1]).any() for s in self.states.values())
+
+    def metrics(self, run: str) -> dict[str, Any]:
+        sc = self.scenario
+        with self.lock:
+            done = self.end.step if self.end is not None else sc.time.steps
+            t = np.arange(1, done + 1) * sc.time.dt_s
+            positions = {a: s[1 : done + 1][:, list(POSITION)] for a, s in self.states.items()}
+            extra = {
+                "noise": sc.noise.kind,
+                "seed": sc.seed,
+                "steps_completed": int(done),
+                "failsafe_steps": {a: int(f[:done].sum()) for a, f in self.failsafe.items()},
+                "missing_truth": {a: int(np.isnan(s[1 : done + 1, 0]).sum()) for a, s in self.states.items()},
+            }
+            if self.end is not None:
+                extra["wall_s"] = self.end.detail.get("wall_s")
+                extra["plant_rejected_messages"] = self.end.detail.get("rejected", {})
+            return metrics_document(
+                scenario_name=sc.name,
+                run=run,
+                dt_s=sc.time.dt_s,
+                leader=sc.leader,
+                followers=sc.followers,
+                formation=sc.formation_geometry(),
+                positions=positions,
+                reference_positions=sc.reference.trajectory().position(t),
+                solve_s={a: [v for _, v in sorted(d.items())] for a, d in self.solve_s.items()},
+                deadline_misses={a: int(f[:done].sum()) for a, f in self.failsafe.items()},
+                rejected_messages=self.rejects.counts(),
+                extra=extra,
+            )
+
+
+def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    with recorder.lock:
+        np.savez(
+            out_dir / "trajectories.npz",
+            **{f"states_{a}": s for a, s in recorder.states.items()},
+            **{f"controls_{a}": u for a, u in recorder.controls.items()},
+        )
+
+
+def main(
+    bus: BusConfig,
+    out: Path,
+    scenario_file: str | None = None,
+    overrides: dict | None = None,
+    verbose: bool = False,
+) -> int:
+    log = setup_logging("logger", verbose)
+    stop = stop_on_signals()
+    keys = Keys(bus.run)
+    try:
+        local = scn.load(scenario_file, overrides) if scenario_file else None
+        with open_session(bus) as session:
+            from agents.run import fetch_scenario
+
+            scenario = local or fetch_scenario(session, keys, FETCH_TIMEOUT_S, stop)
+            rec = Recorder(scenario, log)
+            subs = [
+                session.declare_subscriber(keys.all(kind), rec.handler(kind, keys))
+                for kind in ("truth", "control", "plan", "measurement")
+            ]
+            subs.append(session.declare_subscriber(keys.event, rec.handler("event", keys)))
+            pub_metrics = session.declare_publisher(keys.metrics)
+            token = session.liveliness().declare_token(keys.alive(LOGGER_NAME))
+            log.info("recording run %s into %s", bus.run, out / bus.run)
+            try:
+                while not (stop.is_set() or rec.ended.wait(0.1)):
+                    pass
+                if rec.end is not None:
+                    # truth of the last steps may still be in flight behind the end event
+                    deadline = time.monotonic() + 2.0
+                    while not rec.truth_complete(rec.end.step) and time.monotonic() < deadline:
+                        time.sleep(0.01)
+                doc = rec.metrics(bus.run)
+                write_outputs(out / bus.run, doc, rec)
+                pub_metrics.put(wire.encode_document("metrics", doc))
+            finally:
+                for s in subs:
+                    s.undeclare()
+                token.undeclare()
+        print(rmse_table(doc, title=f"run {bus.run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
+        log.info("wrote %s", out / bus.run / "metrics.json")
+        return 0 if rec.end is not None else 1
+    except scn.ScenarioError as exc:
+        log.error("scenario error: %s", exc)
+        return 2
+    except (BusError, TimeoutError) as exc:
+        log.error("%s", exc)
+        return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m plant.logger",
+        description="The logger: records a run, scores it on ground truth, writes metrics.json.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_scenario_arguments(parser, file_default=False)
+    add_bus_arguments(parser)
+    parser.add_argument("--out", default="runs", help="output directory; files go to OUT/<run>/")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
+    try:
+        cfg = bus_config_from_args(args)
+    except ValueError as exc:
+        print(f"plant.logger: {exc}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(main(cfg, Path(args.out), args.scenario, overrides_from_args(args), args.verbose))

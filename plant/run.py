@@ -1,0 +1,202 @@
+"""The plant as its own OS process: ``python -m plant.run``.
+
+Serves the scenario (queryable), waits for every participant's liveliness, then per step
+k: publishes each agent's measurement, waits for the controls of step k from every live
+agent (lockstep) or until the next tick (``--realtime``), applies the failsafe (hover
+thrust, zero torque) to any agent whose control is missing, integrates and publishes
+ground truth for the logger.  After T it announces the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from common import scenario as scn
+from common import wire
+from common.bus import BusConfig, BusError, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.lifecycle import setup_logging, stop_on_signals
+from common.presence import Presence
+from common.scenario_cli import add_scenario_arguments, scenario_from_args
+from plant.sim import Plant
+
+LOGGER_NAME = "logger"
+PLANT_NAME = "plant"
+
+
+class ControlInbox:
+    """Controls of the current step, filled by the subscriber thread."""
+
+    def __init__(self, expect: wire.Expect, rejects: wire.RejectCounter, keys: Keys) -> None:
+        self.cond = threading.Condition()
+        self.step = 0
+        self.controls: dict[str, wire.Control] = {}
+        self._expect = expect
+        self._rejects = rejects
+        self._keys = keys
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            key_agent = self._keys.last_segment(str(sample.key_expr))
+            msg = wire.decode(sample.payload.to_bytes(), "control", self._expect, key_agent)
+        except wire.WireError as exc:
+            self._rejects.reject("control", exc)
+            return
+        with self.cond:
+            if msg.step != self.step:
+                self._rejects.reject("control", wire.WireError("stale_step", f"{msg.step} at {self.step}"))
+                return
+            self.controls[msg.agent] = msg
+            self.cond.notify_all()
+
+    def begin(self, step: int) -> None:
+        with self.cond:
+            self.step = step
+            self.controls = {}
+
+    def collect(self, presence: Presence, agents: tuple[str, ...], until: float) -> dict[str, wire.Control]:
+        """Wait until every live agent's control is in, or the monotonic time ``until``."""
+        with self.cond:
+            self.cond.wait_for(
+                lambda: all(a in self.controls or not presence.is_alive(a) for a in agents),
+                timeout=max(0.0, until - time.monotonic()),
+            )
+            return dict(self.controls)
+
+
+def fly(
+    session: zenoh.Session,
+    keys: Keys,
+    scenario: scn.Scenario,
+    log: logging.Logger,
+    stop: threading.Event,
+    realtime: bool,
+    wait_for_logger: bool,
+) -> int:
+    agents = scenario.agents.ids
+    rejects = wire.RejectCounter(log)
+    expect = wire.Expect(frozenset(agents))
+    inbox = ControlInbox(expect, rejects, keys)
+    presence = Presence(
+        session, keys, on_change=lambda n, up: log.info("%s %s", n, "joined" if up else "left")
+    )
+    # Announce the scenario to any process that asks (agents and logger started without a file).
+    body = wire.encode_document("scenario", scn.to_dict(scenario))
+    queryable = session.declare_queryable(keys.scenario, lambda q: q.reply(keys.scenario, body))
+    subscriber = session.declare_subscriber(keys.all("control"), inbox.on_sample)
+    pub_meas = {a: session.declare_publisher(keys.measurement(a)) for a in agents}
+    pub_truth = {a: session.declare_publisher(keys.truth(a)) for a in agents}
+    pub_event = session.declare_publisher(keys.event)
+    token = session.liveliness().declare_token(keys.alive(PLANT_NAME))
+    try:
+        needed = set(agents) | ({LOGGER_NAME} if wait_for_logger else set())
+        log.info("waiting for %s (up to %.0f s)", sorted(needed), scenario.runtime.start_timeout_s)
+        if not presence.wait_for(needed, scenario.runtime.start_timeout_s, stop):
+            if stop.is_set():
+                return 0
+            missing = sorted(needed - presence.alive())
+            log.error("start timeout: %s never joined", missing)
+            return 1
+        plant = Plant(scenario)
+        steps = scenario.time.steps
+        dt = scenario.time.dt_s
+        misses = dict.fromkeys(agents, 0)
+        pub_event.put(wire.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
+        log.info("start: %d steps of %.3f s, %s", steps, dt, "real time" if realtime else "lockstep")
+        t0 = time.monotonic()
+        k = 0
+        for k in range(steps):
+            if stop.is_set():
+                log.info("stopping at step %d on signal", k)
+                break
+            inbox.begin(k)
+            measured = plant.measure()
+            for a in agents:
+                pub_meas[a].put(wire.encode(wire.Measurement(a, k, plant.t_s, measured[a])))
+            until = t0 + (k + 1) * dt if realtime else time.monotonic() + scenario.runtime.step_deadline_s
+            got = inbox.collect(presence, agents, until)
+            failsafe = {a for a in agents if a not in got}
+            for a in failsafe:
+                misses[a] += 1
+                if misses[a] == 1 or misses[a] % 20 == 0:
+                    log.warning("step %d: no control from %s, failsafe (%d so far)", k, a, misses[a])
+            truth = plant.step({a: c.u for a, c in got.items()})
+            hover = plant.params.hover_input
+            for a in agents:
+                u = plant.saturate(got[a].u) if a in got else hover
+                pub_truth[a].put(
+                    wire.encode(wire.Truth(a, k + 1, plant.t_s, truth[a], np.asarray(u), a in failsafe))
+                )
+            if realtime:
+                time.sleep(max(0.0, t0 + (k + 1) * dt - time.monotonic()))
+        else:
+            k = steps
+        elapsed = time.monotonic() - t0
+        detail = {"steps": k, "deadline_misses": misses, "wall_s": elapsed, "rejected": rejects.counts()}
+        pub_event.put(wire.encode(wire.Event("end", k, detail)))
+        log.info(
+            "end after %d steps in %.2f s (%.1fx real time), misses %s",
+            k,
+            elapsed,
+            k * dt / max(elapsed, 1e-9),
+            misses,
+        )
+        if wait_for_logger:
+            # keep serving until the logger has written its files and left
+            with presence.changed:
+                presence.changed.wait_for(
+                    lambda: LOGGER_NAME not in presence.alive() or stop.is_set(), timeout=30
+                )
+        return 0
+    finally:
+        token.undeclare()
+        subscriber.undeclare()
+        queryable.undeclare()
+        presence.undeclare()
+
+
+def main(scenario: scn.Scenario, bus: BusConfig, realtime: bool, wait_for_logger: bool, verbose: bool) -> int:
+    log = setup_logging("plant", verbose)
+    stop = stop_on_signals()
+    try:
+        with open_session(bus) as session:
+            return fly(session, Keys(bus.run), scenario, log, stop, realtime, wait_for_logger)
+    except BusError as exc:
+        log.error("%s", exc)
+        return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m plant.run",
+        description="The plant: ground truth, noise, lockstep clock and the scenario server.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_scenario_arguments(parser)
+    add_bus_arguments(parser, listen_default=("tcp/127.0.0.1:7447",))
+    parser.add_argument(
+        "--realtime", action="store_true", help="tick on the wall clock at dt instead of lockstep"
+    )
+    parser.add_argument("--no-logger", action="store_true", help="do not wait for the logger before step 0")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
+    try:
+        cfg = bus_config_from_args(args)
+        sc = scenario_from_args(args)
+    except scn.ScenarioError as exc:
+        print(f"plant.run: scenario error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except ValueError as exc:
+        print(f"plant.run: {exc}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(main(sc, cfg, args.realtime, not args.no_logger, args.verbose))
