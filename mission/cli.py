@@ -5,12 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
+from common.bus import DEFAULT_ENDPOINT, BusConfig, BusError, open_session
+from common.lifecycle import setup_logging, stop_on_signals
 from common.scenario import ScenarioError
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.paper import paper_experiment
 from mission.report import paper_table, rmse_table
 
@@ -58,6 +62,73 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scenario_flags(args: argparse.Namespace) -> tuple[str, ...]:
+    """The scenario flags of ``formation up`` handed on to the plant."""
+    out = ["--scenario", str(Path(args.scenario).resolve())]
+    for flag, value in (
+        ("--noise", args.noise),
+        ("--sigma", args.sigma),
+        ("--seed", args.seed),
+        ("--duration", args.duration),
+    ):
+        if value is not None:
+            out += [flag, str(value)]
+    return tuple(out)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)  # fail here, before any process starts
+    run = args.run or f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    port = args.port or free_port()
+    specs = mission_commands(
+        scenario.agents.ids,
+        scenario_args=_scenario_flags(args),
+        topology=args.topology,
+        port=port,
+        run=run,
+        out=str(Path(args.out).resolve()),
+        realtime=args.realtime,
+    )
+    run_dir = Path(args.out) / run
+    say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    say(
+        f"formation up: run {run}, {len(specs)} processes ({args.topology} topology, port {port}), "
+        f"noise {scenario.noise.kind}, logs in {run_dir / 'logs'}"
+    )
+    timeout = scenario.runtime.start_timeout_s + scenario.time.steps * scenario.runtime.step_deadline_s + 60
+    with Mission(specs, run_dir / "logs", port) as mission:
+        codes = mission.wait(timeout)
+    codes = {n: c for n, c in mission.stop().items()}
+    failed = {n: c for n, c in codes.items() if c not in (0, None) and not (n == "router" and c < 0)}
+    metrics = run_dir / "metrics.json"
+    if metrics.exists():
+        doc = json.loads(metrics.read_text())
+        print(rmse_table(doc, title=f"formation up: run {run}, noise {scenario.noise.kind}"))
+        if doc.get("wall_s"):
+            say(f"wall time {doc['wall_s']:.2f} s: {scenario.time.duration_s / doc['wall_s']:.1f}x real time")
+    if failed:
+        for name in failed:
+            tail = (run_dir / "logs" / f"{name}.log").read_text(errors="replace").splitlines()[-5:]
+            print(f"formation up: {name} exited {failed[name]}:\n  " + "\n  ".join(tail), file=sys.stderr)
+        return 1
+    if not metrics.exists():
+        print("formation up: the logger wrote no metrics", file=sys.stderr)
+        return 1
+    say(f"metrics: {metrics}")
+    return 0
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    log = setup_logging("router")
+    stop = stop_on_signals()
+    bus = BusConfig(mode="router", listen=tuple(args.listen), lease_ms=args.lease_ms)
+    with open_session(bus):
+        log.info("Zenoh router listening on %s", ", ".join(args.listen))
+        stop.wait()
+    log.info("router stopped")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(
@@ -84,16 +155,53 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--cold", action="store_true", help="solve every step from a cold start (no warm start)")
     s.add_argument("--quiet", action="store_true", help="no progress line")
     s.set_defaults(func=cmd_sim)
+
+    u = sub.add_parser(
+        "up",
+        help="the whole distributed mission: plant, logger and one process per agent",
+        formatter_class=fmt,
+    )
+    add_scenario_arguments(u)
+    u.add_argument(
+        "--topology",
+        choices=TOPOLOGIES,
+        default="peer",
+        help="peer mesh, or clients through `formation router`",
+    )
+    u.add_argument("--run", help="run name (default: <scenario>-<timestamp>)")
+    u.add_argument("--out", default="runs", help="output directory; files go to OUT/<run>/")
+    u.add_argument("--port", type=int, help="TCP port of the hub on 127.0.0.1 (default: a free one)")
+    u.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock at dt")
+    u.add_argument("--quiet", action="store_true", help="only the final table")
+    u.set_defaults(func=cmd_up)
+
+    r = sub.add_parser(
+        "router", help="a Zenoh router in this process (stand-in for zenohd)", formatter_class=fmt
+    )
+    r.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="endpoint, repeatable (default tcp/127.0.0.1:7447)",
+    )
+    r.add_argument("--lease-ms", type=int, default=1000, help="Zenoh transport lease (ms)")
+    r.set_defaults(func=cmd_router)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "router" and not args.listen:
+        args.listen = [DEFAULT_ENDPOINT]
     try:
         return int(args.func(args))
     except ScenarioError as exc:
         print(f"formation {args.command}: scenario error: {exc}", file=sys.stderr)
+        return 2
+    except BusError as exc:
+        print(f"formation {args.command}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"formation {args.command}: interrupted", file=sys.stderr)

@@ -1,0 +1,143 @@
+"""``formation up``: every process of a mission on this machine, started from one place.
+
+:func:`mission_commands` is the process graph (the same commands docker-compose runs and
+the integration tests spawn); :class:`Mission` starts them in their own process groups,
+waits for the end and stops every child on the way out, whatever happens.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.bus import wait_listening
+
+TOPOLOGIES = ("peer", "router")
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """One OS process of a mission."""
+
+    name: str
+    argv: tuple[str, ...]
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def mission_commands(
+    agents: tuple[str, ...],
+    *,
+    scenario_args: tuple[str, ...] = (),
+    topology: str = "peer",
+    port: int = 7447,
+    run: str = "mission",
+    out: str = "runs",
+    realtime: bool = False,
+    python: str = sys.executable,
+) -> list[ProcessSpec]:
+    """The commands of every process, in start order.
+
+    ``scenario_args`` (``--scenario FILE`` and overrides) go to the plant only: the logger
+    and the agents fetch the effective scenario from the plant's queryable.
+    """
+    if topology not in TOPOLOGIES:
+        raise ValueError(f"topology: must be one of {TOPOLOGIES}, got {topology!r}")
+    endpoint = f"tcp/127.0.0.1:{port}"
+    if topology == "peer":
+        hub_bus = ("--listen", endpoint)
+        bus = ("--connect", endpoint)
+    else:
+        hub_bus = ("--mode", "client", "--connect", endpoint)
+        bus = hub_bus
+    common = ("--run", run)
+    specs = []
+    if topology == "router":
+        specs.append(ProcessSpec("router", (python, "-m", "mission.cli", "router", "--listen", endpoint)))
+    plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *common)
+    specs.append(ProcessSpec("plant", plant + (("--realtime",) if realtime else ())))
+    specs.append(ProcessSpec("logger", (python, "-m", "plant.logger", *bus, *common, "--out", out)))
+    specs += [ProcessSpec(a, (python, "-m", "agents.run", "--id", a, *bus, *common)) for a in agents]
+    return specs
+
+
+@dataclass
+class Mission:
+    """Running children of one mission; a context manager that always stops them."""
+
+    specs: list[ProcessSpec]
+    log_dir: Path
+    port: int
+    procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    _files: list = field(default_factory=list)
+
+    def __enter__(self) -> Mission:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        for spec in self.specs:
+            f = open(self.log_dir / f"{spec.name}.log", "wb")
+            self._files.append(f)
+            # own session = own process group: a signal to the group reaches every descendant
+            self.procs[spec.name] = subprocess.Popen(
+                spec.argv, stdout=f, stderr=subprocess.STDOUT, start_new_session=True, env=env
+            )
+            # the hub (router or plant) must listen before the rest connect
+            hub_down = spec is self.specs[0] and not wait_listening(f"tcp/127.0.0.1:{self.port}", 30)
+            if hub_down:
+                raise RuntimeError(f"{spec.name} did not listen on port {self.port}; see its log")
+        return self
+
+    def wait(self, timeout_s: float, on_tick=None) -> dict[str, int | None]:
+        """Wait for the plant to end the mission, then for the others; returns exit codes.
+
+        A child that fails early ends the wait (the others are then stopped).
+        """
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            codes = {n: p.poll() for n, p in self.procs.items()}
+            if any(c not in (None, 0) for c in codes.values()):
+                break
+            if all(c is not None for n, c in codes.items() if n != "router"):
+                break
+            if on_tick:
+                on_tick()
+            time.sleep(0.05)
+        return {n: p.poll() for n, p in self.procs.items()}
+
+    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
+        """SIGINT every live child's group, then SIGKILL what is left after ``grace_s``."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                _signal_group(p, signal.SIGINT)
+        deadline = time.monotonic() + grace_s
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_group(p, signal.SIGKILL)
+                p.wait()
+        for p in self.procs.values():
+            _signal_group(p, signal.SIGKILL)  # any grandchild left in the group
+        for f in self._files:
+            f.close()
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _signal_group(p: subprocess.Popen, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(p.pid, sig)
