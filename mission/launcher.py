@@ -43,6 +43,7 @@ def mission_commands(
     scenario_args: tuple[str, ...] = (),
     topology: str = "peer",
     port: int = 7447,
+    host: str = "127.0.0.1",
     run: str = "mission",
     out: str = "runs",
     realtime: bool = False,
@@ -51,11 +52,12 @@ def mission_commands(
     """The commands of every process, in start order.
 
     ``scenario_args`` (``--scenario FILE`` and overrides) go to the plant only: the logger
-    and the agents fetch the effective scenario from the plant's queryable.
+    and the agents fetch the effective scenario from the plant's queryable.  ``host`` is
+    the hub's address (``zenoh`` in docker-compose).
     """
     if topology not in TOPOLOGIES:
         raise ValueError(f"topology: must be one of {TOPOLOGIES}, got {topology!r}")
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/{host}:{port}"
     if topology == "peer":
         hub_bus = ("--listen", endpoint)
         bus = ("--connect", endpoint)

@@ -1,0 +1,73 @@
+"""Spawning real missions: every process a real OS process on real Zenoh sessions on 127.0.0.1."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common import scenario as scn
+from mission.launcher import Mission, free_port, mission_commands
+
+
+@dataclass
+class MissionRun:
+    """The outcome of one spawned mission."""
+
+    codes: dict[str, int | None]
+    run_dir: Path
+    pids: list[int]
+    port: int
+
+    def states(self, agent: str) -> np.ndarray:
+        with np.load(self.run_dir / "trajectories.npz") as data:
+            return data[f"states_{agent}"]
+
+    def log(self, name: str) -> str:
+        return (self.run_dir / "logs" / f"{name}.log").read_text(errors="replace")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.fixture
+def spawn(tmp_path: Path) -> Iterator:
+    """Start a mission's processes; the finaliser stops every child even if the test fails."""
+    started: list[Mission] = []
+
+    def _spawn(
+        topology: str, overrides: tuple[str, ...] = (), timeout_s: float = 120.0, during=None
+    ) -> MissionRun:
+        port = free_port()
+        run = f"it-{topology}-{port}"
+        specs = mission_commands(
+            scn.load().agents.ids,
+            scenario_args=("--scenario", str(scn.DEFAULT_SCENARIO), *overrides),
+            topology=topology,
+            port=port,
+            run=run,
+            out=str(tmp_path),
+        )
+        mission = Mission(specs, tmp_path / run / "logs", port)
+        started.append(mission)
+        mission.__enter__()
+        if during is not None:
+            during(port, run)
+        mission.wait(timeout_s)
+        codes = mission.stop()
+        return MissionRun(codes, tmp_path / run, [p.pid for p in mission.procs.values()], port)
+
+    yield _spawn
+    for m in started:
+        m.stop(grace_s=2.0)
+        for p in m.procs.values():
+            assert not _alive(p.pid) or p.poll() is not None

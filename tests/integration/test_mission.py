@@ -1,0 +1,100 @@
+"""The distributed mission reproduces the single-process closed loop, in both topologies."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from common import scenario as scn
+from common.bus import BusConfig, open_session
+from mission.closed_loop import closed_loop_metrics, run_closed_loop
+
+pytestmark = pytest.mark.integration
+
+CASES = [
+    ("peer", "none", ()),
+    ("router", "both", ("--seed", "7")),
+]
+
+
+def _no_survivors(run) -> None:
+    for pid in run.pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+@pytest.mark.parametrize(("topology", "noise", "extra"), CASES, ids=[f"{c[0]}-{c[1]}" for c in CASES])
+def test_lockstep_mission_equals_single_process(spawn, topology: str, noise: str, extra: tuple) -> None:
+    run = spawn(topology, ("--noise", noise, *extra))
+    assert all(code == 0 for name, code in run.codes.items() if name != "router"), run.codes
+    _no_survivors(run)
+    scenario = scn.load(overrides={"noise.kind": noise, **({"seed": int(extra[1])} if extra else {})})
+    reference = run_closed_loop(scenario)
+    for agent in scenario.agents.ids:
+        np.testing.assert_allclose(run.states(agent), reference.states[agent], rtol=0, atol=1e-9)
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    ref_doc = closed_loop_metrics(scenario, reference, run="ref")
+    assert doc["tracking_rmse_m"] == pytest.approx(ref_doc["tracking_rmse_m"], rel=1e-9)
+    for f, v in ref_doc["formation_rmse_m"].items():
+        assert doc["formation_rmse_m"][f] == pytest.approx(v, rel=1e-9)
+    assert doc["steps"] == 200 and doc["deadline_misses"] == {"leader": 0, "f1": 0, "f2": 0}
+    assert set(doc["solve_ms"]) == {"leader", "f1", "f2"} and doc["solve_ms"]["f1"]["median"] > 0
+
+
+def _garbage(port: int, run: str) -> None:
+    """Publish malformed payloads on every key of the run while it flies (bounded count)."""
+    prefix = f"formation/{run}"
+    bad = [
+        b"\x00\xff garbage",
+        msgpack.packb([1, 2, 3]),
+        msgpack.packb({"v": 99, "kind": "control", "agent": "leader", "step": 0, "u": [0.3, 0.0]}),
+        msgpack.packb({"v": 1, "kind": "control", "agent": "leader", "step": 0, "u": [float("nan"), 0.0]}),
+        msgpack.packb({"v": 1, "kind": "plan", "agent": "f2", "step": 1, "rows": 3, "states": [0.0] * 18}),
+        msgpack.packb({"v": 1, "kind": "measurement", "agent": "ghost", "step": 1, "t_s": 0.0}),
+    ]
+    keys = [
+        f"{prefix}/{t}/{a}"
+        for t in ("control", "plan", "measurement", "truth")
+        for a in ("leader", "f1", "f2")
+    ]
+    keys.append(f"{prefix}/event")
+    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+    with open_session(bus) as session:
+        time.sleep(0.3)
+        for _ in range(10):
+            for k in keys:
+                for payload in bad:
+                    session.put(k, payload)
+            time.sleep(0.02)
+
+
+def test_malformed_payloads_are_counted_and_dropped(spawn) -> None:
+    clean = run_closed_loop(scn.load(overrides={"noise.kind": "none"}))
+    run = spawn("peer", ("--noise", "none"), during=_garbage)
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert sum(doc["rejected_messages"].values()) > 0
+    for agent in ("leader", "f1", "f2"):
+        np.testing.assert_allclose(run.states(agent), clean.states[agent], rtol=0, atol=1e-9)
+
+
+def _agent(*args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "agents.run", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+
+
+def test_unreachable_router_is_one_line_and_exit_2() -> None:
+    bad = _agent("--id", "leader", "--mode", "client", "--connect", "tcp/127.0.0.1:9")
+    assert bad.returncode == 2 and "not reachable" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_unknown_agent_id_exits_2() -> None:
+    bad = _agent("--id", "ghost", "--scenario", str(scn.DEFAULT_SCENARIO), "--listen", "tcp/127.0.0.1:0")
+    assert bad.returncode == 2 and "unknown agent id 'ghost'" in bad.stderr and "Traceback" not in bad.stderr

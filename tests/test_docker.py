@@ -1,0 +1,80 @@
+"""docker-compose.yml and the Dockerfile, checked statically (no Docker engine runs here)."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from importlib.metadata import version
+from pathlib import Path
+
+import pytest
+import yaml
+
+from common import scenario as scn
+from mission.launcher import mission_commands
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def test_services_are_the_launcher_commands(compose: dict) -> None:
+    agents = scn.load().agents.ids
+    expected = mission_commands(
+        agents,
+        scenario_args=("--scenario", "/scenarios/paper.toml"),
+        topology="router",
+        host="zenoh",
+        port=7447,
+        run="mission",
+        out="/runs",
+        python="python",
+    )
+    expected = {s.name: list(s.argv) for s in expected if s.name != "router"}
+    services = compose["services"]
+    assert set(services) == {"zenoh", *expected}
+    for name, argv in expected.items():
+        assert services[name]["command"] == argv, name
+    assert {n for n in services if n not in ("zenoh", "plant", "logger")} == set(agents)
+
+
+def test_every_command_is_a_real_entry_point(compose: dict) -> None:
+    for name, svc in compose["services"].items():
+        if name == "zenoh":
+            continue
+        cmd = svc["command"]
+        assert cmd[0] == "python"
+        out = subprocess.run(
+            [sys.executable, *cmd[1:3], "--help"], capture_output=True, text=True, timeout=60
+        )
+        assert out.returncode == 0, (name, out.stderr)
+        flags = [c for c in cmd if c.startswith("--")]
+        for flag in flags:
+            assert flag in out.stdout, (name, flag)
+
+
+def test_router_image_pinned_to_installed_zenoh(compose: dict) -> None:
+    image = compose["services"]["zenoh"]["image"]
+    assert image == f"eclipse/zenoh:{version('eclipse-zenoh')}"
+    assert compose["services"]["zenoh"]["ports"] == ["7447:7447"]
+
+
+def test_roles_mount_scenario_read_only_and_runs_volume(compose: dict) -> None:
+    for name, svc in compose["services"].items():
+        if name == "zenoh":
+            continue
+        assert "./scenarios:/scenarios:ro" in svc["volumes"] and "runs:/runs" in svc["volumes"]
+        assert svc["depends_on"] == ["zenoh"]
+
+
+def test_dockerfile_installs_like_the_readme() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    assert re.search(r"^RUN make venv$", text, re.M)
+    readme = (ROOT / "README.md").read_text()
+    assert "make mission" in readme and "make test" in readme
+    for pkg in ("common", "agents", "plant", "mission", "scenarios"):
+        assert f"COPY {pkg} ./{pkg}" in text
