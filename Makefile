@@ -30,8 +30,8 @@ test: lint
 	$(VENV)/bin/pytest
 
 bench: $(STAMP)
-	$(PY) bench/ocp.py
-	$(PY) bench/mission.py
+	$(PY) -m bench.ocp
+	$(PY) -m bench.mission
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -11,7 +11,12 @@ import zenoh
 
 
 def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
-    """One line per event on stderr, prefixed with the process name."""
+    """One line per event on stderr, prefixed with the process name.
+
+    Also shortens the GIL switch interval: Zenoh delivers samples on its own threads, and
+    with the default 5 ms a busy main thread would hold every callback up that long.
+    """
+    sys.setswitchinterval(0.0005)
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.INFO,
         format=f"%(asctime)s {name} %(levelname)s %(message)s",

@@ -96,6 +96,8 @@ class Recorder:
             if self.end is not None:
                 extra["wall_s"] = self.end.detail.get("wall_s")
                 extra["plant_rejected_messages"] = self.end.detail.get("rejected", {})
+                extra["step_ms"] = self.end.detail.get("step_ms", {})
+                extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
             return metrics_document(
                 scenario_name=sc.name,
                 run=run,

@@ -24,6 +24,7 @@ from common.bus import BusConfig, BusError, Keys, add_bus_arguments, bus_config_
 from common.lifecycle import setup_logging, stop_on_signals
 from common.presence import Presence
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
+from plant.metrics import timing_summary
 from plant.sim import Plant
 
 LOGGER_NAME = "logger"
@@ -107,6 +108,8 @@ def fly(
         steps = scenario.time.steps
         dt = scenario.time.dt_s
         misses = dict.fromkeys(agents, 0)
+        step_s: list[float] = []
+        overhead_s: list[float] = []
         pub_event.put(wire.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
         log.info("start: %d steps of %.3f s, %s", steps, dt, "real time" if realtime else "lockstep")
         t0 = time.monotonic()
@@ -119,8 +122,14 @@ def fly(
             measured = plant.measure()
             for a in agents:
                 pub_meas[a].put(wire.encode(wire.Measurement(a, k, plant.t_s, measured[a])))
-            until = t0 + (k + 1) * dt if realtime else time.monotonic() + scenario.runtime.step_deadline_s
+            published = time.monotonic()
+            until = t0 + (k + 1) * dt if realtime else published + scenario.runtime.step_deadline_s
             got = inbox.collect(presence, agents, until)
+            if got and len(got) == len(agents):
+                # publish -> last control, less the slowest solve: what the bus and glue cost
+                waited = time.monotonic() - published
+                step_s.append(waited)
+                overhead_s.append(waited - max(c.solve_s for c in got.values()))
             failsafe = {a for a in agents if a not in got}
             for a in failsafe:
                 misses[a] += 1
@@ -138,7 +147,14 @@ def fly(
         else:
             k = steps
         elapsed = time.monotonic() - t0
-        detail = {"steps": k, "deadline_misses": misses, "wall_s": elapsed, "rejected": rejects.counts()}
+        detail = {
+            "steps": k,
+            "deadline_misses": misses,
+            "wall_s": elapsed,
+            "rejected": rejects.counts(),
+            "step_ms": timing_summary(step_s),
+            "bus_overhead_ms": timing_summary(overhead_s),
+        }
         pub_event.put(wire.encode(wire.Event("end", k, detail)))
         log.info(
             "end after %d steps in %.2f s (%.1fx real time), misses %s",

@@ -1,0 +1,71 @@
+"""The paper mission in lockstep across real processes: wall time, real-time factor,
+per-step time split into solve and bus overhead, start-up time.
+
+Prints one JSON document.  Run: ``.venv/bin/python -m bench.mission [--topology peer|router]
+[--noise none|process|localisation|both] [--realtime]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from common import scenario as scn
+from mission.launcher import Mission, free_port, mission_commands
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--topology", choices=("peer", "router"), default="peer")
+    parser.add_argument("--noise", default="none")
+    parser.add_argument("--realtime", action="store_true")
+    args = parser.parse_args()
+    scenario = scn.load(overrides={"noise.kind": args.noise})
+    with tempfile.TemporaryDirectory() as tmp:
+        port = free_port()
+        specs = mission_commands(
+            scenario.agents.ids,
+            scenario_args=("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", args.noise),
+            topology=args.topology,
+            port=port,
+            run="bench",
+            out=tmp,
+            realtime=args.realtime,
+        )
+        t0 = time.monotonic()
+        with Mission(specs, Path(tmp) / "bench" / "logs", port) as m:
+            codes = m.wait(600)
+        total = time.monotonic() - t0
+        doc = json.loads((Path(tmp) / "bench" / "metrics.json").read_text())
+    wall = doc["wall_s"]
+    print(
+        json.dumps(
+            {
+                "bench": "mission",
+                "topology": args.topology,
+                "noise": args.noise,
+                "realtime": args.realtime,
+                "exit_codes": codes,
+                "steps": doc["steps"],
+                "mission_wall_s": wall,
+                "real_time_factor": scenario.time.duration_s / wall,
+                "startup_s": total - wall,
+                "step_ms": doc["step_ms"],
+                "bus_overhead_ms": doc["bus_overhead_ms"],
+                "solve_ms": doc["solve_ms"],
+                "deadline_misses": doc["deadline_misses"],
+                "tracking_rmse_m": doc["tracking_rmse_m"],
+                "formation_rmse_m": doc["formation_rmse_m"],
+            },
+            indent=1,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
