@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -96,9 +97,11 @@ def cmd_up(args: argparse.Namespace) -> int:
         f"noise {scenario.noise.kind}, logs in {run_dir / 'logs'}"
     )
     timeout = scenario.runtime.start_timeout_s + scenario.time.steps * scenario.runtime.step_deadline_s + 60
+    # SIGTERM takes the same path as Ctrl-C, so the children are stopped, never orphaned
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     with Mission(specs, run_dir / "logs", port) as mission:
-        codes = mission.wait(timeout)
-    codes = {n: c for n, c in mission.stop().items()}
+        mission.wait(timeout)
+    codes = mission.stop()
     failed = {n: c for n, c in codes.items() if c not in (0, None) and not (n == "router" and c < 0)}
     metrics = run_dir / "metrics.json"
     if metrics.exists():

@@ -1,0 +1,85 @@
+"""`formation up`, the README's mission command, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.integration
+
+
+def _pids_of_run(run: str) -> list[int]:
+    """Processes whose command line names the run (walks /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if f"--run {run} " in f"{cmd} " and int(entry.name) != os.getpid():
+                found.append(int(entry.name))
+    return found
+
+
+def test_up_flies_the_mission_and_prints_the_table(tmp_path: Path) -> None:
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mission.cli",
+            "up",
+            "--noise",
+            "none",
+            "--duration",
+            "2",
+            "--run",
+            "up-ok",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "leader" in out.stdout and "RMSE [m]" in out.stdout
+    doc = json.loads((tmp_path / "up-ok" / "metrics.json").read_text())
+    assert doc["steps"] == 40 and doc["tracking_rmse_m"] < 1e-4
+    assert _pids_of_run("up-ok") == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_to_up_stops_every_child(tmp_path: Path, sig: int) -> None:
+    run = f"up-stop-{int(sig)}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mission.cli", "up", "--realtime", "--run", run, "--out", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while len(_pids_of_run(run)) < 6 and time.monotonic() < deadline:  # up + plant + logger + 3 agents
+            time.sleep(0.1)
+        assert len(_pids_of_run(run)) >= 6
+        time.sleep(1.0)
+        os.kill(proc.pid, sig)
+        proc.wait(timeout=15)
+        deadline = time.monotonic() + 5
+        while _pids_of_run(run) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _pids_of_run(run) == []
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        for pid in _pids_of_run(run):
+            os.kill(pid, signal.SIGKILL)
