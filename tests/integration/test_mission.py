@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from common import scenario as scn
-from common.bus import BusConfig, open_session
+from common.bus import BusConfig, Keys, open_session
+from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 
 pytestmark = pytest.mark.integration
@@ -67,7 +68,10 @@ def _garbage(port: int, run: str) -> None:
     keys.append(f"{prefix}/event")
     bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
     with open_session(bus) as session:
-        time.sleep(0.3)
+        presence = Presence(session, Keys(run))
+        # the logger declares its token after its subscribers: from then on it hears the garbage
+        assert presence.wait_for({"plant", "logger"}, timeout_s=60)
+        presence.undeclare()
         for _ in range(10):
             for k in keys:
                 for payload in bad:
