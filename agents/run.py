@@ -19,27 +19,12 @@ import zenoh
 from agents.controller import AgentController
 from common import scenario as scn
 from common import wire
-from common.bus import BusConfig, BusError, Keys, add_bus_arguments, bus_config_from_args, open_session
-from common.lifecycle import setup_logging, stop_on_signals
+from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.plan import Plan
 from common.presence import Presence
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
-
-FETCH_TIMEOUT_S = 60.0
-
-
-def fetch_scenario(
-    session: zenoh.Session, keys: Keys, timeout_s: float, stop: threading.Event
-) -> scn.Scenario:
-    """Ask the plant's queryable for the scenario, retrying until ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not stop.is_set() and time.monotonic() < deadline:
-        for reply in session.get(keys.scenario, timeout=1.0):
-            if reply.ok is not None:
-                body = wire.decode_document(reply.ok.payload.to_bytes(), "scenario")
-                return scn.from_dict(body)
-        time.sleep(0.1)
-    raise TimeoutError(f"no plant answered on {keys.scenario} within {timeout_s:.0f} s")
+from common.scenario_service import fetch_scenario
 
 
 class PlanBook:
@@ -207,42 +192,42 @@ def main(
     """Run agent ``agent`` until the plant announces the end or a signal arrives."""
     log = setup_logging(f"agent[{agent}]", verbose)
     stop = stop_on_signals()
+    return exit_code_on_bad_input(log, lambda: _fly(agent, bus, scenario_file, overrides, log, stop))
+
+
+def _fly(
+    agent: str,
+    bus: BusConfig,
+    scenario_file: str | None,
+    overrides: dict | None,
+    log: logging.Logger,
+    stop: threading.Event,
+) -> int:
     keys = Keys(bus.run)
-    try:
-        local = scn.load(scenario_file, overrides) if scenario_file else None
-        with open_session(bus) as session:
-            scenario = local or fetch_scenario(session, keys, FETCH_TIMEOUT_S, stop)
-            if agent not in scenario.agents.ids:
-                log.error("unknown agent id %r; the scenario has %s", agent, list(scenario.agents.ids))
-                return 2
-            proc = AgentProcess(session, keys, scenario, agent, log)
-            role = "leader" if proc.ctl.is_leader else "follower"
-            token = session.liveliness().declare_token(keys.alive(agent))
-            log.info(
-                "ready as %s of %r (run %s, plan sources %s)",
-                role,
-                scenario.name,
-                bus.run,
-                proc.ctl.plan_sources,
-            )
-            try:
-                proc.run(stop, plan_wait_s=scenario.runtime.step_deadline_s)
-            finally:
-                token.undeclare()
-                proc.close()
-            log.info(
-                "done: %d steps, %d solver fallbacks, rejected %s",
-                proc.steps_done,
-                proc.failures,
-                proc.rejects.counts() or "none",
-            )
-        return 0
-    except scn.ScenarioError as exc:
-        log.error("scenario error: %s", exc)
-        return 2
-    except (BusError, TimeoutError) as exc:
-        log.error("%s", exc)
-        return 2
+    local = scn.load(scenario_file, overrides) if scenario_file else None
+    with open_session(bus) as session:
+        scenario = local or fetch_scenario(session, keys, stop)
+        if agent not in scenario.agents.ids:
+            log.error("unknown agent id %r; the scenario has %s", agent, list(scenario.agents.ids))
+            return 2
+        proc = AgentProcess(session, keys, scenario, agent, log)
+        role = "leader" if proc.ctl.is_leader else "follower"
+        token = session.liveliness().declare_token(keys.alive(agent))
+        log.info(
+            "ready as %s of %r (run %s, plan sources %s)", role, scenario.name, bus.run, proc.ctl.plan_sources
+        )
+        try:
+            proc.run(stop, plan_wait_s=scenario.runtime.step_deadline_s)
+        finally:
+            token.undeclare()
+            proc.close()
+        log.info(
+            "done: %d steps, %d solver fallbacks, rejected %s",
+            proc.steps_done,
+            proc.failures,
+            proc.rejects.counts() or "none",
+        )
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -262,9 +247,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     args = build_parser().parse_args()
-    try:
-        bus_cfg = bus_config_from_args(args)
-    except ValueError as exc:
-        print(f"agents.run: {exc}", file=sys.stderr)
-        sys.exit(2)
-    sys.exit(main(args.agent, bus_cfg, args.scenario, overrides_from_args(args), args.verbose))
+    sys.exit(
+        cli_exit_code(
+            "agents.run",
+            lambda: main(
+                args.agent, bus_config_from_args(args), args.scenario, overrides_from_args(args), args.verbose
+            ),
+        )
+    )

@@ -22,15 +22,14 @@ import zenoh
 
 from common import scenario as scn
 from common import wire
-from common.bus import BusConfig, BusError, Keys, add_bus_arguments, bus_config_from_args, open_session
-from common.lifecycle import setup_logging, stop_on_signals
+from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.model import POSITION
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
+from common.scenario_service import fetch_scenario
 from mission.report import rmse_table
 from plant.metrics import metrics_document
 from plant.run import LOGGER_NAME
-
-FETCH_TIMEOUT_S = 60.0
 
 
 class Recorder:
@@ -132,48 +131,51 @@ def main(
     overrides: dict | None = None,
     verbose: bool = False,
 ) -> int:
+    """Record run ``bus.run`` until the plant announces the end; write and print the metrics."""
     log = setup_logging("logger", verbose)
     stop = stop_on_signals()
-    keys = Keys(bus.run)
-    try:
-        local = scn.load(scenario_file, overrides) if scenario_file else None
-        with open_session(bus) as session:
-            from agents.run import fetch_scenario
+    return exit_code_on_bad_input(log, lambda: _record(bus, out, scenario_file, overrides, log, stop))
 
-            scenario = local or fetch_scenario(session, keys, FETCH_TIMEOUT_S, stop)
-            rec = Recorder(scenario, log)
-            subs = [
-                session.declare_subscriber(keys.all(kind), rec.handler(kind, keys))
-                for kind in ("truth", "control", "plan", "measurement")
-            ]
-            subs.append(session.declare_subscriber(keys.event, rec.handler("event", keys)))
-            pub_metrics = session.declare_publisher(keys.metrics)
-            token = session.liveliness().declare_token(keys.alive(LOGGER_NAME))
-            log.info("recording run %s into %s", bus.run, out / bus.run)
-            try:
-                while not (stop.is_set() or rec.ended.wait(0.1)):
-                    pass
-                if rec.end is not None:
-                    # truth of the last steps may still be in flight behind the end event
-                    deadline = time.monotonic() + 2.0
-                    while not rec.truth_complete(rec.end.step) and time.monotonic() < deadline:
-                        time.sleep(0.01)
-                doc = rec.metrics(bus.run)
-                write_outputs(out / bus.run, doc, rec)
-                pub_metrics.put(wire.encode_document("metrics", doc))
-            finally:
-                for s in subs:
-                    s.undeclare()
-                token.undeclare()
-        print(rmse_table(doc, title=f"run {bus.run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
-        log.info("wrote %s", out / bus.run / "metrics.json")
-        return 0 if rec.end is not None else 1
-    except scn.ScenarioError as exc:
-        log.error("scenario error: %s", exc)
-        return 2
-    except (BusError, TimeoutError) as exc:
-        log.error("%s", exc)
-        return 2
+
+def _record(
+    bus: BusConfig,
+    out: Path,
+    scenario_file: str | None,
+    overrides: dict | None,
+    log: logging.Logger,
+    stop: threading.Event,
+) -> int:
+    keys = Keys(bus.run)
+    local = scn.load(scenario_file, overrides) if scenario_file else None
+    with open_session(bus) as session:
+        scenario = local or fetch_scenario(session, keys, stop)
+        rec = Recorder(scenario, log)
+        subs = [
+            session.declare_subscriber(keys.all(kind), rec.handler(kind, keys))
+            for kind in ("truth", "control", "plan", "measurement")
+        ]
+        subs.append(session.declare_subscriber(keys.event, rec.handler("event", keys)))
+        pub_metrics = session.declare_publisher(keys.metrics)
+        token = session.liveliness().declare_token(keys.alive(LOGGER_NAME))
+        log.info("recording run %s into %s", bus.run, out / bus.run)
+        try:
+            while not (stop.is_set() or rec.ended.wait(0.1)):
+                pass
+            if rec.end is not None:
+                # truth of the last steps may still be in flight behind the end event
+                deadline = time.monotonic() + 2.0
+                while not rec.truth_complete(rec.end.step) and time.monotonic() < deadline:
+                    time.sleep(0.01)
+            doc = rec.metrics(bus.run)
+            write_outputs(out / bus.run, doc, rec)
+            pub_metrics.put(wire.encode_document("metrics", doc))
+        finally:
+            for s in subs:
+                s.undeclare()
+            token.undeclare()
+    print(rmse_table(doc, title=f"run {bus.run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
+    log.info("wrote %s", out / bus.run / "metrics.json")
+    return 0 if rec.end is not None else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -191,9 +193,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     args = build_parser().parse_args()
-    try:
-        cfg = bus_config_from_args(args)
-    except ValueError as exc:
-        print(f"plant.logger: {exc}", file=sys.stderr)
-        sys.exit(2)
-    sys.exit(main(cfg, Path(args.out), args.scenario, overrides_from_args(args), args.verbose))
+    sys.exit(
+        cli_exit_code(
+            "plant.logger",
+            lambda: main(
+                bus_config_from_args(args),
+                Path(args.out),
+                args.scenario,
+                overrides_from_args(args),
+                args.verbose,
+            ),
+        )
+    )

@@ -20,10 +20,11 @@ import zenoh
 
 from common import scenario as scn
 from common import wire
-from common.bus import BusConfig, BusError, Keys, add_bus_arguments, bus_config_from_args, open_session
-from common.lifecycle import setup_logging, stop_on_signals
+from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.presence import Presence
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
+from common.scenario_service import serve_scenario
 from plant.metrics import timing_summary
 from plant.sim import Plant
 
@@ -88,8 +89,7 @@ def fly(
         session, keys, on_change=lambda n, up: log.info("%s %s", n, "joined" if up else "left")
     )
     # Announce the scenario to any process that asks (agents and logger started without a file).
-    body = wire.encode_document("scenario", scn.to_dict(scenario))
-    queryable = session.declare_queryable(keys.scenario, lambda q: q.reply(keys.scenario, body))
+    queryable = serve_scenario(session, keys, scenario)
     subscriber = session.declare_subscriber(keys.all("control"), inbox.on_sample)
     pub_meas = {a: session.declare_publisher(keys.measurement(a)) for a in agents}
     pub_truth = {a: session.declare_publisher(keys.truth(a)) for a in agents}
@@ -180,12 +180,12 @@ def fly(
 def main(scenario: scn.Scenario, bus: BusConfig, realtime: bool, wait_for_logger: bool, verbose: bool) -> int:
     log = setup_logging("plant", verbose)
     stop = stop_on_signals()
-    try:
+
+    def body() -> int:
         with open_session(bus) as session:
             return fly(session, Keys(bus.run), scenario, log, stop, realtime, wait_for_logger)
-    except BusError as exc:
-        log.error("%s", exc)
-        return 2
+
+    return exit_code_on_bad_input(log, body)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -206,13 +206,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     args = build_parser().parse_args()
-    try:
-        cfg = bus_config_from_args(args)
-        sc = scenario_from_args(args)
-    except scn.ScenarioError as exc:
-        print(f"plant.run: scenario error: {exc}", file=sys.stderr)
-        sys.exit(2)
-    except ValueError as exc:
-        print(f"plant.run: {exc}", file=sys.stderr)
-        sys.exit(2)
-    sys.exit(main(sc, cfg, args.realtime, not args.no_logger, args.verbose))
+    sys.exit(
+        cli_exit_code(
+            "plant.run",
+            lambda: main(
+                scenario_from_args(args),
+                bus_config_from_args(args),
+                args.realtime,
+                not args.no_logger,
+                args.verbose,
+            ),
+        )
+    )

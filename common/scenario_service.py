@@ -1,0 +1,37 @@
+"""The scenario over the bus: the plant serves the effective scenario, the others fetch it."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import zenoh
+
+from common import scenario as scn
+from common import wire
+from common.bus import Keys
+
+FETCH_TIMEOUT_S = 60.0
+
+
+def serve_scenario(session: zenoh.Session, keys: Keys, scenario: scn.Scenario) -> zenoh.Queryable:
+    """Answer every query on ``formation/<run>/scenario`` with ``scenario``; undeclare when done."""
+    body = wire.encode_document("scenario", scn.to_dict(scenario))
+    return session.declare_queryable(keys.scenario, lambda q: q.reply(keys.scenario, body))
+
+
+def fetch_scenario(
+    session: zenoh.Session, keys: Keys, stop: threading.Event, timeout_s: float = FETCH_TIMEOUT_S
+) -> scn.Scenario:
+    """Ask the plant's queryable for the scenario, retrying until ``timeout_s`` (s).
+
+    Raises TimeoutError when no plant answers, ScenarioError when its answer is invalid.
+    """
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set() and time.monotonic() < deadline:
+        for reply in session.get(keys.scenario, timeout=1.0):
+            if reply.ok is not None:
+                body = wire.decode_document(reply.ok.payload.to_bytes(), "scenario")
+                return scn.from_dict(body)
+        time.sleep(0.1)
+    raise TimeoutError(f"no plant answered on {keys.scenario} within {timeout_s:.0f} s")
