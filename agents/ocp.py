@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from agents.ipopt_options import ipopt_options
-from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams
+from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.scenario import CostSpec, SolverSpec
 
 _DIST_EPS_M2 = 1e-12  # keeps the distance's gradient finite when two plans coincide
@@ -281,19 +281,15 @@ class AgentOCP:
         n = self.shape.horizon_steps
         self._fallback_age += 1
         if self._last is not None and self._fallback_age < n:
-            states, inputs = self._unpack(self._last["x"])
-            inputs = np.vstack([inputs[self._fallback_age :], np.tile(self._hover, (self._fallback_age, 1))])
+            _, planned = self._unpack(self._last["x"])
+            inputs = np.vstack([planned[self._fallback_age :], np.tile(self._hover, (self._fallback_age, 1))])
             reason = f"{status}: shifted previous plan (age {self._fallback_age})"
         else:
             inputs = np.tile(self._hover, (n, 1))
             reason = f"{status}: hover failsafe"
-        states = np.empty((n + 1, NX))
-        states[0] = x0
-        for k in range(n):
-            states[k + 1] = self._model.Ad @ states[k] + self._model.Bd @ inputs[k] + self._model.cd
         return SolveResult(
             control=inputs[0].copy(),
-            states=states,
+            states=rollout(self._model, x0, inputs),
             inputs=inputs,
             status=reason,
             success=False,

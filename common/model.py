@@ -180,6 +180,17 @@ def step(model: DiscreteModel, x: np.ndarray, u: np.ndarray, w: np.ndarray | Non
     return x_next
 
 
+def rollout(
+    model: DiscreteModel, x0: np.ndarray, inputs: np.ndarray, noise: np.ndarray | None = None
+) -> np.ndarray:
+    """States from ``x0`` under ``inputs`` (K, 2) and optional held ``noise`` (K, 6): (K + 1, 6)."""
+    out = np.empty((inputs.shape[0] + 1, NX))
+    out[0] = x0
+    for k, u in enumerate(inputs):
+        out[k + 1] = step(model, out[k], u, None if noise is None else noise[k])
+    return out
+
+
 def hover_rollout(model: DiscreteModel, x0: np.ndarray, steps: int) -> np.ndarray:
     """States under hover input from ``x0``: shape (steps + 1, 6).
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from common.formation import Formation, triangle
-from common.model import NX, QuadrotorParams
+from common.model import NX, POSITION, QuadrotorParams
 from common.reference import SineReference
 
 NOISE_KINDS = ("none", "process", "localisation", "both")
@@ -306,7 +306,7 @@ class Scenario:
         out = {}
         for agent in self.agents.ids:
             x0 = ref0.copy()
-            x0[[0, 2]] += geometry.offset(agent)
+            x0[list(POSITION)] += geometry.offset(agent)
             out[agent] = x0
         return out
 

@@ -17,7 +17,7 @@ import numpy as np
 from agents.controller import AgentController, Decision
 from common.plan import Plan
 from common.scenario import Scenario
-from plant.metrics import metrics_document
+from plant.metrics import score_scenario
 from plant.sim import Plant
 
 
@@ -68,7 +68,7 @@ def run_closed_loop(
         truth = plant.step({a: d.control for a, d in decisions.items()})
         for a, d in decisions.items():
             states[a][k + 1] = truth[a]
-            controls[a][k] = plant.saturate(d.control)
+            controls[a][k] = plant.applied[a]
             solve_s[a].append(d.result.solve_s)
             iterations[a].append(d.result.iterations)
             failures[a] += not d.result.success
@@ -80,19 +80,10 @@ def run_closed_loop(
 
 def closed_loop_metrics(scenario: Scenario, result: ClosedLoopResult, run: str) -> dict[str, Any]:
     """The metrics document of a closed-loop run, scored on t_1 .. t_K."""
-    reference = scenario.reference.trajectory().position(result.times_s[1:])
-    positions = {a: s[1:, [0, 2]] for a, s in result.states.items()}
-    return metrics_document(
-        scenario_name=scenario.name,
+    return score_scenario(
+        scenario,
         run=run,
-        dt_s=scenario.time.dt_s,
-        leader=scenario.leader,
-        followers=scenario.followers,
-        formation=scenario.formation_geometry(),
-        positions=positions,
-        reference_positions=reference,
+        states=result.states,
         solve_s=result.solve_s,
-        deadline_misses=dict.fromkeys(scenario.agents.ids, 0),
-        rejected_messages={},
         extra={"noise": scenario.noise.kind, "seed": scenario.seed, "solver_failures": result.failures},
     )

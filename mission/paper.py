@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 
 from agents.ocp import AgentOCP, OcpShape, SolveResult
-from common.model import POSITION, continuous_model, discretise, step
+from common.model import POSITION, continuous_model, discretise, rollout
 from common.scenario import Scenario
-from plant.metrics import metrics_document
+from plant.metrics import score_scenario
 from plant.noise import noise_streams, process_sequence
 
 PAPER_TABLE_III = {
@@ -116,32 +116,20 @@ def replay(
     model = discretise(
         continuous_model(params, np.diag(scenario.noise.process_gain_diag)), scenario.time.dt_s
     )
-    out = {}
-    for a, x0 in scenario.initial_states().items():
-        xs = np.empty((inputs[a].shape[0] + 1, 6))
-        xs[0] = x0
-        for k, u in enumerate(inputs[a]):
-            xs[k + 1] = step(model, xs[k], u, None if disturbances is None else disturbances[a][k])
-        out[a] = xs
-    return out
+    return {
+        a: rollout(model, x0, inputs[a], None if disturbances is None else disturbances[a])
+        for a, x0 in scenario.initial_states().items()
+    }
 
 
 def _metrics(
     scenario: Scenario, case: str, truth: dict[str, np.ndarray], plans: OpenLoopPlans
 ) -> dict[str, Any]:
-    t = np.arange(scenario.time.steps + 1) * scenario.time.dt_s
-    return metrics_document(
-        scenario_name=scenario.name,
+    return score_scenario(
+        scenario,
         run=f"paper-{case}",
-        dt_s=scenario.time.dt_s,
-        leader=scenario.leader,
-        followers=scenario.followers,
-        formation=scenario.formation_geometry(),
-        positions={a: x[1:, list(POSITION)] for a, x in truth.items()},
-        reference_positions=scenario.reference.trajectory().position(t[1:]),
+        states=truth,
         solve_s={a: [r.solve_s for r in rs] for a, rs in plans.solves.items()},
-        deadline_misses=dict.fromkeys(scenario.agents.ids, 0),
-        rejected_messages={},
         extra={
             "case": case,
             "seed": scenario.seed,

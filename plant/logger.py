@@ -24,11 +24,10 @@ from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
 from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
-from common.model import POSITION
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
 from common.scenario_service import fetch_scenario
 from mission.report import rmse_table
-from plant.metrics import metrics_document
+from plant.metrics import score_scenario
 from plant.run import LOGGER_NAME
 
 
@@ -83,8 +82,6 @@ class Recorder:
         sc = self.scenario
         with self.lock:
             done = self.end.step if self.end is not None else sc.time.steps
-            t = np.arange(1, done + 1) * sc.time.dt_s
-            positions = {a: s[1 : done + 1][:, list(POSITION)] for a, s in self.states.items()}
             extra = {
                 "noise": sc.noise.kind,
                 "seed": sc.seed,
@@ -97,15 +94,10 @@ class Recorder:
                 extra["plant_rejected_messages"] = self.end.detail.get("rejected", {})
                 extra["step_ms"] = self.end.detail.get("step_ms", {})
                 extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
-            return metrics_document(
-                scenario_name=sc.name,
+            return score_scenario(
+                sc,
                 run=run,
-                dt_s=sc.time.dt_s,
-                leader=sc.leader,
-                followers=sc.followers,
-                formation=sc.formation_geometry(),
-                positions=positions,
-                reference_positions=sc.reference.trajectory().position(t),
+                states={a: s[: done + 1] for a, s in self.states.items()},
                 solve_s={a: [v for _, v in sorted(d.items())] for a, d in self.solve_s.items()},
                 deadline_misses={a: int(f[:done].sum()) for a, f in self.failsafe.items()},
                 rejected_messages=self.rejects.counts(),

@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 
 from common.formation import Formation
+from common.model import POSITION
+from common.scenario import Scenario
 
 
 def tracking_rmse(leader_positions: np.ndarray, reference_positions: np.ndarray) -> float:
@@ -95,3 +97,36 @@ def metrics_document(
     if extra:
         doc.update(extra)
     return doc
+
+
+def score_scenario(
+    scenario: Scenario,
+    *,
+    run: str,
+    states: dict[str, np.ndarray],
+    solve_s: dict[str, list[float]],
+    deadline_misses: dict[str, int] | None = None,
+    rejected_messages: dict[str, int] | None = None,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The metrics document of a flown ``scenario``.
+
+    ``states`` are true states per agent, (K + 1, 6), rows t_0 .. t_K; the document scores
+    t_1 .. t_K, the states the controllers produced (t_0 is given, not achieved).
+    """
+    steps = next(iter(states.values())).shape[0] - 1
+    t = np.arange(1, steps + 1) * scenario.time.dt_s
+    return metrics_document(
+        scenario_name=scenario.name,
+        run=run,
+        dt_s=scenario.time.dt_s,
+        leader=scenario.leader,
+        followers=scenario.followers,
+        formation=scenario.formation_geometry(),
+        positions={a: s[1:, list(POSITION)] for a, s in states.items()},
+        reference_positions=scenario.reference.trajectory().position(t),
+        solve_s=solve_s,
+        deadline_misses=deadline_misses or dict.fromkeys(scenario.agents.ids, 0),
+        rejected_messages=rejected_messages or {},
+        extra=extra,
+    )

@@ -37,9 +37,7 @@ def noise_streams(seed: int, agents: tuple[str, ...]) -> dict[str, AgentNoise]:
 
 def process_sample(rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:
     """One held w for a control interval, (6,) with entries on the rate rows."""
-    w = np.zeros(NX)
-    w[list(PROCESS_ROWS)] = rng.normal(spec.mean, spec.sigma, size=len(PROCESS_ROWS))
-    return w
+    return process_sequence(rng, spec, 1)[0]
 
 
 def localisation_sample(rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:

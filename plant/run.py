@@ -15,7 +15,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 import zenoh
 
 from common import scenario as scn
@@ -136,11 +135,9 @@ def fly(
                 if misses[a] == 1 or misses[a] % 20 == 0:
                     log.warning("step %d: no control from %s, failsafe (%d so far)", k, a, misses[a])
             truth = plant.step({a: c.u for a, c in got.items()})
-            hover = plant.params.hover_input
             for a in agents:
-                u = plant.saturate(got[a].u) if a in got else hover
                 pub_truth[a].put(
-                    wire.encode(wire.Truth(a, k + 1, plant.t_s, truth[a], np.asarray(u), a in failsafe))
+                    wire.encode(wire.Truth(a, k + 1, plant.t_s, truth[a], plant.applied[a], a in failsafe))
                 )
             if realtime:
                 time.sleep(max(0.0, t0 + (k + 1) * dt - time.monotonic()))

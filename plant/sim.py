@@ -22,6 +22,8 @@ class Plant:
         self.k = 0
         self._lower = np.array([0.0, -self.params.torque_max_n_m])
         self._upper = self.params.input_bounds
+        self.applied: dict[str, np.ndarray] = {}
+        """The saturated input each agent got over the last interval (N, N m)."""
 
     @property
     def t_s(self) -> float:
@@ -44,13 +46,14 @@ class Plant:
     def step(self, controls: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Apply each agent's control over one interval; a missing agent gets hover.
 
-        Returns the true states at the new step ``k``.
+        Returns the true states at the new step ``k``; ``applied`` holds the inputs used.
         """
         spec = self.scenario.noise
         hover = self.params.hover_input
         for agent, x in self.states.items():
             w = process_sample(self._noise[agent].process, spec)
             u = self.saturate(np.asarray(controls.get(agent, hover), dtype=float))
+            self.applied[agent] = u
             self.states[agent] = step(self.model, x, u, w if spec.process else None)
         self.k += 1
         return {a: x.copy() for a, x in self.states.items()}
