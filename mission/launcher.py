@@ -102,14 +102,15 @@ class Mission:
         return self
 
     def wait(self, timeout_s: float, on_tick=None) -> dict[str, int | None]:
-        """Wait for the plant to end the mission, then for the others; returns exit codes.
+        """Wait until every process but the router has exited; returns the exit codes.
 
-        A child that fails early ends the wait (the others are then stopped).
+        An agent that dies does not end the mission (the plant flies it on the failsafe and
+        the others go on); the plant or the logger failing does, and so does the timeout.
         """
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             codes = {n: p.poll() for n, p in self.procs.items()}
-            if any(c not in (None, 0) for c in codes.values()):
+            if any(codes.get(n) not in (None, 0) for n in ("plant", "logger")):
                 break
             if all(c is not None for n, c in codes.items() if n != "router"):
                 break

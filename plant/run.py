@@ -56,6 +56,11 @@ class ControlInbox:
             self.controls[msg.agent] = msg
             self.cond.notify_all()
 
+    def wake(self) -> None:
+        """Re-check the wait condition (someone arrived or left)."""
+        with self.cond:
+            self.cond.notify_all()
+
     def begin(self, step: int) -> None:
         with self.cond:
             self.step = step
@@ -84,9 +89,12 @@ def fly(
     rejects = wire.RejectCounter(log)
     expect = wire.Expect(frozenset(agents))
     inbox = ControlInbox(expect, rejects, keys)
-    presence = Presence(
-        session, keys, on_change=lambda n, up: log.info("%s %s", n, "joined" if up else "left")
-    )
+
+    def presence_changed(name: str, arrived: bool) -> None:
+        log.info("%s %s", name, "joined" if arrived else "left")
+        inbox.wake()  # a departed agent's control is no longer awaited
+
+    presence = Presence(session, keys, on_change=presence_changed)
     # Announce the scenario to any process that asks (agents and logger started without a file).
     queryable = serve_scenario(session, keys, scenario)
     subscriber = session.declare_subscriber(keys.all("control"), inbox.on_sample)

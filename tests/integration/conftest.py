@@ -61,7 +61,7 @@ def spawn(tmp_path: Path) -> Iterator:
         started.append(mission)
         mission.__enter__()
         if during is not None:
-            during(port, run)
+            during(mission, port, run)
         mission.wait(timeout_s)
         codes = mission.stop()
         return MissionRun(codes, tmp_path / run, [p.pid for p in mission.procs.values()], port)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 
 import msgpack
@@ -49,7 +51,7 @@ def test_lockstep_mission_equals_single_process(spawn, topology: str, noise: str
     assert set(doc["solve_ms"]) == {"leader", "f1", "f2"} and doc["solve_ms"]["f1"]["median"] > 0
 
 
-def _garbage(port: int, run: str) -> None:
+def _garbage(_mission, port: int, run: str) -> None:
     """Publish malformed payloads on every key of the run while it flies (bounded count)."""
     prefix = f"formation/{run}"
     bad = [
@@ -102,3 +104,29 @@ def test_unreachable_router_is_one_line_and_exit_2() -> None:
 def test_unknown_agent_id_exits_2() -> None:
     bad = _agent("--id", "ghost", "--scenario", str(scn.DEFAULT_SCENARIO), "--listen", "tcp/127.0.0.1:0")
     assert bad.returncode == 2 and "unknown agent id 'ghost'" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def _kill_f1_mid_mission(mission, port: int, run: str) -> None:
+    """SIGKILL follower f1 once the mission is under way (step >= 40, seen on its truth)."""
+    seen = threading.Event()
+    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+    with open_session(bus) as session:
+        sub = session.declare_subscriber(
+            f"formation/{run}/truth/f1",
+            lambda s: seen.set() if msgpack.unpackb(s.payload.to_bytes())["step"] >= 40 else None,
+        )
+        assert seen.wait(60)
+        sub.undeclare()
+    mission.procs["f1"].send_signal(signal.SIGKILL)
+
+
+def test_killed_follower_gets_the_failsafe_and_the_others_fly_on(spawn) -> None:
+    run = spawn("peer", ("--noise", "none"), during=_kill_f1_mid_mission)
+    assert run.codes["f1"] == -signal.SIGKILL
+    assert all(code == 0 for name, code in run.codes.items() if name != "f1"), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps"] == 200 and doc["steps_completed"] == 200
+    assert 100 < doc["failsafe_steps"]["f1"] < 161  # killed at step >= 40, hover from then on
+    assert doc["failsafe_steps"]["leader"] == doc["failsafe_steps"]["f2"] == 0
+    assert doc["tracking_rmse_m"] < 1e-4  # the leader never waited on the dead follower
+    assert "f1 left" in run.log("plant")
