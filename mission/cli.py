@@ -10,14 +10,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common.bus import DEFAULT_ENDPOINT, BusConfig, BusError, open_session
+from common.bus import DEFAULT_ENDPOINT, BusConfig, BusError, Keys, open_session
 from common.lifecycle import setup_logging, stop_on_signals
 from common.scenario import ScenarioError
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.paper import paper_experiment
-from mission.report import paper_table, rmse_table
+from mission.progress import Progress
+from mission.progress import subscribe as subscribe_progress
+from mission.report import make_report
+from mission.tables import paper_table, rmse_table
 
 
 def _write_json(path: str, doc: dict[str, Any]) -> None:
@@ -99,8 +102,22 @@ def cmd_up(args: argparse.Namespace) -> int:
     timeout = scenario.runtime.start_timeout_s + scenario.time.steps * scenario.runtime.step_deadline_s + 60
     # SIGTERM takes the same path as Ctrl-C, so the children are stopped, never orphaned
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    progress = None if args.quiet else Progress(scenario)
     with Mission(specs, run_dir / "logs", port) as mission:
-        mission.wait(timeout)
+        if progress is None:
+            mission.wait(timeout)
+        else:
+            # a session of our own, opened after the children were spawned (no fork with a live session)
+            watch = BusConfig(
+                mode="client" if args.topology == "router" else "peer",
+                connect=(f"tcp/127.0.0.1:{port}",),
+                run=run,
+            )
+            with open_session(watch) as session:
+                sub = subscribe_progress(session, Keys(run), progress)
+                mission.wait(timeout, on_tick=progress.tick)
+                progress.tick(final=True)
+                sub.undeclare()
     codes = mission.stop()
     failed = {n: c for n, c in codes.items() if c not in (0, None) and not (n == "router" and c < 0)}
     metrics = run_dir / "metrics.json"
@@ -117,7 +134,22 @@ def cmd_up(args: argparse.Namespace) -> int:
     if not metrics.exists():
         print("formation up: the logger wrote no metrics", file=sys.stderr)
         return 1
-    say(f"metrics: {metrics}")
+    say(f"metrics: {metrics}, flight log: {run_dir / 'flight.mcap'}")
+    if args.report:
+        files = make_report([run_dir])["files"]
+        say(f"report: {len(files)} files in {files[0].parent}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    runs = [Path(r) for r in args.runs]
+    for r in runs:
+        if not (r / "flight.mcap").exists():
+            print(f"formation report: {r / 'flight.mcap'} does not exist", file=sys.stderr)
+            return 2
+    result = make_report(runs, Path(args.out) if args.out else None)
+    for f in result["files"]:
+        print(f)
     return 0
 
 
@@ -175,8 +207,18 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--out", default="runs", help="output directory; files go to OUT/<run>/")
     u.add_argument("--port", type=int, help="TCP port of the hub on 127.0.0.1 (default: a free one)")
     u.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock at dt")
-    u.add_argument("--quiet", action="store_true", help="only the final table")
+    u.add_argument("--quiet", action="store_true", help="no progress bar, only the final table")
+    u.add_argument("--report", action="store_true", help="make the figures of `formation report` at the end")
     u.set_defaults(func=cmd_up)
+
+    rp = sub.add_parser(
+        "report",
+        help="figures and an animation from a run's flight.mcap (RUN_B overlays a second run)",
+        formatter_class=fmt,
+    )
+    rp.add_argument("runs", nargs="+", metavar="RUN", help="run directories (runs/<run>), first one reported")
+    rp.add_argument("--out", help="output directory (default: RUN/report)")
+    rp.set_defaults(func=cmd_report)
 
     r = sub.add_parser(
         "router", help="a Zenoh router in this process (stand-in for zenohd)", formatter_class=fmt

@@ -1,58 +1,306 @@
-"""Plain-text tables of metrics documents for the terminal."""
+"""``formation report RUN [RUN_B]``: the paper's figures and an animation from a flight log.
+
+Reads only ``RUN/flight.mcap`` (with the scenario stored in it), so it works on a log from
+another machine.  Writes PNGs and ``formation.gif`` into ``RUN/report/``.
+"""
 
 from __future__ import annotations
 
+import json
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import matplotlib
 
-def _fmt(value: float | None) -> str:
-    return "-" if value is None else f"{value:.3e}"
+matplotlib.use("Agg")  # headless: no display on CI or a robot's companion computer
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
 
+from common import scenario as scn
+from common.model import INPUT_NAMES, STATE_NAMES, STATE_UNITS
+from plant.flight_log import FILE_NAME, SCENARIO_METADATA, read_log
 
-def rmse_table(doc: dict[str, Any], title: str | None = None) -> str:
-    """Leader tracking RMSE, follower formation RMSE, pair distances, solve times, misses."""
-    lines = [title] if title else []
-    lines.append(
-        f"{'agent':<10} {'role':<9} {'RMSE [m]':>11} {'solve median/p95/max [ms]':>28} {'misses':>7}"
-    )
-    roles = {doc["leader"]: "leader"}
-    rmse = {doc["leader"]: doc["tracking_rmse_m"], **doc["formation_rmse_m"]}
-    for agent, value in rmse.items():
-        s = doc["solve_ms"].get(agent) or {}
-        timing = f"{s.get('median', 0):.2f}/{s.get('p95', 0):.2f}/{s.get('max', 0):.2f}" if s else "-"
-        lines.append(
-            f"{agent:<10} {roles.get(agent, 'follower'):<9} {_fmt(value):>11} {timing:>28} "
-            f"{doc['deadline_misses'].get(agent, 0):>7}"
-        )
-    pairs = ", ".join(f"{k} {_fmt(v)}" for k, v in doc["pair_distance_rmse_m"].items())
-    lines.append(f"pair distance RMSE [m]: {pairs}")
-    rejected = sum(doc.get("rejected_messages", {}).values())
-    lines.append(f"steps {doc['steps']}, dt {doc['dt_s']} s, rejected messages {rejected}")
-    return "\n".join(lines)
+COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
 
 
-def paper_table(result: dict[str, Any]) -> str:
-    """The paper's Table III beside ours."""
-    paper = result["paper"]
-    cases = ("nominal", "process_noise", "process_noise_replayed")
-    head = (
-        f"{'RMSE [m]':<8} {'paper nominal':>14} {'ours nominal':>13} {'paper with w':>13} "
-        f"{'ours w known':>13} {'ours w replayed':>16}"
-    )
-    lines = ["Table III: leader tracking RMSE and follower formation RMSE", head]
-    ours = {
-        c: {result[c]["leader"]: result[c]["tracking_rmse_m"], **result[c]["formation_rmse_m"]} for c in cases
+@dataclass
+class FlightData:
+    """What a flight log holds, as arrays (samples k = 1..K of truth)."""
+
+    run: str
+    scenario: scn.Scenario
+    times_s: np.ndarray
+    """(K,) simulated times of the truth samples (s)."""
+    states: dict[str, np.ndarray]
+    """(K, 6) true states per agent."""
+    controls: dict[str, np.ndarray]
+    """(K, 2) applied inputs per agent (over the interval ending at each sample)."""
+    failsafe: dict[str, np.ndarray]
+    solve_ms: dict[str, np.ndarray]
+
+    @property
+    def reference(self) -> np.ndarray:
+        return self.scenario.reference.trajectory().position(self.times_s)
+
+
+def read_flight(run_dir: Path) -> FlightData:
+    """Decode ``run_dir/flight.mcap``, finished or cut short (raises FileNotFoundError or ValueError)."""
+    path = Path(run_dir) / FILE_NAME
+    log = read_log(path)
+    truth: dict[str, dict[int, dict]] = {}
+    solve: dict[str, list[float]] = {}
+    meta = log.metadata.get(SCENARIO_METADATA)
+    scenario_dict = json.loads(meta["toml_dict"]) if meta else None
+    for topic, _t_ns, data in log.messages:
+        kind = topic.split("/")[1]
+        if kind == "truth":
+            body = json.loads(data)
+            truth.setdefault(body["agent"], {})[body["step"]] = body
+        elif kind == "control":
+            body = json.loads(data)
+            solve.setdefault(body["agent"], []).append(body["solve_ms"])
+    if scenario_dict is None:
+        raise ValueError(f"{path}: no scenario metadata")
+    scenario = scn.from_dict(scenario_dict)
+    steps = sorted(set.intersection(*(set(d) for d in truth.values()))) if truth else []
+    if not steps:
+        raise ValueError(f"{path}: no truth messages")
+    states = {a: np.array([[d[k]["state"][n] for n in STATE_NAMES] for k in steps]) for a, d in truth.items()}
+    controls = {
+        a: np.array([[d[k]["control"][n] for n in INPUT_NAMES] for k in steps]) for a, d in truth.items()
     }
-    for agent in ours["nominal"]:
-        key = "leader" if agent == result["nominal"]["leader"] else agent
-        lines.append(
-            f"{agent:<8} {_fmt(paper['nominal'].get(key)):>14} {_fmt(ours['nominal'][agent]):>13} "
-            f"{_fmt(paper['process_noise'].get(key)):>13} {_fmt(ours['process_noise'][agent]):>13} "
-            f"{_fmt(ours['process_noise_replayed'][agent]):>16}"
+    failsafe = {a: np.array([d[k]["failsafe"] for k in steps]) for a, d in truth.items()}
+    return FlightData(
+        run=Path(run_dir).name,
+        scenario=scenario,
+        times_s=np.asarray(steps) * scenario.time.dt_s,
+        states=states,
+        controls=controls,
+        failsafe=failsafe,
+        solve_ms={a: np.asarray(v) for a, v in solve.items()},
+    )
+
+
+def _pos(x: np.ndarray) -> np.ndarray:
+    return x[:, [0, 2]]
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_leader_states(d: FlightData, out: Path) -> Path:
+    leader = d.scenario.leader
+    ref = d.scenario.reference.trajectory().state(d.times_s)
+    fig, axes = plt.subplots(3, 2, figsize=(9, 7), sharex=True)
+    for i, ax in enumerate(axes.ravel()):
+        ax.plot(d.times_s, d.states[leader][:, i], color="tab:red", label="leader")
+        ax.plot(d.times_s, ref[:, i], "k--", lw=1, label="reference")
+        ax.set_ylabel(f"{STATE_NAMES[i]} [{STATE_UNITS[i]}]")
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(loc="best")
+    fig.suptitle(f"Leader state over time ({d.run})")
+    return _save(fig, out / "leader_states.png")
+
+
+def plot_leader_controls(d: FlightData, out: Path) -> Path:
+    leader = d.scenario.leader
+    p = d.scenario.vehicle.params()
+    u = d.controls[leader]
+    t0 = d.times_s - d.scenario.time.dt_s  # an input is applied over [t_k-1, t_k)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    a1.step(t0, u[:, 0], where="post", color="tab:red", label="u1")
+    a1.axhline(p.thrust_max_n, color="k", ls="--", lw=1, label=f"bound {p.thrust_max_n:.3f} N")
+    a1.axhline(p.hover_thrust_n, color="grey", ls=":", lw=1, label=f"hover m g = {p.hover_thrust_n:.3f} N")
+    a1.set_ylabel("thrust u1 [N]")
+    a1.legend(loc="best", fontsize=8)
+    a2.step(t0, u[:, 1] * 1e6, where="post", color="tab:blue", label="u2")
+    for sign in (1, -1):
+        a2.axhline(sign * p.torque_max_n_m * 1e6, color="k", ls="--", lw=1)
+    a2.set_ylabel("torque u2 [µN m]")
+    a2.set_xlabel("t [s]")
+    a2.legend(["u2", f"bounds ±{p.torque_max_n_m * 1e6:.2f} µN m"], loc="best", fontsize=8)
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"Leader control inputs ({d.run})")
+    return _save(fig, out / "leader_controls.png")
+
+
+def tracking_error(d: FlightData) -> np.ndarray:
+    """||Gamma_L - Gamma_r|| at each sample (m)."""
+    return np.linalg.norm(_pos(d.states[d.scenario.leader]) - d.reference, axis=1)
+
+
+def plot_tracking_error(d: FlightData, out: Path) -> Path:
+    e = tracking_error(d)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(d.times_s, e, color="tab:red")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("||Γ_L - Γ_r|| [m]")
+    ax.set_title(f"Leader tracking error ({d.run}): RMSE {np.sqrt(np.mean(e * e)):.3e} m")
+    ax.grid(alpha=0.3)
+    return _save(fig, out / "tracking_error.png")
+
+
+def plot_trajectories(runs: list[FlightData], out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(9, 4))
+    first = runs[0]
+    t = np.linspace(0, first.scenario.time.duration_s, 400)
+    ref = first.scenario.reference.trajectory().position(t)
+    ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference Γ_r")
+    for style, d in zip(("-", ":"), runs, strict=False):
+        for c, agent in zip(COLOURS, d.scenario.agents.ids, strict=False):
+            xy = _pos(d.states[agent])
+            ax.plot(
+                xy[:, 0], xy[:, 1], style, color=c, label=f"{agent} ({d.run}, noise {d.scenario.noise.kind})"
+            )
+    ax.set_xlabel("y [m]")
+    ax.set_ylabel("z [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title("Trajectories in the YZ-plane")
+    return _save(fig, out / "trajectories.png")
+
+
+def _triangle(ax: plt.Axes, d: FlightData, k: int, alpha: float = 1.0) -> None:
+    edges = d.scenario.formation_geometry().edges
+    for e in edges:
+        a, b = _pos(d.states[e.a])[k], _pos(d.states[e.b])[k]
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="grey", lw=1, alpha=alpha)
+    for c, agent in zip(COLOURS, d.scenario.agents.ids, strict=False):
+        p = _pos(d.states[agent])[k]
+        ax.plot(p[0], p[1], "o", color=c, ms=5, alpha=alpha)
+
+
+def plot_formation_snapshots(d: FlightData, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    ax.plot(d.reference[:, 0], d.reference[:, 1], "k--", lw=1, label="reference Γ_r")
+    every = max(1, round(1.0 / d.scenario.time.dt_s))
+    for k in range(every - 1, len(d.times_s), every):
+        _triangle(ax, d, k)
+        ax.annotate(
+            f"{d.times_s[k]:.0f} s",
+            _pos(d.states[d.scenario.leader])[k],
+            xytext=(3, 6),
+            textcoords="offset points",
+            fontsize=7,
         )
-    lines.append("w known: the noise realisation is part of each agent's model (the paper's f(x, u, w));")
-    lines.append("w replayed: the nominal plan flown open loop on the noisy plant.")
-    for c in cases:
-        solve = ", ".join(f"{a} {s['median']:.1f} ms" for a, s in result[c]["solve_ms"].items() if s)
-        lines.append(f"{c}: solve time per FHOCP (median): {solve}")
-    return "\n".join(lines)
+    for c, agent in zip(COLOURS, d.scenario.agents.ids, strict=False):
+        ax.plot([], [], "o", color=c, label=agent)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("y [m]")
+    ax.set_ylabel("z [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(f"Formation every second ({d.run})")
+    return _save(fig, out / "formation_snapshots.png")
+
+
+def distance_errors(d: FlightData) -> dict[str, np.ndarray]:
+    """Per edge, ||Gamma_a - Gamma_b|| - d_ab at each sample (m)."""
+    return {
+        e.name: np.linalg.norm(_pos(d.states[e.a]) - _pos(d.states[e.b]), axis=1) - e.distance_m
+        for e in d.scenario.formation_geometry().edges
+    }
+
+
+def plot_distance_errors(d: FlightData, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for c, (name, err) in zip(COLOURS, distance_errors(d).items(), strict=False):
+        ax.plot(d.times_s, err, color=c, label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance error [m]")
+    ax.set_title(f"Inter-agent distance errors ({d.run})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out / "distance_errors.png")
+
+
+def plot_solve_times(d: FlightData, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    all_ms = np.concatenate([v for v in d.solve_ms.values() if v.size]) if d.solve_ms else np.zeros(1)
+    bins = np.linspace(0, np.percentile(all_ms, 99) * 1.1 + 1e-9, 40)
+    for c, agent in zip(COLOURS, d.scenario.agents.ids, strict=False):
+        v = d.solve_ms.get(agent, np.zeros(0))
+        ax.hist(
+            v,
+            bins=bins,
+            alpha=0.5,
+            color=c,
+            label=f"{agent} (median {np.median(v):.2f} ms)" if v.size else agent,
+        )
+    ax.set_xlabel("solve time per step [ms] (99th percentile range)")
+    ax.set_ylabel("steps")
+    ax.set_title(f"Per-agent OCP solve time ({d.run})")
+    ax.legend(fontsize=8)
+    return _save(fig, out / "solve_times.png")
+
+
+def animate(d: FlightData, out: Path, frame_every: int = 2, fps: int = 20) -> Path:
+    """``formation.gif``: the formation flying the reference, with short trails."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.0), dpi=70)
+    ax.plot(d.reference[:, 0], d.reference[:, 1], "k--", lw=0.8)
+    allxy = np.concatenate([_pos(s) for s in d.states.values()])
+    ax.set_xlim(allxy[:, 0].min() - 0.3, allxy[:, 0].max() + 0.3)
+    ax.set_ylim(allxy[:, 1].min() - 0.3, allxy[:, 1].max() + 0.3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("y [m]")
+    ax.set_ylabel("z [m]")
+    edges = d.scenario.formation_geometry().edges
+    lines = [ax.plot([], [], color="grey", lw=1)[0] for _ in edges]
+    dots = {
+        a: ax.plot([], [], "o", color=c, ms=6, label=a)[0]
+        for c, a in zip(COLOURS, d.scenario.agents.ids, strict=False)
+    }
+    trails = {
+        a: ax.plot([], [], "-", color=c, lw=0.8, alpha=0.6)[0]
+        for c, a in zip(COLOURS, d.scenario.agents.ids, strict=False)
+    }
+    title = ax.set_title("")
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+
+    def draw(k: int) -> list:
+        for line, e in zip(lines, edges, strict=True):
+            a, b = _pos(d.states[e.a])[k], _pos(d.states[e.b])[k]
+            line.set_data([a[0], b[0]], [a[1], b[1]])
+        for agent, dot in dots.items():
+            xy = _pos(d.states[agent])
+            dot.set_data([xy[k, 0]], [xy[k, 1]])
+            trails[agent].set_data(xy[max(0, k - 20) : k + 1, 0], xy[max(0, k - 20) : k + 1, 1])
+        title.set_text(f"{d.run}: t = {d.times_s[k]:.2f} s")
+        return [*lines, *dots.values(), *trails.values(), title]
+
+    anim = FuncAnimation(fig, draw, frames=range(0, len(d.times_s), frame_every), blit=False)
+    path = out / "formation.gif"
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path
+
+
+def make_report(run_dirs: list[Path], out: Path | None = None) -> dict[str, Any]:
+    """Every figure of the first run (trajectories overlay all runs); returns paths and the
+    plotted series the tests compare with the log."""
+    runs = [read_flight(r) for r in run_dirs]
+    d = runs[0]
+    out = Path(out) if out else Path(run_dirs[0]) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    files = [
+        plot_leader_states(d, out),
+        plot_leader_controls(d, out),
+        plot_tracking_error(d, out),
+        plot_trajectories(runs, out),
+        plot_formation_snapshots(d, out),
+        plot_distance_errors(d, out),
+        plot_solve_times(d, out),
+        animate(d, out),
+    ]
+    return {"files": files, "tracking_error_m": tracking_error(d), "distance_errors_m": distance_errors(d)}

@@ -1,9 +1,10 @@
 """The logger as its own OS process: ``python -m plant.logger``.
 
-Subscribes to everything of a run, scores ground truth online and, when the plant
-announces the end, writes ``<out>/<run>/metrics.json`` (the metrics document of
-DESIGN.md) and ``trajectories.npz`` (true states per agent), publishes the metrics and
-prints the RMSE table.
+Subscribes to everything of a run, writes every valid message to ``<out>/<run>/flight.mcap``
+as it arrives (fsynced every simulated second), scores ground truth online and, when the
+plant announces the end, writes ``metrics.json`` (the metrics document of DESIGN.md) and
+``trajectories.npz`` (true states per agent), publishes the metrics and prints the RMSE
+table.  SIGINT/SIGTERM finalise the flight log with its summary.
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args,
 from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
 from common.scenario_service import fetch_scenario
-from mission.report import rmse_table
+from mission.tables import rmse_table
+from plant.flight_log import FILE_NAME as FLIGHT_LOG
+from plant.flight_log import FlightLog, to_record
 from plant.metrics import score_scenario
 from plant.run import LOGGER_NAME
 
@@ -34,8 +37,11 @@ from plant.run import LOGGER_NAME
 class Recorder:
     """What the logger has seen, filled by subscriber threads."""
 
-    def __init__(self, scenario: scn.Scenario, log: logging.Logger) -> None:
+    def __init__(self, scenario: scn.Scenario, log: logging.Logger, flight: FlightLog | None = None) -> None:
         self.scenario = scenario
+        self.flight = flight
+        self._steps_per_sync = max(1, round(1.0 / scenario.time.dt_s))  # fsync every simulated second
+        self._synced_step = 0
         self.lock = threading.Lock()
         self.expect = wire.Expect(frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1)
         self.rejects = wire.RejectCounter(log)
@@ -58,6 +64,10 @@ class Recorder:
                 self.rejects.reject(kind, exc)
                 return
             self._record(msg)
+            if self.flight is not None:
+                self.flight.write(*to_record(msg, self.scenario.time.dt_s))
+                if isinstance(msg, wire.Truth) and self._sync_due(msg.step):
+                    self.flight.sync()
 
         return on_sample
 
@@ -73,6 +83,13 @@ class Recorder:
             elif isinstance(msg, wire.Event) and msg.event == "end":
                 self.end = msg
                 self.ended.set()
+
+    def _sync_due(self, step: int) -> bool:
+        with self.lock:
+            if step % self._steps_per_sync or step <= self._synced_step:
+                return False
+            self._synced_step = step
+            return True
 
     def truth_complete(self, steps: int) -> bool:
         with self.lock:
@@ -141,7 +158,8 @@ def _record(
     local = scn.load(scenario_file, overrides) if scenario_file else None
     with open_session(bus) as session:
         scenario = local or fetch_scenario(session, keys, stop)
-        rec = Recorder(scenario, log)
+        flight = FlightLog(out / bus.run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
+        rec = Recorder(scenario, log, flight)
         subs = [
             session.declare_subscriber(keys.all(kind), rec.handler(kind, keys))
             for kind in ("truth", "control", "plan", "measurement")
@@ -165,6 +183,9 @@ def _record(
             for s in subs:
                 s.undeclare()
             token.undeclare()
+            if rec.end is not None:
+                flight.write("metrics", None, rec.end.step * scenario.time.dt_s, doc)
+            flight.close()
     print(rmse_table(doc, title=f"run {bus.run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
     log.info("wrote %s", out / bus.run / "metrics.json")
     return 0 if rec.end is not None else 1

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from plant.flight_log import read_log
+
 pytestmark = pytest.mark.integration
 
 
@@ -77,6 +79,8 @@ def test_signal_to_up_stops_every_child(tmp_path: Path, sig: int) -> None:
         while _pids_of_run(run) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert _pids_of_run(run) == []
+        # the logger finalised its flight log (summary written) on the way out
+        assert read_log(tmp_path / run / "flight.mcap").complete
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

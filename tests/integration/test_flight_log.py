@@ -1,0 +1,131 @@
+"""The flight log, read by an independent reader, and the report made from it alone."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from PIL import Image
+
+from common import scenario as scn
+from common.bus import BusConfig, open_session
+from mission.report import make_report
+from plant.flight_log import read_log
+from plant.metrics import score_scenario
+
+pytestmark = pytest.mark.integration
+
+PNGS = (
+    "leader_states.png",
+    "leader_controls.png",
+    "tracking_error.png",
+    "trajectories.png",
+    "formation_snapshots.png",
+    "distance_errors.png",
+    "solve_times.png",
+)
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory) -> Path:
+    """One short noisy mission (3 s), shared by the tests of this module."""
+    from mission.launcher import Mission, free_port, mission_commands
+
+    out = tmp_path_factory.mktemp("flight")
+    port = free_port()
+    specs = mission_commands(
+        scn.load().agents.ids,
+        scenario_args=("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", "both", "--duration", "3"),
+        port=port,
+        run="fl",
+        out=str(out),
+    )
+    with Mission(specs, out / "fl" / "logs", port) as m:
+        codes = m.wait(120)
+    assert all(c == 0 for c in codes.values()), codes
+    return out / "fl"
+
+
+def test_independent_reader_reads_every_message(flown: Path) -> None:
+    with open(flown / "flight.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = [channel.topic for _s, channel, _m in reader.iter_messages()]
+    assert summary is not None and summary.statistics.message_count == len(topics)
+    steps = 60
+    agents = ("leader", "f1", "f2")
+    assert sum(t.startswith("/truth/") for t in topics) == steps * len(agents)
+    for agent in agents:
+        assert topics.count(f"/control/{agent}") == steps
+        assert topics.count(f"/measurement/{agent}") == steps
+    assert topics.count("/events") == 2 and topics.count("/metrics") == 1
+
+
+def test_truth_channel_reproduces_the_metrics(flown: Path) -> None:
+    contents = read_log(flown / "flight.mcap")
+    assert contents.complete
+    scenario = scn.from_dict(json.loads(contents.metadata["scenario"]["toml_dict"]))
+    truth: dict[str, dict[int, list[float]]] = {}
+    for topic, _t, data in contents.messages:
+        if topic.startswith("/truth/"):
+            body = json.loads(data)
+            truth.setdefault(body["agent"], {})[body["step"]] = list(body["state"].values())
+    x0 = scenario.initial_states()
+    states = {a: np.vstack([x0[a], [d[k] for k in sorted(d)]]) for a, d in truth.items()}
+    doc = score_scenario(scenario, run="check", states=states, solve_s={})
+    metrics = json.loads((flown / "metrics.json").read_text())
+    assert abs(doc["tracking_rmse_m"] - metrics["tracking_rmse_m"]) < 1e-12
+    for f, v in metrics["formation_rmse_m"].items():
+        assert abs(doc["formation_rmse_m"][f] - v) < 1e-12
+
+
+def test_report_from_the_log_alone(flown: Path, tmp_path: Path) -> None:
+    result = make_report([flown], tmp_path)
+    names = {p.name for p in result["files"]}
+    assert names == {*PNGS, "formation.gif"}
+    for name in PNGS:
+        with Image.open(tmp_path / name) as im:
+            assert im.format == "PNG" and im.width >= 600 and im.height >= 300
+    with Image.open(tmp_path / "formation.gif") as gif:
+        assert gif.format == "GIF" and gif.n_frames >= 20
+    assert (tmp_path / "formation.gif").stat().st_size < 1_000_000
+    metrics = json.loads((flown / "metrics.json").read_text())
+    e = result["tracking_error_m"]
+    assert abs(np.sqrt(np.mean(e * e)) - metrics["tracking_rmse_m"]) < 1e-12
+    for name, err in result["distance_errors_m"].items():
+        assert abs(np.sqrt(np.mean(err * err)) - metrics["pair_distance_rmse_m"][name]) < 1e-12
+
+
+def _kill_logger_late(mission, port: int, run: str) -> None:
+    """SIGKILL the logger once the plant has reached step 80 (t = 4 s)."""
+    seen = threading.Event()
+    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+    with open_session(bus) as session:
+        sub = session.declare_subscriber(
+            f"formation/{run}/truth/leader",
+            lambda s: seen.set() if msgpack.unpackb(s.payload.to_bytes())["step"] >= 80 else None,
+        )
+        assert seen.wait(60)
+        sub.undeclare()
+    mission.procs["logger"].send_signal(signal.SIGKILL)
+
+
+def test_sigkilled_logger_leaves_a_readable_log(spawn) -> None:
+    run = spawn("peer", ("--noise", "none"), during=_kill_logger_late)
+    assert run.codes["logger"] == -signal.SIGKILL
+    contents = read_log(run.run_dir / "flight.mcap")
+    assert not contents.complete  # no summary: the logger never finished
+    truth_steps: dict[str, set[int]] = {}
+    for topic, _t, data in contents.messages:
+        if topic.startswith("/truth/"):
+            body = json.loads(data)
+            truth_steps.setdefault(body["agent"], set()).add(body["step"])
+    # killed at step >= 80 with an fsync every simulated second (20 steps): 1..60 survive at least
+    for agent in ("leader", "f1", "f2"):
+        assert set(range(1, 61)) <= truth_steps[agent], agent
