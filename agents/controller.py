@@ -64,6 +64,18 @@ class AgentController:
             needed.append(self.scenario.leader)
         return tuple(needed)
 
+    def warm_up(self) -> None:
+        """One throw-away solve from the scenario's initial states, then forget it.
+
+        The first Ipopt call of a process costs several times a normal one; paying it before
+        the mission keeps step 0 inside a real-time deadline.  ``reset`` leaves the OCP as if
+        it had never solved, so the mission's numbers do not change.
+        """
+        x0 = self.scenario.initial_states()
+        plans = {s: self.prior_plan(0, x0[s]) for s in self.plan_sources}
+        self.step(0, x0[self.agent], plans)
+        self.ocp.reset()
+
     def prior_plan(self, step: int, measurement: np.ndarray) -> Plan:
         """The plan announced before the first solve (own state propagated under hover)."""
         return prior_plan(self.agent, step, measurement, self.model, self.horizon_steps)

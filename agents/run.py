@@ -103,6 +103,8 @@ class AgentProcess:
             self.measurements.put_nowait(msg)
         except queue.Full:
             self.rejects.reject("measurement", wire.WireError("queue_full"))
+        with self.book.cond:
+            self.book.cond.notify_all()  # a newer step has begun: stop waiting for old plans
 
     def _on_plan(self, sample: zenoh.Sample) -> None:
         try:
@@ -141,8 +143,13 @@ class AgentProcess:
         deadline = time.monotonic() + wait_s
         sources = self.ctl.plan_sources
         with self.book.cond:
+            # Lockstep: the next measurement cannot come before our control, so this waits for
+            # every live source.  Real time: a newer measurement means we are late; go on.
             self.book.cond.wait_for(
-                lambda: all(self.book.ready(s, step) or not self.presence.is_alive(s) for s in sources),
+                lambda: (
+                    not self.measurements.empty()
+                    or all(self.book.ready(s, step) or not self.presence.is_alive(s) for s in sources)
+                ),
                 timeout=max(0.0, deadline - time.monotonic()),
             )
             chosen = {s: self.book.select(s, step) for s in sources}
@@ -211,6 +218,7 @@ def _fly(
             log.error("unknown agent id %r; the scenario has %s", agent, list(scenario.agents.ids))
             return 2
         proc = AgentProcess(session, keys, scenario, agent, log)
+        proc.ctl.warm_up()
         role = "leader" if proc.ctl.is_leader else "follower"
         token = session.liveliness().declare_token(keys.alive(agent))
         log.info(

@@ -91,6 +91,17 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` with non-finite floats as None: strict JSON (a run cut short scores NaN)."""
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
 def _named(values: np.ndarray, names: tuple[str, ...]) -> dict[str, Any]:
     if values.ndim == 2:
         return {n: [float(v) for v in values[:, i]] for i, n in enumerate(names)}
@@ -168,7 +179,7 @@ class FlightLog:
         )
 
     def write(self, kind: str, agent: str | None, t_s: float, body: dict[str, Any]) -> None:
-        """Append one message at simulated time ``t_s`` (s)."""
+        """Append one message at simulated time ``t_s`` (s); ``body`` must be finite (see json_safe)."""
         data = json.dumps(body, allow_nan=False).encode()
         stamp = max(0, round(t_s * 1e9))
         with self._lock:

@@ -29,7 +29,7 @@ from common.scenario_cli import add_scenario_arguments, overrides_from_args
 from common.scenario_service import fetch_scenario
 from mission.tables import rmse_table
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
-from plant.flight_log import FlightLog, to_record
+from plant.flight_log import FlightLog, json_safe, to_record
 from plant.metrics import score_scenario
 from plant.run import LOGGER_NAME
 
@@ -91,6 +91,11 @@ class Recorder:
             self._synced_step = step
             return True
 
+    def _complete_steps(self) -> int:
+        """How many steps from 1 on have truth for every agent (caller holds the lock)."""
+        have = np.all([~np.isnan(s[1:, 0]) for s in self.states.values()], axis=0)
+        return int(np.argmin(have)) if not have.all() else int(have.size)
+
     def truth_complete(self, steps: int) -> bool:
         with self.lock:
             return all(not np.isnan(s[1 : steps + 1]).any() for s in self.states.values())
@@ -98,13 +103,17 @@ class Recorder:
     def metrics(self, run: str) -> dict[str, Any]:
         sc = self.scenario
         with self.lock:
-            done = self.end.step if self.end is not None else sc.time.steps
+            announced = self.end.step if self.end is not None else sc.time.steps
+            done = min(announced, self._complete_steps())
             extra = {
                 "noise": sc.noise.kind,
                 "seed": sc.seed,
-                "steps_completed": int(done),
-                "failsafe_steps": {a: int(f[:done].sum()) for a, f in self.failsafe.items()},
-                "missing_truth": {a: int(np.isnan(s[1 : done + 1, 0]).sum()) for a, s in self.states.items()},
+                "steps_completed": int(announced),
+                "steps_scored": int(done),
+                "failsafe_steps": {a: int(f[:announced].sum()) for a, f in self.failsafe.items()},
+                "missing_truth": {
+                    a: int(np.isnan(s[1 : announced + 1, 0]).sum()) for a, s in self.states.items()
+                },
             }
             if self.end is not None:
                 extra["wall_s"] = self.end.detail.get("wall_s")
@@ -116,7 +125,7 @@ class Recorder:
                 run=run,
                 states={a: s[: done + 1] for a, s in self.states.items()},
                 solve_s={a: [v for _, v in sorted(d.items())] for a, d in self.solve_s.items()},
-                deadline_misses={a: int(f[:done].sum()) for a, f in self.failsafe.items()},
+                deadline_misses={a: int(f[:announced].sum()) for a, f in self.failsafe.items()},
                 rejected_messages=self.rejects.counts(),
                 extra=extra,
             )
@@ -124,7 +133,7 @@ class Recorder:
 
 def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    (out_dir / "metrics.json").write_text(json.dumps(json_safe(doc), indent=2) + "\n", encoding="utf-8")
     with recorder.lock:
         np.savez(
             out_dir / "trajectories.npz",
@@ -184,7 +193,7 @@ def _record(
                 s.undeclare()
             token.undeclare()
             if rec.end is not None:
-                flight.write("metrics", None, rec.end.step * scenario.time.dt_s, doc)
+                flight.write("metrics", None, rec.end.step * scenario.time.dt_s, json_safe(doc))
             flight.close()
     print(rmse_table(doc, title=f"run {bus.run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
     log.info("wrote %s", out / bus.run / "metrics.json")
