@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv mission paper sim test lint bench clean
+.PHONY: venv mission paper sim test lint bench figures clean
 
 venv: $(STAMP)
 
@@ -21,6 +21,12 @@ mission: $(STAMP)
 paper: $(STAMP)
 	$(VENV)/bin/formation paper
 	$(VENV)/bin/formation sim
+
+## docs/figures: the paper mission with process noise, nominal overlaid (docs/results.md)
+figures: $(STAMP)
+	$(VENV)/bin/formation up --noise process --run figures-process --out runs --quiet
+	$(VENV)/bin/formation up --noise none --run figures-nominal --out runs --quiet
+	$(VENV)/bin/formation report runs/figures-process runs/figures-nominal --out docs/figures
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

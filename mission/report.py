@@ -233,7 +233,8 @@ def plot_solve_times(d: FlightData, out: Path) -> Path:
         ax.hist(
             v,
             bins=bins,
-            alpha=0.5,
+            histtype="step",
+            lw=1.6,
             color=c,
             label=f"{agent} (median {np.median(v):.2f} ms)" if v.size else agent,
         )
