@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 
 from common import scenario as scn
+from common.bus import BusConfig, open_session
 from mission.launcher import Mission, free_port, mission_commands
 
 
@@ -29,6 +33,24 @@ class MissionRun:
 
     def log(self, name: str) -> str:
         return (self.run_dir / "logs" / f"{name}.log").read_text(errors="replace")
+
+
+def kill_at_step(process: str, step: int):
+    """A ``during`` hook for ``spawn``: SIGKILL ``process`` once the leader's truth reaches ``step``."""
+
+    def during(mission: Mission, port: int, run: str) -> None:
+        seen = threading.Event()
+        bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+        with open_session(bus) as session:
+            sub = session.declare_subscriber(
+                f"formation/{run}/truth/leader",
+                lambda s: seen.set() if msgpack.unpackb(s.payload.to_bytes())["step"] >= step else None,
+            )
+            assert seen.wait(60), f"the mission never reached step {step}"
+            sub.undeclare()
+        mission.procs[process].send_signal(signal.SIGKILL)
+
+    return during
 
 
 def _alive(pid: int) -> bool:

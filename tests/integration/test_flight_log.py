@@ -4,20 +4,18 @@ from __future__ import annotations
 
 import json
 import signal
-import threading
 from pathlib import Path
 
-import msgpack
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from PIL import Image
 
 from common import scenario as scn
-from common.bus import BusConfig, open_session
 from mission.report import make_report
 from plant.flight_log import read_log
 from plant.metrics import score_scenario
+from tests.integration.conftest import kill_at_step
 
 pytestmark = pytest.mark.integration
 
@@ -102,22 +100,8 @@ def test_report_from_the_log_alone(flown: Path, tmp_path: Path) -> None:
         assert abs(np.sqrt(np.mean(err * err)) - metrics["pair_distance_rmse_m"][name]) < 1e-12
 
 
-def _kill_logger_late(mission, port: int, run: str) -> None:
-    """SIGKILL the logger once the plant has reached step 80 (t = 4 s)."""
-    seen = threading.Event()
-    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
-    with open_session(bus) as session:
-        sub = session.declare_subscriber(
-            f"formation/{run}/truth/leader",
-            lambda s: seen.set() if msgpack.unpackb(s.payload.to_bytes())["step"] >= 80 else None,
-        )
-        assert seen.wait(60)
-        sub.undeclare()
-    mission.procs["logger"].send_signal(signal.SIGKILL)
-
-
 def test_sigkilled_logger_leaves_a_readable_log(spawn) -> None:
-    run = spawn("peer", ("--noise", "none"), during=_kill_logger_late)
+    run = spawn("peer", ("--noise", "none"), during=kill_at_step("logger", 80))
     assert run.codes["logger"] == -signal.SIGKILL
     contents = read_log(run.run_dir / "flight.mcap")
     assert not contents.complete  # no summary: the logger never finished

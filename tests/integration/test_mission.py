@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import msgpack
@@ -18,6 +17,7 @@ from common import scenario as scn
 from common.bus import BusConfig, Keys, open_session
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from tests.integration.conftest import kill_at_step
 
 pytestmark = pytest.mark.integration
 
@@ -106,22 +106,8 @@ def test_unknown_agent_id_exits_2() -> None:
     assert bad.returncode == 2 and "unknown agent id 'ghost'" in bad.stderr and "Traceback" not in bad.stderr
 
 
-def _kill_f1_mid_mission(mission, port: int, run: str) -> None:
-    """SIGKILL follower f1 once the mission is under way (step >= 40, seen on its truth)."""
-    seen = threading.Event()
-    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
-    with open_session(bus) as session:
-        sub = session.declare_subscriber(
-            f"formation/{run}/truth/f1",
-            lambda s: seen.set() if msgpack.unpackb(s.payload.to_bytes())["step"] >= 40 else None,
-        )
-        assert seen.wait(60)
-        sub.undeclare()
-    mission.procs["f1"].send_signal(signal.SIGKILL)
-
-
 def test_killed_follower_gets_the_failsafe_and_the_others_fly_on(spawn) -> None:
-    run = spawn("peer", ("--noise", "none"), during=_kill_f1_mid_mission)
+    run = spawn("peer", ("--noise", "none"), during=kill_at_step("f1", 40))
     assert run.codes["f1"] == -signal.SIGKILL
     assert all(code == 0 for name, code in run.codes.items() if name != "f1"), run.codes
     doc = json.loads((run.run_dir / "metrics.json").read_text())
