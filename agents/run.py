@@ -166,7 +166,12 @@ class AgentProcess:
                 self.pub_plan.put(wire.encode(wire.PlanMsg(self.agent, m.step, prior.states, True)))
                 if last >= 0:
                     self.log.info("resuming at step %d after step %d", m.step, last)
-            plans = self._plans_for(m.step, plan_wait_s)
+            # Joining a mission under way: the step k-1 plans went out before we subscribed,
+            # so fly the first step with what has arrived instead of waiting for them.
+            joining = last < 0 and m.step > 0
+            plans = self._plans_for(m.step, 0.0 if joining else plan_wait_s)
+            if joining:
+                self.log.info("joined the mission at step %d", m.step)
             decision = self.ctl.step(m.step, m.state, plans)
             res = decision.result
             self.pub_plan.put(wire.encode(wire.PlanMsg(self.agent, m.step, decision.plan.states, False)))

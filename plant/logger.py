@@ -139,6 +139,7 @@ def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> Non
             out_dir / "trajectories.npz",
             **{f"states_{a}": s for a, s in recorder.states.items()},
             **{f"controls_{a}": u for a, u in recorder.controls.items()},
+            **{f"failsafe_{a}": f for a, f in recorder.failsafe.items()},
         )
 
 

@@ -116,3 +116,34 @@ def test_killed_follower_gets_the_failsafe_and_the_others_fly_on(spawn) -> None:
     assert doc["failsafe_steps"]["leader"] == doc["failsafe_steps"]["f2"] == 0
     assert doc["tracking_rmse_m"] < 1e-4  # the leader never waited on the dead follower
     assert "f1 left" in run.log("plant")
+
+
+def _kill_and_restart_f1(mission, port: int, run: str) -> None:
+    """SIGKILL f1 at step 40, then start it again with the very same command."""
+    kill_at_step("f1", 40)(mission, port, run)
+    mission.procs["f1"].wait(10)
+    spec = next(s for s in mission.specs if s.name == "f1")
+    log = open(mission.log_dir / "f1-restarted.log", "wb")  # noqa: SIM115 - closed by Mission.stop
+    mission._files.append(log)
+    mission.procs["f1-restarted"] = subprocess.Popen(
+        spec.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
+
+
+def test_restarted_follower_rejoins_and_the_formation_reforms(spawn) -> None:
+    run = spawn("peer", ("--noise", "none"), during=_kill_and_restart_f1)
+    assert run.codes["f1"] == -signal.SIGKILL
+    assert all(c == 0 for n, c in run.codes.items() if n != "f1"), run.codes
+    log = run.log("f1-restarted")
+    joined = int(log.split("joined the mission at step ")[1].split()[0])
+    with np.load(run.run_dir / "trajectories.npz") as data:
+        failsafe = data["failsafe_f1"]
+        states = {a: data[f"states_{a}"] for a in ("leader", "f1", "f2")}
+    gone = int(np.argmax(failsafe))
+    assert 40 <= gone < joined and failsafe[gone:joined].all()  # hovered while it was gone
+    assert not failsafe[joined + 3 :].any()  # and flies again within 3 steps of its return
+    # the formation re-forms: f1's distance errors under 0.05 m within 2 s (40 steps)
+    settle = joined + 40
+    for other in ("leader", "f2"):
+        gaps = np.linalg.norm(states["f1"][settle:, [0, 2]] - states[other][settle:, [0, 2]], axis=1)
+        assert np.max(np.abs(gaps - 0.5)) < 0.05, other
