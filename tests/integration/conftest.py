@@ -37,6 +37,11 @@ class MissionRun:
 
 def kill_at_step(process: str, step: int):
     """A ``during`` hook for ``spawn``: SIGKILL ``process`` once the leader's truth reaches ``step``."""
+    return signal_at_step(process, step, signal.SIGKILL)
+
+
+def signal_at_step(process: str, step: int, sig: int):
+    """A ``during`` hook for ``spawn``: send ``sig`` to ``process`` at the leader's step ``step``."""
 
     def during(mission: Mission, port: int, run: str) -> None:
         seen = threading.Event()
@@ -48,7 +53,7 @@ def kill_at_step(process: str, step: int):
             )
             assert seen.wait(60), f"the mission never reached step {step}"
             sub.undeclare()
-        mission.procs[process].send_signal(signal.SIGKILL)
+        mission.procs[process].send_signal(sig)
 
     return during
 

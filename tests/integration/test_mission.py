@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import msgpack
@@ -17,7 +18,7 @@ from common import scenario as scn
 from common.bus import BusConfig, Keys, open_session
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
-from tests.integration.conftest import kill_at_step
+from tests.integration.conftest import kill_at_step, signal_at_step
 
 pytestmark = pytest.mark.integration
 
@@ -147,3 +148,33 @@ def test_restarted_follower_rejoins_and_the_formation_reforms(spawn) -> None:
     for other in ("leader", "f2"):
         gaps = np.linalg.norm(states["f1"][settle:, [0, 2]] - states[other][settle:, [0, 2]], axis=1)
         assert np.max(np.abs(gaps - 0.5)) < 0.05, other
+
+
+def _hang_f1(mission, port: int, run: str) -> None:
+    """SIGSTOP f1 at step 40, time how soon the swarm sees it gone, SIGKILL it after the end."""
+    left = threading.Event()
+    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+    with open_session(bus) as session:
+        presence = Presence(
+            session, Keys(run), on_change=lambda n, up: left.set() if n == "f1" and not up else None
+        )
+        signal_at_step("f1", 40, signal.SIGSTOP)(mission, port, run)
+        stopped = time.monotonic()
+        assert left.wait(30), "the hung agent was never declared gone"
+        detect_s = time.monotonic() - stopped
+        presence.undeclare()
+    (mission.log_dir / "hang.json").write_text(json.dumps({"detect_s": detect_s}))
+    mission.procs["plant"].wait(120)  # the mission goes on without it
+    mission.procs["f1"].send_signal(signal.SIGKILL)
+
+
+def test_hung_agent_gets_the_failsafe_and_the_lease_removes_it(spawn) -> None:
+    run = spawn("peer", ("--noise", "none"), during=_hang_f1)
+    assert all(c == 0 for n, c in run.codes.items() if n != "f1"), run.codes
+    detect_s = json.loads((run.run_dir / "logs" / "hang.json").read_text())["detect_s"]
+    assert detect_s < 3.0  # lease 1 s (transport/link/tx/lease), with slack for a loaded machine
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps_completed"] == 200
+    assert 100 < doc["failsafe_steps"]["f1"] < 161
+    assert doc["failsafe_steps"]["leader"] == doc["failsafe_steps"]["f2"] == 0
+    assert "f1 left" in run.log("plant")
