@@ -76,6 +76,11 @@ class AgentController:
         self.step(0, x0[self.agent], plans)
         self.ocp.reset()
 
+    def failed_step(self, step: int, measurement: np.ndarray, reason: str) -> Decision:
+        """What the agent does when its solve fails at ``step``: the OCP's safe control."""
+        result = self.ocp.fail(measurement, reason)
+        return Decision(control=result.control, plan=Plan(self.agent, step, result.states), result=result)
+
     def prior_plan(self, step: int, measurement: np.ndarray) -> Plan:
         """The plan announced before the first solve (own state propagated under hover)."""
         return prior_plan(self.agent, step, measurement, self.model, self.horizon_steps)

@@ -235,6 +235,11 @@ class AgentOCP:
             cost=float(sol["f"]),
         )
 
+    def fail(self, x0: np.ndarray, reason: str) -> SolveResult:
+        """The result of a solve that failed for ``reason`` without calling Ipopt: the same
+        safe control as a real failure (fault injection, and callers that must skip a solve)."""
+        return self._fallback(np.asarray(x0, dtype=float), reason, 0, 0.0)
+
     def reset(self) -> None:
         """Forget the previous solution (next solve starts cold)."""
         self._last = None

@@ -86,6 +86,7 @@ class AgentProcess:
         self.pub_control = session.declare_publisher(keys.control(agent))
         self.steps_done = 0
         self.failures = 0
+        self.fail_steps: frozenset[int] = frozenset()
 
     def _presence_changed(self, name: str, arrived: bool) -> None:
         if name in self.ctl.plan_sources:
@@ -172,7 +173,10 @@ class AgentProcess:
             plans = self._plans_for(m.step, 0.0 if joining else plan_wait_s)
             if joining:
                 self.log.info("joined the mission at step %d", m.step)
-            decision = self.ctl.step(m.step, m.state, plans)
+            if m.step in self.fail_steps:
+                decision = self.ctl.failed_step(m.step, m.state, "injected solver failure")
+            else:
+                decision = self.ctl.step(m.step, m.state, plans)
             res = decision.result
             self.pub_plan.put(wire.encode(wire.PlanMsg(self.agent, m.step, decision.plan.states, False)))
             self.pub_control.put(
@@ -200,11 +204,17 @@ def main(
     scenario_file: str | None = None,
     overrides: dict | None = None,
     verbose: bool = False,
+    fail_steps: frozenset[int] = frozenset(),
 ) -> int:
-    """Run agent ``agent`` until the plant announces the end or a signal arrives."""
+    """Run agent ``agent`` until the plant announces the end or a signal arrives.
+
+    ``fail_steps`` are steps at which the solve is treated as failed (fault injection).
+    """
     log = setup_logging(f"agent[{agent}]", verbose)
     stop = stop_on_signals()
-    return exit_code_on_bad_input(log, lambda: _fly(agent, bus, scenario_file, overrides, log, stop))
+    return exit_code_on_bad_input(
+        log, lambda: _fly(agent, bus, scenario_file, overrides, log, stop, fail_steps)
+    )
 
 
 def _fly(
@@ -214,6 +224,7 @@ def _fly(
     overrides: dict | None,
     log: logging.Logger,
     stop: threading.Event,
+    fail_steps: frozenset[int],
 ) -> int:
     keys = Keys(bus.run)
     local = scn.load(scenario_file, overrides) if scenario_file else None
@@ -223,6 +234,7 @@ def _fly(
             log.error("unknown agent id %r; the scenario has %s", agent, list(scenario.agents.ids))
             return 2
         proc = AgentProcess(session, keys, scenario, agent, log)
+        proc.fail_steps = fail_steps
         proc.ctl.warm_up()
         role = "leader" if proc.ctl.is_leader else "follower"
         token = session.liveliness().declare_token(keys.alive(agent))
@@ -254,8 +266,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_scenario_arguments(parser, file_default=False)
     add_bus_arguments(parser)
+    parser.add_argument(
+        "--fail-solves",
+        type=parse_steps,
+        default=frozenset(),
+        metavar="STEPS",
+        help="fault injection: treat the solves of these steps as failed, e.g. 50-52,80",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
+
+
+def parse_steps(text: str) -> frozenset[int]:
+    """``"50-52,80"`` -> {50, 51, 52, 80}."""
+    steps: set[int] = set()
+    try:
+        for part in filter(None, text.split(",")):
+            lo, _, hi = part.partition("-")
+            steps.update(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of steps like 50-52,80: {text!r}") from None
+    return frozenset(steps)
 
 
 if __name__ == "__main__":
@@ -264,7 +295,12 @@ if __name__ == "__main__":
         cli_exit_code(
             "agents.run",
             lambda: main(
-                args.agent, bus_config_from_args(args), args.scenario, overrides_from_args(args), args.verbose
+                args.agent,
+                bus_config_from_args(args),
+                args.scenario,
+                overrides_from_args(args),
+                args.verbose,
+                args.fail_solves,
             ),
         )
     )

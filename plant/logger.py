@@ -52,6 +52,7 @@ class Recorder:
         self.controls = {a: np.full((steps, 2), np.nan) for a in scenario.agents.ids}
         self.failsafe = {a: np.zeros(steps, dtype=bool) for a in scenario.agents.ids}
         self.solve_s: dict[str, dict[int, float]] = {a: {} for a in scenario.agents.ids}
+        self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
         self.end: wire.Event | None = None
         self.ended = threading.Event()
 
@@ -79,7 +80,10 @@ class Recorder:
                 self.controls[msg.agent][msg.step - 1] = msg.control
                 self.failsafe[msg.agent][msg.step - 1] = msg.failsafe
             elif isinstance(msg, wire.Control) and 0 <= msg.step < steps:
-                self.solve_s[msg.agent][msg.step] = msg.solve_s
+                if msg.solve_s > 0:  # an injected failure never ran the solver
+                    self.solve_s[msg.agent][msg.step] = msg.solve_s
+                if not msg.success:
+                    self.fallbacks[msg.agent].add(msg.step)
             elif isinstance(msg, wire.Event) and msg.event == "end":
                 self.end = msg
                 self.ended.set()
@@ -110,6 +114,7 @@ class Recorder:
                 "seed": sc.seed,
                 "steps_completed": int(announced),
                 "steps_scored": int(done),
+                "solver_fallbacks": {a: len(f) for a, f in self.fallbacks.items()},
                 "failsafe_steps": {a: int(f[:announced].sum()) for a, f in self.failsafe.items()},
                 "missing_truth": {
                     a: int(np.isnan(s[1 : announced + 1, 0]).sum()) for a, s in self.states.items()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import threading
@@ -72,7 +73,11 @@ def spawn(tmp_path: Path) -> Iterator:
     started: list[Mission] = []
 
     def _spawn(
-        topology: str, overrides: tuple[str, ...] = (), timeout_s: float = 120.0, during=None
+        topology: str,
+        overrides: tuple[str, ...] = (),
+        timeout_s: float = 120.0,
+        during=None,
+        extra_args: dict[str, tuple[str, ...]] | None = None,
     ) -> MissionRun:
         port = free_port()
         run = f"it-{topology}-{port}"
@@ -84,6 +89,8 @@ def spawn(tmp_path: Path) -> Iterator:
             run=run,
             out=str(tmp_path),
         )
+        extra = extra_args or {}
+        specs = [dataclasses.replace(s, argv=s.argv + extra.get(s.name, ())) for s in specs]
         mission = Mission(specs, tmp_path / run / "logs", port)
         started.append(mission)
         mission.__enter__()

@@ -178,3 +178,17 @@ def test_hung_agent_gets_the_failsafe_and_the_lease_removes_it(spawn) -> None:
     assert 100 < doc["failsafe_steps"]["f1"] < 161
     assert doc["failsafe_steps"]["leader"] == doc["failsafe_steps"]["f2"] == 0
     assert "f1 left" in run.log("plant")
+
+
+def test_injected_solver_failures_fly_the_shifted_plan_and_recover(spawn) -> None:
+    clean = run_closed_loop(scn.load(overrides={"noise.kind": "none"}))
+    run = spawn("peer", ("--noise", "none"), extra_args={"f1": ("--fail-solves", "50-52,120")})
+    assert all(c == 0 for c in run.codes.values()), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["solver_fallbacks"] == {"leader": 0, "f1": 4, "f2": 0}
+    assert doc["deadline_misses"]["f1"] == 0  # a fallback is a control, not a miss
+    assert "injected solver failure: shifted previous plan (age 3)" in run.log("f1")
+    assert max(doc["formation_rmse_m"].values()) < 1e-3  # three steps of the old plan cost little
+    # the leader does not depend on f1: its trajectory is the clean one
+    np.testing.assert_allclose(run.states("leader"), clean.states["leader"], rtol=0, atol=1e-9)
+    assert not np.array_equal(run.states("f1"), clean.states["f1"])
