@@ -73,6 +73,7 @@ class AgentProcess:
         self.ctl = AgentController(scenario, agent)
         self.expect = wire.Expect(frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1)
         self.rejects = wire.RejectCounter(log)
+        self.gate = wire.StepGate()
         self.book = PlanBook()
         self.measurements: queue.Queue[wire.Measurement] = queue.Queue(maxsize=64)
         self.end = threading.Event()
@@ -113,6 +114,9 @@ class AgentProcess:
             msg = wire.decode(sample.payload.to_bytes(), "plan", self.expect, key_agent)
         except wire.WireError as exc:
             self.rejects.reject("plan", exc)
+            return
+        if not self.gate.admit("plan", msg):
+            self.rejects.reject("plan", wire.WireError("stale_step", str(msg.step)))
             return
         self.book.add(msg)
 

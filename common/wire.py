@@ -295,3 +295,29 @@ class RejectCounter:
     def counts(self) -> dict[str, int]:
         with self._lock:
             return dict(self._counts)
+
+
+def order(msg: Message) -> tuple[int, int]:
+    """Where a message stands in its sender's stream: (step, 0 for a prior plan else 1).
+
+    A sender's messages of one kind only move forward, so anything at or before the last
+    one admitted is a replay (or a duplicate) and is dropped.
+    """
+    return (msg.step, 0 if isinstance(msg, PlanMsg) and msg.prior else 1)
+
+
+class StepGate:
+    """Admits each (kind, agent) stream's messages only in increasing :func:`order`."""
+
+    def __init__(self) -> None:
+        self._last: dict[tuple[str, str], tuple[int, int]] = {}
+        self._lock = threading.Lock()
+
+    def admit(self, kind: str, msg: Message) -> bool:
+        key = (kind, getattr(msg, "agent", ""))
+        pos = order(msg)
+        with self._lock:
+            if key in self._last and pos <= self._last[key]:
+                return False
+            self._last[key] = pos
+            return True

@@ -45,6 +45,7 @@ class Recorder:
         self.lock = threading.Lock()
         self.expect = wire.Expect(frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1)
         self.rejects = wire.RejectCounter(log)
+        self.gate = wire.StepGate()
         steps = scenario.time.steps
         self.states = {a: np.full((steps + 1, 6), np.nan) for a in scenario.agents.ids}
         for a, x0 in scenario.initial_states().items():
@@ -63,6 +64,9 @@ class Recorder:
                 msg = wire.decode(sample.payload.to_bytes(), kind, self.expect, key_agent)
             except wire.WireError as exc:
                 self.rejects.reject(kind, exc)
+                return
+            if kind != "event" and not self.gate.admit(kind, msg):
+                self.rejects.reject(kind, wire.WireError("stale_step", str(msg.step)))
                 return
             self._record(msg)
             if self.flight is not None:

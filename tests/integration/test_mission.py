@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -13,8 +15,10 @@ import time
 import msgpack
 import numpy as np
 import pytest
+import zenoh
 
 from common import scenario as scn
+from common import wire
 from common.bus import BusConfig, Keys, open_session
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
@@ -52,42 +56,93 @@ def test_lockstep_mission_equals_single_process(spawn, topology: str, noise: str
     assert set(doc["solve_ms"]) == {"leader", "f1", "f2"} and doc["solve_ms"]["f1"]["median"] > 0
 
 
-def _garbage(_mission, port: int, run: str) -> None:
-    """Publish malformed payloads on every key of the run while it flies (bounded count)."""
+def _bad_payloads(rng: random.Random, key_agent: str) -> list[bytes]:
+    """Every kind of malformed payload, seeded: raw bytes, odd msgpack values, wrong schema
+    version, NaN and inf, wrong and huge arrays, forged sender ids, wrong types."""
+    forged = "f2" if key_agent != "f2" else "leader"
+    out = [rng.randbytes(rng.randint(0, 300)) for _ in range(150)]
+    out += [msgpack.packb(v) for v in ([1, 2, 3], "text", 42, None, 3.5, {"v": 1}, {"kind": "plan"})]
+    for kind in ("measurement", "truth", "control", "plan"):
+        base = {"v": 1, "kind": kind, "agent": key_agent, "step": 500, "t_s": 1.0, "success": True}
+        base.update(state=[0.0] * 6, control=[0.27, 0.0], failsafe=False, u=[0.27, 0.0])
+        base.update(solve_s=0.001, iterations=1, rows=31, states=[0.0] * 186, prior=False)
+        variants = [
+            {"v": 0},
+            {"v": "1"},
+            {"agent": forged},
+            {"agent": "ghost"},
+            {"step": -3},
+            {"step": 2.5},
+            {"state": [math.nan] * 6, "u": [math.nan, 0.0], "states": [math.inf] * 186},
+            {"state": [0.0] * 7, "u": [0.0] * 3, "rows": 100_000},
+            {"state": [0.0] * 60_000, "u": [0.0] * 60_000, "states": [0.0] * 60_000},
+            {"state": "x", "u": "x", "states": "x"},
+        ]
+        out += [msgpack.packb({**base, **change}) for change in variants]
+    keys = ["v", "kind", "agent", "step", "u", "x"]
+    values = [1, "a", None, [1.0], {"k": 2}]
+    out += [msgpack.packb({rng.choice(keys): rng.choice(values)}) for _ in range(40)]
+    return out
+
+
+def _fuzz(mission, port: int, run: str, report: dict) -> None:
+    """While the mission flies, publish thousands of bad payloads on every key, then replay
+    real messages of early steps once the mission is well past them."""
+    rng = random.Random(1234)
     prefix = f"formation/{run}"
-    bad = [
-        b"\x00\xff garbage",
-        msgpack.packb([1, 2, 3]),
-        msgpack.packb({"v": 99, "kind": "control", "agent": "leader", "step": 0, "u": [0.3, 0.0]}),
-        msgpack.packb({"v": 1, "kind": "control", "agent": "leader", "step": 0, "u": [float("nan"), 0.0]}),
-        msgpack.packb({"v": 1, "kind": "plan", "agent": "f2", "step": 1, "rows": 3, "states": [0.0] * 18}),
-        msgpack.packb({"v": 1, "kind": "measurement", "agent": "ghost", "step": 1, "t_s": 0.0}),
-    ]
-    keys = [
-        f"{prefix}/{t}/{a}"
-        for t in ("control", "plan", "measurement", "truth")
-        for a in ("leader", "f1", "f2")
-    ]
-    keys.append(f"{prefix}/event")
+    captured: dict[str, bytes] = {}
+    reached = threading.Event()
+
+    expect = wire.Expect(frozenset({"leader", "f1", "f2"}))
+
+    def capture(sample) -> None:
+        key = str(sample.key_expr)
+        topic = key.split("/")[2]
+        try:  # only the real messages (ours are bad by construction)
+            msg = wire.decode(sample.payload.to_bytes(), topic, expect, key.rsplit("/", 1)[-1])
+        except wire.WireError:
+            return
+        captured.setdefault(key, sample.payload.to_bytes())
+        if key.endswith("truth/leader") and msg.step >= 60:
+            reached.set()
+
     bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+    logged = 0  # payloads on keys the logger subscribes to: it must reject every one
+    block = zenoh.CongestionControl.BLOCK
     with open_session(bus) as session:
         presence = Presence(session, Keys(run))
-        # the logger declares its token after its subscribers: from then on it hears the garbage
         assert presence.wait_for({"plant", "logger"}, timeout_s=60)
         presence.undeclare()
-        for _ in range(10):
-            for k in keys:
-                for payload in bad:
-                    session.put(k, payload)
-            time.sleep(0.02)
+        sub = session.declare_subscriber(f"{prefix}/**", capture)
+        for topic in ("control", "plan", "measurement", "truth"):
+            for a in ("leader", "f1", "f2"):
+                for payload in _bad_payloads(rng, a):
+                    session.put(f"{prefix}/{topic}/{a}", payload, congestion_control=block)
+                    logged += 1
+        for _ in range(100):
+            session.put(f"{prefix}/event", rng.randbytes(rng.randint(0, 200)), congestion_control=block)
+            logged += 1
+        assert reached.wait(60)
+        sub.undeclare()
+        topics = ("truth", "control", "plan", "measurement")
+        replays = {k: v for k, v in captured.items() if k.split("/")[2] in topics}
+        for key, payload in replays.items():
+            for _ in range(5):
+                session.put(key, payload, congestion_control=block)
+                logged += 1
+    report["logged"] = logged
+    report["replayed_keys"] = len(replays)
 
 
-def test_malformed_payloads_are_counted_and_dropped(spawn) -> None:
-    clean = run_closed_loop(scn.load(overrides={"noise.kind": "none"}))
-    run = spawn("peer", ("--noise", "none"), during=_garbage)
+def test_fuzzed_bus_changes_nothing_and_every_bad_payload_is_counted(spawn) -> None:
+    clean = run_closed_loop(scn.load(overrides={"noise.kind": "both", "seed": 3}))
+    report: dict = {}
+    run = spawn("peer", ("--noise", "both", "--seed", "3"), during=lambda m, p, r: _fuzz(m, p, r, report))
     assert all(code == 0 for code in run.codes.values()), run.codes
+    assert report["logged"] > 2500 and report["replayed_keys"] >= 12
     doc = json.loads((run.run_dir / "metrics.json").read_text())
-    assert sum(doc["rejected_messages"].values()) > 0
+    assert sum(doc["rejected_messages"].values()) == report["logged"], doc["rejected_messages"]
+    assert sum(doc["plant_rejected_messages"].values()) > 0
     for agent in ("leader", "f1", "f2"):
         np.testing.assert_allclose(run.states(agent), clean.states[agent], rtol=0, atol=1e-9)
 

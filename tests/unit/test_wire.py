@@ -1,0 +1,134 @@
+"""The wire codec: exact round trips, and nothing but WireError from any bytes at all."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common import wire
+
+AGENTS = frozenset({"leader", "f1", "f2"})
+EXPECT = wire.Expect(AGENTS, plan_rows=31)
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+agent = st.sampled_from(sorted(AGENTS))
+step = st.integers(0, 10**6)
+
+
+def vec(n: int):
+    return st.lists(finite, min_size=n, max_size=n).map(np.array)
+
+
+messages = st.one_of(
+    st.builds(wire.Measurement, agent, step, finite, vec(6)),
+    st.builds(wire.Truth, agent, step, finite, vec(6), vec(2), st.booleans()),
+    st.builds(wire.Control, agent, step, vec(2), finite, st.integers(0, 1000), st.booleans()),
+    st.builds(wire.PlanMsg, agent, step, vec(31 * 6).map(lambda a: a.reshape(31, 6)), st.booleans()),
+)
+KIND = {wire.Measurement: "measurement", wire.Truth: "truth", wire.Control: "control", wire.PlanMsg: "plan"}
+
+
+@settings(max_examples=300, deadline=None)
+@given(messages)
+def test_round_trip_is_exact(msg) -> None:
+    back = wire.decode(wire.encode(msg), KIND[type(msg)], EXPECT, msg.agent)
+    for field in msg.__dataclass_fields__:
+        a, b = getattr(msg, field), getattr(back, field)
+        if isinstance(a, np.ndarray):
+            assert a.tobytes() == b.tobytes()  # bit for bit, float64 survives msgpack
+        else:
+            assert a == b
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.binary(max_size=2048), st.sampled_from(["measurement", "truth", "control", "plan", "event"]))
+def test_any_bytes_give_a_message_or_a_wire_error(payload: bytes, kind: str) -> None:
+    try:
+        wire.decode(payload, kind, EXPECT, "leader")
+    except wire.WireError as exc:
+        assert exc.reason
+
+
+json_like = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**63 - 1) | st.floats() | st.text(max_size=8),
+    lambda children: (
+        st.lists(children, max_size=6) | st.dictionaries(st.text(max_size=8), children, max_size=6)
+    ),
+    max_leaves=30,
+)
+
+
+@settings(max_examples=500, deadline=None)
+@given(json_like, st.sampled_from(["measurement", "truth", "control", "plan"]))
+def test_any_msgpack_value_gives_a_wire_error(value, kind: str) -> None:
+    payload = msgpack.packb(value)
+    with pytest.raises(wire.WireError):
+        wire.decode(payload, kind, EXPECT, "leader")
+
+
+def _control(**change) -> bytes:
+    body = {"v": 1, "kind": "control", "agent": "f1", "step": 3, "u": [0.27, 0.0], "solve_s": 0.001}
+    body.update(iterations=2, success=True)
+    body.update(change)
+    return msgpack.packb(body)
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [
+        ({"v": 2}, "schema_version"),
+        ({"kind": "plan"}, "wrong_kind"),
+        ({"agent": "ghost"}, "unknown_agent"),
+        ({"agent": "f2"}, "sender_mismatch"),
+        ({"u": [math.nan, 0.0]}, "not_finite"),
+        ({"u": [math.inf, 0.0]}, "not_finite"),
+        ({"u": [0.27]}, "bad_size"),
+        ({"u": [0.27] * 100_000}, "bad_size"),
+        ({"u": [True, 0.0]}, "bad_field"),
+        ({"step": True}, "bad_field"),
+        ({"step": -5}, "bad_field"),
+        ({"solve_s": "fast"}, "bad_field"),
+    ],
+)
+def test_each_defect_has_its_reason(change: dict, reason: str) -> None:
+    with pytest.raises(wire.WireError) as info:
+        wire.decode(_control(**change), "control", EXPECT, "f1")
+    assert info.value.reason == reason
+
+
+def test_oversized_payload_is_rejected_before_decoding() -> None:
+    with pytest.raises(wire.WireError) as info:
+        wire.decode(b"\x00" * (wire.MAX_PAYLOAD_BYTES + 1), "control", EXPECT)
+    assert info.value.reason == "too_large"
+
+
+def test_plan_rows_must_match_the_horizon() -> None:
+    plan = wire.PlanMsg("f1", 1, np.zeros((5, 6)), False)
+    with pytest.raises(wire.WireError) as info:
+        wire.decode(wire.encode(plan), "plan", EXPECT, "f1")
+    assert info.value.reason == "bad_size"
+
+
+def test_step_gate_drops_replays_and_keeps_prior_then_solved() -> None:
+    gate = wire.StepGate()
+    states = np.zeros((31, 6))
+    assert gate.admit("plan", wire.PlanMsg("f1", 0, states, True))
+    assert gate.admit("plan", wire.PlanMsg("f1", 0, states, False))
+    assert not gate.admit("plan", wire.PlanMsg("f1", 0, states, False))  # duplicate
+    assert gate.admit("plan", wire.PlanMsg("f1", 1, states, False))
+    assert not gate.admit("plan", wire.PlanMsg("f1", 0, states, True))  # replayed old step
+    assert gate.admit("plan", wire.PlanMsg("f2", 0, states, False))  # streams are per agent
+
+
+def test_reject_counter_counts_every_drop() -> None:
+    import logging
+
+    counter = wire.RejectCounter(logging.getLogger("test"))
+    for _ in range(5):
+        counter.reject("plan", wire.WireError("bad_size"))
+    counter.reject("control", wire.WireError("not_finite"))
+    assert counter.counts() == {"plan:bad_size": 5, "control:not_finite": 1}
