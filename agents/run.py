@@ -21,6 +21,7 @@ from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
 from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
+from common.links import LossyLink
 from common.plan import Plan
 from common.presence import Presence
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
@@ -85,6 +86,9 @@ class AgentProcess:
         ]
         self.pub_plan = session.declare_publisher(keys.plan(agent))
         self.pub_control = session.declare_publisher(keys.control(agent))
+        lk = scenario.links
+        self.link = LossyLink(lk.drop_probability, lk.delay_ms, scenario.seed, agent)
+        self.stale_plans = 0
         self.steps_done = 0
         self.failures = 0
         self.fail_steps: frozenset[int] = frozenset()
@@ -158,6 +162,8 @@ class AgentProcess:
                 timeout=max(0.0, deadline - time.monotonic()),
             )
             chosen = {s: self.book.select(s, step) for s in sources}
+        # a plan older than step k-1 (lost or late): flown aged, and counted
+        self.stale_plans += sum(1 for m in chosen.values() if m is not None and m.step < step - 1)
         return {s: Plan(m.agent, m.step, m.states) for s, m in chosen.items() if m is not None}
 
     def run(self, stop: threading.Event, plan_wait_s: float) -> None:
@@ -168,7 +174,9 @@ class AgentProcess:
                 return
             if last < 0 or m.step != last + 1:
                 prior = self.ctl.prior_plan(m.step, m.state)
-                self.pub_plan.put(wire.encode(wire.PlanMsg(self.agent, m.step, prior.states, True)))
+                self.link.put(
+                    self.pub_plan.put, wire.encode(wire.PlanMsg(self.agent, m.step, prior.states, True))
+                )
                 if last >= 0:
                     self.log.info("resuming at step %d after step %d", m.step, last)
             # Joining a mission under way: the step k-1 plans went out before we subscribed,
@@ -182,13 +190,15 @@ class AgentProcess:
             else:
                 decision = self.ctl.step(m.step, m.state, plans)
             res = decision.result
-            self.pub_plan.put(wire.encode(wire.PlanMsg(self.agent, m.step, decision.plan.states, False)))
-            self.pub_control.put(
+            plan_msg = wire.PlanMsg(self.agent, m.step, decision.plan.states, False)
+            self.link.put(self.pub_plan.put, wire.encode(plan_msg))
+            self.link.put(
+                self.pub_control.put,
                 wire.encode(
                     wire.Control(
                         self.agent, m.step, decision.control, res.solve_s, res.iterations, res.success
                     )
-                )
+                ),
             )
             if not res.success:
                 self.failures += 1
@@ -197,6 +207,7 @@ class AgentProcess:
             last = m.step
 
     def close(self) -> None:
+        self.link.close()
         for sub in self._subs:
             sub.undeclare()
         self.presence.undeclare()
@@ -246,14 +257,18 @@ def _fly(
             "ready as %s of %r (run %s, plan sources %s)", role, scenario.name, bus.run, proc.ctl.plan_sources
         )
         try:
-            proc.run(stop, plan_wait_s=scenario.runtime.step_deadline_s)
+            # wait for plans at most half the plant's deadline, so a lost plan still leaves
+            # time to solve and deliver the control before the plant gives up on us
+            proc.run(stop, plan_wait_s=0.5 * scenario.runtime.step_deadline_s)
         finally:
             token.undeclare()
             proc.close()
         log.info(
-            "done: %d steps, %d solver fallbacks, rejected %s",
+            "done: %d steps, %d solver fallbacks, %d stale plans, %d messages lost, rejected %s",
             proc.steps_done,
             proc.failures,
+            proc.stale_plans,
+            proc.link.dropped,
             proc.rejects.counts() or "none",
         )
     return 0

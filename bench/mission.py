@@ -10,11 +10,10 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import time
 from pathlib import Path
 
 from common import scenario as scn
-from mission.launcher import Mission, free_port, mission_commands
+from mission.launcher import run_mission
 
 
 def main() -> None:
@@ -27,21 +26,14 @@ def main() -> None:
     args = parser.parse_args()
     scenario = scn.load(overrides={"noise.kind": args.noise})
     with tempfile.TemporaryDirectory() as tmp:
-        port = free_port()
-        specs = mission_commands(
+        codes, doc, total = run_mission(
             scenario.agents.ids,
-            scenario_args=("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", args.noise),
+            ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", args.noise),
+            Path(tmp),
+            "bench",
             topology=args.topology,
-            port=port,
-            run="bench",
-            out=tmp,
             realtime=args.realtime,
         )
-        t0 = time.monotonic()
-        with Mission(specs, Path(tmp) / "bench" / "logs", port) as m:
-            codes = m.wait(600)
-        total = time.monotonic() - t0
-        doc = json.loads((Path(tmp) / "bench" / "metrics.json").read_text())
     wall = doc["wall_s"]
     print(
         json.dumps(

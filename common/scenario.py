@@ -267,6 +267,23 @@ class RuntimeSpec:
 
 
 @dataclass(frozen=True)
+class LinksSpec:
+    """Fault study: lossy, late links for measurements, controls and plans."""
+
+    drop_probability: float = 0.0
+    """Fraction of those messages each sender loses (seeded)."""
+    delay_ms: float = 0.0
+    """Added latency of every message that gets through (ms)."""
+
+    def validate(self, path: str) -> None:
+        if not 0.0 <= self.drop_probability <= 1.0:
+            raise ScenarioError(
+                f"{path}.drop_probability", f"must be in [0, 1], got {self.drop_probability!r}"
+            )
+        _non_negative(f"{path}.delay_ms", self.delay_ms)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One mission.  ``agents.leader`` is always a concrete id once loaded."""
 
@@ -281,6 +298,7 @@ class Scenario:
     agents: AgentsSpec = field(default_factory=AgentsSpec)
     solver: SolverSpec = field(default_factory=SolverSpec)
     runtime: RuntimeSpec = field(default_factory=RuntimeSpec)
+    links: LinksSpec = field(default_factory=LinksSpec)
 
     @property
     def leader(self) -> str:

@@ -3,9 +3,25 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from common import scenario as scn
+
+# flag, type, scenario field it overrides, help
+OVERRIDES: tuple[tuple[str, type, str, str], ...] = (
+    ("--noise", str, "noise.kind", "override noise.kind"),
+    ("--sigma", float, "noise.sigma", "override noise.sigma (noise standard deviation)"),
+    ("--seed", int, "seed", "override the scenario seed"),
+    ("--duration", float, "time.duration_s", "override time.duration_s (s)"),
+    ("--step-deadline", float, "runtime.step_deadline_s", "override runtime.step_deadline_s (s)"),
+    ("--drop", float, "links.drop_probability", "override links.drop_probability (fault study)"),
+    ("--delay-ms", float, "links.delay_ms", "override links.delay_ms (fault study)"),
+)
+
+
+def _dest(flag: str) -> str:
+    return flag.lstrip("-").replace("-", "_")
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: bool = True) -> None:
@@ -16,21 +32,25 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
         default=str(scn.DEFAULT_SCENARIO) if file_default else None,
         help="scenario TOML file" + ("" if file_default else " (default: fetch it from the plant)"),
     )
-    group.add_argument("--noise", choices=scn.NOISE_KINDS, help="override noise.kind")
-    group.add_argument("--sigma", type=float, help="override noise.sigma (noise standard deviation)")
-    group.add_argument("--seed", type=int, help="override the scenario seed")
-    group.add_argument("--duration", type=float, help="override time.duration_s (s)")
+    for flag, kind, _field, text in OVERRIDES:
+        extra = {"choices": scn.NOISE_KINDS} if flag == "--noise" else {}
+        group.add_argument(flag, type=kind, help=text, **extra)
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The dotted-key overrides the flags ask for (unset flags are left out)."""
-    wanted = {
-        "noise.kind": args.noise,
-        "noise.sigma": args.sigma,
-        "seed": args.seed,
-        "time.duration_s": args.duration,
-    }
+    wanted = {field: getattr(args, _dest(flag)) for flag, _k, field, _h in OVERRIDES}
     return {k: v for k, v in wanted.items() if v is not None}
+
+
+def scenario_flags(args: argparse.Namespace) -> tuple[str, ...]:
+    """``--scenario FILE`` and the set override flags, to hand on to another process."""
+    out = ["--scenario", str(Path(args.scenario).resolve())]
+    for flag, _kind, _field, _help in OVERRIDES:
+        value = getattr(args, _dest(flag))
+        if value is not None:
+            out += [flag, str(value)]
+    return tuple(out)
 
 
 def scenario_from_args(args: argparse.Namespace) -> scn.Scenario:

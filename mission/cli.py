@@ -13,7 +13,7 @@ from typing import Any
 from common.bus import DEFAULT_ENDPOINT, BusConfig, BusError, Keys, open_session
 from common.lifecycle import setup_logging, stop_on_signals
 from common.scenario import ScenarioError
-from common.scenario_cli import add_scenario_arguments, scenario_from_args
+from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.paper import paper_experiment
@@ -66,27 +66,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def _scenario_flags(args: argparse.Namespace) -> tuple[str, ...]:
-    """The scenario flags of ``formation up`` handed on to the plant."""
-    out = ["--scenario", str(Path(args.scenario).resolve())]
-    for flag, value in (
-        ("--noise", args.noise),
-        ("--sigma", args.sigma),
-        ("--seed", args.seed),
-        ("--duration", args.duration),
-    ):
-        if value is not None:
-            out += [flag, str(value)]
-    return tuple(out)
-
-
 def cmd_up(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)  # fail here, before any process starts
     run = args.run or f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     port = args.port or free_port()
     specs = mission_commands(
         scenario.agents.ids,
-        scenario_args=_scenario_flags(args),
+        scenario_args=scenario_flags(args),
         topology=args.topology,
         port=port,
         run=run,

@@ -8,6 +8,7 @@ waits for the end and stops every child on the way out, whatever happens.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -144,3 +145,34 @@ class Mission:
 def _signal_group(p: subprocess.Popen, sig: int) -> None:
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(p.pid, sig)
+
+
+def run_mission(
+    agents: tuple[str, ...],
+    scenario_args: tuple[str, ...],
+    out: Path,
+    run: str,
+    *,
+    topology: str = "peer",
+    realtime: bool = False,
+    timeout_s: float = 600.0,
+) -> tuple[dict[str, int | None], dict, float]:
+    """Fly one mission to its end: (exit codes, metrics document, wall time incl. start-up s)."""
+    port = free_port()
+    specs = mission_commands(
+        agents,
+        scenario_args=scenario_args,
+        topology=topology,
+        port=port,
+        run=run,
+        out=str(out),
+        realtime=realtime,
+    )
+    t0 = time.monotonic()
+    with Mission(specs, out / run / "logs", port) as m:
+        m.wait(timeout_s)
+    codes = m.stop()
+    total = time.monotonic() - t0
+    metrics = out / run / "metrics.json"
+    doc = json.loads(metrics.read_text()) if metrics.exists() else {}
+    return codes, doc, total

@@ -21,6 +21,7 @@ from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
 from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
+from common.links import LossyLink
 from common.presence import Presence
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
 from common.scenario_service import serve_scenario
@@ -99,6 +100,8 @@ def fly(
     queryable = serve_scenario(session, keys, scenario)
     subscriber = session.declare_subscriber(keys.all("control"), inbox.on_sample)
     pub_meas = {a: session.declare_publisher(keys.measurement(a)) for a in agents}
+    links = scenario.links
+    link = LossyLink(links.drop_probability, links.delay_ms, scenario.seed, PLANT_NAME)
     pub_truth = {a: session.declare_publisher(keys.truth(a)) for a in agents}
     pub_event = session.declare_publisher(keys.event)
     token = session.liveliness().declare_token(keys.alive(PLANT_NAME))
@@ -128,7 +131,7 @@ def fly(
             inbox.begin(k)
             measured = plant.measure()
             for a in agents:
-                pub_meas[a].put(wire.encode(wire.Measurement(a, k, plant.t_s, measured[a])))
+                link.put(pub_meas[a].put, wire.encode(wire.Measurement(a, k, plant.t_s, measured[a])))
             published = time.monotonic()
             until = t0 + (k + 1) * dt if realtime else published + scenario.runtime.step_deadline_s
             got = inbox.collect(presence, agents, until)
@@ -159,6 +162,7 @@ def fly(
             "rejected": rejects.counts(),
             "step_ms": timing_summary(step_s),
             "bus_overhead_ms": timing_summary(overhead_s),
+            "measurements_dropped": link.dropped,
         }
         pub_event.put(wire.encode(wire.Event("end", k, detail)))
         log.info(
@@ -176,6 +180,7 @@ def fly(
                 )
         return 0
     finally:
+        link.close()
         token.undeclare()
         subscriber.undeclare()
         queryable.undeclare()

@@ -247,3 +247,51 @@ def test_injected_solver_failures_fly_the_shifted_plan_and_recover(spawn) -> Non
     # the leader does not depend on f1: its trajectory is the clean one
     np.testing.assert_allclose(run.states("leader"), clean.states["leader"], rtol=0, atol=1e-9)
     assert not np.array_equal(run.states("f1"), clean.states["f1"])
+
+
+def test_mission_completes_over_lossy_late_links(spawn) -> None:
+    lossy = (
+        "--noise",
+        "none",
+        "--drop",
+        "0.2",
+        "--delay-ms",
+        "2",
+        "--step-deadline",
+        "0.15",
+        "--duration",
+        "4",
+    )
+    run = spawn("peer", lossy)
+    assert all(c == 0 for c in run.codes.values()), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps_completed"] == 80
+    # lost measurements and controls become failsafe steps: about p + p(1 - p) of them
+    for agent, misses in doc["deadline_misses"].items():
+        assert 5 < misses < 50, (agent, misses)
+    assert doc["tracking_rmse_m"] < 0.05
+    follower_log = run.log("f1")
+    stale = int(follower_log.split("solver fallbacks, ")[1].split(" stale plans")[0])
+    assert stale > 0  # lost plans were replaced by older ones, aged, and counted
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (("-m", "plant.run", "--scenario", "{bad}"), "vehicle.mass_kg"),
+        (("-m", "plant.logger", "--scenario", "{bad}"), "vehicle.mass_kg"),
+        (("-m", "agents.run", "--id", "leader", "--scenario", "{bad}"), "vehicle.mass_kg"),
+        (("-m", "mission.cli", "up", "--scenario", "{bad}"), "vehicle.mass_kg"),
+        (("-m", "mission.cli", "up", "--drop", "2"), "links.drop_probability"),
+        (("-m", "mission.cli", "sim", "--scenario", "/nonexistent.toml"), "no such file"),
+        (("-m", "mission.cli", "report", "/nonexistent"), "does not exist"),
+        (("-m", "plant.run", "--connect", "nonsense"), "must look like tcp/HOST:PORT"),
+    ],
+)
+def test_bad_files_and_flags_are_one_line_and_exit_2(tmp_path, argv: tuple, needle: str) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(scn.DEFAULT_SCENARIO.read_text().replace("mass_kg = 0.028", "mass_kg = -0.028"))
+    cmd = [sys.executable, *(a.format(bad=bad) for a in argv)]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out.stderr
+    assert needle in out.stderr and "Traceback" not in out.stderr
