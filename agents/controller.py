@@ -27,41 +27,85 @@ class Decision:
     result: SolveResult
 
 
+@dataclass(frozen=True)
+class Role:
+    """What an agent does while ``leader`` leads: its neighbours, slot and OCP."""
+
+    leader: str
+    neighbours: dict[str, float]
+    """Neighbour id -> desired distance (m); empty for the leader."""
+    offset: np.ndarray
+    """Slot offset from the leader (m)."""
+    ocp: AgentOCP
+
+
 class AgentController:
-    """Solves agent ``agent_id``'s OCP each step from its measurement and neighbours' plans."""
+    """Solves agent ``agent_id``'s OCP each step from its measurement and neighbours' plans.
+
+    The role follows the leader: :meth:`set_leader` switches to the OCP of the agent's role
+    under that leader (built the first time it is needed, then kept).
+    """
 
     def __init__(self, scenario: Scenario, agent_id: str, warm_start: bool = True) -> None:
         if agent_id not in scenario.agents.ids:
             raise ValueError(f"agent id {agent_id!r} is not in the scenario {list(scenario.agents.ids)}")
         self.agent = agent_id
         self.scenario = scenario
-        self.is_leader = agent_id == scenario.leader
         self.horizon_steps = scenario.time.horizon_steps
         self.dt_s = scenario.time.dt_s
         self.params = scenario.vehicle.params()
         # Plans are predicted with the nominal model: the agent does not know the noise.
         self.model = discretise(continuous_model(self.params), self.dt_s)
         self._reference = scenario.reference.trajectory()
-        geometry = scenario.formation_geometry()
-        self.neighbours: dict[str, float] = {} if self.is_leader else geometry.neighbours(agent_id)
-        self._offset = geometry.offset(agent_id)
-        shape = OcpShape(self.horizon_steps, len(self.neighbours), self.is_leader)
-        self.ocp = AgentOCP(
-            self.model,
-            self.params,
-            scenario.cost,
-            shape,
-            scenario.solver,
-            tuple(self.neighbours.values()),
-            warm_start=warm_start,
-        )
+        self._warm = warm_start
+        self._roles: dict[str, Role] = {}
+        self.role = self._role_under(scenario.leader)
+
+    def _role_under(self, leader: str) -> Role:
+        if leader not in self._roles:
+            geometry = self.scenario.formation_geometry(leader)
+            neighbours = {} if leader == self.agent else geometry.neighbours(self.agent)
+            shape = OcpShape(self.horizon_steps, len(neighbours), leader == self.agent)
+            ocp = AgentOCP(
+                self.model,
+                self.params,
+                self.scenario.cost,
+                shape,
+                self.scenario.solver,
+                tuple(neighbours.values()),
+                warm_start=self._warm,
+            )
+            self._roles[leader] = Role(leader, neighbours, geometry.offset(self.agent), ocp)
+        return self._roles[leader]
+
+    def set_leader(self, leader: str) -> None:
+        """Fly under a new leader from the next step on (a handover)."""
+        if leader != self.role.leader:
+            self.role = self._role_under(leader)
+            self.role.ocp.reset()  # its last solution, if any, is from another phase of the flight
+
+    @property
+    def leader(self) -> str:
+        return self.role.leader
+
+    @property
+    def is_leader(self) -> bool:
+        return self.role.leader == self.agent
+
+    @property
+    def neighbours(self) -> dict[str, float]:
+        return self.role.neighbours
+
+    @property
+    def ocp(self) -> AgentOCP:
+        return self.role.ocp
 
     @property
     def plan_sources(self) -> tuple[str, ...]:
         """Agents whose plans this controller needs: its neighbours and, for a follower, the leader."""
         needed = list(self.neighbours)
-        if not self.is_leader and self.scenario.leader not in needed:
-            needed.append(self.scenario.leader)
+        if not self.is_leader and self.leader not in needed:
+            needed.append(self.leader)
         return tuple(needed)
 
     def warm_up(self) -> None:
@@ -96,10 +140,10 @@ class AgentController:
             t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
             result = self.ocp.solve(measurement, self._reference.state(t))
         else:
-            leader_plan = plans.get(self.scenario.leader)
+            leader_plan = plans.get(self.leader)
             if leader_plan is not None:
                 reference = aged(leader_plan, step, self.model).copy()
-                reference[:, list(POSITION)] += self._offset
+                reference[:, list(POSITION)] += self.role.offset
             else:
                 reference = hover_rollout(self.model, measurement, self.horizon_steps)
             known = [plans.get(n) for n in self.neighbours]

@@ -17,6 +17,7 @@ import time
 import zenoh
 
 from agents.controller import AgentController
+from agents.leadership import Leadership
 from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
@@ -79,10 +80,12 @@ class AgentProcess:
         self.measurements: queue.Queue[wire.Measurement] = queue.Queue(maxsize=64)
         self.end = threading.Event()
         self.presence = Presence(session, keys, on_change=self._presence_changed)
+        self.leadership = Leadership(session, keys, agent, scenario.succession(), self.presence, log)
+        others = [a for a in scenario.agents.ids if a != agent]  # roles change: hear every plan
         self._subs = [
             session.declare_subscriber(keys.measurement(agent), self._on_measurement),
             session.declare_subscriber(keys.event, self._on_event),
-            *[session.declare_subscriber(keys.plan(src), self._on_plan) for src in self.ctl.plan_sources],
+            *[session.declare_subscriber(keys.plan(src), self._on_plan) for src in others],
         ]
         self.pub_plan = session.declare_publisher(keys.plan(agent))
         self.pub_control = session.declare_publisher(keys.control(agent))
@@ -96,6 +99,8 @@ class AgentProcess:
     def _presence_changed(self, name: str, arrived: bool) -> None:
         if name in self.ctl.plan_sources:
             self.log.info("%s %s", name, "joined" if arrived else "left")
+        if not arrived:
+            self.leadership.departed(name)
         with self.book.cond:
             self.book.cond.notify_all()
 
@@ -161,7 +166,8 @@ class AgentProcess:
                 ),
                 timeout=max(0.0, deadline - time.monotonic()),
             )
-            chosen = {s: self.book.select(s, step) for s in sources}
+            # a departed agent's last plan is a ghost: fly without it
+            chosen = {s: self.book.select(s, step) for s in sources if self.presence.is_alive(s)}
         # a plan older than step k-1 (lost or late): flown aged, and counted
         self.stale_plans += sum(1 for m in chosen.values() if m is not None and m.step < step - 1)
         return {s: Plan(m.agent, m.step, m.states) for s, m in chosen.items() if m is not None}
@@ -185,6 +191,7 @@ class AgentProcess:
             plans = self._plans_for(m.step, 0.0 if joining else plan_wait_s)
             if joining:
                 self.log.info("joined the mission at step %d", m.step)
+            self.ctl.set_leader(self.leadership.current())
             if m.step in self.fail_steps:
                 decision = self.ctl.failed_step(m.step, m.state, "injected solver failure")
             else:
@@ -208,6 +215,7 @@ class AgentProcess:
 
     def close(self) -> None:
         self.link.close()
+        self.leadership.close()
         for sub in self._subs:
             sub.undeclare()
         self.presence.undeclare()
@@ -251,6 +259,8 @@ def _fly(
         proc = AgentProcess(session, keys, scenario, agent, log)
         proc.fail_steps = fail_steps
         proc.ctl.warm_up()
+        proc.leadership.settle()
+        proc.ctl.set_leader(proc.leadership.current())
         role = "leader" if proc.ctl.is_leader else "follower"
         token = session.liveliness().declare_token(keys.alive(agent))
         log.info(

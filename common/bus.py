@@ -83,6 +83,10 @@ class Keys:
     def alive(self, name: str) -> str:
         return f"{self.prefix}/alive/{name}"
 
+    def leader(self, agent: str) -> str:
+        """The liveliness token the current leader holds."""
+        return f"{self.prefix}/leader/{agent}"
+
     def all(self, topic: str) -> str:
         return f"{self.prefix}/{topic}/*"
 

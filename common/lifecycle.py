@@ -23,7 +23,7 @@ def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
     sys.setswitchinterval(0.0005)
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.INFO,
-        format=f"%(asctime)s {name} %(levelname)s %(message)s",
+        format=f"%(asctime)s.%(msecs)03d {name} %(levelname)s %(message)s",
         datefmt="%H:%M:%S",
         stream=sys.stderr,
     )

@@ -308,14 +308,26 @@ class Scenario:
     def followers(self) -> tuple[str, ...]:
         return tuple(a for a in self.agents.ids if a != self.agents.leader)
 
-    def formation_geometry(self) -> Formation:
-        """Slots and distance graph for these agents."""
-        if len(self.followers) != 2:
+    def formation_geometry(self, leader: str | None = None) -> Formation:
+        """Slots and distance graph for these agents, around ``leader`` (default: the scenario's).
+
+        The followers take the slots in scenario order, so every agent derives the same
+        formation for the same leader (after a handover, too).
+        """
+        lead = leader or self.leader
+        followers = tuple(a for a in self.agents.ids if a != lead)
+        if len(followers) != 2:
             raise ScenarioError(
                 "agents.ids", f"the triangle formation needs exactly 3 agents, got {len(self.agents.ids)}"
             )
         f = self.formation
-        return triangle(self.leader, self.followers, f.d_leader_follower_m, f.d_follower_follower_m)
+        return triangle(lead, followers, f.d_leader_follower_m, f.d_follower_follower_m)
+
+    def succession(self) -> tuple[str, ...]:
+        """Who leads after whom: the scenario's agents in order, starting at its leader."""
+        ids = self.agents.ids
+        i = ids.index(self.leader)
+        return ids[i:] + ids[:i]
 
     def initial_states(self) -> dict[str, np.ndarray]:
         """Leader on the reference state at t = 0; followers on their slots at its velocity."""

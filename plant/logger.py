@@ -30,7 +30,7 @@ from common.scenario_service import fetch_scenario
 from mission.tables import rmse_table
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
 from plant.flight_log import FlightLog, json_safe, to_record
-from plant.metrics import score_scenario
+from plant.metrics import score_scenario, score_with_handovers
 from plant.run import LOGGER_NAME
 
 
@@ -39,6 +39,7 @@ class Recorder:
 
     def __init__(self, scenario: scn.Scenario, log: logging.Logger, flight: FlightLog | None = None) -> None:
         self.scenario = scenario
+        self.log = log
         self.flight = flight
         self._steps_per_sync = max(1, round(1.0 / scenario.time.dt_s))  # fsync every simulated second
         self._synced_step = 0
@@ -56,6 +57,9 @@ class Recorder:
         self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
         self.end: wire.Event | None = None
         self.ended = threading.Event()
+        self.handovers: list[dict[str, Any]] = []
+        self._leader = scenario.leader
+        self._last_truth_step = 0
 
     def handler(self, kind: str, keys: Keys):
         def on_sample(sample: zenoh.Sample) -> None:
@@ -79,6 +83,8 @@ class Recorder:
     def _record(self, msg: wire.Message) -> None:
         steps = self.scenario.time.steps
         with self.lock:
+            if isinstance(msg, wire.Truth):
+                self._last_truth_step = max(self._last_truth_step, msg.step)
             if isinstance(msg, wire.Truth) and 1 <= msg.step <= steps:
                 self.states[msg.agent][msg.step] = msg.state
                 self.controls[msg.agent][msg.step - 1] = msg.control
@@ -91,6 +97,22 @@ class Recorder:
             elif isinstance(msg, wire.Event) and msg.event == "end":
                 self.end = msg
                 self.ended.set()
+
+    def on_leader(self, sample: zenoh.Sample, keys: Keys) -> None:
+        """A leader token appeared: mark a handover when the lead changed hands."""
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        name = keys.last_segment(str(sample.key_expr))
+        with self.lock:
+            if name == self._leader or name not in self.scenario.agents.ids:
+                return
+            self._leader = name
+            step = self._last_truth_step
+            record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": name}
+            self.handovers.append(record)
+        self.log.info("handover at step %d: %s leads", step, name)
+        if self.flight is not None:
+            self.flight.write("event", None, record["t_s"], {"event": "handover", **record, "detail": {}})
 
     def _sync_due(self, step: int) -> bool:
         with self.lock:
@@ -129,15 +151,25 @@ class Recorder:
                 extra["plant_rejected_messages"] = self.end.detail.get("rejected", {})
                 extra["step_ms"] = self.end.detail.get("step_ms", {})
                 extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
-            return score_scenario(
+            extra["handovers"] = list(self.handovers)
+            states = {a: s[: done + 1] for a, s in self.states.items()}
+            doc = score_scenario(
                 sc,
                 run=run,
-                states={a: s[: done + 1] for a, s in self.states.items()},
+                states=states,
                 solve_s={a: [v for _, v in sorted(d.items())] for a, d in self.solve_s.items()},
                 deadline_misses={a: int(f[:announced].sum()) for a, f in self.failsafe.items()},
                 rejected_messages=self.rejects.counts(),
                 extra=extra,
             )
+            if self.handovers:
+                leader_at = [sc.leader] * done
+                for h in self.handovers:
+                    leader_at[h["step"] :] = [h["leader"]] * (done - h["step"])
+                excluded = {a: f[:done] for a, f in self.failsafe.items()}
+                doc.update(score_with_handovers(sc, states, leader_at, excluded))
+                doc["leader"] = self._leader
+            return doc
 
 
 def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> None:
@@ -184,6 +216,9 @@ def _record(
             for kind in ("truth", "control", "plan", "measurement")
         ]
         subs.append(session.declare_subscriber(keys.event, rec.handler("event", keys)))
+        subs.append(
+            session.liveliness().declare_subscriber(keys.all("leader"), lambda s: rec.on_leader(s, keys))
+        )
         pub_metrics = session.declare_publisher(keys.metrics)
         token = session.liveliness().declare_token(keys.alive(LOGGER_NAME))
         log.info("recording run %s into %s", bus.run, out / bus.run)

@@ -130,3 +130,39 @@ def score_scenario(
         rejected_messages=rejected_messages or {},
         extra=extra,
     )
+
+
+def score_with_handovers(
+    scenario: Scenario,
+    states: dict[str, np.ndarray],
+    leader_at: list[str],
+    excluded: dict[str, np.ndarray],
+) -> dict[str, Any]:
+    """Tracking and formation RMSE when the lead changed hands during the flight.
+
+    ``leader_at[k]`` leads over sample k + 1 (states rows 1..K); an agent ``excluded`` at a
+    sample (flown on the failsafe: gone) is left out of it.  Tracking is scored on whoever
+    led; formation on each follower's edges under the geometry of its leader at the time.
+    """
+    steps = len(leader_at)
+    t = np.arange(1, steps + 1) * scenario.time.dt_s
+    ref = scenario.reference.trajectory().position(t)
+    pos = {a: s[1 : steps + 1][:, list(POSITION)] for a, s in states.items()}
+    lead_err = [pos[lead][k] - ref[k] for k, lead in enumerate(leader_at) if not excluded[lead][k]]
+    sq: dict[str, list[float]] = {a: [] for a in scenario.agents.ids}
+    pairs: dict[str, list[float]] = {}
+    for k, lead in enumerate(leader_at):
+        for e in scenario.formation_geometry(lead).edges:
+            if excluded[e.a][k] or excluded[e.b][k]:
+                continue
+            err = float(np.linalg.norm(pos[e.a][k] - pos[e.b][k]) - e.distance_m)
+            pairs.setdefault(e.name, []).append(err * err)
+            for agent in (e.a, e.b):
+                if agent != lead:
+                    sq[agent].append(err * err)
+    e2 = np.sum(np.square(lead_err), axis=1) if lead_err else np.array([np.nan])
+    return {
+        "tracking_rmse_m": float(np.sqrt(np.mean(e2))),
+        "formation_rmse_m": {a: float(np.sqrt(np.mean(v))) for a, v in sq.items() if v},
+        "pair_distance_rmse_m": {k: float(np.sqrt(np.mean(v))) for k, v in pairs.items()},
+    }

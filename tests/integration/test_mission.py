@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
 import os
@@ -295,3 +296,36 @@ def test_bad_files_and_flags_are_one_line_and_exit_2(tmp_path, argv: tuple, need
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out.stderr
     assert needle in out.stderr and "Traceback" not in out.stderr
+
+
+def _kill_and_restart_leader(mission, port: int, run: str) -> None:
+    """SIGKILL the leader at step 60; bring it back with the same command once f1 leads."""
+    kill_at_step("leader", 60)(mission, port, run)
+    (mission.log_dir / "kill.json").write_text(json.dumps({"wall": time.time()}))
+    mission.procs["leader"].wait(10)
+    time.sleep(1.0)
+    spec = next(s for s in mission.specs if s.name == "leader")
+    log = open(mission.log_dir / "leader-restarted.log", "wb")  # noqa: SIM115 - closed by Mission.stop
+    mission._files.append(log)
+    mission.procs["leader-restarted"] = subprocess.Popen(
+        spec.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
+
+
+def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spawn) -> None:
+    run = spawn("peer", ("--noise", "none"), during=_kill_and_restart_leader)
+    assert run.codes["leader"] == -signal.SIGKILL
+    assert all(c == 0 for n, c in run.codes.items() if n != "leader"), run.codes
+    assert "leader leader left; f1 leads now" in run.log("f2")
+    assert "leading the formation" in run.log("f1")
+    back = run.log("leader-restarted")
+    assert "f1 leads the formation" in back and "ready as follower" in back
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps_completed"] == 200
+    assert [h["leader"] for h in doc["handovers"]] == ["f1"]
+    # the followers learn of the loss from liveliness within 0.5 s
+    killed = json.loads((run.run_dir / "logs" / "kill.json").read_text())["wall"]
+    line = next(x for x in run.log("f2").splitlines() if "leader leader left" in x)
+    clock = datetime.datetime.strptime(line.split()[0], "%H:%M:%S.%f").time()
+    seen = datetime.datetime.combine(datetime.date.today(), clock).timestamp()
+    assert -0.05 < seen - killed < 0.5, seen - killed
