@@ -73,12 +73,15 @@ def test_signal_to_up_stops_every_child(tmp_path: Path, sig: int) -> None:
             time.sleep(0.1)
         assert len(_pids_of_run(run)) >= 6
         time.sleep(1.0)
+        signalled = time.monotonic()
         os.kill(proc.pid, sig)
         proc.wait(timeout=15)
-        deadline = time.monotonic() + 5
-        while _pids_of_run(run) and time.monotonic() < deadline:
-            time.sleep(0.1)
+        while _pids_of_run(run) and time.monotonic() < signalled + 5:
+            time.sleep(0.02)
         assert _pids_of_run(run) == []
+        stopped_s = time.monotonic() - signalled
+        assert stopped_s < 5.0, stopped_s  # every child stopped within 5 s
+        (tmp_path / "stopped_s.txt").write_text(f"{stopped_s:.3f}")
         # the logger finalised its flight log (summary written) on the way out
         assert read_log(tmp_path / run / "flight.mcap").complete
     finally:
