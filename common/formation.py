@@ -94,3 +94,93 @@ def from_slots(
             raise ValueError(f"formation: agents {a!r} and {b!r} share a slot")
         edges.append(Edge(a, b, d))
     return Formation(slots=shifted, edges=tuple(edges))
+
+
+KINDS = ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots")
+
+
+def wedge_offsets(
+    n_followers: int, spacing_m: float, half_angle_rad: float = np.pi / 6
+) -> list[tuple[float, float]]:
+    """A V of rows behind the leader: follower i on arm (+z, -z alternating), row ceil(i/2),
+    ``spacing_m`` apart along each arm.  With 2 followers and 30 deg it is the paper's triangle."""
+    out = []
+    for i in range(n_followers):
+        row = i // 2 + 1
+        side = 1.0 if i % 2 == 0 else -1.0
+        out.append(
+            (-row * spacing_m * np.cos(half_angle_rad), side * row * spacing_m * np.sin(half_angle_rad))
+        )
+    return out
+
+
+def line_offsets(n_followers: int, spacing_m: float, abreast: bool) -> list[tuple[float, float]]:
+    """Abreast: alternately above and below the leader; in trail: one behind the other."""
+    if not abreast:
+        return [(-(i + 1) * spacing_m, 0.0) for i in range(n_followers)]
+    return [(0.0, (i // 2 + 1) * spacing_m * (1.0 if i % 2 == 0 else -1.0)) for i in range(n_followers)]
+
+
+def polygon_offsets(n_followers: int, spacing_m: float) -> list[tuple[float, float]]:
+    """A regular polygon of side ``spacing_m`` with the leader at its front vertex."""
+    n = n_followers + 1
+    radius = spacing_m / (2 * np.sin(np.pi / n))
+    angles = np.pi + 2 * np.pi * np.arange(1, n) / n  # the leader sits at angle pi from the centre
+    centre = np.array([-radius, 0.0])
+    return [tuple(centre + radius * np.array([-np.cos(a), np.sin(a)])) for a in angles]
+
+
+def sparse_rigid(slots: dict[str, tuple[float, float]], leader: str) -> tuple[tuple[str, str], ...]:
+    """A minimally rigid distance graph (2N - 3 edges) by Henneberg construction.
+
+    Agents are added nearest to the leader first; each new one is tied to the two nearest
+    already placed (the first follower to the leader only).  Every follower keeps a few
+    neighbours, however many agents fly, so its OCP does not grow with N.
+    """
+    lead = np.asarray(slots[leader], dtype=float)
+    order = sorted(
+        (a for a in slots if a != leader), key=lambda a: (np.linalg.norm(np.subtract(slots[a], lead)), a)
+    )
+    placed = [leader]
+    pairs: list[tuple[str, str]] = []
+    for agent in order:
+        p = np.asarray(slots[agent], dtype=float)
+        nearest = sorted(placed, key=lambda b: (np.linalg.norm(p - np.asarray(slots[b], dtype=float)), b))[:2]
+        pairs += [(b, agent) for b in nearest]
+        placed.append(agent)
+    return tuple(pairs)
+
+
+def build(
+    kind: str,
+    leader: str,
+    followers: tuple[str, ...],
+    *,
+    spacing_m: float,
+    d_leader_follower_m: float,
+    d_follower_follower_m: float,
+    slots: tuple[tuple[float, float], ...] = (),
+) -> Formation:
+    """The formation ``kind`` for these agents (followers take slots in the order given)."""
+    n = len(followers)
+    if kind == "triangle":
+        if n != 2:
+            raise ValueError(f"formation: the triangle needs exactly 2 followers, got {n}")
+        return triangle(leader, (followers[0], followers[1]), d_leader_follower_m, d_follower_follower_m)
+    if kind == "wedge":
+        offsets = wedge_offsets(n, spacing_m)
+    elif kind in ("line_abreast", "line_trail"):
+        offsets = line_offsets(n, spacing_m, abreast=kind == "line_abreast")
+    elif kind == "polygon":
+        offsets = polygon_offsets(n, spacing_m)
+    elif kind == "slots":
+        if len(slots) != n:
+            raise ValueError(f"formation: {n} followers need {n} slots, got {len(slots)}")
+        offsets = [tuple(s) for s in slots]
+    else:
+        raise ValueError(f"formation: unknown kind {kind!r}; one of {KINDS}")
+    all_slots = {
+        leader: (0.0, 0.0),
+        **{f: (float(o[0]), float(o[1])) for f, o in zip(followers, offsets, strict=True)},
+    }
+    return from_slots(all_slots, leader=leader, pairs=sparse_rigid(all_slots, leader))

@@ -15,7 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from common.formation import Formation, triangle
+from common.formation import KINDS as FORMATION_KINDS
+from common.formation import Formation
+from common.formation import build as build_formation
 from common.model import NX, POSITION, QuadrotorParams
 from common.reference import SineReference
 
@@ -198,19 +200,30 @@ class FormationSpec:
     """The formation the followers hold behind the leader."""
 
     kind: str = "triangle"
+    """triangle (the paper's, 3 agents) | wedge | line_abreast | line_trail | polygon | slots."""
     d_leader_follower_m: float = 0.5
+    """Triangle: leader-follower distance (m)."""
     d_follower_follower_m: float = 0.5
+    """Triangle: follower-follower distance (m)."""
+    spacing_m: float = 0.5
+    """Wedge, lines, polygon: distance between neighbouring slots (m)."""
+    slots: tuple[tuple[float, ...], ...] = ()
+    """Kind "slots": one (y, z) offset from the leader per follower, in agent order (m)."""
 
     def validate(self, path: str) -> None:
-        if self.kind != "triangle":
-            raise ScenarioError(f"{path}.kind", f"must be 'triangle', got {self.kind!r}")
+        if self.kind not in FORMATION_KINDS:
+            raise ScenarioError(f"{path}.kind", f"must be one of {FORMATION_KINDS}, got {self.kind!r}")
         _positive(f"{path}.d_leader_follower_m", self.d_leader_follower_m)
         _positive(f"{path}.d_follower_follower_m", self.d_follower_follower_m)
+        _positive(f"{path}.spacing_m", self.spacing_m)
         if self.d_leader_follower_m <= self.d_follower_follower_m / 2:
             raise ScenarioError(
                 f"{path}.d_leader_follower_m",
                 "must exceed d_follower_follower_m / 2 for a triangle",
             )
+        for i, slot in enumerate(self.slots):
+            if len(slot) != 2:
+                raise ScenarioError(f"{path}.slots[{i}]", f"needs (y, z), got {list(slot)}")
 
 
 @dataclass(frozen=True)
@@ -316,12 +329,19 @@ class Scenario:
         """
         lead = leader or self.leader
         followers = tuple(a for a in self.agents.ids if a != lead)
-        if len(followers) != 2:
-            raise ScenarioError(
-                "agents.ids", f"the triangle formation needs exactly 3 agents, got {len(self.agents.ids)}"
-            )
         f = self.formation
-        return triangle(lead, followers, f.d_leader_follower_m, f.d_follower_follower_m)
+        try:
+            return build_formation(
+                f.kind,
+                lead,
+                followers,
+                spacing_m=f.spacing_m,
+                d_leader_follower_m=f.d_leader_follower_m,
+                d_follower_follower_m=f.d_follower_follower_m,
+                slots=tuple((s[0], s[1]) for s in f.slots),
+            )
+        except ValueError as exc:
+            raise ScenarioError("formation", str(exc).removeprefix("formation: ")) from None
 
     def succession(self) -> tuple[str, ...]:
         """Who leads after whom: the scenario's agents in order, starting at its leader."""

@@ -8,8 +8,16 @@ from typing import Any
 
 from common import scenario as scn
 
+
+def agent_ids(n: int) -> list[str]:
+    """``--agents N``: the ids leader, f1 .. f(N-1)."""
+    return ["leader", *(f"f{i}" for i in range(1, n))]
+
+
 # flag, type, scenario field it overrides, help
 OVERRIDES: tuple[tuple[str, type, str, str], ...] = (
+    ("--agents", int, "agents.ids", "fly N agents: leader, f1 .. f(N-1) (overrides agents.ids)"),
+    ("--formation", str, "formation.kind", "override formation.kind"),
     ("--noise", str, "noise.kind", "override noise.kind"),
     ("--sigma", float, "noise.sigma", "override noise.sigma (noise standard deviation)"),
     ("--seed", int, "seed", "override the scenario seed"),
@@ -32,14 +40,17 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
         default=str(scn.DEFAULT_SCENARIO) if file_default else None,
         help="scenario TOML file" + ("" if file_default else " (default: fetch it from the plant)"),
     )
+    choices = {"--noise": scn.NOISE_KINDS, "--formation": scn.FORMATION_KINDS}
     for flag, kind, _field, text in OVERRIDES:
-        extra = {"choices": scn.NOISE_KINDS} if flag == "--noise" else {}
+        extra = {"choices": choices[flag]} if flag in choices else {}
         group.add_argument(flag, type=kind, help=text, **extra)
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The dotted-key overrides the flags ask for (unset flags are left out)."""
     wanted = {field: getattr(args, _dest(flag)) for flag, _k, field, _h in OVERRIDES}
+    if wanted["agents.ids"] is not None:
+        wanted["agents.ids"] = agent_ids(wanted["agents.ids"])
     return {k: v for k, v in wanted.items() if v is not None}
 
 
