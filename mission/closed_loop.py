@@ -48,6 +48,8 @@ def run_closed_loop(
     plant = Plant(scenario)
     ids = scenario.agents.ids
     controllers = {a: AgentController(scenario, a, warm_start=warm_start) for a in ids}
+    for c in controllers.values():
+        c.warm_up()  # as the agent processes do: the first Ipopt call is the slow one
     steps = scenario.time.steps
     states = {a: np.empty((steps + 1, 6)) for a in ids}
     controls = {a: np.empty((steps, 2)) for a in ids}

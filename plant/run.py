@@ -85,6 +85,7 @@ def fly(
     stop: threading.Event,
     realtime: bool,
     wait_for_logger: bool,
+    wait_for: tuple[str, ...] = (),
 ) -> int:
     agents = scenario.agents.ids
     rejects = wire.RejectCounter(log)
@@ -106,7 +107,7 @@ def fly(
     pub_event = session.declare_publisher(keys.event)
     token = session.liveliness().declare_token(keys.alive(PLANT_NAME))
     try:
-        needed = set(agents) | ({LOGGER_NAME} if wait_for_logger else set())
+        needed = set(agents) | ({LOGGER_NAME} if wait_for_logger else set()) | set(wait_for)
         log.info("waiting for %s (up to %.0f s)", sorted(needed), scenario.runtime.start_timeout_s)
         if not presence.wait_for(needed, scenario.runtime.start_timeout_s, stop):
             if stop.is_set():
@@ -187,13 +188,20 @@ def fly(
         presence.undeclare()
 
 
-def main(scenario: scn.Scenario, bus: BusConfig, realtime: bool, wait_for_logger: bool, verbose: bool) -> int:
+def main(
+    scenario: scn.Scenario,
+    bus: BusConfig,
+    realtime: bool,
+    wait_for_logger: bool,
+    verbose: bool,
+    wait_for: tuple[str, ...] = (),
+) -> int:
     log = setup_logging("plant", verbose)
     stop = stop_on_signals()
 
     def body() -> int:
         with open_session(bus) as session:
-            return fly(session, Keys(bus.run), scenario, log, stop, realtime, wait_for_logger)
+            return fly(session, Keys(bus.run), scenario, log, stop, realtime, wait_for_logger, wait_for)
 
     return exit_code_on_bad_input(log, body)
 
@@ -210,6 +218,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime", action="store_true", help="tick on the wall clock at dt instead of lockstep"
     )
     parser.add_argument("--no-logger", action="store_true", help="do not wait for the logger before step 0")
+    parser.add_argument(
+        "--wait-for",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="also wait for this liveliness name before step 0 (an observer, a test harness)",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
 

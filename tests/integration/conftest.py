@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 
 from common import scenario as scn
-from common.bus import BusConfig, open_session
+from common.bus import BusConfig, Keys, open_session
 from mission.launcher import Mission, free_port, mission_commands
 
 
@@ -36,6 +37,25 @@ class MissionRun:
         return (self.run_dir / "logs" / f"{name}.log").read_text(errors="replace")
 
 
+OBSERVER = "observer"
+
+
+@contextlib.contextmanager
+def observer(port: int, run: str):
+    """A session for a ``during`` hook; call the yielded ``ready()`` once subscribed, and the
+    plant (started with ``--wait-for observer``) begins its first step."""
+    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+    with open_session(bus) as session:
+        tokens = []
+
+        def ready() -> None:
+            tokens.append(session.liveliness().declare_token(Keys(run).alive(OBSERVER)))
+
+        yield session, ready
+        for t in tokens:
+            t.undeclare()
+
+
 def kill_at_step(process: str, step: int):
     """A ``during`` hook for ``spawn``: SIGKILL ``process`` once the leader's truth reaches ``step``."""
     return signal_at_step(process, step, signal.SIGKILL)
@@ -46,12 +66,12 @@ def signal_at_step(process: str, step: int, sig: int):
 
     def during(mission: Mission, port: int, run: str) -> None:
         seen = threading.Event()
-        bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
-        with open_session(bus) as session:
+        with observer(port, run) as (session, ready):
             sub = session.declare_subscriber(
                 f"formation/{run}/truth/leader",
                 lambda s: seen.set() if msgpack.unpackb(s.payload.to_bytes())["step"] >= step else None,
             )
+            ready()
             assert seen.wait(60), f"the mission never reached step {step}"
             sub.undeclare()
         mission.procs[process].send_signal(sig)
@@ -78,18 +98,21 @@ def spawn(tmp_path: Path) -> Iterator:
         timeout_s: float = 120.0,
         during=None,
         extra_args: dict[str, tuple[str, ...]] | None = None,
+        scenario_file: Path | None = None,
     ) -> MissionRun:
         port = free_port()
         run = f"it-{topology}-{port}"
         specs = mission_commands(
             scn.load().agents.ids,
-            scenario_args=("--scenario", str(scn.DEFAULT_SCENARIO), *overrides),
+            scenario_args=("--scenario", str(scenario_file or scn.DEFAULT_SCENARIO), *overrides),
             topology=topology,
             port=port,
             run=run,
             out=str(tmp_path),
         )
-        extra = extra_args or {}
+        extra = dict(extra_args or {})
+        if during is not None:  # the plant starts only once the hook is listening
+            extra["plant"] = (*extra.get("plant", ()), "--wait-for", OBSERVER)
         specs = [dataclasses.replace(s, argv=s.argv + extra.get(s.name, ())) for s in specs]
         mission = Mission(specs, tmp_path / run / "logs", port)
         started.append(mission)

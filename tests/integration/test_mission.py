@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -23,7 +24,7 @@ from common import wire
 from common.bus import BusConfig, Keys, open_session
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
-from tests.integration.conftest import kill_at_step, signal_at_step
+from tests.integration.conftest import kill_at_step, observer, signal_at_step
 
 pytestmark = pytest.mark.integration
 
@@ -39,12 +40,29 @@ def _no_survivors(run) -> None:
             os.kill(pid, 0)
 
 
+@pytest.fixture(scope="module")
+def unhurried(tmp_path_factory) -> Path:
+    """The paper scenario with a generous solve cap and step deadline: on a loaded machine a
+    capped solve or a missed deadline is a legitimate, timing-dependent fallback, which an
+    equality test of two implementations must not depend on."""
+    text = scn.DEFAULT_SCENARIO.read_text()
+    text = text.replace("max_wall_time_s = 0.5", "max_wall_time_s = 30.0")
+    text = text.replace("step_deadline_s = 2.0", "step_deadline_s = 30.0")
+    path = tmp_path_factory.mktemp("scenario") / "unhurried.toml"
+    path.write_text(text)
+    return path
+
+
 @pytest.mark.parametrize(("topology", "noise", "extra"), CASES, ids=[f"{c[0]}-{c[1]}" for c in CASES])
-def test_lockstep_mission_equals_single_process(spawn, topology: str, noise: str, extra: tuple) -> None:
-    run = spawn(topology, ("--noise", noise, *extra))
+def test_lockstep_mission_equals_single_process(
+    spawn, unhurried: Path, topology: str, noise: str, extra: tuple
+) -> None:
+    run = spawn(topology, ("--noise", noise, *extra), scenario_file=unhurried)
     assert all(code == 0 for name, code in run.codes.items() if name != "router"), run.codes
     _no_survivors(run)
-    scenario = scn.load(overrides={"noise.kind": noise, **({"seed": int(extra[1])} if extra else {})})
+    scenario = scn.load(
+        unhurried, overrides={"noise.kind": noise, **({"seed": int(extra[1])} if extra else {})}
+    )
     reference = run_closed_loop(scenario)
     for agent in scenario.agents.ids:
         np.testing.assert_allclose(run.states(agent), reference.states[agent], rtol=0, atol=1e-9)
@@ -107,14 +125,14 @@ def _fuzz(mission, port: int, run: str, report: dict) -> None:
         if key.endswith("truth/leader") and msg.step >= 60:
             reached.set()
 
-    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
     logged = 0  # payloads on keys the logger subscribes to: it must reject every one
     block = zenoh.CongestionControl.BLOCK
-    with open_session(bus) as session:
+    with observer(port, run) as (session, ready):
         presence = Presence(session, Keys(run))
         assert presence.wait_for({"plant", "logger"}, timeout_s=60)
         presence.undeclare()
         sub = session.declare_subscriber(f"{prefix}/**", capture)
+        ready()  # the mission starts now, while the garbage flies
         for topic in ("control", "plan", "measurement", "truth"):
             for a in ("leader", "f1", "f2"):
                 for payload in _bad_payloads(rng, a):
@@ -236,9 +254,14 @@ def test_hung_agent_gets_the_failsafe_and_the_lease_removes_it(spawn) -> None:
     assert "f1 left" in run.log("plant")
 
 
-def test_injected_solver_failures_fly_the_shifted_plan_and_recover(spawn) -> None:
-    clean = run_closed_loop(scn.load(overrides={"noise.kind": "none"}))
-    run = spawn("peer", ("--noise", "none"), extra_args={"f1": ("--fail-solves", "50-52,120")})
+def test_injected_solver_failures_fly_the_shifted_plan_and_recover(spawn, unhurried: Path) -> None:
+    clean = run_closed_loop(scn.load(unhurried, overrides={"noise.kind": "none"}))
+    run = spawn(
+        "peer",
+        ("--noise", "none"),
+        extra_args={"f1": ("--fail-solves", "50-52,120")},
+        scenario_file=unhurried,
+    )
     assert all(c == 0 for c in run.codes.values()), run.codes
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["solver_fallbacks"] == {"leader": 0, "f1": 4, "f2": 0}
@@ -316,7 +339,8 @@ def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spa
     run = spawn("peer", ("--noise", "none"), during=_kill_and_restart_leader)
     assert run.codes["leader"] == -signal.SIGKILL
     assert all(c == 0 for n, c in run.codes.items() if n != "leader"), run.codes
-    assert "leader leader left; f1 leads now" in run.log("f2")
+    # f2 learns it from the leader's departure or from f1's claim, whichever comes first
+    assert "leader leader left; f1 leads now" in run.log("f2") or "f1 leads the formation" in run.log("f2")
     assert "leading the formation" in run.log("f1")
     back = run.log("leader-restarted")
     assert "f1 leads the formation" in back and "ready as follower" in back
@@ -325,7 +349,7 @@ def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spa
     assert [h["leader"] for h in doc["handovers"]] == ["f1"]
     # the followers learn of the loss from liveliness within 0.5 s
     killed = json.loads((run.run_dir / "logs" / "kill.json").read_text())["wall"]
-    line = next(x for x in run.log("f2").splitlines() if "leader leader left" in x)
+    line = next(x for x in run.log("f2").splitlines() if "leader left" in x or "f1 lead" in x)
     clock = datetime.datetime.strptime(line.split()[0], "%H:%M:%S.%f").time()
     seen = datetime.datetime.combine(datetime.date.today(), clock).timestamp()
     assert -0.05 < seen - killed < 0.5, seen - killed
