@@ -14,7 +14,7 @@ from common.bus import DEFAULT_ENDPOINT, BusConfig, BusError, Keys, open_session
 from common.lifecycle import setup_logging, stop_on_signals
 from common.scenario import ScenarioError
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
-from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.paper import paper_experiment
 from mission.progress import Progress
@@ -54,7 +54,8 @@ class _Progress:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
-    result = run_closed_loop(scenario, warm_start=not args.cold, on_step=_Progress(not args.quiet))
+    fly = run_centralised if args.centralised else run_closed_loop
+    result = fly(scenario, warm_start=not args.cold, on_step=_Progress(not args.quiet))
     doc = closed_loop_metrics(scenario, result, run=args.run)
     print(
         rmse_table(
@@ -174,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", metavar="FILE", help="write the metrics document")
     s.add_argument("--run", default="sim", help="run name recorded in the metrics document")
     s.add_argument("--cold", action="store_true", help="solve every step from a cold start (no warm start)")
+    s.add_argument(
+        "--centralised", action="store_true", help="one joint OCP for all agents per step (the baseline)"
+    )
     s.add_argument("--quiet", action="store_true", help="no progress line")
     s.set_defaults(func=cmd_sim)
 

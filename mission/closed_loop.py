@@ -89,3 +89,36 @@ def closed_loop_metrics(scenario: Scenario, result: ClosedLoopResult, run: str) 
         solve_s=result.solve_s,
         extra={"noise": scenario.noise.kind, "seed": scenario.seed, "solver_failures": result.failures},
     )
+
+
+def run_centralised(scenario: Scenario, warm_start: bool = True, on_step=None) -> ClosedLoopResult:
+    """The same mission with one joint OCP for all agents per step (the baseline).
+
+    ``solve_s`` holds the joint solve time under every agent's name (one solve serves all).
+    """
+    from agents.centralised import CentralisedOCP
+
+    plant = Plant(scenario)
+    ids = scenario.agents.ids
+    joint = CentralisedOCP(scenario, warm_start=warm_start)
+    steps = scenario.time.steps
+    states = {a: np.empty((steps + 1, 6)) for a in ids}
+    controls = {a: np.empty((steps, 2)) for a in ids}
+    for a in ids:
+        states[a][0] = plant.states[a]
+    solve_s: dict[str, list[float]] = {a: [] for a in ids}
+    iterations: dict[str, list[int]] = {a: [] for a in ids}
+    failures = dict.fromkeys(ids, 0)
+    for k in range(steps):
+        res = joint.solve(k, plant.measure())
+        truth = plant.step(res.controls)
+        for a in ids:
+            states[a][k + 1] = truth[a]
+            controls[a][k] = plant.applied[a]
+            solve_s[a].append(res.solve_s)
+            iterations[a].append(res.iterations)
+            failures[a] += not res.success
+        if on_step is not None:
+            on_step(k, steps, None)
+    times = np.arange(steps + 1) * scenario.time.dt_s
+    return ClosedLoopResult(times, states, controls, solve_s, failures, iterations)

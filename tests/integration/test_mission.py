@@ -205,8 +205,13 @@ def _kill_and_restart_f1(mission, port: int, run: str) -> None:
     )
 
 
+# A relaunched process needs a few seconds (imports, OCP build, Ipopt warm-up) while the
+# lockstep mission runs several times faster than real time: fly long enough to see it back.
+LONG = ("--noise", "none", "--duration", "40")
+
+
 def test_restarted_follower_rejoins_and_the_formation_reforms(spawn) -> None:
-    run = spawn("peer", ("--noise", "none"), during=_kill_and_restart_f1)
+    run = spawn("peer", LONG, during=_kill_and_restart_f1)
     assert run.codes["f1"] == -signal.SIGKILL
     assert all(c == 0 for n, c in run.codes.items() if n != "f1"), run.codes
     log = run.log("f1-restarted")
@@ -336,7 +341,7 @@ def _kill_and_restart_leader(mission, port: int, run: str) -> None:
 
 
 def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spawn) -> None:
-    run = spawn("peer", ("--noise", "none"), during=_kill_and_restart_leader)
+    run = spawn("peer", LONG, during=_kill_and_restart_leader)
     assert run.codes["leader"] == -signal.SIGKILL
     assert all(c == 0 for n, c in run.codes.items() if n != "leader"), run.codes
     # f2 learns it from the leader's departure or from f1's claim, whichever comes first
@@ -345,7 +350,7 @@ def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spa
     back = run.log("leader-restarted")
     assert "f1 leads the formation" in back and "ready as follower" in back
     doc = json.loads((run.run_dir / "metrics.json").read_text())
-    assert doc["steps_completed"] == 200
+    assert doc["steps_completed"] == 800
     assert [h["leader"] for h in doc["handovers"]] == ["f1"]
     # the followers learn of the loss from liveliness within 0.5 s
     killed = json.loads((run.run_dir / "logs" / "kill.json").read_text())["wall"]

@@ -72,6 +72,9 @@ def test_signal_to_up_stops_every_child(tmp_path: Path, sig: int) -> None:
         while len(_pids_of_run(run)) < 6 and time.monotonic() < deadline:  # up + plant + logger + 3 agents
             time.sleep(0.1)
         assert len(_pids_of_run(run)) >= 6
+        flight = tmp_path / run / "flight.mcap"
+        while not flight.exists() and time.monotonic() < deadline:  # the logger is recording
+            time.sleep(0.05)
         time.sleep(1.0)
         signalled = time.monotonic()
         os.kill(proc.pid, sig)

@@ -55,3 +55,31 @@ def test_paper_experiment_nominal_and_noisy(paper: scn.Scenario) -> None:
     # the nominal plan replayed open loop drifts away: no feedback, no tracking
     assert result["process_noise_replayed"]["tracking_rmse_m"] > 1.0
     assert result["paper"]["nominal"]["leader"] == 1.18e-7
+
+
+def test_centralised_baseline_flies_the_same_mission(nominal: scn.Scenario) -> None:
+    import dataclasses
+
+    from mission.closed_loop import run_centralised
+
+    short = dataclasses.replace(nominal, time=dataclasses.replace(nominal.time, duration_s=2.0))
+    doc = closed_loop_metrics(short, run_centralised(short), run="central")
+    assert doc["tracking_rmse_m"] < 1e-4
+    assert all(v < 1e-3 for v in doc["formation_rmse_m"].values())
+    assert doc["solver_failures"] == {"leader": 0, "f1": 0, "f2": 0}
+
+
+def test_ten_agent_wedge_holds_formation() -> None:
+    from common.scenario_cli import agent_ids
+
+    s = scn.load(
+        overrides={
+            "agents.ids": agent_ids(10),
+            "formation.kind": "wedge",
+            "noise.kind": "none",
+            "time.duration_s": 3.0,
+        }
+    )
+    doc = closed_loop_metrics(s, run_closed_loop(s), run="wedge")
+    assert len(doc["formation_rmse_m"]) == 9
+    assert max(doc["formation_rmse_m"].values()) < 0.05 and doc["tracking_rmse_m"] < 1e-4

@@ -1,0 +1,187 @@
+"""The centralised baseline: one OCP for the whole swarm per step (``formation sim --centralised``).
+
+The same costs as the agents' own problems, summed: every agent's control cost, the
+leader's tracking and terminal cost, each follower's distance terms (an edge between two
+followers appears in both their costs, so here twice) and terminal slot cost, the slots now
+relative to the leader's *planned* terminal state, a decision variable instead of a
+broadcast plan.  It is the quality and speed reference for the distributed scheme.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from agents.ipopt_options import ipopt_options
+from common.model import NU, NX, POSITION, continuous_model, discretise
+from common.scenario import Scenario
+
+_DIST_EPS_M2 = 1e-12
+
+
+@dataclass(frozen=True)
+class JointSolve:
+    """One solve of the joint problem."""
+
+    controls: dict[str, np.ndarray]
+    states: dict[str, np.ndarray]
+    success: bool
+    status: str
+    iterations: int
+    solve_s: float
+
+
+class CentralisedOCP:
+    """Built once for the scenario's agents; ``solve`` warm-starts from the last solution."""
+
+    def __init__(self, scenario: Scenario, warm_start: bool = True) -> None:
+        self.scenario = scenario
+        self.ids = scenario.agents.ids
+        p = scenario.vehicle.params()
+        self.params = p
+        self.model = discretise(continuous_model(p), scenario.time.dt_s)
+        self.n = scenario.time.horizon_steps
+        self._warm = warm_start
+        self._scale = p.input_bounds
+        self._hover = p.hover_input
+        self._reference = scenario.reference.trajectory()
+        self._build()
+        self._last: dict[str, np.ndarray] | None = None
+
+    def _build(self) -> None:
+        sc, n, m = self.scenario, self.n, self.model
+        geometry = sc.formation_geometry()
+        cost = sc.cost
+        ad, bd, cd = ca.DM(m.Ad), ca.DM(m.Bd), ca.DM(m.cd)
+        dt = m.dt_s
+        xs = {a: ca.SX.sym(f"x_{a}", NX, n + 1) for a in self.ids}
+        vs = {a: ca.SX.sym(f"v_{a}", NU, n) for a in self.ids}
+        x0 = {a: ca.SX.sym(f"x0_{a}", NX) for a in self.ids}
+        ref = ca.SX.sym("ref", NX, n + 1)
+        r = ca.DM(np.diag(cost.r_diag))
+        pmat = ca.DM(np.diag(cost.p_diag))
+        g, j = [], 0
+        for a in self.ids:
+            x, u = xs[a], ca.diag(ca.DM(self._scale)) @ vs[a]
+            g.append(x[:, 0] - x0[a])
+            g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd) for k in range(n)]
+            du = u - ca.DM(self._hover)
+            j += dt * ca.sum2(ca.sum1(du * (r @ du)))
+        lead = xs[sc.leader]
+        err = lead[list(POSITION), 1:] - ref[list(POSITION), 1:]
+        j += dt * ca.sum2(ca.sum1(err * (ca.DM(np.diag(cost.q_diag)) @ err)))
+        e_n = lead[:, n] - ref[:, n]
+        j += ca.dot(e_n, pmat @ e_n)
+        for f in sc.followers:
+            off = geometry.offset(f)
+            slot_pos = ca.vertcat(lead[0, :], lead[2, :]) + ca.DM(off).reshape((2, 1)) @ ca.DM.ones(1, n + 1)
+            pos_f = xs[f][list(POSITION), :]
+            j += dt * cost.slot_weight * ca.sumsqr(pos_f[:, 1:] - slot_pos[:, 1:])
+            slot = ca.vertcat(slot_pos[0, n], lead[1, n], slot_pos[1, n], lead[3, n], lead[4, n], lead[5, n])
+            e_f = xs[f][:, n] - slot
+            j += ca.dot(e_f, pmat @ e_f)
+            for nbr, d in geometry.neighbours(f).items():
+                rel = pos_f[:, 1:] - xs[nbr][list(POSITION), 1:]
+                dist = ca.sqrt(ca.sum1(rel * rel) + _DIST_EPS_M2)
+                j += dt * cost.beta * ca.sumsqr(d - dist)
+        dec = ca.veccat(*[xs[a] for a in self.ids], *[vs[a] for a in self.ids])
+        par = ca.veccat(*[x0[a] for a in self.ids], ref)
+        solver = sc.solver
+        opts = ipopt_options(
+            max_iter=solver.max_iter,
+            tol=solver.tol,
+            max_wall_time_s=max(solver.max_wall_time_s, 5.0),
+            linear_solver=solver.linear_solver,
+            quadratic=False,
+            warm_start=self._warm,
+        )
+        self._solver = ca.nlpsol("joint", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+        na = len(self.ids)
+        self._nxs = NX * (n + 1)
+        self._n_g = na * self._nxs
+        lower = np.tile([0.0, -1.0], n)
+        self._lbx = np.concatenate([np.full(na * self._nxs, -np.inf), np.tile(lower, na)])
+        self._ubx = np.concatenate([np.full(na * self._nxs, np.inf), np.ones(na * NU * n)])
+        self._zeros = np.zeros(self._n_g)
+
+    def _unpack(self, z: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        na, n = len(self.ids), self.n
+        states = {
+            a: z[i * self._nxs : (i + 1) * self._nxs].reshape(n + 1, NX) for i, a in enumerate(self.ids)
+        }
+        base = na * self._nxs
+        inputs = {
+            a: z[base + i * NU * n : base + (i + 1) * NU * n].reshape(n, NU) * self._scale
+            for i, a in enumerate(self.ids)
+        }
+        return states, inputs
+
+    def _guess(self, x0: dict[str, np.ndarray], k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n, na = self.n, len(self.ids)
+        if not self._warm or self._last is None:
+            ref = self._reference.state((k + np.arange(n + 1)) * self.model.dt_s)
+            states = []
+            for a in self.ids:
+                s = ref.copy()
+                s[:, list(POSITION)] += self.scenario.formation_geometry().offset(a)
+                s[0] = x0[a]
+                states.append(s.ravel())
+            inputs = np.tile(self._hover / self._scale, n * na)
+            return np.concatenate([*states, inputs]), np.zeros(self._lbx.size), np.zeros(self._n_g)
+
+        def shift(block: np.ndarray, width: int) -> np.ndarray:
+            rows = block.reshape(-1, width)
+            return np.vstack([rows[1:], rows[-1:]]).ravel()
+
+        z, lam_x, lam_g = self._last["x"], self._last["lam_x"], self._last["lam_g"]
+        zs, lx = [], []
+        for i in range(na):
+            zs.append(shift(z[i * self._nxs : (i + 1) * self._nxs], NX))
+            lx.append(shift(lam_x[i * self._nxs : (i + 1) * self._nxs], NX))
+        base = na * self._nxs
+        for i in range(na):
+            blk = slice(base + i * NU * n, base + (i + 1) * NU * n)
+            zs.append(shift(z[blk], NU))
+            lx.append(shift(lam_x[blk], NU))
+        guess = np.concatenate(zs)
+        for i, a in enumerate(self.ids):
+            guess[i * self._nxs : i * self._nxs + NX] = x0[a]
+        lg = np.concatenate([shift(lam_g[i * self._nxs : (i + 1) * self._nxs], NX) for i in range(na)])
+        return guess, np.concatenate(lx), lg
+
+    def solve(self, k: int, x0: dict[str, np.ndarray]) -> JointSolve:
+        """Solve step ``k`` from every agent's measured state; hover for all on failure."""
+        t = (k + np.arange(self.n + 1)) * self.model.dt_s
+        p = np.concatenate([*[np.asarray(x0[a], float) for a in self.ids], self._reference.state(t).ravel()])
+        guess, lam_x, lam_g = self._guess(x0, k)
+        start = time.perf_counter()
+        sol = self._solver(
+            x0=guess,
+            p=p,
+            lbx=self._lbx,
+            ubx=self._ubx,
+            lbg=self._zeros,
+            ubg=self._zeros,
+            lam_x0=lam_x,
+            lam_g0=lam_g,
+        )
+        elapsed = time.perf_counter() - start
+        stats = self._solver.stats()
+        z = np.asarray(sol["x"]).ravel()
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(z)))
+        status = str(stats.get("return_status", "unknown"))
+        if not ok:
+            self._last = None
+            hover = {a: self._hover.copy() for a in self.ids}
+            return JointSolve(hover, {}, False, status, int(stats.get("iter_count", -1)), elapsed)
+        self._last = {
+            "x": z,
+            "lam_x": np.asarray(sol["lam_x"]).ravel(),
+            "lam_g": np.asarray(sol["lam_g"]).ravel(),
+        }
+        states, inputs = self._unpack(z)
+        controls = {a: inputs[a][0].copy() for a in self.ids}
+        return JointSolve(controls, states, True, status, int(stats.get("iter_count", -1)), elapsed)

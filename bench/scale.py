@@ -1,0 +1,138 @@
+"""How the scheme scales with the number of agents: distributed over Zenoh (one OS process
+per agent, lockstep) against the centralised baseline (one joint OCP, one process).
+
+For N = 3, 5, 10, 20 in a wedge: time per step (median, p95), real-time factor, per-agent
+solve time, bus overhead, leader and formation RMSE.  Prints one JSON document and draws
+``docs/scale.png``.  Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import scenario as scn
+from common.scenario_cli import agent_ids
+from mission.closed_loop import closed_loop_metrics, run_centralised
+from mission.launcher import run_mission
+
+
+def _scenario(n: int, duration: float) -> scn.Scenario:
+    return scn.load(
+        overrides={
+            "agents.ids": agent_ids(n),
+            "formation.kind": "wedge" if n > 3 else "triangle",
+            "noise.kind": "none",
+            "time.duration_s": duration,
+        }
+    )
+
+
+def distributed(n: int, duration: float, tmp: Path) -> dict:
+    sc = _scenario(n, duration)
+    flags = ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", "none", "--agents", str(n))
+    flags += ("--formation", sc.formation.kind, "--duration", str(duration))
+    codes, doc, total = run_mission(sc.agents.ids, flags, tmp, f"n{n}")
+    solve_medians = [v["median"] for v in doc["solve_ms"].values() if v]
+    return {
+        "n": n,
+        "mode": "distributed",
+        "exit_ok": all(c == 0 for c in codes.values()),
+        "step_ms": doc["step_ms"],
+        "real_time_factor": duration / doc["wall_s"],
+        "solve_ms_median_per_agent": float(np.median(solve_medians)),
+        "bus_overhead_ms": doc["bus_overhead_ms"],
+        "tracking_rmse_m": doc["tracking_rmse_m"],
+        "formation_rmse_max_m": max(doc["formation_rmse_m"].values()),
+        "startup_s": total - doc["wall_s"],
+    }
+
+
+def centralised(n: int, duration: float) -> dict:
+    sc = _scenario(n, duration)
+    t0 = time.perf_counter()
+    result = run_centralised(sc)
+    wall = time.perf_counter() - t0
+    doc = closed_loop_metrics(sc, result, run=f"central-n{n}")
+    solve = doc["solve_ms"][sc.leader]
+    return {
+        "n": n,
+        "mode": "centralised",
+        "exit_ok": not any(result.failures.values()),
+        "step_ms": solve,
+        "real_time_factor": duration / wall,
+        "solve_ms_median_per_agent": solve["median"],
+        "tracking_rmse_m": doc["tracking_rmse_m"],
+        "formation_rmse_max_m": max(doc["formation_rmse_m"].values()),
+    }
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    for mode, style in (("distributed", "o-"), ("centralised", "s--")):
+        rs = [r for r in rows if r["mode"] == mode]
+        ns = [r["n"] for r in rs]
+        a1.plot(ns, [r["step_ms"]["median"] for r in rs], style, label=f"{mode}: time per step")
+        a2.semilogy(ns, [r["formation_rmse_max_m"] for r in rs], style, label=f"{mode}: worst formation RMSE")
+        a2.semilogy(ns, [r["tracking_rmse_m"] for r in rs], style, alpha=0.5, label=f"{mode}: leader RMSE")
+    a1.axhline(50, color="k", ls=":", lw=1, label="dt = 50 ms (real time)")
+    a1.set_xlabel("agents N")
+    a1.set_ylabel("time per step, median [ms]")
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.set_xlabel("agents N")
+    a2.set_ylabel("RMSE [m]")
+    a2.legend(fontsize=7)
+    a2.grid(alpha=0.3)
+    fig.suptitle("Scaling of the wedge formation, nominal, 2-core machine")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--duration", type=float, default=10.0, help="mission length (s)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20])
+    parser.add_argument("--plot", default="docs/scale.png")
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in args.sizes:
+            rows.append(distributed(n, args.duration, Path(tmp)))
+            rows.append(centralised(n, args.duration))
+    ratio = {
+        r["n"]: next(c["step_ms"]["median"] for c in rows if c["mode"] == "centralised" and c["n"] == r["n"])
+        / r["step_ms"]["median"]
+        for r in rows
+        if r["mode"] == "distributed"
+    }
+    plot(rows, Path(args.plot))
+    doc = {
+        "bench": "scale",
+        "duration_s": args.duration,
+        "rows": rows,
+        "centralised_over_distributed_step": ratio,
+    }
+    print(
+        json.dumps(
+            doc, indent=1, default=lambda o: dataclasses.asdict(o) if dataclasses.is_dataclass(o) else str(o)
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
