@@ -15,6 +15,7 @@ from common.lifecycle import setup_logging, stop_on_signals
 from common.scenario import ScenarioError
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
+from mission.compose import compose_yaml
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.paper import paper_experiment
 from mission.progress import Progress
@@ -140,6 +141,19 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compose(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)
+    flags = list(scenario_flags(args))
+    flags[1] = f"/scenarios/{Path(args.scenario).name}"  # the scenarios/ folder is mounted there
+    text = compose_yaml(scenario.agents.ids, tuple(flags) if len(flags) > 2 else (), run=args.run)
+    if args.output == "-":
+        print(text, end="")
+    else:
+        Path(args.output).write_text(text, encoding="utf-8")
+        print(f"wrote {args.output} ({len(scenario.agents.ids)} agents)", file=sys.stderr)
+    return 0
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     log = setup_logging("router")
     stop = stop_on_signals()
@@ -209,6 +223,14 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("runs", nargs="+", metavar="RUN", help="run directories (runs/<run>), first one reported")
     rp.add_argument("--out", help="output directory (default: RUN/report)")
     rp.set_defaults(func=cmd_report)
+
+    c = sub.add_parser(
+        "compose", help="docker-compose.yml for the scenario's agents (one service each)", formatter_class=fmt
+    )
+    add_scenario_arguments(c)
+    c.add_argument("--run", default="mission", help="run name of the containers")
+    c.add_argument("-o", "--output", default="docker-compose.yml", help="file to write, - for stdout")
+    c.set_defaults(func=cmd_compose)
 
     r = sub.add_parser(
         "router", help="a Zenoh router in this process (stand-in for zenohd)", formatter_class=fmt

@@ -78,3 +78,35 @@ def test_dockerfile_installs_like_the_readme() -> None:
     assert "make mission" in readme and "make test" in readme
     for pkg in ("common", "agents", "plant", "mission", "scenarios"):
         assert f"COPY {pkg} ./{pkg}" in text
+
+
+def test_compose_file_is_generated_from_the_scenario() -> None:
+    from mission.compose import compose_yaml
+
+    assert (ROOT / "docker-compose.yml").read_text() == compose_yaml(scn.load().agents.ids)
+
+
+def test_compose_scales_agents_by_scenario(tmp_path: Path) -> None:
+    out = tmp_path / "compose.yml"
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mission.cli",
+            "compose",
+            "--agents",
+            "5",
+            "--formation",
+            "wedge",
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    services = yaml.safe_load(out.read_text())["services"]
+    assert set(services) == {"zenoh", "plant", "logger", "leader", "f1", "f2", "f3", "f4"}
+    plant = services["plant"]["command"]
+    assert plant[plant.index("--agents") + 1] == "5" and "/scenarios/paper.toml" in plant
