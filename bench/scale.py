@@ -93,7 +93,7 @@ def plot(rows: list[dict], path: Path) -> None:
     a1.grid(alpha=0.3)
     a2.set_xlabel("agents N")
     a2.set_ylabel("RMSE [m]")
-    a2.legend(fontsize=7)
+    a2.legend(fontsize=7, loc="center right")
     a2.grid(alpha=0.3)
     fig.suptitle("Scaling of the wedge formation, nominal, 2-core machine")
     fig.tight_layout()
