@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.centralised import CentralisedOCP
 from agents.controller import AgentController, Decision
 from common.plan import Plan
 from common.scenario import Scenario
@@ -36,6 +37,38 @@ class ClosedLoopResult:
     iterations: dict[str, list[int]] = field(default_factory=dict)
 
 
+class _Trace:
+    """What a single-process run records per step, shared by both solvers."""
+
+    def __init__(self, scenario: Scenario, plant: Plant) -> None:
+        self.ids = scenario.agents.ids
+        self.steps = scenario.time.steps
+        self.dt_s = scenario.time.dt_s
+        self.states = {a: np.empty((self.steps + 1, 6)) for a in self.ids}
+        self.controls = {a: np.empty((self.steps, 2)) for a in self.ids}
+        for a in self.ids:
+            self.states[a][0] = plant.states[a]
+        self.solve_s: dict[str, list[float]] = {a: [] for a in self.ids}
+        self.iterations: dict[str, list[int]] = {a: [] for a in self.ids}
+        self.failures = dict.fromkeys(self.ids, 0)
+
+    def record(self, k: int, plant: Plant, truth: dict[str, np.ndarray], solves: dict[str, tuple]) -> None:
+        """``solves[a]`` = (solve time s, iterations, success) of what agent ``a`` flew."""
+        for a in self.ids:
+            self.states[a][k + 1] = truth[a]
+            self.controls[a][k] = plant.applied[a]
+            solve_s, iterations, success = solves[a]
+            self.solve_s[a].append(solve_s)
+            self.iterations[a].append(iterations)
+            self.failures[a] += not success
+
+    def result(self) -> ClosedLoopResult:
+        times = np.arange(self.steps + 1) * self.dt_s
+        return ClosedLoopResult(
+            times, self.states, self.controls, self.solve_s, self.failures, self.iterations
+        )
+
+
 def run_closed_loop(
     scenario: Scenario,
     warm_start: bool = True,
@@ -50,16 +83,9 @@ def run_closed_loop(
     controllers = {a: AgentController(scenario, a, warm_start=warm_start) for a in ids}
     for c in controllers.values():
         c.warm_up()  # as the agent processes do: the first Ipopt call is the slow one
-    steps = scenario.time.steps
-    states = {a: np.empty((steps + 1, 6)) for a in ids}
-    controls = {a: np.empty((steps, 2)) for a in ids}
-    for a in ids:
-        states[a][0] = plant.states[a]
-    solve_s: dict[str, list[float]] = {a: [] for a in ids}
-    iterations: dict[str, list[int]] = {a: [] for a in ids}
-    failures = dict.fromkeys(ids, 0)
+    trace = _Trace(scenario, plant)
     plans: dict[str, Plan] = {}
-    for k in range(steps):
+    for k in range(trace.steps):
         measured = plant.measure()
         if k == 0:
             plans = {a: controllers[a].prior_plan(0, measured[a]) for a in ids}
@@ -68,16 +94,28 @@ def run_closed_loop(
         }
         plans = {a: d.plan for a, d in decisions.items()}
         truth = plant.step({a: d.control for a, d in decisions.items()})
-        for a, d in decisions.items():
-            states[a][k + 1] = truth[a]
-            controls[a][k] = plant.applied[a]
-            solve_s[a].append(d.result.solve_s)
-            iterations[a].append(d.result.iterations)
-            failures[a] += not d.result.success
+        r = {a: (d.result.solve_s, d.result.iterations, d.result.success) for a, d in decisions.items()}
+        trace.record(k, plant, truth, r)
         if on_step is not None:
-            on_step(k, steps, decisions)
-    times = np.arange(steps + 1) * scenario.time.dt_s
-    return ClosedLoopResult(times, states, controls, solve_s, failures, iterations)
+            on_step(k, trace.steps, decisions)
+    return trace.result()
+
+
+def run_centralised(scenario: Scenario, warm_start: bool = True, on_step=None) -> ClosedLoopResult:
+    """The same mission with one joint OCP for all agents per step (the baseline).
+
+    ``solve_s`` holds the joint solve time under every agent's name (one solve serves all).
+    """
+    plant = Plant(scenario)
+    joint = CentralisedOCP(scenario, warm_start=warm_start)
+    trace = _Trace(scenario, plant)
+    for k in range(trace.steps):
+        res = joint.solve(k, plant.measure())
+        truth = plant.step(res.controls)
+        trace.record(k, plant, truth, dict.fromkeys(trace.ids, (res.solve_s, res.iterations, res.success)))
+        if on_step is not None:
+            on_step(k, trace.steps, None)
+    return trace.result()
 
 
 def closed_loop_metrics(scenario: Scenario, result: ClosedLoopResult, run: str) -> dict[str, Any]:
@@ -89,36 +127,3 @@ def closed_loop_metrics(scenario: Scenario, result: ClosedLoopResult, run: str) 
         solve_s=result.solve_s,
         extra={"noise": scenario.noise.kind, "seed": scenario.seed, "solver_failures": result.failures},
     )
-
-
-def run_centralised(scenario: Scenario, warm_start: bool = True, on_step=None) -> ClosedLoopResult:
-    """The same mission with one joint OCP for all agents per step (the baseline).
-
-    ``solve_s`` holds the joint solve time under every agent's name (one solve serves all).
-    """
-    from agents.centralised import CentralisedOCP
-
-    plant = Plant(scenario)
-    ids = scenario.agents.ids
-    joint = CentralisedOCP(scenario, warm_start=warm_start)
-    steps = scenario.time.steps
-    states = {a: np.empty((steps + 1, 6)) for a in ids}
-    controls = {a: np.empty((steps, 2)) for a in ids}
-    for a in ids:
-        states[a][0] = plant.states[a]
-    solve_s: dict[str, list[float]] = {a: [] for a in ids}
-    iterations: dict[str, list[int]] = {a: [] for a in ids}
-    failures = dict.fromkeys(ids, 0)
-    for k in range(steps):
-        res = joint.solve(k, plant.measure())
-        truth = plant.step(res.controls)
-        for a in ids:
-            states[a][k + 1] = truth[a]
-            controls[a][k] = plant.applied[a]
-            solve_s[a].append(res.solve_s)
-            iterations[a].append(res.iterations)
-            failures[a] += not res.success
-        if on_step is not None:
-            on_step(k, steps, None)
-    times = np.arange(steps + 1) * scenario.time.dt_s
-    return ClosedLoopResult(times, states, controls, solve_s, failures, iterations)
