@@ -2,7 +2,9 @@
 per agent, lockstep) against the centralised baseline (one joint OCP, one process).
 
 For N = 3, 5, 10, 20 in a wedge: time per step (median, p95), real-time factor, per-agent
-solve time, bus overhead, leader and formation RMSE.  Prints one JSON document and draws
+solve time, bus overhead, leader and formation RMSE; plus "sequential" rows, the same
+agents' solves one after another in one process, which show each agent's own solve time
+without N processes sharing the cores.  Prints one JSON document and draws
 ``docs/scale.png``.  Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
 """
 
@@ -19,7 +21,7 @@ import numpy as np
 
 from common import scenario as scn
 from common.scenario_cli import agent_ids
-from mission.closed_loop import closed_loop_metrics, run_centralised
+from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.launcher import run_mission
 
 
@@ -51,6 +53,30 @@ def distributed(n: int, duration: float, tmp: Path) -> dict:
         "tracking_rmse_m": doc["tracking_rmse_m"],
         "formation_rmse_max_m": max(doc["formation_rmse_m"].values()),
         "startup_s": total - doc["wall_s"],
+    }
+
+
+def sequential(n: int, duration: float) -> dict:
+    """The distributed scheme's solves one after the other in one process (``formation
+    sim``): each agent's own solve time without N processes time-sharing the cores."""
+    sc = _scenario(n, duration)
+    t0 = time.perf_counter()
+    result = run_closed_loop(sc)
+    wall = time.perf_counter() - t0
+    doc = closed_loop_metrics(sc, result, run=f"seq-n{n}")
+    per_step = np.sum([result.solve_s[a] for a in sc.agents.ids], axis=0) * 1e3
+    follower_medians = [doc["solve_ms"][f]["median"] for f in sc.followers]
+    return {
+        "n": n,
+        "mode": "sequential",
+        "exit_ok": not any(result.failures.values()),
+        "step_ms": {"median": float(np.median(per_step)), "p95": float(np.percentile(per_step, 95))},
+        "real_time_factor": duration / wall,
+        "solve_ms_median_per_agent": float(np.median(follower_medians)),
+        "solve_ms_median_leader": doc["solve_ms"][sc.leader]["median"],
+        "max_neighbours": max(len(sc.formation_geometry().neighbours(f)) for f in sc.followers),
+        "tracking_rmse_m": doc["tracking_rmse_m"],
+        "formation_rmse_max_m": max(doc["formation_rmse_m"].values()),
     }
 
 
@@ -108,12 +134,15 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0, help="mission length (s)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20])
     parser.add_argument("--plot", default="docs/scale.png")
+    parser.add_argument("--no-sequential", action="store_true", help="skip the one-process solve-time rows")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             rows.append(distributed(n, args.duration, Path(tmp)))
             rows.append(centralised(n, args.duration))
+            if not args.no_sequential:
+                rows.append(sequential(n, args.duration))
     ratio = {
         r["n"]: next(c["step_ms"]["median"] for c in rows if c["mode"] == "centralised" and c["n"] == r["n"])
         / r["step_ms"]["median"]
