@@ -50,6 +50,7 @@ class Leadership:
         self._current = succession[0]
         self._claimed: set[str] = set()  # leader tokens seen alive
         self._token = None
+        self._frozen = False
         self._sub = session.liveliness().declare_subscriber(keys.all("leader"), self._sample, history=True)
 
     def current(self) -> str:
@@ -74,10 +75,15 @@ class Leadership:
             self._token = self._session.liveliness().declare_token(self._keys.leader(self._me))
             self._log.info("leading the formation")
 
+    def freeze(self) -> None:
+        """The mission is over: agents leaving now are shutting down, not failing."""
+        with self._lock:
+            self._frozen = True
+
     def departed(self, name: str) -> None:
         """``name``'s liveliness is gone: if it led, pass the lead on."""
         with self._lock:
-            if name != self._current:
+            if name != self._current or self._frozen:
                 return
             alive = self._presence.alive() - {name}
             nxt = successor(self._succession, name, alive | {self._me})

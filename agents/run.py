@@ -105,10 +105,8 @@ class AgentProcess:
             self.book.cond.notify_all()
 
     def _on_measurement(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload.to_bytes(), "measurement", self.expect, self.agent)
-        except wire.WireError as exc:
-            self.rejects.reject("measurement", exc)
+        msg = wire.receive(sample.payload.to_bytes(), "measurement", self.expect, self.rejects, self.agent)
+        if msg is None:
             return
         try:
             self.measurements.put_nowait(msg)
@@ -118,24 +116,15 @@ class AgentProcess:
             self.book.cond.notify_all()  # a newer step has begun: stop waiting for old plans
 
     def _on_plan(self, sample: zenoh.Sample) -> None:
-        try:
-            key_agent = self.keys.last_segment(str(sample.key_expr))
-            msg = wire.decode(sample.payload.to_bytes(), "plan", self.expect, key_agent)
-        except wire.WireError as exc:
-            self.rejects.reject("plan", exc)
-            return
-        if not self.gate.admit("plan", msg):
-            self.rejects.reject("plan", wire.WireError("stale_step", str(msg.step)))
-            return
-        self.book.add(msg)
+        key_agent = self.keys.last_segment(str(sample.key_expr))
+        msg = wire.receive(sample.payload.to_bytes(), "plan", self.expect, self.rejects, key_agent, self.gate)
+        if msg is not None:
+            self.book.add(msg)
 
     def _on_event(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload.to_bytes(), "event", self.expect)
-        except wire.WireError as exc:
-            self.rejects.reject("event", exc)
-            return
-        if msg.event == "end":
+        msg = wire.receive(sample.payload.to_bytes(), "event", self.expect, self.rejects)
+        if msg is not None and msg.event == "end":
+            self.leadership.freeze()
             self.end.set()
 
     def _next_measurement(self, stop: threading.Event, after: int) -> wire.Measurement | None:

@@ -321,3 +321,24 @@ class StepGate:
                 return False
             self._last[key] = pos
             return True
+
+
+def receive(
+    payload: bytes,
+    kind: str,
+    expect: Expect,
+    rejects: RejectCounter,
+    key_agent: str | None = None,
+    gate: StepGate | None = None,
+) -> Message | None:
+    """What every subscriber does with a sample: decode and validate it and, with ``gate``,
+    drop replays; a rejected payload is counted under ``kind`` and gives None."""
+    try:
+        msg = decode(payload, kind, expect, key_agent)
+    except WireError as exc:
+        rejects.reject(kind, exc)
+        return None
+    if gate is not None and not gate.admit(kind, msg):
+        rejects.reject(kind, WireError("stale_step", str(msg.step)))
+        return None
+    return msg

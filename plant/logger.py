@@ -64,13 +64,9 @@ class Recorder:
     def handler(self, kind: str, keys: Keys):
         def on_sample(sample: zenoh.Sample) -> None:
             key_agent = keys.last_segment(str(sample.key_expr)) if kind != "event" else None
-            try:
-                msg = wire.decode(sample.payload.to_bytes(), kind, self.expect, key_agent)
-            except wire.WireError as exc:
-                self.rejects.reject(kind, exc)
-                return
-            if kind != "event" and not self.gate.admit(kind, msg):
-                self.rejects.reject(kind, wire.WireError("stale_step", str(msg.step)))
+            gate = self.gate if kind != "event" else None
+            msg = wire.receive(sample.payload.to_bytes(), kind, self.expect, self.rejects, key_agent, gate)
+            if msg is None:
                 return
             self._record(msg)
             if self.flight is not None:
@@ -104,7 +100,7 @@ class Recorder:
             return
         name = keys.last_segment(str(sample.key_expr))
         with self.lock:
-            if name == self._leader or name not in self.scenario.agents.ids:
+            if name == self._leader or name not in self.scenario.agents.ids or self.end is not None:
                 return
             self._leader = name
             step = self._last_truth_step

@@ -44,11 +44,9 @@ class ControlInbox:
         self._keys = keys
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        try:
-            key_agent = self._keys.last_segment(str(sample.key_expr))
-            msg = wire.decode(sample.payload.to_bytes(), "control", self._expect, key_agent)
-        except wire.WireError as exc:
-            self._rejects.reject("control", exc)
+        key_agent = self._keys.last_segment(str(sample.key_expr))
+        msg = wire.receive(sample.payload.to_bytes(), "control", self._expect, self._rejects, key_agent)
+        if msg is None:
             return
         with self.cond:
             if msg.step != self.step:
