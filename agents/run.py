@@ -81,12 +81,16 @@ class AgentProcess:
         self.end = threading.Event()
         self.presence = Presence(session, keys, on_change=self._presence_changed)
         self.leadership = Leadership(session, keys, agent, scenario.succession(), self.presence, log)
-        others = [a for a in scenario.agents.ids if a != agent]  # roles change: hear every plan
+        self._session = session
         self._subs = [
             session.declare_subscriber(keys.measurement(agent), self._on_measurement),
             session.declare_subscriber(keys.event, self._on_event),
-            *[session.declare_subscriber(keys.plan(src), self._on_plan) for src in others],
         ]
+        # Plans only from the agents this one needs (zenoh then sends it no others); a
+        # handover adds subscriptions, and a source heard since step s is waited for from
+        # step s + 2 on, when its step s plan is sure to have been sent after we subscribed.
+        self._heard_since: dict[str, int] = {}
+        self.listen_to_plans(self.ctl.plan_sources, step=-2)
         self.pub_plan = session.declare_publisher(keys.plan(agent))
         self.pub_control = session.declare_publisher(keys.control(agent))
         lk = scenario.links
@@ -95,6 +99,17 @@ class AgentProcess:
         self.steps_done = 0
         self.failures = 0
         self.fail_steps: frozenset[int] = frozenset()
+
+    def listen_to_plans(self, sources: tuple[str, ...], step: int) -> None:
+        """Subscribe to the plans of ``sources`` not yet heard (kept for the whole flight)."""
+        for src in sources:
+            if src not in self._heard_since:
+                self._subs.append(self._session.declare_subscriber(self.keys.plan(src), self._on_plan))
+                self._heard_since[src] = step
+
+    def _awaited(self, source: str, step: int) -> bool:
+        """Whether the loop waits for ``source``'s plan at ``step`` (live and heard long enough)."""
+        return self._heard_since.get(source, step) < step - 1 and self.presence.is_alive(source)
 
     def _presence_changed(self, name: str, arrived: bool) -> None:
         if name in self.ctl.plan_sources:
@@ -151,7 +166,7 @@ class AgentProcess:
             self.book.cond.wait_for(
                 lambda: (
                     not self.measurements.empty()
-                    or all(self.book.ready(s, step) or not self.presence.is_alive(s) for s in sources)
+                    or all(self.book.ready(s, step) or not self._awaited(s, step) for s in sources)
                 ),
                 timeout=max(0.0, deadline - time.monotonic()),
             )
@@ -181,6 +196,7 @@ class AgentProcess:
             if joining:
                 self.log.info("joined the mission at step %d", m.step)
             self.ctl.set_leader(self.leadership.current())
+            self.listen_to_plans(self.ctl.plan_sources, m.step)
             if m.step in self.fail_steps:
                 decision = self.ctl.failed_step(m.step, m.state, "injected solver failure")
             else:
@@ -250,6 +266,7 @@ def _fly(
         proc.ctl.warm_up()
         proc.leadership.settle()
         proc.ctl.set_leader(proc.leadership.current())
+        proc.listen_to_plans(proc.ctl.plan_sources, step=-2)  # before step 0: awaited from the start
         role = "leader" if proc.ctl.is_leader else "follower"
         token = session.liveliness().declare_token(keys.alive(agent))
         log.info(
