@@ -75,6 +75,10 @@ def test_lockstep_mission_equals_single_process(
     assert set(doc["solve_ms"]) == {"leader", "f1", "f2"} and doc["solve_ms"]["f1"]["median"] > 0
 
 
+def _f64(values: list[float]) -> bytes:
+    return np.array(values, dtype="<f8").tobytes()
+
+
 def _bad_payloads(rng: random.Random, key_agent: str) -> list[bytes]:
     """Every kind of malformed payload, seeded: raw bytes, odd msgpack values, wrong schema
     version, NaN and inf, wrong and huge arrays, forged sender ids, wrong types."""
@@ -82,19 +86,20 @@ def _bad_payloads(rng: random.Random, key_agent: str) -> list[bytes]:
     out = [rng.randbytes(rng.randint(0, 300)) for _ in range(150)]
     out += [msgpack.packb(v) for v in ([1, 2, 3], "text", 42, None, 3.5, {"v": 1}, {"kind": "plan"})]
     for kind in ("measurement", "truth", "control", "plan"):
-        base = {"v": 1, "kind": kind, "agent": key_agent, "step": 500, "t_s": 1.0, "success": True}
-        base.update(state=[0.0] * 6, control=[0.27, 0.0], failsafe=False, u=[0.27, 0.0])
-        base.update(solve_s=0.001, iterations=1, rows=31, states=[0.0] * 186, prior=False)
+        base = {"v": wire.SCHEMA_VERSION, "kind": kind, "agent": key_agent, "step": 500, "t_s": 1.0}
+        base.update(state=_f64([0.0] * 6), control=_f64([0.27, 0.0]), failsafe=False, u=_f64([0.27, 0.0]))
+        base.update(solve_s=0.001, iterations=1, rows=31, states=_f64([0.0] * 186), prior=False, success=True)
         variants = [
             {"v": 0},
-            {"v": "1"},
+            {"v": "2"},
             {"agent": forged},
             {"agent": "ghost"},
             {"step": -3},
             {"step": 2.5},
-            {"state": [math.nan] * 6, "u": [math.nan, 0.0], "states": [math.inf] * 186},
-            {"state": [0.0] * 7, "u": [0.0] * 3, "rows": 100_000},
-            {"state": [0.0] * 60_000, "u": [0.0] * 60_000, "states": [0.0] * 60_000},
+            {"state": _f64([math.nan] * 6), "u": _f64([math.nan, 0.0]), "states": _f64([math.inf] * 186)},
+            {"state": _f64([0.0] * 7), "u": _f64([0.0] * 3), "rows": 100_000},
+            {"state": _f64([0.0] * 60_000), "u": _f64([0.0] * 60_000), "states": _f64([0.0] * 60_000)},
+            {"state": [0.0] * 6, "u": [0.27, 0.0], "states": [0.0] * 186},  # schema 1's lists
             {"state": "x", "u": "x", "states": "x"},
         ]
         out += [msgpack.packb({**base, **change}) for change in variants]

@@ -70,8 +70,12 @@ def test_any_msgpack_value_gives_a_wire_error(value, kind: str) -> None:
         wire.decode(payload, kind, EXPECT, "leader")
 
 
+def _f64(*values: float) -> bytes:
+    return np.array(values, dtype="<f8").tobytes()
+
+
 def _control(**change) -> bytes:
-    body = {"v": 1, "kind": "control", "agent": "f1", "step": 3, "u": [0.27, 0.0], "solve_s": 0.001}
+    body = {"v": 2, "kind": "control", "agent": "f1", "step": 3, "u": _f64(0.27, 0.0), "solve_s": 0.001}
     body.update(iterations=2, success=True)
     body.update(change)
     return msgpack.packb(body)
@@ -80,15 +84,17 @@ def _control(**change) -> bytes:
 @pytest.mark.parametrize(
     ("change", "reason"),
     [
-        ({"v": 2}, "schema_version"),
+        ({"v": 1}, "schema_version"),
         ({"kind": "plan"}, "wrong_kind"),
         ({"agent": "ghost"}, "unknown_agent"),
         ({"agent": "f2"}, "sender_mismatch"),
-        ({"u": [math.nan, 0.0]}, "not_finite"),
-        ({"u": [math.inf, 0.0]}, "not_finite"),
-        ({"u": [0.27]}, "bad_size"),
-        ({"u": [0.27] * 100_000}, "bad_size"),
-        ({"u": [True, 0.0]}, "bad_field"),
+        ({"u": _f64(math.nan, 0.0)}, "not_finite"),
+        ({"u": _f64(math.inf, 0.0)}, "not_finite"),
+        ({"u": _f64(0.27)}, "bad_size"),
+        ({"u": _f64(0.27) * 100_000}, "bad_size"),
+        ({"u": _f64(0.27, 0.0)[:-1]}, "bad_size"),
+        ({"u": [0.27, 0.0]}, "bad_field"),
+        ({"u": "0.27"}, "bad_field"),
         ({"step": True}, "bad_field"),
         ({"step": -5}, "bad_field"),
         ({"solve_s": "fast"}, "bad_field"),
