@@ -37,6 +37,12 @@ def ipopt_options(
         "jac_d_constant": "yes",
         "hessian_constant": "yes" if quadratic else "no",
         "mu_strategy": "adaptive",
+        # MUMPS's own row/column scaling (defaults 7 and 77) costs ~15-20 % of a warm solve
+        # of these small, well-scaled KKT systems (inputs are already scaled by their bounds)
+        # and changes no solution: closed-loop states agree to 5e-14 m with and without it
+        # (tests/unit/test_ocp.py; figures in docs/results.md).
+        "mumps_permuting_scaling": 0,
+        "mumps_scaling": 0,
     }
     if warm_start:
         ipopt.update(

@@ -124,3 +124,22 @@ def test_ipopt_options_are_complete() -> None:
     assert leader["ipopt"]["jac_c_constant"] == "yes" and leader["ipopt"]["warm_start_init_point"] == "yes"
     assert "warm_start_init_point" not in follower["ipopt"]
     assert leader["ipopt"]["max_wall_time"] == 0.1 and leader["print_time"] is False
+
+
+def test_mumps_scaling_off_changes_no_solution(nominal: scn.Scenario, monkeypatch) -> None:
+    """The shipped Ipopt options switch MUMPS's scaling off for speed: with it back on, the
+    closed loop is the same to 1e-9."""
+    import agents.ocp
+
+    short = dataclasses.replace(nominal, time=dataclasses.replace(nominal.time, duration_s=2.0))
+    without = run_closed_loop(short)
+
+    def scaled(**kw):
+        opts = ipopt_options(**kw)
+        opts["ipopt"].update(mumps_permuting_scaling=7, mumps_scaling=77)  # MUMPS's defaults
+        return opts
+
+    monkeypatch.setattr(agents.ocp, "ipopt_options", scaled)
+    with_scaling = run_closed_loop(short)
+    for agent in short.agents.ids:
+        np.testing.assert_allclose(with_scaling.states[agent], without.states[agent], rtol=0, atol=1e-9)
