@@ -21,7 +21,7 @@ from agents.leadership import Leadership
 from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
-from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
+from common.lifecycle import CpuMeter, cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.links import LossyLink
 from common.plan import Plan
 from common.presence import Presence
@@ -99,6 +99,7 @@ class AgentProcess:
         self.steps_done = 0
         self.failures = 0
         self.fail_steps: frozenset[int] = frozenset()
+        self.cpu = CpuMeter()
 
     def listen_to_plans(self, sources: tuple[str, ...], step: int) -> None:
         """Subscribe to the plans of ``sources`` not yet heard (kept for the whole flight)."""
@@ -182,6 +183,7 @@ class AgentProcess:
             m = self._next_measurement(stop, last)
             if m is None:
                 return
+            self.cpu.start()
             if last < 0 or m.step != last + 1:
                 prior = self.ctl.prior_plan(m.step, m.state)
                 self.link.put(
@@ -280,8 +282,9 @@ def _fly(
             token.undeclare()
             proc.close()
         log.info(
-            "done: %d steps, %d solver fallbacks, %d stale plans, %d messages lost, rejected %s",
+            "done: %d steps (%s), %d solver fallbacks, %d stale plans, %d messages lost, rejected %s",
             proc.steps_done,
+            proc.cpu.summary(proc.steps_done),
             proc.failures,
             proc.stale_plans,
             proc.link.dropped,

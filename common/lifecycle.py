@@ -6,6 +6,7 @@ import logging
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 
 import zenoh
@@ -29,6 +30,26 @@ def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
     )
     zenoh.init_log_from_env_or("error")
     return logging.getLogger(name)
+
+
+class CpuMeter:
+    """This process's CPU time (all its threads: solver, Zenoh, callbacks) over the steps it
+    flew; logged at the end, so a mission's CPU budget can be read process by process."""
+
+    def __init__(self) -> None:
+        self._start_s: float | None = None
+
+    def start(self) -> None:
+        """Mark the first step (later calls do nothing)."""
+        if self._start_s is None:
+            self._start_s = time.process_time()
+
+    def summary(self, steps: int) -> str:
+        """``cpu 3.10 s, 15.5 ms a step`` since :meth:`start`, or ``cpu n/a`` before it."""
+        if self._start_s is None or steps <= 0:
+            return "cpu n/a"
+        used = time.process_time() - self._start_s
+        return f"cpu {used:.2f} s, {used / steps * 1e3:.2f} ms a step"
 
 
 def stop_on_signals() -> threading.Event:

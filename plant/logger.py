@@ -24,7 +24,7 @@ import zenoh
 from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
-from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
+from common.lifecycle import CpuMeter, cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
 from common.scenario_service import fetch_scenario
 from mission.tables import rmse_table
@@ -218,6 +218,8 @@ def _record(
         pub_metrics = session.declare_publisher(keys.metrics)
         token = session.liveliness().declare_token(keys.alive(LOGGER_NAME))
         log.info("recording run %s into %s", bus.run, out / bus.run)
+        cpu = CpuMeter()
+        cpu.start()  # the logger idles until step 0: its CPU is the mission's
         try:
             while not (stop.is_set() or rec.ended.wait(0.1)):
                 pass
@@ -237,7 +239,7 @@ def _record(
                 flight.write("metrics", None, rec.end.step * scenario.time.dt_s, json_safe(doc))
             flight.close()
     print(rmse_table(doc, title=f"run {bus.run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
-    log.info("wrote %s", out / bus.run / "metrics.json")
+    log.info("wrote %s (%s)", out / bus.run / "metrics.json", cpu.summary(rec.end.step if rec.end else 0))
     return 0 if rec.end is not None else 1
 
 

@@ -20,7 +20,7 @@ import zenoh
 from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
-from common.lifecycle import cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
+from common.lifecycle import CpuMeter, cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.links import LossyLink
 from common.presence import Presence
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
@@ -122,6 +122,8 @@ def fly(
         pub_event.put(wire.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
         log.info("start: %d steps of %.3f s, %s", steps, dt, "real time" if realtime else "lockstep")
         t0 = time.monotonic()
+        cpu = CpuMeter()
+        cpu.start()
         k = 0
         for k in range(steps):
             if stop.is_set():
@@ -165,10 +167,11 @@ def fly(
         }
         pub_event.put(wire.encode(wire.Event("end", k, detail)))
         log.info(
-            "end after %d steps in %.2f s (%.1fx real time), misses %s",
+            "end after %d steps in %.2f s (%.1fx real time, %s), misses %s",
             k,
             elapsed,
             k * dt / max(elapsed, 1e-9),
+            cpu.summary(k),
             misses,
         )
         if wait_for_logger:
