@@ -20,7 +20,7 @@ from agents.controller import AgentController
 from agents.leadership import Leadership
 from common import scenario as scn
 from common import wire
-from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, direct, open_session
 from common.lifecycle import CpuMeter, cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.links import LossyLink
 from common.plan import Plan
@@ -83,7 +83,7 @@ class AgentProcess:
         self.leadership = Leadership(session, keys, agent, scenario.succession(), self.presence, log)
         self._session = session
         self._subs = [
-            session.declare_subscriber(keys.measurement(agent), self._on_measurement),
+            session.declare_subscriber(keys.measurement(agent), direct(self._on_measurement)),
             session.declare_subscriber(keys.event, self._on_event),
         ]
         # Plans only from the agents this one needs (zenoh then sends it no others); a
@@ -105,7 +105,8 @@ class AgentProcess:
         """Subscribe to the plans of ``sources`` not yet heard (kept for the whole flight)."""
         for src in sources:
             if src not in self._heard_since:
-                self._subs.append(self._session.declare_subscriber(self.keys.plan(src), self._on_plan))
+                sub = self._session.declare_subscriber(self.keys.plan(src), direct(self._on_plan))
+                self._subs.append(sub)
                 self._heard_since[src] = step
 
     def _awaited(self, source: str, step: int) -> bool:

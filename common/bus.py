@@ -11,6 +11,7 @@ import argparse
 import json
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import zenoh
@@ -105,6 +106,15 @@ class Keys:
     def last_segment(self, key: str) -> str:
         """The agent (or process) id at the end of a key expression."""
         return str(key).rsplit("/", 1)[-1]
+
+
+def direct(callback: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
+    """A subscriber callback run on Zenoh's receiving thread rather than on a Python thread
+    of its own: one thread hand-off less per message, -10 % of a 10-agent mission's CPU
+    (docs/results.md).  Only for short callbacks that never block or call back into Zenoh
+    (decode, store, notify): a slow one holds up that link's reception.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def open_session(config: BusConfig) -> zenoh.Session:

@@ -10,6 +10,7 @@ readable; :meth:`FlightLog.close` writes the summary.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import struct
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 from mcap.data_stream import EndOfFile
 from mcap.exceptions import McapError
 from mcap.records import Channel, Footer, Message, Metadata
@@ -104,7 +106,8 @@ def json_safe(value: Any) -> Any:
 
 def _named(values: np.ndarray, names: tuple[str, ...]) -> dict[str, Any]:
     if values.ndim == 2:
-        return {n: [float(v) for v in values[:, i]] for i, n in enumerate(names)}
+        columns = np.ascontiguousarray(values.T, dtype=np.float64)  # orjson writes these as lists
+        return dict(zip(names, columns, strict=True))
     return {n: float(v) for n, v in zip(names, values, strict=True)}
 
 
@@ -179,8 +182,12 @@ class FlightLog:
         )
 
     def write(self, kind: str, agent: str | None, t_s: float, body: dict[str, Any]) -> None:
-        """Append one message at simulated time ``t_s`` (s); ``body`` must be finite (see json_safe)."""
-        data = json.dumps(body, allow_nan=False).encode()
+        """Append one message at simulated time ``t_s`` (s); ``body`` must be finite (see json_safe).
+
+        orjson, not json: a plan's 186 floats cost ~10x less to write, and the logger writes
+        ten plans a step at N = 10.  Floats keep their shortest round-trip repr.
+        """
+        data = orjson.dumps(body, option=orjson.OPT_SERIALIZE_NUMPY)
         stamp = max(0, round(t_s * 1e9))
         with self._lock:
             if self._closed:
@@ -196,7 +203,10 @@ class FlightLog:
             if self._closed:
                 return
             self._writer.flush()
-            os.fsync(self._file.fileno())
+            fd = self._file.fileno()
+        # outside the lock: the receiving threads keep appending while the disk catches up
+        with contextlib.suppress(OSError):  # closed meanwhile: close() fsynced it
+            os.fsync(fd)
 
     def close(self) -> None:
         """Write the summary and close the file."""

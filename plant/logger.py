@@ -23,7 +23,7 @@ import zenoh
 
 from common import scenario as scn
 from common import wire
-from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, direct, open_session
 from common.lifecycle import CpuMeter, cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
 from common.scenario_service import fetch_scenario
@@ -71,8 +71,6 @@ class Recorder:
             self._record(msg)
             if self.flight is not None:
                 self.flight.write(*to_record(msg, self.scenario.time.dt_s))
-                if isinstance(msg, wire.Truth) and self._sync_due(msg.step):
-                    self.flight.sync()
 
         return on_sample
 
@@ -110,12 +108,17 @@ class Recorder:
         if self.flight is not None:
             self.flight.write("event", None, record["t_s"], {"event": "handover", **record, "detail": {}})
 
-    def _sync_due(self, step: int) -> bool:
+    def sync_if_due(self) -> None:
+        """Flush and fsync the flight log once per simulated second of truth received.
+
+        Called from the main loop: an fsync on Zenoh's receiving thread would stall it."""
         with self.lock:
-            if step % self._steps_per_sync or step <= self._synced_step:
-                return False
-            self._synced_step = step
-            return True
+            due = self._last_truth_step // self._steps_per_sync * self._steps_per_sync
+            if due <= self._synced_step:
+                return
+            self._synced_step = due
+        if self.flight is not None:
+            self.flight.sync()
 
     def _complete_steps(self) -> int:
         """How many steps from 1 on have truth for every agent (caller holds the lock)."""
@@ -208,10 +211,10 @@ def _record(
         flight = FlightLog(out / bus.run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
         rec = Recorder(scenario, log, flight)
         subs = [
-            session.declare_subscriber(keys.all(kind), rec.handler(kind, keys))
+            session.declare_subscriber(keys.all(kind), direct(rec.handler(kind, keys)))
             for kind in ("truth", "control", "plan", "measurement")
         ]
-        subs.append(session.declare_subscriber(keys.event, rec.handler("event", keys)))
+        subs.append(session.declare_subscriber(keys.event, direct(rec.handler("event", keys))))
         subs.append(
             session.liveliness().declare_subscriber(keys.all("leader"), lambda s: rec.on_leader(s, keys))
         )
@@ -221,8 +224,8 @@ def _record(
         cpu = CpuMeter()
         cpu.start()  # the logger idles until step 0: its CPU is the mission's
         try:
-            while not (stop.is_set() or rec.ended.wait(0.1)):
-                pass
+            while not (stop.is_set() or rec.ended.wait(0.02)):
+                rec.sync_if_due()
             if rec.end is not None:
                 # truth of the last steps may still be in flight behind the end event
                 deadline = time.monotonic() + 2.0

@@ -19,7 +19,7 @@ import zenoh
 
 from common import scenario as scn
 from common import wire
-from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
+from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, direct, open_session
 from common.lifecycle import CpuMeter, cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
 from common.links import LossyLink
 from common.presence import Presence
@@ -97,7 +97,7 @@ def fly(
     presence = Presence(session, keys, on_change=presence_changed)
     # Announce the scenario to any process that asks (agents and logger started without a file).
     queryable = serve_scenario(session, keys, scenario)
-    subscriber = session.declare_subscriber(keys.all("control"), inbox.on_sample)
+    subscriber = session.declare_subscriber(keys.all("control"), direct(inbox.on_sample))
     pub_meas = {a: session.declare_publisher(keys.measurement(a)) for a in agents}
     links = scenario.links
     link = LossyLink(links.drop_probability, links.delay_ms, scenario.seed, PLANT_NAME)
