@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from agents.compiled import compiled_nlpsol
 from agents.ipopt_options import ipopt_options
 from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.scenario import CostSpec, SolverSpec
@@ -152,6 +153,8 @@ class AgentOCP:
         )
         self.ipopt_options = opts
         self._solver = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+        if solver.compiled:
+            self._solver = compiled_nlpsol(self._solver, opts)
         self._n_dec = dec.numel()
         self._n_g = NX * (n + 1)
         self._n_par = par.numel()

@@ -1,6 +1,8 @@
 """Per-solve wall time of the agents' MPC problems over a closed-loop paper mission.
 
-Rows: warm or cold start x noise kind.  Prints one JSON document to stdout:
+Rows: warm or cold start x noise kind, and warm starts on the compiled code path
+(``solver.compiled``; the compile itself, once per problem shape, is not timed).
+Prints one JSON document to stdout:
 ``{"rows": [{"start", "noise", "agent", "median_ms", "p95_ms", "max_ms", "iterations_median", ...}]}``.
 Run: ``.venv/bin/python -m bench.ocp [--seed N]``.
 """
@@ -23,6 +25,8 @@ ROWS = [
     {"start": "warm", "noise": "process"},
     {"start": "cold", "noise": "process"},
     {"start": "warm", "noise": "localisation"},
+    {"start": "warm", "noise": "none", "compiled": True},
+    {"start": "warm", "noise": "process", "compiled": True},
 ]
 
 
@@ -34,7 +38,12 @@ def main() -> None:
     args = parser.parse_args()
     out = []
     for row in ROWS:
-        scenario = scn.load(overrides={"noise.kind": row["noise"], "seed": args.seed})
+        overrides = {
+            "noise.kind": row["noise"],
+            "seed": args.seed,
+            "solver.compiled": row.get("compiled", False),
+        }
+        scenario = scn.load(overrides=overrides)
         t0 = time.perf_counter()
         result = run_closed_loop(scenario, warm_start=row["start"] == "warm")
         wall = time.perf_counter() - t0

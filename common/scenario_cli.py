@@ -25,6 +25,7 @@ OVERRIDES: tuple[tuple[str, type, str, str], ...] = (
     ("--step-deadline", float, "runtime.step_deadline_s", "override runtime.step_deadline_s (s)"),
     ("--drop", float, "links.drop_probability", "override links.drop_probability (fault study)"),
     ("--delay-ms", float, "links.delay_ms", "override links.delay_ms (fault study)"),
+    ("--compiled", bool, "solver.compiled", "set solver.compiled: OCPs as C compiled with cc, cached"),
 )
 
 
@@ -42,6 +43,9 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
     )
     choices = {"--noise": scn.NOISE_KINDS, "--formation": scn.FORMATION_KINDS}
     for flag, kind, _field, text in OVERRIDES:
+        if kind is bool:  # a switch that only ever turns the field on; unset leaves the file's value
+            group.add_argument(flag, action="store_const", const=True, default=None, help=text)
+            continue
         extra = {"choices": choices[flag]} if flag in choices else {}
         group.add_argument(flag, type=kind, help=text, **extra)
 
@@ -59,7 +63,9 @@ def scenario_flags(args: argparse.Namespace) -> tuple[str, ...]:
     out = ["--scenario", str(Path(args.scenario).resolve())]
     for flag, _kind, _field, _help in OVERRIDES:
         value = getattr(args, _dest(flag))
-        if value is not None:
+        if value is True:
+            out.append(flag)
+        elif value is not None:
             out += [flag, str(value)]
     return tuple(out)
 

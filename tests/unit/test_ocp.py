@@ -143,3 +143,30 @@ def test_mumps_scaling_off_changes_no_solution(nominal: scn.Scenario, monkeypatc
     with_scaling = run_closed_loop(short)
     for agent in short.agents.ids:
         np.testing.assert_allclose(with_scaling.states[agent], without.states[agent], rtol=0, atol=1e-9)
+
+
+def test_compiled_path_gives_the_vm_solution_and_caches(nominal: scn.Scenario, tmp_path, monkeypatch) -> None:
+    """solver.compiled: the closed loop on C compiled with cc equals CasADi's VM to 1e-12; the
+    libraries land in the cache (one per problem shape) and a second build compiles nothing."""
+    monkeypatch.setenv("QUAD_FORMATION_CACHE", str(tmp_path))
+    short = dataclasses.replace(nominal, time=dataclasses.replace(nominal.time, duration_s=1.0))
+    compiled = dataclasses.replace(short, solver=dataclasses.replace(short.solver, compiled=True))
+    vm_run = run_closed_loop(short)
+    cc_run = run_closed_loop(compiled)
+    for agent in short.agents.ids:
+        np.testing.assert_allclose(cc_run.states[agent], vm_run.states[agent], rtol=0, atol=1e-12)
+    libraries = sorted(tmp_path.glob("ocp-*.so"))
+    assert len(libraries) == 2  # the leader's problem, and the one both followers share
+    stamps = [p.stat().st_mtime_ns for p in libraries]
+    run_closed_loop(compiled)
+    assert [p.stat().st_mtime_ns for p in sorted(tmp_path.glob("ocp-*.so"))] == stamps
+
+
+def test_compiled_path_without_a_compiler_is_a_clear_error(tmp_path) -> None:
+    from agents.compiled import CompileError, compiled_library
+
+    with pytest.raises(CompileError, match="not on PATH"):
+        compiled_library("int x;", tmp_path, compiler="no-such-cc")
+    with pytest.raises(CompileError, match="failed"):
+        compiled_library("this is not C", tmp_path)
+    assert not list(tmp_path.glob("ocp-*.so"))
