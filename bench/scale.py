@@ -2,10 +2,11 @@
 per agent, lockstep) against the centralised baseline (one joint OCP, one process).
 
 For N = 3, 5, 10, 20 in a wedge: time per step (median, p95), real-time factor, per-agent
-solve time, bus overhead, leader and formation RMSE; plus "sequential" rows, the same
-agents' solves one after another in one process, which show each agent's own solve time
-without N processes sharing the cores.  Prints one JSON document and draws
-``docs/scale.png``.  Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
+solve time, bus overhead, CPU per step of each process (from their logs), leader and
+formation RMSE; plus "sequential" rows, the same agents' solves one after another in one
+process, which show each agent's own solve time without N processes sharing the cores
+(their sum over the core count is the distributed scheme's floor on this machine).
+Prints one JSON document and draws ``docs/scale.png``.  Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -20,9 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from common import scenario as scn
+from common.lifecycle import CpuMeter
 from common.scenario_cli import agent_ids
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.launcher import run_mission
+
+CORES = os.cpu_count() or 1
 
 
 def _scenario(n: int, duration: float) -> scn.Scenario:
@@ -42,6 +47,8 @@ def distributed(n: int, duration: float, tmp: Path) -> dict:
     flags += ("--formation", sc.formation.kind, "--duration", str(duration))
     codes, doc, total = run_mission(sc.agents.ids, flags, tmp, f"n{n}")
     solve_medians = [v["median"] for v in doc["solve_ms"].values() if v]
+    cpu = {p.stem: CpuMeter.ms_per_step(p.read_text()) for p in (tmp / f"n{n}" / "logs").glob("*.log")}
+    agents_cpu = [cpu[a] for a in sc.agents.ids if cpu.get(a) is not None]
     return {
         "n": n,
         "mode": "distributed",
@@ -53,6 +60,12 @@ def distributed(n: int, duration: float, tmp: Path) -> dict:
         "tracking_rmse_m": doc["tracking_rmse_m"],
         "formation_rmse_max_m": max(doc["formation_rmse_m"].values()),
         "startup_s": total - doc["wall_s"],
+        "cpu_ms_per_step": {
+            "agent_mean": float(np.mean(agents_cpu)) if agents_cpu else None,
+            "plant": cpu.get("plant"),
+            "logger": cpu.get("logger"),
+            "all_processes": float(sum(v for v in cpu.values() if v is not None)),
+        },
     }
 
 
@@ -112,6 +125,10 @@ def plot(rows: list[dict], path: Path) -> None:
         a1.plot(ns, [r["step_ms"]["median"] for r in rs], style, label=f"{mode}: time per step")
         a2.semilogy(ns, [r["formation_rmse_max_m"] for r in rs], style, label=f"{mode}: worst formation RMSE")
         a2.semilogy(ns, [r["tracking_rmse_m"] for r in rs], style, alpha=0.5, label=f"{mode}: leader RMSE")
+    seq = [r for r in rows if r["mode"] == "sequential"]
+    if seq:  # the distributed scheme's floor here: every agent's own solve, two cores, no bus
+        floor = [r["step_ms"]["median"] / CORES for r in seq]
+        a1.plot([r["n"] for r in seq], floor, "^:", color="grey", label=f"sum of solves / {CORES} cores")
     a1.axhline(50, color="k", ls=":", lw=1, label="dt = 50 ms (real time)")
     a1.set_xlabel("agents N")
     a1.set_ylabel("time per step, median [ms]")
@@ -153,6 +170,7 @@ def main() -> None:
     doc = {
         "bench": "scale",
         "duration_s": args.duration,
+        "cores": CORES,
         "rows": rows,
         "centralised_over_distributed_step": ratio,
     }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 import signal
 import sys
 import threading
@@ -50,6 +51,15 @@ class CpuMeter:
             return "cpu n/a"
         used = time.process_time() - self._start_s
         return f"cpu {used:.2f} s, {used / steps * 1e3:.2f} ms a step"
+
+    @staticmethod
+    def ms_per_step(log_text: str) -> float | None:
+        """The ``ms a step`` figure a process's log ends with (benches read it), else None."""
+        found = _CPU_LINE.findall(log_text)
+        return float(found[-1]) if found else None
+
+
+_CPU_LINE = re.compile(r"cpu [0-9.]+ s, ([0-9.]+) ms a step")
 
 
 def stop_on_signals() -> threading.Event:
