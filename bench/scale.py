@@ -6,7 +6,8 @@ solve time, bus overhead, CPU per step of each process (from their logs), leader
 formation RMSE; plus "sequential" rows, the same agents' solves one after another in one
 process, which show each agent's own solve time without N processes sharing the cores
 (their sum over the core count is the distributed scheme's floor on this machine).
-Prints one JSON document and draws ``docs/scale.png``.  Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
+Prints one JSON document and draws ``docs/scale.png``.
+Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
 """
 
 from __future__ import annotations
