@@ -45,13 +45,22 @@ def nlp_source(solver: ca.Function) -> str:
     return gen.dump()
 
 
-def compiled_library(source: str, directory: Path | None = None, compiler: str = "cc") -> Path:
-    """The shared library built from ``source``: from the cache, or compiled into it now."""
+class NotCached(CompileError):
+    """The library is not in the cache and the caller asked not to compile it now."""
+
+
+def compiled_library(
+    source: str, directory: Path | None = None, compiler: str = "cc", compile_missing: bool = True
+) -> Path:
+    """The shared library built from ``source``: from the cache, or compiled into it now
+    (``compile_missing``; else :class:`NotCached`)."""
     directory = directory or cache_dir()
     digest = hashlib.sha256(source.encode() + " ".join(CC_FLAGS).encode()).hexdigest()[:24]
     library = directory / f"ocp-{digest}.so"
     if library.exists():
         return library
+    if not compile_missing:
+        raise NotCached(f"no compiled library for this OCP in {directory}")
     if shutil.which(compiler) is None:
         raise CompileError(f"solver.compiled needs a C compiler: {compiler!r} is not on PATH")
     directory.mkdir(parents=True, exist_ok=True)
@@ -68,7 +77,9 @@ def compiled_library(source: str, directory: Path | None = None, compiler: str =
     return library
 
 
-def compiled_nlpsol(solver: ca.Function, options: dict, directory: Path | None = None) -> ca.Function:
+def compiled_nlpsol(
+    solver: ca.Function, options: dict, directory: Path | None = None, compile_missing: bool = True
+) -> ca.Function:
     """``solver`` (an Ipopt ``nlpsol``) rebuilt on its compiled functions, same options."""
-    library = compiled_library(nlp_source(solver), directory)
+    library = compiled_library(nlp_source(solver), directory, compile_missing=compile_missing)
     return ca.nlpsol(solver.name(), "ipopt", str(library), options)

@@ -74,6 +74,7 @@ class AgentController:
                 self.scenario.solver,
                 tuple(neighbours.values()),
                 warm_start=self._warm,
+                compile_missing=not self._roles,  # the first role only: never compile in flight
             )
             self._roles[leader] = Role(leader, neighbours, geometry.offset(self.agent), ocp)
         return self._roles[leader]

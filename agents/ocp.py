@@ -27,13 +27,14 @@ with the hover input u_h = (m g, 0).  The choices behind it are in docs/architec
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from agents.compiled import compiled_nlpsol
+from agents.compiled import CompileError, compiled_nlpsol
 from agents.ipopt_options import ipopt_options
 from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.scenario import CostSpec, SolverSpec
@@ -88,7 +89,10 @@ class AgentOCP:
         solver: SolverSpec,
         neighbour_distances_m: tuple[float, ...] = (),
         warm_start: bool = True,
+        compile_missing: bool = True,
     ) -> None:
+        """``compile_missing``: with ``solver.compiled``, compile a problem not yet in the cache
+        (seconds); False uses the VM for it instead (an OCP built in flight, at a handover)."""
         if len(neighbour_distances_m) != shape.n_neighbours:
             raise ValueError(
                 f"neighbour_distances_m: expected {shape.n_neighbours}, got {len(neighbour_distances_m)}"
@@ -99,6 +103,7 @@ class AgentOCP:
         self._warm = warm_start
         self._scale = params.input_bounds
         self._hover = params.hover_input
+        self._compile_missing = compile_missing
         self._build(model, cost, shape, solver, np.asarray(neighbour_distances_m, dtype=float))
         self._last: dict[str, np.ndarray] | None = None
         self._fallback_age = 0
@@ -154,7 +159,10 @@ class AgentOCP:
         self.ipopt_options = opts
         self._solver = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
         if solver.compiled:
-            self._solver = compiled_nlpsol(self._solver, opts)
+            try:
+                self._solver = compiled_nlpsol(self._solver, opts, compile_missing=self._compile_missing)
+            except CompileError as exc:  # the VM gives the same solutions, only no faster
+                logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
         self._n_dec = dec.numel()
         self._n_g = NX * (n + 1)
         self._n_par = par.numel()

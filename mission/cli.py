@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from agents.compiled import CompileError, cache_dir
+from agents.controller import AgentController
 from common.bus import DEFAULT_ENDPOINT, BusConfig, BusError, Keys, open_session
 from common.lifecycle import setup_logging, stop_on_signals
-from common.scenario import ScenarioError
+from common.scenario import Scenario, ScenarioError
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.compose import compose_yaml
@@ -68,6 +72,25 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def precompile(scenario: Scenario, say: Callable[[str], None]) -> int:
+    """Build every agent's OCP once with ``solver.compiled`` on, so the compiled-code cache
+    holds each problem shape before the agents start (and compile nothing, in parallel, on
+    the plant's start clock).  Returns the number of agents built."""
+    compiled = dataclasses.replace(scenario, solver=dataclasses.replace(scenario.solver, compiled=True))
+    n = len(scenario.agents.ids)
+    say(f"compiling the OCPs of {n} agents into {cache_dir()} (cached shapes are reused)")
+    for i, agent in enumerate(scenario.agents.ids, 1):
+        t0 = time.monotonic()
+        AgentController(compiled, agent)
+        say(f"  {i}/{len(scenario.agents.ids)} {agent}: {time.monotonic() - t0:.1f} s")
+    return len(scenario.agents.ids)
+
+
+def cmd_compile(args: argparse.Namespace) -> int:
+    precompile(scenario_from_args(args), lambda m: print(m, file=sys.stderr, flush=True))
+    return 0
+
+
 def cmd_up(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)  # fail here, before any process starts
     run = args.run or f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -83,6 +106,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     )
     run_dir = Path(args.out) / run
     say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    if scenario.solver.compiled:
+        precompile(scenario, say)
     say(
         f"formation up: run {run}, {len(specs)} processes ({args.topology} topology, port {port}), "
         f"noise {scenario.noise.kind}, logs in {run_dir / 'logs'}"
@@ -224,6 +249,14 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", help="output directory (default: RUN/report)")
     rp.set_defaults(func=cmd_report)
 
+    cc = sub.add_parser(
+        "compile",
+        help="fill the compiled-OCP cache for the scenario's agents (what --compiled uses)",
+        formatter_class=fmt,
+    )
+    add_scenario_arguments(cc)
+    cc.set_defaults(func=cmd_compile)
+
     c = sub.add_parser(
         "compose", help="docker-compose.yml for the scenario's agents (one service each)", formatter_class=fmt
     )
@@ -260,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     except BusError as exc:
         print(f"formation {args.command}: {exc}", file=sys.stderr)
         return 2
+    except CompileError as exc:
+        print(f"formation {args.command}: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"formation {args.command}: interrupted", file=sys.stderr)
         return 130

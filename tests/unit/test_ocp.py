@@ -169,4 +169,6 @@ def test_compiled_path_without_a_compiler_is_a_clear_error(tmp_path) -> None:
         compiled_library("int x;", tmp_path, compiler="no-such-cc")
     with pytest.raises(CompileError, match="failed"):
         compiled_library("this is not C", tmp_path)
+    with pytest.raises(CompileError, match="no compiled library"):  # in flight: never compile
+        compiled_library("int x;", tmp_path, compile_missing=False)
     assert not list(tmp_path.glob("ocp-*.so"))
