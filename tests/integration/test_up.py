@@ -93,3 +93,18 @@ def test_signal_to_up_stops_every_child(tmp_path: Path, sig: int) -> None:
             proc.wait()
         for pid in _pids_of_run(run):
             os.kill(pid, signal.SIGKILL)
+
+
+def test_up_compiled_fills_the_cache_first_and_agents_compile_nothing(tmp_path: Path) -> None:
+    """`formation up --compiled`: the launcher compiles each problem shape once, before any
+    process starts; the agents then load the cached libraries (no compile, no VM fallback)."""
+    env = dict(os.environ, QUAD_FORMATION_CACHE=str(tmp_path / "cache"))
+    argv = [sys.executable, "-m", "mission.cli", "up", "--compiled", "--noise", "none", "--duration", "1"]
+    argv += ["--quiet", "--out", str(tmp_path), "--run", "cc"]
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=240, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert len(list((tmp_path / "cache").glob("ocp-*.so"))) == 2  # leader's, followers'
+    logs = "".join(p.read_text() for p in (tmp_path / "cc" / "logs").glob("*.log"))
+    assert "VM instead" not in logs
+    doc = json.loads((tmp_path / "cc" / "metrics.json").read_text())
+    assert doc["tracking_rmse_m"] < 1e-3
