@@ -70,6 +70,21 @@ def distributed(n: int, duration: float, tmp: Path) -> dict:
     }
 
 
+def repeated(n: int, duration: float, tmp: Path, times: int) -> dict:
+    """The distributed run ``times`` times: the row of the median real-time factor, with
+    every run's factor and CPU per step beside it (the machine drifts between runs)."""
+    runs = []
+    for i in range(times):
+        sub = tmp / f"r{i}"
+        sub.mkdir(parents=True, exist_ok=True)
+        runs.append(distributed(n, duration, sub))
+    runs.sort(key=lambda r: r["real_time_factor"])
+    row = dict(runs[len(runs) // 2])
+    row["real_time_factor_runs"] = [r["real_time_factor"] for r in runs]
+    row["cpu_ms_per_step_runs"] = [r["cpu_ms_per_step"]["all_processes"] for r in runs]
+    return row
+
+
 def sequential(n: int, duration: float) -> dict:
     """The distributed scheme's solves one after the other in one process (``formation
     sim``): each agent's own solve time without N processes time-sharing the cores."""
@@ -152,12 +167,15 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0, help="mission length (s)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20])
     parser.add_argument("--plot", default="docs/scale.png")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="distributed runs per N (the row is the median one)"
+    )
     parser.add_argument("--no-sequential", action="store_true", help="skip the one-process solve-time rows")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
-            rows.append(distributed(n, args.duration, Path(tmp)))
+            rows.append(repeated(n, args.duration, Path(tmp), args.repeat))
             rows.append(centralised(n, args.duration))
             if not args.no_sequential:
                 rows.append(sequential(n, args.duration))
