@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from agents.ipopt_options import ipopt_options
+from agents.solver_call import SolverCall
 from common.model import NU, NX, POSITION, continuous_model, discretise
 from common.scenario import Scenario
 
@@ -98,7 +99,9 @@ class CentralisedOCP:
             quadratic=False,
             warm_start=self._warm,
         )
-        self._solver = ca.nlpsol("joint", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+        self._solver = SolverCall(
+            ca.nlpsol("joint", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+        )
         na = len(self.ids)
         self._nxs = NX * (n + 1)
         self._n_g = na * self._nxs

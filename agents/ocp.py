@@ -36,6 +36,7 @@ import numpy as np
 
 from agents.compiled import CompileError, compiled_nlpsol
 from agents.ipopt_options import ipopt_options
+from agents.solver_call import SolverCall
 from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.scenario import CostSpec, SolverSpec
 
@@ -163,6 +164,7 @@ class AgentOCP:
                 self._solver = compiled_nlpsol(self._solver, opts, compile_missing=self._compile_missing)
             except CompileError as exc:  # the VM gives the same solutions, only no faster
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
+        self._call = SolverCall(self._solver)
         self._n_dec = dec.numel()
         self._n_g = NX * (n + 1)
         self._n_par = par.numel()
@@ -210,7 +212,7 @@ class AgentOCP:
         p = np.concatenate([x0, reference.ravel(), nbr.transpose(1, 0, 2).reshape(-1), w.ravel(), nbw])
         guess = self._initial_guess(x0, reference)
         start = time.perf_counter()
-        sol = self._solver(
+        sol = self._call(
             x0=guess["x"],
             p=p,
             lbx=self._lbx,
@@ -221,18 +223,14 @@ class AgentOCP:
             lam_g0=guess["lam_g"],
         )
         elapsed = time.perf_counter() - start
-        stats = self._solver.stats()
+        stats = self._call.stats()
         status = str(stats.get("return_status", "unknown"))
         iterations = int(stats.get("iter_count", -1))
-        z = np.asarray(sol["x"]).ravel()
+        z = sol["x"]
         ok = bool(stats.get("success", False)) and np.all(np.isfinite(z))
         if not ok:
             return self._fallback(x0, status, iterations, elapsed)
-        self._last = {
-            "x": z,
-            "lam_x": np.asarray(sol["lam_x"]).ravel(),
-            "lam_g": np.asarray(sol["lam_g"]).ravel(),
-        }
+        self._last = {"x": z, "lam_x": sol["lam_x"], "lam_g": sol["lam_g"]}
         self._fallback_age = 0
         states, inputs = self._unpack(z)
         return SolveResult(
@@ -243,7 +241,7 @@ class AgentOCP:
             success=True,
             iterations=iterations,
             solve_s=elapsed,
-            cost=float(sol["f"]),
+            cost=float(sol["f"][0]),
         )
 
     def fail(self, x0: np.ndarray, reason: str) -> SolveResult:
