@@ -124,6 +124,13 @@ def fly(
         t0 = time.monotonic()
         cpu = CpuMeter()
         cpu.start()
+        pending: list[tuple[str, bytes]] = []  # truth of the step just flown, not yet sent
+
+        def publish_truth() -> None:
+            for a, payload in pending:
+                pub_truth[a].put(payload)
+            pending.clear()
+
         k = 0
         for k in range(steps):
             if stop.is_set():
@@ -134,6 +141,8 @@ def fly(
             for a in agents:
                 link.put(pub_meas[a].put, wire.encode(wire.Measurement(a, k, plant.t_s, measured[a])))
             published = time.monotonic()
+            # the previous step's truth only after the measurements: the agents wait for those
+            publish_truth()
             until = t0 + (k + 1) * dt if realtime else published + scenario.runtime.step_deadline_s
             got = inbox.collect(presence, agents, until)
             if got and len(got) == len(agents):
@@ -147,14 +156,15 @@ def fly(
                 if misses[a] == 1 or misses[a] % 20 == 0:
                     log.warning("step %d: no control from %s, failsafe (%d so far)", k, a, misses[a])
             truth = plant.step({a: c.u for a, c in got.items()})
-            for a in agents:
-                pub_truth[a].put(
-                    wire.encode(wire.Truth(a, k + 1, plant.t_s, truth[a], plant.applied[a], a in failsafe))
-                )
+            pending[:] = [
+                (a, wire.encode(wire.Truth(a, k + 1, plant.t_s, truth[a], plant.applied[a], a in failsafe)))
+                for a in agents
+            ]
             if realtime:
                 time.sleep(max(0.0, t0 + (k + 1) * dt - time.monotonic()))
         else:
             k = steps
+        publish_truth()
         elapsed = time.monotonic() - t0
         detail = {
             "steps": k,
