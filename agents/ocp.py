@@ -104,14 +104,20 @@ class AgentOCP:
         self._warm = warm_start
         self._scale = params.input_bounds
         self._hover = params.hover_input
-        self._compile_missing = compile_missing
-        self._build(model, cost, shape, solver, np.asarray(neighbour_distances_m, dtype=float))
+        dist = np.asarray(neighbour_distances_m, dtype=float)
+        self._build(model, cost, shape, solver, dist, compile_missing)
         self._last: dict[str, np.ndarray] | None = None
         self._fallback_age = 0
 
     # -- construction -------------------------------------------------------------------
     def _build(
-        self, model: DiscreteModel, cost: CostSpec, shape: OcpShape, solver: SolverSpec, dist: np.ndarray
+        self,
+        model: DiscreteModel,
+        cost: CostSpec,
+        shape: OcpShape,
+        solver: SolverSpec,
+        dist: np.ndarray,
+        compile_missing: bool,
     ) -> None:
         n, nb = shape.horizon_steps, shape.n_neighbours
         x = ca.SX.sym("x", NX, n + 1)
@@ -158,13 +164,13 @@ class AgentOCP:
             warm_start=self._warm,
         )
         self.ipopt_options = opts
-        self._solver = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+        nlp = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
         if solver.compiled:
             try:
-                self._solver = compiled_nlpsol(self._solver, opts, compile_missing=self._compile_missing)
+                nlp = compiled_nlpsol(nlp, opts, compile_missing=compile_missing)
             except CompileError as exc:  # the VM gives the same solutions, only no faster
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
-        self._call = SolverCall(self._solver)
+        self._call = SolverCall(nlp)
         self._n_dec = dec.numel()
         self._n_g = NX * (n + 1)
         self._n_par = par.numel()

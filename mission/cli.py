@@ -72,18 +72,17 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def precompile(scenario: Scenario, say: Callable[[str], None]) -> int:
+def precompile(scenario: Scenario, say: Callable[[str], None]) -> None:
     """Build every agent's OCP once with ``solver.compiled`` on, so the compiled-code cache
     holds each problem shape before the agents start (and compile nothing, in parallel, on
-    the plant's start clock).  Returns the number of agents built."""
+    the plant's start clock)."""
     compiled = dataclasses.replace(scenario, solver=dataclasses.replace(scenario.solver, compiled=True))
     n = len(scenario.agents.ids)
     say(f"compiling the OCPs of {n} agents into {cache_dir()} (cached shapes are reused)")
     for i, agent in enumerate(scenario.agents.ids, 1):
         t0 = time.monotonic()
         AgentController(compiled, agent)
-        say(f"  {i}/{len(scenario.agents.ids)} {agent}: {time.monotonic() - t0:.1f} s")
-    return len(scenario.agents.ids)
+        say(f"  {i}/{n} {agent}: {time.monotonic() - t0:.1f} s")
 
 
 def cmd_compile(args: argparse.Namespace) -> int:
