@@ -15,12 +15,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from agents import cost_terms as terms
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
-from common.model import NU, NX, POSITION, continuous_model, discretise
+from common.model import DPHI, NU, NX, PHI, POSITION, VY, VZ, continuous_model, discretise
 from common.scenario import Scenario
-
-_DIST_EPS_M2 = 1e-12
 
 
 @dataclass(frozen=True)
@@ -62,32 +61,26 @@ class CentralisedOCP:
         vs = {a: ca.SX.sym(f"v_{a}", NU, n) for a in self.ids}
         x0 = {a: ca.SX.sym(f"x0_{a}", NX) for a in self.ids}
         ref = ca.SX.sym("ref", NX, n + 1)
-        r = ca.DM(np.diag(cost.r_diag))
-        pmat = ca.DM(np.diag(cost.p_diag))
         g, j = [], 0
         for a in self.ids:
             x, u = xs[a], ca.diag(ca.DM(self._scale)) @ vs[a]
             g.append(x[:, 0] - x0[a])
             g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd) for k in range(n)]
-            du = u - ca.DM(self._hover)
-            j += dt * ca.sum2(ca.sum1(du * (r @ du)))
+            j += terms.control(u, self._hover, cost.r_diag, dt)
         lead = xs[sc.leader]
-        err = lead[list(POSITION), 1:] - ref[list(POSITION), 1:]
-        j += dt * ca.sum2(ca.sum1(err * (ca.DM(np.diag(cost.q_diag)) @ err)))
-        e_n = lead[:, n] - ref[:, n]
-        j += ca.dot(e_n, pmat @ e_n)
+        j += terms.tracking(lead[list(POSITION), 1:], ref[list(POSITION), 1:], cost.q_diag, dt)
+        j += terms.terminal(lead[:, n], ref[:, n], cost.p_diag)
         for f in sc.followers:
             off = geometry.offset(f)
-            slot_pos = ca.vertcat(lead[0, :], lead[2, :]) + ca.DM(off).reshape((2, 1)) @ ca.DM.ones(1, n + 1)
+            slot_pos = lead[list(POSITION), :] + ca.DM(off).reshape((2, 1)) @ ca.DM.ones(1, n + 1)
             pos_f = xs[f][list(POSITION), :]
-            j += dt * cost.slot_weight * ca.sumsqr(pos_f[:, 1:] - slot_pos[:, 1:])
-            slot = ca.vertcat(slot_pos[0, n], lead[1, n], slot_pos[1, n], lead[3, n], lead[4, n], lead[5, n])
-            e_f = xs[f][:, n] - slot
-            j += ca.dot(e_f, pmat @ e_f)
+            j += terms.slot(pos_f[:, 1:], slot_pos[:, 1:], cost.slot_weight, dt)
+            slot = ca.vertcat(
+                slot_pos[0, n], lead[VY, n], slot_pos[1, n], lead[VZ, n], lead[PHI, n], lead[DPHI, n]
+            )
+            j += terms.terminal(xs[f][:, n], slot, cost.p_diag)
             for nbr, d in geometry.neighbours(f).items():
-                rel = pos_f[:, 1:] - xs[nbr][list(POSITION), 1:]
-                dist = ca.sqrt(ca.sum1(rel * rel) + _DIST_EPS_M2)
-                j += dt * cost.beta * ca.sumsqr(d - dist)
+                j += terms.distance(pos_f[:, 1:], xs[nbr][list(POSITION), 1:], d, cost.beta, dt)
         dec = ca.veccat(*[xs[a] for a in self.ids], *[vs[a] for a in self.ids])
         par = ca.veccat(*[x0[a] for a in self.ids], ref)
         solver = sc.solver

@@ -20,11 +20,13 @@ from pathlib import Path
 
 import casadi as ca
 
+from common.errors import SetupError
+
 CC_FLAGS = ("-O1", "-fPIC", "-shared")
 """-O1: gcc -O2 takes 3x longer on this code (9 s against 3 s per problem) for no faster solve."""
 
 
-class CompileError(RuntimeError):
+class CompileError(SetupError):
     """The C source could not be compiled (no compiler, or the compiler failed)."""
 
 

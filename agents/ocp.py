@@ -34,13 +34,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from agents import cost_terms as terms
 from agents.compiled import CompileError, compiled_nlpsol
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
 from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.scenario import CostSpec, SolverSpec
-
-_DIST_EPS_M2 = 1e-12  # keeps the distance's gradient finite when two plans coincide
 
 
 @dataclass(frozen=True)
@@ -134,23 +133,16 @@ class AgentOCP:
         g = [x[:, 0] - x0]
         g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd + ed @ w[:, k]) for k in range(n)]
 
-        du = u - ca.DM(self._hover)
-        r = ca.DM(np.diag(cost.r_diag))
-        j = dt * ca.sum2(ca.sum1(du * (r @ du)))
+        j = terms.control(u, self._hover, cost.r_diag, dt)
         pos = x[list(POSITION), 1:]
         pos_ref = ref[list(POSITION), 1:]
-        err = pos - pos_ref
         if shape.leader:
-            q = ca.DM(np.diag(cost.q_diag))
-            j += dt * ca.sum2(ca.sum1(err * (q @ err)))
+            j += terms.tracking(pos, pos_ref, cost.q_diag, dt)
         else:
-            j += dt * cost.slot_weight * ca.sumsqr(err)
+            j += terms.slot(pos, pos_ref, cost.slot_weight, dt)
             for i in range(nb):
-                rel = pos - nbr[2 * i : 2 * i + 2, 1:]
-                dist_k = ca.sqrt(ca.sum1(rel * rel) + _DIST_EPS_M2)
-                j += dt * cost.beta * nbw[i] * ca.sumsqr(dist[i] - dist_k)
-        e_n = x[:, n] - ref[:, n]
-        j += ca.dot(e_n, ca.DM(np.diag(cost.p_diag)) @ e_n)
+                j += terms.distance(pos, nbr[2 * i : 2 * i + 2, 1:], dist[i], cost.beta * nbw[i], dt)
+        j += terms.terminal(x[:, n], ref[:, n], cost.p_diag)
 
         dec = ca.veccat(x, v)
         par = ca.veccat(x0, ref, nbr, w, nbw)

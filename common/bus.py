@@ -16,11 +16,13 @@ from dataclasses import dataclass
 
 import zenoh
 
+from common.errors import SetupError
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
 
 
-class BusError(RuntimeError):
+class BusError(SetupError):
     """The bus cannot be opened (bad endpoint, unreachable router)."""
 
 

@@ -1,4 +1,4 @@
-"""Process plumbing shared by every entry point: logging and graceful stop on signals."""
+"""Process plumbing shared by every entry point: logging, graceful stop on signals, CPU time."""
 
 from __future__ import annotations
 
@@ -8,12 +8,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
 
 import zenoh
-
-from common.bus import BusError
-from common.scenario import ScenarioError
 
 
 def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
@@ -72,29 +68,3 @@ def stop_on_signals() -> threading.Event:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
-
-
-def exit_code_on_bad_input(log: logging.Logger, body: Callable[[], int]) -> int:
-    """Run a process body; a bad scenario, an unusable bus or a missing peer is one error
-    line and exit code 2, never a traceback."""
-    try:
-        return body()
-    except ScenarioError as exc:
-        log.error("scenario error: %s", exc)
-        return 2
-    except (BusError, TimeoutError) as exc:
-        log.error("%s", exc)
-        return 2
-
-
-def cli_exit_code(prog: str, body: Callable[[], int]) -> int:
-    """For ``__main__`` blocks: flags or files that do not make a valid config exit 2 with
-    one line on stderr (before logging is set up)."""
-    try:
-        return body()
-    except ScenarioError as exc:
-        print(f"{prog}: scenario error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2

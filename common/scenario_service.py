@@ -10,6 +10,7 @@ import zenoh
 from common import scenario as scn
 from common import wire
 from common.bus import Keys
+from common.errors import PeerTimeout
 
 FETCH_TIMEOUT_S = 60.0
 
@@ -25,7 +26,7 @@ def fetch_scenario(
 ) -> scn.Scenario:
     """Ask the plant's queryable for the scenario, retrying until ``timeout_s`` (s).
 
-    Raises TimeoutError when no plant answers, ScenarioError when its answer is invalid.
+    Raises PeerTimeout when no plant answers, ScenarioError when its answer is invalid.
     """
     deadline = time.monotonic() + timeout_s
     while not stop.is_set() and time.monotonic() < deadline:
@@ -34,4 +35,4 @@ def fetch_scenario(
                 body = wire.decode_document(reply.ok.payload.to_bytes(), "scenario")
                 return scn.from_dict(body)
         time.sleep(0.1)
-    raise TimeoutError(f"no plant answered on {keys.scenario} within {timeout_s:.0f} s")
+    raise PeerTimeout(f"no plant answered on {keys.scenario} within {timeout_s:.0f} s")

@@ -1,32 +1,39 @@
 """The wire schema: msgpack maps with a schema version, validated on receipt.
 
-Every message is a map with ``v`` (schema version) and ``kind``; the fields of each kind
-are in ``docs/protocol.md``.  :func:`decode` turns bytes into a frozen message or raises
-:class:`WireError` with a short machine-readable reason; receivers count the reasons
-(:class:`RejectCounter`) and carry on.  Scalars travel as msgpack float64 and arrays as
-msgpack ``bin`` of little-endian float64 (row-major), so every value survives the round trip
-exactly; arrays as raw bytes decode ~30x faster than as lists of floats, and an agent reads
-several plans a step.
+Every message is a map with ``v`` (schema version) and ``kind``.  Each kind is declared
+once, as a :class:`Kind` in a :class:`Registry`: its frozen dataclass and the codec of each
+field.  Encoding, decoding with validation, the flight log's JSON record and its JSON
+Schema are all derived from that one declaration, so adding a kind is adding an entry
+(docs/protocol.md lists the fields).
+
+:func:`decode` turns bytes into a frozen message or raises :class:`WireError` with a short
+machine-readable reason; receivers count the reasons (:class:`RejectCounter`) and carry on.
+Scalars travel as msgpack float64 and arrays as msgpack ``bin`` of little-endian float64
+(row-major), so every value survives the round trip exactly; arrays as raw bytes decode
+~30x faster than as lists of floats, and an agent reads several plans a step.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
 import time
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import msgpack
 import numpy as np
 
-from common.model import NU, NX
+from common.model import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 
 SCHEMA_VERSION = 2
 MAX_PAYLOAD_BYTES = 1 << 20
 MAX_PLAN_ROWS = 10_000
 MAX_STEP = 10**9
+MAX_TEXT = 64
 
 
 class WireError(ValueError):
@@ -37,6 +44,243 @@ class WireError(ValueError):
         self.reason = reason
 
 
+@dataclass(frozen=True)
+class Expect:
+    """What a receiver knows to validate against."""
+
+    agents: frozenset[str]
+    """Known agent ids."""
+    plan_rows: int = 0
+    """N+1 rows a plan must have (0: any up to MAX_PLAN_ROWS)."""
+
+
+# -- field codecs: one per kind of value on the wire -------------------------------------
+_F64 = np.dtype("<f8")
+
+
+def _floats(values: np.ndarray) -> bytes:
+    """An array on the wire: its float64 values, little-endian, row-major."""
+    return np.ascontiguousarray(values, dtype=_F64).tobytes()
+
+
+def _array_from(value: Any, name: str, size: int) -> np.ndarray:
+    if not isinstance(value, bytes):
+        raise WireError("bad_field", name)
+    if len(value) != size * _F64.itemsize:
+        raise WireError("bad_size", name)
+    a = np.frombuffer(value, dtype=_F64).astype(float)  # a native, writable copy
+    if not np.all(np.isfinite(a)):
+        raise WireError("not_finite", name)
+    return a
+
+
+@dataclass(frozen=True)
+class Text:
+    """A non-empty string of at most 64 characters (ids, event names)."""
+
+    def encode(self, name: str, value: str) -> dict[str, Any]:
+        return {name: value}
+
+    def decode(self, raw: dict[str, Any], name: str) -> str:
+        value = raw.get(name)
+        if not isinstance(value, str) or not value or len(value) > MAX_TEXT:
+            raise WireError("bad_field", name)
+        return value
+
+    def record(self, value: str) -> Any:
+        return value
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "string", "description": description}
+
+
+@dataclass(frozen=True)
+class Integer:
+    """An integer in [lo, hi] (steps, counts)."""
+
+    lo: int = -1
+    hi: int = MAX_STEP
+
+    def encode(self, name: str, value: int) -> dict[str, Any]:
+        return {name: int(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> int:
+        value = raw.get(name)
+        if isinstance(value, bool) or not isinstance(value, int) or not (self.lo <= value <= self.hi):
+            raise WireError("bad_field", name)
+        return value
+
+    def record(self, value: int) -> Any:
+        return value
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "integer", "description": description}
+
+
+@dataclass(frozen=True)
+class Number:
+    """A finite float64."""
+
+    def encode(self, name: str, value: float) -> dict[str, Any]:
+        return {name: float(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> float:
+        value = raw.get(name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise WireError("bad_field", name)
+        if not math.isfinite(value):
+            raise WireError("not_finite", name)
+        return float(value)
+
+    def record(self, value: float) -> Any:
+        return value
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "number", "description": description}
+
+
+@dataclass(frozen=True)
+class Flag:
+    """A boolean."""
+
+    def encode(self, name: str, value: bool) -> dict[str, Any]:
+        return {name: bool(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> bool:
+        value = raw.get(name)
+        if not isinstance(value, bool):
+            raise WireError("bad_field", name)
+        return value
+
+    def record(self, value: bool) -> Any:
+        return value
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "boolean", "description": description}
+
+
+def _named_schema(
+    names: tuple[str, ...], units: tuple[str, ...], item: dict[str, Any], description: str
+) -> dict[str, Any]:
+    props = {n: {**item, "description": f"{n} ({u})"} for n, u in zip(names, units, strict=True)}
+    return {"type": "object", "description": description, "properties": props}
+
+
+@dataclass(frozen=True)
+class Vector:
+    """A fixed-length float64 array with a name and unit per entry; the flight log writes it
+    as named fields (``state.y``)."""
+
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+
+    def encode(self, name: str, value: np.ndarray) -> dict[str, Any]:
+        return {name: _floats(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> np.ndarray:
+        return _array_from(raw.get(name), name, len(self.names))
+
+    def record(self, value: np.ndarray) -> Any:
+        return {n: float(v) for n, v in zip(self.names, value, strict=True)}
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return _named_schema(self.names, self.units, {"type": "number"}, description)
+
+
+@dataclass(frozen=True)
+class Rows:
+    """A (rows, len(names)) float64 array; its row count travels as ``rows_key``.  The flight
+    log writes one list per column (``states.y[]``)."""
+
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    rows_key: str = "rows"
+
+    def encode(self, name: str, value: np.ndarray) -> dict[str, Any]:
+        return {self.rows_key: int(value.shape[0]), name: _floats(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> np.ndarray:
+        rows = Integer(2, MAX_PLAN_ROWS).decode(raw, self.rows_key)
+        cols = len(self.names)
+        return _array_from(raw.get(name), name, rows * cols).reshape(rows, cols)
+
+    def record(self, value: np.ndarray) -> Any:
+        return dict(zip(self.names, np.ascontiguousarray(value.T, dtype=np.float64), strict=True))
+
+    def schema(self, description: str) -> dict[str, Any]:
+        column = {"type": "array", "items": {"type": "number"}}
+        return _named_schema(self.names, self.units, column, description)
+
+
+@dataclass(frozen=True)
+class Mapping:
+    """A free-form msgpack map (an event's details)."""
+
+    def encode(self, name: str, value: dict[str, Any]) -> dict[str, Any]:
+        return {name: value}
+
+    def decode(self, raw: dict[str, Any], name: str) -> dict[str, Any]:
+        value = raw.get(name, {})
+        if not isinstance(value, dict):
+            raise WireError("bad_field", name)
+        return value
+
+    def record(self, value: dict[str, Any]) -> Any:
+        return value
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "object", "description": description}
+
+
+Codec = Text | Integer | Number | Flag | Vector | Rows | Mapping
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field of a message kind: its name (as in the dataclass), codec and meaning."""
+
+    name: str
+    codec: Codec
+    description: str
+
+
+AGENT = Field("agent", Text(), "sender's agent id (must equal the id in the key)")
+STEP = Field("step", Integer(), "control interval index k")
+TIME = Field("t_s", Number(), "simulated time (s)")
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A message kind: the dataclass it decodes to and the codec of every field.
+
+    ``from_agent``: the first field is ``agent``, a known id equal to the key's last
+    segment.  ``check`` validates the decoded message against what the receiver expects.
+    """
+
+    name: str
+    cls: type
+    fields: tuple[Field, ...]
+    description: str
+    from_agent: bool = True
+    check: Callable[[Any, Expect], None] | None = None
+
+    def __post_init__(self) -> None:
+        declared = [f.name for f in dataclasses.fields(self.cls)]
+        if declared != [f.name for f in self.fields]:
+            raise TypeError(f"kind {self.name}: fields {[f.name for f in self.fields]} != {declared}")
+
+    def json_schema(self) -> dict[str, Any]:
+        """The JSON Schema of this kind's flight-log record."""
+        props = {f.name: f.codec.schema(f.description) for f in self.fields}
+        props.setdefault("t_s", TIME.codec.schema(TIME.description))
+        return {
+            "type": "object",
+            "description": f"formation {self.name}: {self.description}",
+            "properties": props,
+        }
+
+
+# -- the messages ------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Measurement:
     """An agent's localisation of itself at ``step`` (plant -> agent)."""
@@ -72,8 +316,9 @@ class Control:
 
 
 @dataclass(frozen=True)
-class PlanMsg:
-    """An agent's predicted states, row 0 at ``step``; ``prior`` for the pre-solve hover plan."""
+class PlanBroadcast:
+    """An agent's predicted states as broadcast to its neighbours, row 0 at ``step``;
+    ``prior`` for the pre-solve hover plan.  (The numerics' own value is ``common.plan.Plan``.)"""
 
     agent: str
     step: int
@@ -90,56 +335,155 @@ class Event:
     detail: dict[str, Any] = field(default_factory=dict)
 
 
-Message = Measurement | Truth | Control | PlanMsg | Event
+def _plan_rows(msg: PlanBroadcast, expect: Expect) -> None:
+    if expect.plan_rows and msg.states.shape[0] != expect.plan_rows:
+        raise WireError("bad_size", "rows")
 
 
-_F64 = np.dtype("<f8")
+_STATE = Vector(STATE_NAMES, STATE_UNITS)
+_INPUT = Vector(INPUT_NAMES, INPUT_UNITS)
 
 
-def _floats(values: np.ndarray) -> bytes:
-    """An array on the wire: its float64 values, little-endian, row-major."""
-    return np.ascontiguousarray(values, dtype=_F64).tobytes()
+class Registry:
+    """The message kinds a process speaks, by name and by class."""
+
+    def __init__(self, kinds: Iterable[Kind]) -> None:
+        self._by_name: dict[str, Kind] = {}
+        self._by_cls: dict[type, Kind] = {}
+        for kind in kinds:
+            if kind.name in self._by_name or kind.cls in self._by_cls:
+                raise ValueError(f"kind {kind.name!r} declared twice")
+            self._by_name[kind.name] = kind
+            self._by_cls[kind.cls] = kind
+
+    def __iter__(self) -> Iterator[Kind]:
+        return iter(self._by_name.values())
+
+    def of(self, msg_or_cls: Any) -> Kind:
+        """The kind of a message instance or class."""
+        cls = msg_or_cls if isinstance(msg_or_cls, type) else type(msg_or_cls)
+        try:
+            return self._by_cls[cls]
+        except KeyError:
+            raise TypeError(f"not a wire message: {cls.__name__}") from None
+
+    def named(self, name: str) -> Kind:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise WireError("wrong_kind", name[:20]) from None
+
+    def encode(self, msg: Any) -> bytes:
+        """Serialise a message (float64 exact)."""
+        kind = self.of(msg)
+        body: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": kind.name}
+        for f in kind.fields:
+            body.update(f.codec.encode(f.name, getattr(msg, f.name)))
+        return msgpack.packb(body, use_bin_type=True)
+
+    def decode(self, payload: bytes, cls: type, expect: Expect, key_agent: str | None = None) -> Any:
+        """Decode and validate one message of class ``cls``.
+
+        ``key_agent`` is the agent id in the key expression the sample arrived on; a message
+        whose ``agent`` differs is a forgery and is rejected.
+        """
+        kind = self.of(cls)
+        raw = _unpack(payload)
+        _expect_kind(raw, kind.name)
+        values: dict[str, Any] = {}
+        for f in kind.fields:
+            values[f.name] = f.codec.decode(raw, f.name)
+            if kind.from_agent and f is kind.fields[0]:
+                _check_sender(values[f.name], expect, key_agent)
+        msg = kind.cls(**values)
+        if kind.check is not None:
+            kind.check(msg, expect)
+        return msg
+
+    def record(self, msg: Any, dt_s: float) -> tuple[str, str | None, float, dict[str, Any]]:
+        """(kind name, agent or None, simulated time s, JSON body) of a message for the flight
+        log; a kind without ``t_s`` is stamped at ``step * dt_s``."""
+        kind = self.of(msg)
+        body = {f.name: f.codec.record(getattr(msg, f.name)) for f in kind.fields}
+        t_s = float(body.get("t_s", msg.step * dt_s))
+        body["t_s"] = t_s
+        return kind.name, (msg.agent if kind.from_agent else None), t_s, body
+
+
+def _check_sender(agent: str, expect: Expect, key_agent: str | None) -> None:
+    if agent not in expect.agents:
+        raise WireError("unknown_agent", agent[:32])
+    if key_agent is not None and key_agent != agent:
+        raise WireError("sender_mismatch", f"{agent[:32]} on key of {key_agent[:32]}")
+
+
+KINDS = Registry(
+    [
+        Kind(
+            "measurement",
+            Measurement,
+            (AGENT, STEP, TIME, Field("state", _STATE, "the agent's localisation of itself at t_s")),
+            "an agent's own localisation (plant -> agent)",
+        ),
+        Kind(
+            "truth",
+            Truth,
+            (
+                AGENT,
+                STEP,
+                TIME,
+                Field("state", _STATE, "ground truth at t_s"),
+                Field("control", _INPUT, "input applied over the interval before t_s (saturated)"),
+                Field("failsafe", Flag(), "no control arrived: hover was applied"),
+            ),
+            "ground truth (plant -> logger)",
+        ),
+        Kind(
+            "control",
+            Control,
+            (
+                AGENT,
+                STEP,
+                Field("u", _INPUT, "input for the interval from t_s"),
+                Field("solve_s", Number(), "solver wall time (s)"),
+                Field("iterations", Integer(), "solver iterations"),
+                Field("success", Flag(), "false: the safe fallback"),
+            ),
+            "an agent's input (agent -> plant)",
+        ),
+        Kind(
+            "plan",
+            PlanBroadcast,
+            (
+                AGENT,
+                STEP,
+                Field("states", Rows(STATE_NAMES, STATE_UNITS), "predicted states, row 0 at t_s"),
+                Field("prior", Flag(), "hover plan announced before the first solve"),
+            ),
+            "an agent's predicted states (agent -> neighbours)",
+            check=_plan_rows,
+        ),
+        Kind(
+            "event",
+            Event,
+            (Field("event", Text(), "start | end | handover"), STEP, Field("detail", Mapping(), "details")),
+            "a mission event (plant)",
+            from_agent=False,
+        ),
+    ]
+)
+
+Message = Measurement | Truth | Control | PlanBroadcast | Event
 
 
 def encode(msg: Message) -> bytes:
-    """Serialise a message (float64 exact)."""
-    base: dict[str, Any] = {"v": SCHEMA_VERSION}
-    if isinstance(msg, Measurement):
-        base.update(kind="measurement", agent=msg.agent, step=msg.step, t_s=msg.t_s, state=_floats(msg.state))
-    elif isinstance(msg, Truth):
-        base.update(
-            kind="truth",
-            agent=msg.agent,
-            step=msg.step,
-            t_s=msg.t_s,
-            state=_floats(msg.state),
-            control=_floats(msg.control),
-            failsafe=msg.failsafe,
-        )
-    elif isinstance(msg, Control):
-        base.update(
-            kind="control",
-            agent=msg.agent,
-            step=msg.step,
-            u=_floats(msg.u),
-            solve_s=float(msg.solve_s),
-            iterations=int(msg.iterations),
-            success=bool(msg.success),
-        )
-    elif isinstance(msg, PlanMsg):
-        base.update(
-            kind="plan",
-            agent=msg.agent,
-            step=msg.step,
-            rows=int(msg.states.shape[0]),
-            states=_floats(msg.states),
-            prior=bool(msg.prior),
-        )
-    elif isinstance(msg, Event):
-        base.update(kind="event", event=msg.event, step=msg.step, detail=msg.detail)
-    else:
-        raise TypeError(f"not a wire message: {type(msg).__name__}")
-    return msgpack.packb(base, use_bin_type=True)
+    """Serialise a message of :data:`KINDS`."""
+    return KINDS.encode(msg)
+
+
+def decode(payload: bytes, cls: type, expect: Expect, key_agent: str | None = None) -> Message:
+    """Decode and validate one message of class ``cls`` of :data:`KINDS`; raises WireError."""
+    return KINDS.decode(payload, cls, expect, key_agent)
 
 
 def encode_document(kind: str, body: dict[str, Any]) -> bytes:
@@ -178,106 +522,6 @@ def _expect_kind(raw: dict[str, Any], kind: str) -> None:
         raise WireError("wrong_kind", f"expected {kind}, got {str(raw.get('kind'))[:20]!r}")
 
 
-def _str(raw: dict[str, Any], name: str) -> str:
-    value = raw.get(name)
-    if not isinstance(value, str) or not value or len(value) > 64:
-        raise WireError("bad_field", name)
-    return value
-
-
-def _int(raw: dict[str, Any], name: str) -> int:
-    value = raw.get(name)
-    if isinstance(value, bool) or not isinstance(value, int) or not (-1 <= value <= MAX_STEP):
-        raise WireError("bad_field", name)
-    return value
-
-
-def _float(raw: dict[str, Any], name: str) -> float:
-    value = raw.get(name)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise WireError("bad_field", name)
-    if not math.isfinite(value):
-        raise WireError("not_finite", name)
-    return float(value)
-
-
-def _bool(raw: dict[str, Any], name: str) -> bool:
-    value = raw.get(name)
-    if not isinstance(value, bool):
-        raise WireError("bad_field", name)
-    return value
-
-
-def _array(raw: dict[str, Any], name: str, size: int) -> np.ndarray:
-    value = raw.get(name)
-    if not isinstance(value, bytes):
-        raise WireError("bad_field", name)
-    if len(value) != size * _F64.itemsize:
-        raise WireError("bad_size", name)
-    a = np.frombuffer(value, dtype=_F64).astype(float)  # a native, writable copy
-    if not np.all(np.isfinite(a)):
-        raise WireError("not_finite", name)
-    return a
-
-
-@dataclass(frozen=True)
-class Expect:
-    """What a receiver knows to validate against."""
-
-    agents: frozenset[str]
-    """Known agent ids."""
-    plan_rows: int = 0
-    """N+1 rows a plan must have (0: any up to MAX_PLAN_ROWS)."""
-
-
-def decode(payload: bytes, kind: str, expect: Expect, key_agent: str | None = None) -> Message:
-    """Decode and validate one message of ``kind``.
-
-    ``key_agent`` is the agent id in the key expression the sample arrived on; a message
-    whose ``agent`` differs is a forgery and is rejected.
-    """
-    raw = _unpack(payload)
-    _expect_kind(raw, kind)
-    if kind == "event":
-        detail = raw.get("detail", {})
-        if not isinstance(detail, dict):
-            raise WireError("bad_field", "detail")
-        return Event(event=_str(raw, "event"), step=_int(raw, "step"), detail=detail)
-    agent = _str(raw, "agent")
-    if agent not in expect.agents:
-        raise WireError("unknown_agent", agent[:32])
-    if key_agent is not None and key_agent != agent:
-        raise WireError("sender_mismatch", f"{agent[:32]} on key of {key_agent[:32]}")
-    step = _int(raw, "step")
-    if kind == "measurement":
-        return Measurement(agent, step, _float(raw, "t_s"), _array(raw, "state", NX))
-    if kind == "truth":
-        return Truth(
-            agent,
-            step,
-            _float(raw, "t_s"),
-            _array(raw, "state", NX),
-            _array(raw, "control", NU),
-            _bool(raw, "failsafe"),
-        )
-    if kind == "control":
-        return Control(
-            agent,
-            step,
-            _array(raw, "u", NU),
-            _float(raw, "solve_s"),
-            _int(raw, "iterations"),
-            _bool(raw, "success"),
-        )
-    if kind == "plan":
-        rows = _int(raw, "rows")
-        if not (2 <= rows <= MAX_PLAN_ROWS) or (expect.plan_rows and rows != expect.plan_rows):
-            raise WireError("bad_size", "rows")
-        states = _array(raw, "states", rows * NX).reshape(rows, NX)
-        return PlanMsg(agent, step, states, _bool(raw, "prior"))
-    raise WireError("wrong_kind", kind)
-
-
 class RejectCounter:
     """Counts dropped messages per reason and logs each reason at most once a second."""
 
@@ -311,18 +555,18 @@ def order(msg: Message) -> tuple[int, int]:
     A sender's messages of one kind only move forward, so anything at or before the last
     one admitted is a replay (or a duplicate) and is dropped.
     """
-    return (msg.step, 0 if isinstance(msg, PlanMsg) and msg.prior else 1)
+    return (msg.step, 0 if isinstance(msg, PlanBroadcast) and msg.prior else 1)
 
 
 class StepGate:
     """Admits each (kind, agent) stream's messages only in increasing :func:`order`."""
 
     def __init__(self) -> None:
-        self._last: dict[tuple[str, str], tuple[int, int]] = {}
+        self._last: dict[tuple[type, str], tuple[int, int]] = {}
         self._lock = threading.Lock()
 
-    def admit(self, kind: str, msg: Message) -> bool:
-        key = (kind, getattr(msg, "agent", ""))
+    def admit(self, msg: Message) -> bool:
+        key = (type(msg), getattr(msg, "agent", ""))
         pos = order(msg)
         with self._lock:
             if key in self._last and pos <= self._last[key]:
@@ -333,20 +577,22 @@ class StepGate:
 
 def receive(
     payload: bytes,
-    kind: str,
+    cls: type,
     expect: Expect,
     rejects: RejectCounter,
     key_agent: str | None = None,
     gate: StepGate | None = None,
+    registry: Registry = KINDS,
 ) -> Message | None:
     """What every subscriber does with a sample: decode and validate it and, with ``gate``,
-    drop replays; a rejected payload is counted under ``kind`` and gives None."""
+    drop replays; a rejected payload is counted under its kind's name and gives None."""
+    name = registry.of(cls).name
     try:
-        msg = decode(payload, kind, expect, key_agent)
+        msg = registry.decode(payload, cls, expect, key_agent)
     except WireError as exc:
-        rejects.reject(kind, exc)
+        rejects.reject(name, exc)
         return None
-    if gate is not None and not gate.admit(kind, msg):
-        rejects.reject(kind, WireError("stale_step", str(msg.step)))
+    if gate is not None and not gate.admit(msg):
+        rejects.reject(name, WireError("stale_step", str(msg.step)))
         return None
     return msg

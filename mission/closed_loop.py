@@ -16,6 +16,7 @@ import numpy as np
 
 from agents.centralised import CentralisedOCP
 from agents.controller import AgentController, Decision
+from common.model import NU, NX
 from common.plan import Plan
 from common.scenario import Scenario
 from plant.metrics import score_scenario
@@ -44,8 +45,8 @@ class _Trace:
         self.ids = scenario.agents.ids
         self.steps = scenario.time.steps
         self.dt_s = scenario.time.dt_s
-        self.states = {a: np.empty((self.steps + 1, 6)) for a in self.ids}
-        self.controls = {a: np.empty((self.steps, 2)) for a in self.ids}
+        self.states = {a: np.empty((self.steps + 1, NX)) for a in self.ids}
+        self.controls = {a: np.empty((self.steps, NU)) for a in self.ids}
         for a in self.ids:
             self.states[a][0] = plant.states[a]
         self.solve_s: dict[str, list[float]] = {a: [] for a in self.ids}

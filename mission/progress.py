@@ -14,6 +14,7 @@ import zenoh
 from common import scenario as scn
 from common import wire
 from common.bus import Keys
+from common.model import POSITION
 
 BAR_WIDTH = 24
 PLAIN_EVERY_S = 2.0
@@ -38,7 +39,7 @@ class Progress:
 
     def on_truth(self, sample: zenoh.Sample) -> None:
         try:
-            msg = wire.decode(sample.payload.to_bytes(), "truth", self._expect)
+            msg = wire.decode(sample.payload.to_bytes(), wire.Truth, self._expect)
         except wire.WireError:
             return  # the logger counts bad payloads; the progress bar only shows
         with self._lock:
@@ -47,7 +48,7 @@ class Progress:
             self._step = max(self._step, msg.step)
             self._misses += msg.failsafe
             if msg.agent == self.scenario.leader:
-                err = msg.state[[0, 2]] - self._reference.position(msg.t_s)
+                err = msg.state[list(POSITION)] - self._reference.position(msg.t_s)
                 self._sq_err += float(np.dot(err, err))
                 self._samples += 1
 

@@ -19,7 +19,8 @@ import numpy as np
 from matplotlib.animation import FuncAnimation, PillowWriter
 
 from common import scenario as scn
-from common.model import INPUT_NAMES, STATE_NAMES, STATE_UNITS
+from common.model import INPUT_NAMES, POSITION, STATE_NAMES, STATE_UNITS, U1, U2
+from plant import metrics
 from plant.flight_log import FILE_NAME, SCENARIO_METADATA, read_log
 
 COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
@@ -60,7 +61,9 @@ def read_flight(run_dir: Path) -> FlightData:
             truth.setdefault(body["agent"], {})[body["step"]] = body
         elif kind == "control":
             body = json.loads(data)
-            solve.setdefault(body["agent"], []).append(body["solve_ms"])
+            # flight logs written before the message registry carry solve_ms
+            solve_ms = body["solve_s"] * 1e3 if "solve_s" in body else body["solve_ms"]
+            solve.setdefault(body["agent"], []).append(solve_ms)
     if scenario_dict is None:
         raise ValueError(f"{path}: no scenario metadata")
     scenario = scn.from_dict(scenario_dict)
@@ -84,7 +87,7 @@ def read_flight(run_dir: Path) -> FlightData:
 
 
 def _pos(x: np.ndarray) -> np.ndarray:
-    return x[:, [0, 2]]
+    return x[:, list(POSITION)]
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -116,12 +119,12 @@ def plot_leader_controls(d: FlightData, out: Path) -> Path:
     u = d.controls[leader]
     t0 = d.times_s - d.scenario.time.dt_s  # an input is applied over [t_k-1, t_k)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    a1.step(t0, u[:, 0], where="post", color="tab:red", label="u1")
+    a1.step(t0, u[:, U1], where="post", color="tab:red", label="u1")
     a1.axhline(p.thrust_max_n, color="k", ls="--", lw=1, label=f"bound {p.thrust_max_n:.3f} N")
     a1.axhline(p.hover_thrust_n, color="grey", ls=":", lw=1, label=f"hover m g = {p.hover_thrust_n:.3f} N")
     a1.set_ylabel("thrust u1 [N]")
     a1.legend(loc="best", fontsize=8)
-    a2.step(t0, u[:, 1] * 1e6, where="post", color="tab:blue", label="u2")
+    a2.step(t0, u[:, U2] * 1e6, where="post", color="tab:blue", label="u2")
     for sign in (1, -1):
         a2.axhline(sign * p.torque_max_n_m * 1e6, color="k", ls="--", lw=1)
     a2.set_ylabel("torque u2 [µN m]")
@@ -205,11 +208,8 @@ def plot_formation_snapshots(d: FlightData, out: Path) -> Path:
 
 
 def distance_errors(d: FlightData) -> dict[str, np.ndarray]:
-    """Per edge, ||Gamma_a - Gamma_b|| - d_ab at each sample (m)."""
-    return {
-        e.name: np.linalg.norm(_pos(d.states[e.a]) - _pos(d.states[e.b]), axis=1) - e.distance_m
-        for e in d.scenario.formation_geometry().edges
-    }
+    """Per edge, ||Gamma_a - Gamma_b|| - d_ab at each sample (m): the metrics' own function."""
+    return metrics.distance_errors({a: _pos(x) for a, x in d.states.items()}, d.scenario.formation_geometry())
 
 
 def plot_distance_errors(d: FlightData, out: Path) -> Path:

@@ -28,69 +28,20 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from common import wire
-from common.model import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 
 FILE_NAME = "flight.mcap"
 SCENARIO_METADATA = "scenario"
 
 
-def _props(names: tuple[str, ...], units: tuple[str, ...], array: bool = False) -> dict[str, Any]:
-    item = {"type": "array", "items": {"type": "number"}} if array else {"type": "number"}
-    return {n: {**item, "description": f"{n} ({u})"} for n, u in zip(names, units, strict=True)}
-
-
-def _object(props: dict[str, Any], description: str) -> dict[str, Any]:
-    return {"type": "object", "description": description, "properties": props}
-
-
-_COMMON = {
-    "agent": {"type": "string"},
-    "step": {"type": "integer", "description": "control interval index k"},
-    "t_s": {"type": "number", "description": "simulated time (s)"},
+METRICS_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "description": "the metrics document (docs/protocol.md)",
 }
-SCHEMAS: dict[str, dict[str, Any]] = {
-    "truth": _object(
-        {
-            **_COMMON,
-            "state": _object(_props(STATE_NAMES, STATE_UNITS), "ground truth at t_s"),
-            "control": _object(_props(INPUT_NAMES, INPUT_UNITS), "input applied over the interval before"),
-            "failsafe": {"type": "boolean", "description": "no control arrived: hover was applied"},
-        },
-        "formation truth",
-    ),
-    "measurement": _object(
-        {**_COMMON, "state": _object(_props(STATE_NAMES, STATE_UNITS), "the agent's noisy localisation")},
-        "formation measurement",
-    ),
-    "control": _object(
-        {
-            **_COMMON,
-            "u": _object(_props(INPUT_NAMES, INPUT_UNITS), "input for the interval from t_s"),
-            "solve_ms": {"type": "number", "description": "Ipopt wall time (ms)"},
-            "iterations": {"type": "integer"},
-            "success": {"type": "boolean"},
-        },
-        "formation control",
-    ),
-    "plan": _object(
-        {
-            **_COMMON,
-            "prior": {"type": "boolean", "description": "hover plan announced before the first solve"},
-            "states": _object(_props(STATE_NAMES, STATE_UNITS, array=True), "predicted states, row 0 at t_s"),
-        },
-        "formation plan",
-    ),
-    "event": _object(
-        {
-            "event": {"type": "string"},
-            "step": {"type": "integer"},
-            "t_s": {"type": "number"},
-            "detail": {"type": "object"},
-        },
-        "formation event",
-    ),
-    "metrics": _object({}, "the metrics document (DESIGN.md)"),
-}
+
+
+def schemas(registry: wire.Registry = wire.KINDS) -> dict[str, dict[str, Any]]:
+    """The JSON Schema of every channel kind: each message kind's, and the metrics document's."""
+    return {**{k.name: k.json_schema() for k in registry}, "metrics": METRICS_SCHEMA}
 
 
 def json_safe(value: Any) -> Any:
@@ -104,55 +55,23 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def _named(values: np.ndarray, names: tuple[str, ...]) -> dict[str, Any]:
-    if values.ndim == 2:
-        columns = np.ascontiguousarray(values.T, dtype=np.float64)  # orjson writes these as lists
-        return dict(zip(names, columns, strict=True))
-    return {n: float(v) for n, v in zip(names, values, strict=True)}
-
-
-def to_record(msg: wire.Message, dt_s: float) -> tuple[str, str | None, float, dict[str, Any]]:
-    """(topic, agent or None, simulated time s, JSON body) of a decoded wire message."""
-    if isinstance(msg, wire.Truth):
-        body = {"state": _named(msg.state, STATE_NAMES), "control": _named(msg.control, INPUT_NAMES)}
-        body["failsafe"] = msg.failsafe
-        return "truth", msg.agent, msg.t_s, {"agent": msg.agent, "step": msg.step, "t_s": msg.t_s, **body}
-    if isinstance(msg, wire.Measurement):
-        body = {"agent": msg.agent, "step": msg.step, "t_s": msg.t_s, "state": _named(msg.state, STATE_NAMES)}
-        return "measurement", msg.agent, msg.t_s, body
-    t = msg.step * dt_s
-    if isinstance(msg, wire.Control):
-        body = {
-            "agent": msg.agent,
-            "step": msg.step,
-            "t_s": t,
-            "u": _named(msg.u, INPUT_NAMES),
-            "solve_ms": msg.solve_s * 1e3,
-            "iterations": msg.iterations,
-            "success": msg.success,
-        }
-        return "control", msg.agent, t, body
-    if isinstance(msg, wire.PlanMsg):
-        body = {"agent": msg.agent, "step": msg.step, "t_s": t, "prior": msg.prior}
-        body["states"] = _named(msg.states, STATE_NAMES)
-        return "plan", msg.agent, t, body
-    if isinstance(msg, wire.Event):
-        return "event", None, t, {"event": msg.event, "step": msg.step, "t_s": t, "detail": msg.detail}
-    raise TypeError(f"no flight-log record for {type(msg).__name__}")
-
-
-_RUN_TOPICS = {"event": "/events", "metrics": "/metrics"}
-
-
 def topic_name(kind: str, agent: str | None) -> str:
-    """``/truth/leader`` for an agent's topic, ``/events`` and ``/metrics`` for the run's."""
-    return f"/{kind}/{agent}" if agent else _RUN_TOPICS[kind]
+    """``/truth/leader`` for an agent's topic; ``/events`` and ``/metrics`` for the run's."""
+    if agent:
+        return f"/{kind}/{agent}"
+    return "/metrics" if kind == "metrics" else f"/{kind}s"
 
 
 class FlightLog:
     """An MCAP file being written; thread-safe (Zenoh callbacks arrive on several threads)."""
 
-    def __init__(self, path: Path, agents: tuple[str, ...], scenario: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        path: Path,
+        agents: tuple[str, ...],
+        scenario: dict[str, Any],
+        registry: wire.Registry = wire.KINDS,
+    ) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
@@ -162,16 +81,16 @@ class FlightLog:
         self._channels: dict[str, int] = {}
         self._sequence = 0
         self._closed = False
+        self._registry = registry
         schema_ids = {
             kind: self._writer.register_schema(
                 name=f"formation.{kind}", encoding="jsonschema", data=json.dumps(schema).encode()
             )
-            for kind, schema in SCHEMAS.items()
+            for kind, schema in schemas(registry).items()
         }
-        for kind in ("truth", "measurement", "control", "plan"):
-            for agent in agents:
-                self._add_channel(topic_name(kind, agent), schema_ids[kind])
-        self._add_channel(topic_name("event", None), schema_ids["event"])
+        for kind in registry:
+            for agent in agents if kind.from_agent else (None,):
+                self._add_channel(topic_name(kind.name, agent), schema_ids[kind.name])
         self._add_channel(topic_name("metrics", None), schema_ids["metrics"])
         self._writer.add_metadata(SCENARIO_METADATA, {"toml_dict": json.dumps(scenario)})
         self.sync()
@@ -180,6 +99,10 @@ class FlightLog:
         self._channels[topic] = self._writer.register_channel(
             topic=topic, message_encoding="json", schema_id=schema_id
         )
+
+    def write_message(self, msg: wire.Message, dt_s: float) -> None:
+        """Append a wire message as its kind's JSON record (``dt_s`` stamps kinds without t_s)."""
+        self.write(*self._registry.record(msg, dt_s))
 
     def write(self, kind: str, agent: str | None, t_s: float, body: dict[str, Any]) -> None:
         """Append one message at simulated time ``t_s`` (s); ``body`` must be finite (see json_safe).

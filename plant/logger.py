@@ -21,17 +21,17 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from common import names, wire
 from common import scenario as scn
-from common import wire
-from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, direct, open_session
-from common.lifecycle import CpuMeter, cli_exit_code, exit_code_on_bad_input, setup_logging, stop_on_signals
+from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args
+from common.lifecycle import CpuMeter
+from common.model import NU, NX
+from common.process import ProcessContext, cli_exit_code, run_process
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
-from common.scenario_service import fetch_scenario
-from mission.tables import rmse_table
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
-from plant.flight_log import FlightLog, json_safe, to_record
+from plant.flight_log import FlightLog, json_safe
 from plant.metrics import score_scenario, score_with_handovers
-from plant.run import LOGGER_NAME
+from plant.tables import rmse_table
 
 
 class Recorder:
@@ -48,10 +48,10 @@ class Recorder:
         self.rejects = wire.RejectCounter(log)
         self.gate = wire.StepGate()
         steps = scenario.time.steps
-        self.states = {a: np.full((steps + 1, 6), np.nan) for a in scenario.agents.ids}
+        self.states = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
         for a, x0 in scenario.initial_states().items():
             self.states[a][0] = x0
-        self.controls = {a: np.full((steps, 2), np.nan) for a in scenario.agents.ids}
+        self.controls = {a: np.full((steps, NU), np.nan) for a in scenario.agents.ids}
         self.failsafe = {a: np.zeros(steps, dtype=bool) for a in scenario.agents.ids}
         self.solve_s: dict[str, dict[int, float]] = {a: {} for a in scenario.agents.ids}
         self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
@@ -61,20 +61,23 @@ class Recorder:
         self._leader = scenario.leader
         self._last_truth_step = 0
 
-    def handler(self, kind: str, keys: Keys):
+    def handler(self, cls: type, keys: Keys):
+        """The subscriber callback for messages of class ``cls``."""
+        from_agent = wire.KINDS.of(cls).from_agent
+
         def on_sample(sample: zenoh.Sample) -> None:
-            key_agent = keys.last_segment(str(sample.key_expr)) if kind != "event" else None
-            gate = self.gate if kind != "event" else None
-            msg = wire.receive(sample.payload.to_bytes(), kind, self.expect, self.rejects, key_agent, gate)
+            key_agent = keys.last_segment(str(sample.key_expr)) if from_agent else None
+            gate = self.gate if from_agent else None
+            msg = wire.receive(sample.payload.to_bytes(), cls, self.expect, self.rejects, key_agent, gate)
             if msg is None:
                 return
-            self._record(msg)
+            self._store(msg)
             if self.flight is not None:
-                self.flight.write(*to_record(msg, self.scenario.time.dt_s))
+                self.flight.write_message(msg, self.scenario.time.dt_s)
 
         return on_sample
 
-    def _record(self, msg: wire.Message) -> None:
+    def _store(self, msg: wire.Message) -> None:
         steps = self.scenario.time.steps
         with self.lock:
             if isinstance(msg, wire.Truth):
@@ -106,7 +109,7 @@ class Recorder:
             self.handovers.append(record)
         self.log.info("handover at step %d: %s leads", step, name)
         if self.flight is not None:
-            self.flight.write("event", None, record["t_s"], {"event": "handover", **record, "detail": {}})
+            self.flight.write_message(wire.Event("handover", step, {"leader": name}), self.scenario.time.dt_s)
 
     def sync_if_due(self) -> None:
         """Flush and fsync the flight log once per simulated second of truth received.
@@ -191,58 +194,43 @@ def main(
     verbose: bool = False,
 ) -> int:
     """Record run ``bus.run`` until the plant announces the end; write and print the metrics."""
-    log = setup_logging("logger", verbose)
-    stop = stop_on_signals()
-    return exit_code_on_bad_input(log, lambda: _record(bus, out, scenario_file, overrides, log, stop))
+    body = lambda ctx: record_run(ctx, out)  # noqa: E731
+    return run_process(
+        names.LOGGER, bus, body, scenario_file=scenario_file, overrides=overrides, verbose=verbose
+    )
 
 
-def _record(
-    bus: BusConfig,
-    out: Path,
-    scenario_file: str | None,
-    overrides: dict | None,
-    log: logging.Logger,
-    stop: threading.Event,
-) -> int:
-    keys = Keys(bus.run)
-    local = scn.load(scenario_file, overrides) if scenario_file else None
-    with open_session(bus) as session:
-        scenario = local or fetch_scenario(session, keys, stop)
-        flight = FlightLog(out / bus.run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
-        rec = Recorder(scenario, log, flight)
-        subs = [
-            session.declare_subscriber(keys.all(kind), direct(rec.handler(kind, keys)))
-            for kind in ("truth", "control", "plan", "measurement")
-        ]
-        subs.append(session.declare_subscriber(keys.event, direct(rec.handler("event", keys))))
-        subs.append(
-            session.liveliness().declare_subscriber(keys.all("leader"), lambda s: rec.on_leader(s, keys))
-        )
-        pub_metrics = session.declare_publisher(keys.metrics)
-        token = session.liveliness().declare_token(keys.alive(LOGGER_NAME))
-        log.info("recording run %s into %s", bus.run, out / bus.run)
-        cpu = CpuMeter()
-        cpu.start()  # the logger idles until step 0: its CPU is the mission's
-        try:
-            while not (stop.is_set() or rec.ended.wait(0.02)):
-                rec.sync_if_due()
-            if rec.end is not None:
-                # truth of the last steps may still be in flight behind the end event
-                deadline = time.monotonic() + 2.0
-                while not rec.truth_complete(rec.end.step) and time.monotonic() < deadline:
-                    time.sleep(0.01)
-            doc = rec.metrics(bus.run)
-            write_outputs(out / bus.run, doc, rec)
-            pub_metrics.put(wire.encode_document("metrics", doc))
-        finally:
-            for s in subs:
-                s.undeclare()
-            token.undeclare()
-            if rec.end is not None:
-                flight.write("metrics", None, rec.end.step * scenario.time.dt_s, json_safe(doc))
-            flight.close()
-    print(rmse_table(doc, title=f"run {bus.run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
-    log.info("wrote %s (%s)", out / bus.run / "metrics.json", cpu.summary(rec.end.step if rec.end else 0))
+def record_run(ctx: ProcessContext, out: Path) -> int:
+    """The logger's process body: record until the end, then score and write the outputs."""
+    scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
+    flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
+    ctx.on_close(flight.close)
+    rec = Recorder(scenario, log, flight)
+    for kind in wire.KINDS:
+        key = keys.all(kind.name) if kind.from_agent else keys.event
+        ctx.subscribe(key, rec.handler(kind.cls, keys))
+    ctx.hold(
+        ctx.session.liveliness().declare_subscriber(keys.all("leader"), lambda s: rec.on_leader(s, keys))
+    )
+    pub_metrics = ctx.publisher(keys.metrics)
+    ctx.token(keys.alive(names.LOGGER))
+    log.info("recording run %s into %s", run, out / run)
+    cpu = CpuMeter()
+    cpu.start()  # the logger idles until step 0: its CPU is the mission's
+    while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
+        rec.sync_if_due()
+    if rec.end is not None:
+        # truth of the last steps may still be in flight behind the end event
+        deadline = time.monotonic() + 2.0
+        while not rec.truth_complete(rec.end.step) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    doc = rec.metrics(run)
+    write_outputs(out / run, doc, rec)
+    pub_metrics.put(wire.encode_document("metrics", doc))
+    if rec.end is not None:
+        flight.write("metrics", None, rec.end.step * scenario.time.dt_s, json_safe(doc))
+    print(rmse_table(doc, title=f"run {run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
+    log.info("wrote %s (%s)", out / run / "metrics.json", cpu.summary(rec.end.step if rec.end else 0))
     return 0 if rec.end is not None else 1
 
 

@@ -123,7 +123,9 @@ def _fuzz(mission, port: int, run: str, report: dict) -> None:
         key = str(sample.key_expr)
         topic = key.split("/")[2]
         try:  # only the real messages (ours are bad by construction)
-            msg = wire.decode(sample.payload.to_bytes(), topic, expect, key.rsplit("/", 1)[-1])
+            msg = wire.decode(
+                sample.payload.to_bytes(), wire.KINDS.named(topic).cls, expect, key.rsplit("/", 1)[-1]
+            )
         except wire.WireError:
             return
         captured.setdefault(key, sample.payload.to_bytes())

@@ -27,15 +27,14 @@ messages = st.one_of(
     st.builds(wire.Measurement, agent, step, finite, vec(6)),
     st.builds(wire.Truth, agent, step, finite, vec(6), vec(2), st.booleans()),
     st.builds(wire.Control, agent, step, vec(2), finite, st.integers(0, 1000), st.booleans()),
-    st.builds(wire.PlanMsg, agent, step, vec(31 * 6).map(lambda a: a.reshape(31, 6)), st.booleans()),
+    st.builds(wire.PlanBroadcast, agent, step, vec(31 * 6).map(lambda a: a.reshape(31, 6)), st.booleans()),
 )
-KIND = {wire.Measurement: "measurement", wire.Truth: "truth", wire.Control: "control", wire.PlanMsg: "plan"}
 
 
 @settings(max_examples=300, deadline=None)
 @given(messages)
 def test_round_trip_is_exact(msg) -> None:
-    back = wire.decode(wire.encode(msg), KIND[type(msg)], EXPECT, msg.agent)
+    back = wire.decode(wire.encode(msg), type(msg), EXPECT, msg.agent)
     for field in msg.__dataclass_fields__:
         a, b = getattr(msg, field), getattr(back, field)
         if isinstance(a, np.ndarray):
@@ -45,8 +44,8 @@ def test_round_trip_is_exact(msg) -> None:
 
 
 @settings(max_examples=500, deadline=None)
-@given(st.binary(max_size=2048), st.sampled_from(["measurement", "truth", "control", "plan", "event"]))
-def test_any_bytes_give_a_message_or_a_wire_error(payload: bytes, kind: str) -> None:
+@given(st.binary(max_size=2048), st.sampled_from([k.cls for k in wire.KINDS]))
+def test_any_bytes_give_a_message_or_a_wire_error(payload: bytes, kind: type) -> None:
     try:
         wire.decode(payload, kind, EXPECT, "leader")
     except wire.WireError as exc:
@@ -63,8 +62,8 @@ json_like = st.recursive(
 
 
 @settings(max_examples=500, deadline=None)
-@given(json_like, st.sampled_from(["measurement", "truth", "control", "plan"]))
-def test_any_msgpack_value_gives_a_wire_error(value, kind: str) -> None:
+@given(json_like, st.sampled_from([k.cls for k in wire.KINDS if k.from_agent]))
+def test_any_msgpack_value_gives_a_wire_error(value, kind: type) -> None:
     payload = msgpack.packb(value)
     with pytest.raises(wire.WireError):
         wire.decode(payload, kind, EXPECT, "leader")
@@ -102,32 +101,32 @@ def _control(**change) -> bytes:
 )
 def test_each_defect_has_its_reason(change: dict, reason: str) -> None:
     with pytest.raises(wire.WireError) as info:
-        wire.decode(_control(**change), "control", EXPECT, "f1")
+        wire.decode(_control(**change), wire.Control, EXPECT, "f1")
     assert info.value.reason == reason
 
 
 def test_oversized_payload_is_rejected_before_decoding() -> None:
     with pytest.raises(wire.WireError) as info:
-        wire.decode(b"\x00" * (wire.MAX_PAYLOAD_BYTES + 1), "control", EXPECT)
+        wire.decode(b"\x00" * (wire.MAX_PAYLOAD_BYTES + 1), wire.Control, EXPECT)
     assert info.value.reason == "too_large"
 
 
 def test_plan_rows_must_match_the_horizon() -> None:
-    plan = wire.PlanMsg("f1", 1, np.zeros((5, 6)), False)
+    plan = wire.PlanBroadcast("f1", 1, np.zeros((5, 6)), False)
     with pytest.raises(wire.WireError) as info:
-        wire.decode(wire.encode(plan), "plan", EXPECT, "f1")
+        wire.decode(wire.encode(plan), wire.PlanBroadcast, EXPECT, "f1")
     assert info.value.reason == "bad_size"
 
 
 def test_step_gate_drops_replays_and_keeps_prior_then_solved() -> None:
     gate = wire.StepGate()
     states = np.zeros((31, 6))
-    assert gate.admit("plan", wire.PlanMsg("f1", 0, states, True))
-    assert gate.admit("plan", wire.PlanMsg("f1", 0, states, False))
-    assert not gate.admit("plan", wire.PlanMsg("f1", 0, states, False))  # duplicate
-    assert gate.admit("plan", wire.PlanMsg("f1", 1, states, False))
-    assert not gate.admit("plan", wire.PlanMsg("f1", 0, states, True))  # replayed old step
-    assert gate.admit("plan", wire.PlanMsg("f2", 0, states, False))  # streams are per agent
+    assert gate.admit(wire.PlanBroadcast("f1", 0, states, True))
+    assert gate.admit(wire.PlanBroadcast("f1", 0, states, False))
+    assert not gate.admit(wire.PlanBroadcast("f1", 0, states, False))  # duplicate
+    assert gate.admit(wire.PlanBroadcast("f1", 1, states, False))
+    assert not gate.admit(wire.PlanBroadcast("f1", 0, states, True))  # replayed old step
+    assert gate.admit(wire.PlanBroadcast("f2", 0, states, False))  # streams are per agent
 
 
 def test_reject_counter_counts_every_drop() -> None:

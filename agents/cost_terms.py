@@ -1,0 +1,47 @@
+"""The terms of an agent's cost J_i (paper, eq. J_i), built once here for every solver that
+needs them: each agent's own OCP (agents/ocp.py) and the centralised baseline
+(agents/centralised.py), so the baseline can never silently stop being the same problem.
+
+Every function takes CasADi expressions and returns a scalar expression.  Running terms
+are integrated with dt (the paper's integral) over the rows given; positions are (2, K)
+in m, inputs (2, K) in (N, N m).  The choices behind each term are in docs/architecture.md.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+DIST_EPS_M2 = 1e-12
+"""Keeps the distance's gradient finite when two planned positions coincide (m^2)."""
+
+
+def control(u: ca.SX, hover: np.ndarray, r_diag: tuple[float, ...], dt_s: float) -> ca.SX:
+    """dt sum_k (u_k - u_h)' R (u_k - u_h), about the hover input u_h = (m g, 0)."""
+    du = u - ca.DM(hover)
+    return dt_s * ca.sum2(ca.sum1(du * (ca.DM(np.diag(r_diag)) @ du)))
+
+
+def tracking(pos: ca.SX, ref_pos: ca.SX, q_diag: tuple[float, ...], dt_s: float) -> ca.SX:
+    """The leader's dt sum_k (Gamma_k - Gamma_r,k)' Q (Gamma_k - Gamma_r,k)."""
+    err = pos - ref_pos
+    return dt_s * ca.sum2(ca.sum1(err * (ca.DM(np.diag(q_diag)) @ err)))
+
+
+def slot(pos: ca.SX, slot_pos: ca.SX, weight: float, dt_s: float) -> ca.SX:
+    """A follower's dt s sum_k ||Gamma_k - slot_k||^2 (s = 0 leaves the slot to P)."""
+    return dt_s * weight * ca.sumsqr(pos - slot_pos)
+
+
+def distance(pos: ca.SX, other: ca.SX, d_m: float | ca.SX, weight: float | ca.SX, dt_s: float) -> ca.SX:
+    """A follower's dt w sum_k (d - ||Gamma_k - Gamma_j,k||)^2 to one neighbour j (w = beta,
+    times 0 for a neighbour whose plan is unknown)."""
+    rel = pos - other
+    dist = ca.sqrt(ca.sum1(rel * rel) + DIST_EPS_M2)
+    return dt_s * weight * ca.sumsqr(d_m - dist)
+
+
+def terminal(x_n: ca.SX, target: ca.SX, p_diag: tuple[float, ...]) -> ca.SX:
+    """(x_N - x_target)' P (x_N - x_target)."""
+    e = x_n - target
+    return ca.dot(e, ca.DM(np.diag(p_diag)) @ e)

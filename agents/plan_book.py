@@ -1,0 +1,79 @@
+"""An agent's store of its neighbours' broadcast plans, filled by the subscriber thread and
+read by the agent's loop (the Jacobi scheme: at step k, every source's plan of step k-1).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterable
+
+from common.wire import PlanBroadcast
+
+KEEP_STEPS = 8
+"""Solved plans older than this many steps before the newest of a source are dropped."""
+
+
+class PlanBook:
+    """Plans by source and step: solved ones (the last few steps) and each source's latest
+    prior plan (the hover plan announced before its first solve)."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._solved: dict[str, dict[int, PlanBroadcast]] = {}
+        self._prior: dict[str, PlanBroadcast] = {}
+
+    def add(self, msg: PlanBroadcast) -> None:
+        """Store a plan and wake the loop."""
+        with self._cond:
+            if msg.prior:
+                self._prior[msg.agent] = msg
+            else:
+                book = self._solved.setdefault(msg.agent, {})
+                book[msg.step] = msg
+                for old in [s for s in book if s < msg.step - KEEP_STEPS]:
+                    del book[old]
+            self._cond.notify_all()
+
+    def wake(self) -> None:
+        """Something the loop waits on besides plans changed (a measurement, a departure)."""
+        with self._cond:
+            self._cond.notify_all()
+
+    def ready(self, source: str, step: int) -> bool:
+        """The plan for ``step`` is here: the solved one of step-1, or a prior made at step."""
+        with self._cond:
+            prior = self._prior.get(source)
+            return (step - 1) in self._solved.get(source, {}) or (prior is not None and prior.step == step)
+
+    def select(self, source: str, step: int) -> PlanBroadcast | None:
+        """The latest solved plan before ``step``, else the latest prior not after it."""
+        with self._cond:
+            solved = [s for s in self._solved.get(source, {}) if s < step]
+            if solved:
+                return self._solved[source][max(solved)]
+            prior = self._prior.get(source)
+            return prior if prior is not None and prior.step <= step else None
+
+    def gather(
+        self,
+        sources: Iterable[str],
+        step: int,
+        *,
+        awaited: Callable[[str], bool],
+        alive: Callable[[str], bool],
+        give_up: Callable[[], bool],
+        timeout_s: float,
+    ) -> dict[str, PlanBroadcast]:
+        """Wait until every ``awaited`` source's plan for ``step`` is here, ``give_up()`` holds
+        or ``timeout_s`` (s) passes; then each ``alive`` source's :meth:`select` (a departed
+        agent's last plan is a ghost: left out)."""
+        sources = tuple(sources)
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            self._cond.wait_for(
+                lambda: give_up() or all(self.ready(s, step) or not awaited(s) for s in sources),
+                timeout=max(0.0, deadline - time.monotonic()),
+            )
+            chosen = {s: self.select(s, step) for s in sources if alive(s)}
+        return {s: m for s, m in chosen.items() if m is not None}

@@ -1,0 +1,121 @@
+"""The scaffold of every process (plant, logger, agent): logging, signals, the scenario,
+one Zenoh session and everything declared on it, and one table from error to exit code.
+
+A process body gets a :class:`ProcessContext`; whatever it declares through it (or hands
+to ``ctx.resources``) is undeclared in reverse order when the body returns or raises, and
+the session is closed last, the way zenoh-python's examples hold them in ``with`` blocks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import zenoh
+
+from common import scenario as scn
+from common.bus import BusConfig, Keys, direct, open_session
+from common.errors import USAGE_EXIT, SetupError
+from common.lifecycle import setup_logging, stop_on_signals
+from common.scenario_service import fetch_scenario
+
+T = TypeVar("T")
+
+EXIT_CODES: tuple[tuple[type[BaseException], int, str], ...] = (
+    (scn.ScenarioError, USAGE_EXIT, "scenario error: "),
+    (SetupError, USAGE_EXIT, ""),
+    (TimeoutError, USAGE_EXIT, ""),
+    (ValueError, USAGE_EXIT, ""),  # flags that do not make a valid config
+)
+"""(exception, exit code, message prefix), first match wins: every entry point's bad input
+is one line and exit 2, never a traceback."""
+
+
+def exit_code(exc: BaseException) -> tuple[int, str] | None:
+    """(exit code, one-line message) for an error of :data:`EXIT_CODES`, else None."""
+    for cls, code, prefix in EXIT_CODES:
+        if isinstance(exc, cls):
+            return code, f"{prefix}{exc}"
+    return None
+
+
+def guarded(report: Callable[[str], None], body: Callable[[], int]) -> int:
+    """Run ``body``; an error of :data:`EXIT_CODES` is reported in one line and its code returned."""
+    try:
+        return body()
+    except Exception as exc:
+        known = exit_code(exc)
+        if known is None:
+            raise
+        report(known[1])
+        return known[0]
+
+
+def cli_exit_code(prog: str, body: Callable[[], int]) -> int:
+    """For ``__main__`` blocks: errors before logging is set up go to stderr as ``prog: ...``."""
+    return guarded(lambda text: print(f"{prog}: {text}", file=sys.stderr), body)
+
+
+@dataclass
+class ProcessContext:
+    """What a process body works with; ``resources`` closes everything it holds, in reverse."""
+
+    name: str
+    log: logging.Logger
+    stop: threading.Event
+    session: zenoh.Session
+    keys: Keys
+    scenario: scn.Scenario
+    bus: BusConfig
+    resources: contextlib.ExitStack
+
+    def hold(self, resource: T) -> T:
+        """Keep a Zenoh declaration (or any context manager) until the process ends."""
+        return self.resources.enter_context(resource)  # type: ignore[arg-type]
+
+    def subscribe(self, key: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
+        """A subscriber whose short callback runs on Zenoh's receiving thread (bus.direct)."""
+        return self.hold(self.session.declare_subscriber(key, direct(callback)))
+
+    def publisher(self, key: str) -> zenoh.Publisher:
+        return self.hold(self.session.declare_publisher(key))
+
+    def token(self, key: str) -> zenoh.LivelinessToken:
+        return self.hold(self.session.liveliness().declare_token(key))
+
+    def on_close(self, callback: Callable[[], Any]) -> None:
+        """Call ``callback`` when the process ends (before what was held before it)."""
+        self.resources.callback(callback)
+
+
+def run_process(
+    name: str,
+    bus: BusConfig,
+    body: Callable[[ProcessContext], int],
+    *,
+    scenario: scn.Scenario | None = None,
+    scenario_file: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    verbose: bool = False,
+) -> int:
+    """Set up logging and signals, load ``scenario_file`` (or use ``scenario``, or fetch it
+    from the plant), open the session and run ``body``; returns its exit code, or the code
+    of :data:`EXIT_CODES` for bad input."""
+    log = setup_logging(name, verbose)
+    stop = stop_on_signals()
+
+    def inner() -> int:
+        local = scenario or (scn.load(scenario_file, overrides) if scenario_file else None)
+        keys = Keys(bus.run)
+        with contextlib.ExitStack() as resources:
+            session = resources.enter_context(open_session(bus))
+            flown = local or fetch_scenario(session, keys, stop)
+            ctx = ProcessContext(name, log, stop, session, keys, flown, bus, resources)
+            return body(ctx)
+
+    return guarded(log.error, inner)
