@@ -20,12 +20,12 @@ from agents.controller import AgentController, Decision
 from agents.leadership import Leadership
 from agents.plan_book import PlanBook
 from common import wire
-from common.bus import BusConfig, add_bus_arguments, bus_config_from_args
+from common.bus import add_bus_arguments, bus_config_from_args
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.plan import Plan
 from common.presence import Presence
-from common.process import ProcessContext, cli_exit_code, run_process
+from common.process import ProcessContext, process_main, run_process
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
 
 MEASUREMENT_QUEUE = 64
@@ -248,22 +248,20 @@ def fly(ctx: ProcessContext, agent: str, fail_steps: frozenset[int] = frozenset(
     return 0
 
 
-def main(
-    agent: str,
-    bus: BusConfig,
-    scenario_file: str | None = None,
-    overrides: dict | None = None,
-    verbose: bool = False,
-    fail_steps: frozenset[int] = frozenset(),
-) -> int:
-    """Run agent ``agent`` until the plant announces the end or a signal arrives."""
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.run --id X``: fly agent X until the plant announces the end or a
+    signal arrives."""
+    return process_main("agents.run", build_parser(), _start, argv)
+
+
+def _start(args: argparse.Namespace) -> int:
     return run_process(
-        f"agent[{agent}]",
-        bus,
-        lambda ctx: fly(ctx, agent, fail_steps),
-        scenario_file=scenario_file,
-        overrides=overrides,
-        verbose=verbose,
+        f"agent[{args.agent}]",
+        bus_config_from_args(args),
+        lambda ctx: fly(ctx, args.agent, args.fail_solves),
+        scenario_file=args.scenario,
+        overrides=overrides_from_args(args),
+        verbose=args.verbose,
     )
 
 
@@ -302,17 +300,4 @@ def parse_steps(text: str) -> frozenset[int]:
 
 
 if __name__ == "__main__":
-    args = build_parser().parse_args()
-    sys.exit(
-        cli_exit_code(
-            "agents.run",
-            lambda: main(
-                args.agent,
-                bus_config_from_args(args),
-                args.scenario,
-                overrides_from_args(args),
-                args.verbose,
-                args.fail_solves,
-            ),
-        )
-    )
+    sys.exit(main())

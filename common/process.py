@@ -8,6 +8,7 @@ the session is closed last, the way zenoh-python's examples hold them in ``with`
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import logging
 import sys
@@ -59,6 +60,18 @@ def guarded(report: Callable[[str], None], body: Callable[[], int]) -> int:
 def cli_exit_code(prog: str, body: Callable[[], int]) -> int:
     """For ``__main__`` blocks: errors before logging is set up go to stderr as ``prog: ...``."""
     return guarded(lambda text: print(f"{prog}: {text}", file=sys.stderr), body)
+
+
+def process_main(
+    prog: str,
+    parser: argparse.ArgumentParser,
+    start: Callable[[argparse.Namespace], int],
+    argv: list[str] | None = None,
+) -> int:
+    """A process's ``main``: parse ``argv`` and ``start`` it; flags that do not make a valid
+    config are one line and exit 2."""
+    args = parser.parse_args(argv)
+    return cli_exit_code(prog, lambda: start(args))
 
 
 @dataclass

@@ -12,11 +12,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from agents.compiled import CompileError, cache_dir
+from agents.compiled import cache_dir
 from agents.controller import AgentController
-from common.bus import DEFAULT_ENDPOINT, BusConfig, BusError, Keys, open_session
+from common import names
+from common.bus import DEFAULT_ENDPOINT, BusConfig, Keys, open_session
+from common.errors import INTERRUPTED_EXIT
 from common.lifecycle import setup_logging, stop_on_signals
-from common.scenario import Scenario, ScenarioError
+from common.process import cli_exit_code
+from common.scenario import Scenario
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.compose import compose_yaml
@@ -44,8 +47,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
-class _Progress:
-    """One line, redrawn in place on a terminal; nothing otherwise (the table follows)."""
+class SimStepCounter:
+    """``formation sim``'s step counter: one line, redrawn in place on a terminal; nothing
+    otherwise (the table follows).  ``formation up`` has the richer mission.progress.Progress."""
 
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled and sys.stderr.isatty()
@@ -60,7 +64,7 @@ class _Progress:
 def cmd_sim(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     fly = run_centralised if args.centralised else run_closed_loop
-    result = fly(scenario, warm_start=not args.cold, on_step=_Progress(not args.quiet))
+    result = fly(scenario, warm_start=not args.cold, on_step=SimStepCounter(not args.quiet))
     doc = closed_loop_metrics(scenario, result, run=args.run)
     print(
         rmse_table(
@@ -131,7 +135,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 progress.tick(final=True)
                 sub.undeclare()
     codes = mission.stop()
-    failed = {n: c for n, c in codes.items() if c not in (0, None) and not (n == "router" and c < 0)}
+    failed = {n: c for n, c in codes.items() if c not in (0, None) and not (n == names.ROUTER and c < 0)}
     metrics = run_dir / "metrics.json"
     if metrics.exists():
         doc = json.loads(metrics.read_text())
@@ -285,19 +289,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "router" and not args.listen:
         args.listen = [DEFAULT_ENDPOINT]
     try:
-        return int(args.func(args))
-    except ScenarioError as exc:
-        print(f"formation {args.command}: scenario error: {exc}", file=sys.stderr)
-        return 2
-    except BusError as exc:
-        print(f"formation {args.command}: {exc}", file=sys.stderr)
-        return 2
-    except CompileError as exc:
-        print(f"formation {args.command}: {exc}", file=sys.stderr)
-        return 1
+        return cli_exit_code(f"formation {args.command}", lambda: int(args.func(args)))
     except KeyboardInterrupt:
         print(f"formation {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return INTERRUPTED_EXIT
 
 
 if __name__ == "__main__":

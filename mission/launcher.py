@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common import names
 from common.bus import wait_listening
 
 TOPOLOGIES = ("peer", "router")
@@ -68,10 +69,10 @@ def mission_commands(
     common = ("--run", run)
     specs = []
     if topology == "router":
-        specs.append(ProcessSpec("router", (python, "-m", "mission.cli", "router", "--listen", endpoint)))
+        specs.append(ProcessSpec(names.ROUTER, (python, "-m", "mission.cli", "router", "--listen", endpoint)))
     plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *common)
-    specs.append(ProcessSpec("plant", plant + (("--realtime",) if realtime else ())))
-    specs.append(ProcessSpec("logger", (python, "-m", "plant.logger", *bus, *common, "--out", out)))
+    specs.append(ProcessSpec(names.PLANT, plant + (("--realtime",) if realtime else ())))
+    specs.append(ProcessSpec(names.LOGGER, (python, "-m", "plant.logger", *bus, *common, "--out", out)))
     specs += [ProcessSpec(a, (python, "-m", "agents.run", "--id", a, *bus, *common)) for a in agents]
     return specs
 
@@ -113,7 +114,7 @@ class Mission:
             codes = {n: p.poll() for n, p in self.procs.items()}
             if any(codes.get(n) not in (None, 0) for n in ("plant", "logger")):
                 break
-            if all(c is not None for n, c in codes.items() if n != "router"):
+            if all(c is not None for n, c in codes.items() if n != names.ROUTER):
                 break
             if on_tick:
                 on_tick()

@@ -2,7 +2,7 @@
 
 Subscribes to everything of a run, writes every valid message to ``<out>/<run>/flight.mcap``
 as it arrives (fsynced every simulated second), scores ground truth online and, when the
-plant announces the end, writes ``metrics.json`` (the metrics document of DESIGN.md) and
+plant announces the end, writes ``metrics.json`` (the metrics document of docs/protocol.md) and
 ``trajectories.npz`` (true states per agent), publishes the metrics and prints the RMSE
 table.  SIGINT/SIGTERM finalise the flight log with its summary.
 """
@@ -23,10 +23,10 @@ import zenoh
 
 from common import names, wire
 from common import scenario as scn
-from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args
+from common.bus import Keys, add_bus_arguments, bus_config_from_args
 from common.lifecycle import CpuMeter
 from common.model import NU, NX
-from common.process import ProcessContext, cli_exit_code, run_process
+from common.process import ProcessContext, process_main, run_process
 from common.scenario_cli import add_scenario_arguments, overrides_from_args
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
 from plant.flight_log import FlightLog, json_safe
@@ -186,17 +186,20 @@ def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> Non
         )
 
 
-def main(
-    bus: BusConfig,
-    out: Path,
-    scenario_file: str | None = None,
-    overrides: dict | None = None,
-    verbose: bool = False,
-) -> int:
-    """Record run ``bus.run`` until the plant announces the end; write and print the metrics."""
-    body = lambda ctx: record_run(ctx, out)  # noqa: E731
+def main(argv: list[str] | None = None) -> int:
+    """``python -m plant.logger``: record the run until the plant announces the end; write
+    and print the metrics."""
+    return process_main("plant.logger", build_parser(), _start, argv)
+
+
+def _start(args: argparse.Namespace) -> int:
     return run_process(
-        names.LOGGER, bus, body, scenario_file=scenario_file, overrides=overrides, verbose=verbose
+        names.LOGGER,
+        bus_config_from_args(args),
+        lambda ctx: record_run(ctx, Path(args.out)),
+        scenario_file=args.scenario,
+        overrides=overrides_from_args(args),
+        verbose=args.verbose,
     )
 
 
@@ -248,16 +251,4 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 if __name__ == "__main__":
-    args = build_parser().parse_args()
-    sys.exit(
-        cli_exit_code(
-            "plant.logger",
-            lambda: main(
-                bus_config_from_args(args),
-                Path(args.out),
-                args.scenario,
-                overrides_from_args(args),
-                args.verbose,
-            ),
-        )
-    )
+    sys.exit(main())

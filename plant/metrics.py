@@ -1,4 +1,4 @@
-"""The paper's Table III figures, made precise (DESIGN.md, "Metrics"), on ground truth.
+"""The paper's Table III figures, made precise (docs/protocol.md, "Metrics document"), on ground truth.
 
 - Leader tracking RMSE: sqrt(mean_k ||Gamma_L(t_k) - Gamma_r(t_k)||^2).
 - Follower formation RMSE: sqrt(mean over k and over the follower's neighbours j of
@@ -76,7 +76,7 @@ def metrics_document(
     rejected_messages: dict[str, int],
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The one metrics document (DESIGN.md) every producer writes.
+    """The one metrics document (docs/protocol.md) every producer writes.
 
     ``positions`` are true positions (K, 2) per agent at the scored samples, and
     ``reference_positions`` (K, 2) Gamma_r at the same samples.

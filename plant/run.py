@@ -17,12 +17,11 @@ import time
 import zenoh
 
 from common import names, wire
-from common import scenario as scn
-from common.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args
+from common.bus import Keys, add_bus_arguments, bus_config_from_args
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.presence import Presence
-from common.process import ProcessContext, cli_exit_code, run_process
+from common.process import ProcessContext, process_main, run_process
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
 from common.scenario_service import serve_scenario
 from plant.metrics import timing_summary
@@ -72,129 +71,178 @@ class ControlInbox:
             return dict(self.controls)
 
 
-def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tuple[str, ...] = ()) -> int:
-    """The plant's process body: wait for everyone, fly the mission, announce its end."""
-    scenario, keys, log, stop = ctx.scenario, ctx.keys, ctx.log, ctx.stop
-    agents = scenario.agents.ids
-    rejects = wire.RejectCounter(log)
-    expect = wire.Expect(frozenset(agents))
-    inbox = ControlInbox(expect, rejects, keys)
+class PlantProcess:
+    """The glue between the simulated world (plant.sim.Plant) and the bus; :meth:`run` is
+    the lockstep (or real-time) clock."""
 
-    def presence_changed(name: str, arrived: bool) -> None:
-        log.info("%s %s", name, "joined" if arrived else "left")
-        inbox.wake()  # a departed agent's control is no longer awaited
+    def __init__(self, ctx: ProcessContext, realtime: bool) -> None:
+        scenario, keys = ctx.scenario, ctx.keys
+        self.ctx = ctx
+        self.log = ctx.log
+        self.realtime = realtime
+        self.agents = scenario.agents.ids
+        self.rejects = wire.RejectCounter(ctx.log)
+        self.inbox = ControlInbox(wire.Expect(frozenset(self.agents)), self.rejects, keys)
+        self.presence = Presence(ctx.session, keys, on_change=self._presence_changed)
+        ctx.on_close(self.presence.undeclare)
+        # Announce the scenario to any process that asks (agents and logger started without a file).
+        ctx.hold(serve_scenario(ctx.session, keys, scenario))
+        ctx.subscribe(keys.all("control"), self.inbox.on_sample)
+        self.pub_measurement = {a: ctx.publisher(keys.measurement(a)) for a in self.agents}
+        lk = scenario.links
+        self.link = LossyLink(lk.drop_probability, lk.delay_ms, scenario.seed, names.PLANT)
+        ctx.on_close(self.link.close)
+        self.pub_truth = {a: ctx.publisher(keys.truth(a)) for a in self.agents}
+        self.pub_event = ctx.publisher(keys.event)
+        ctx.token(keys.alive(names.PLANT))
+        self.plant = Plant(scenario)
+        self.misses = dict.fromkeys(self.agents, 0)
+        self.step_s: list[float] = []
+        self.overhead_s: list[float] = []
+        self._pending_truth: list[tuple[str, bytes]] = []  # of the step just flown, not yet sent
 
-    presence = Presence(ctx.session, keys, on_change=presence_changed)
-    ctx.on_close(presence.undeclare)
-    # Announce the scenario to any process that asks (agents and logger started without a file).
-    ctx.hold(serve_scenario(ctx.session, keys, scenario))
-    ctx.subscribe(keys.all("control"), inbox.on_sample)
-    pub_meas = {a: ctx.publisher(keys.measurement(a)) for a in agents}
-    links = scenario.links
-    link = LossyLink(links.drop_probability, links.delay_ms, scenario.seed, names.PLANT)
-    ctx.on_close(link.close)
-    pub_truth = {a: ctx.publisher(keys.truth(a)) for a in agents}
-    pub_event = ctx.publisher(keys.event)
-    ctx.token(keys.alive(names.PLANT))
-    needed = set(agents) | ({names.LOGGER} if wait_for_logger else set()) | set(wait_for)
-    log.info("waiting for %s (up to %.0f s)", sorted(needed), scenario.runtime.start_timeout_s)
-    if not presence.wait_for(needed, scenario.runtime.start_timeout_s, stop):
-        if stop.is_set():
-            return 0
-        missing = sorted(needed - presence.alive())
-        log.error("start timeout: %s never joined", missing)
-        return 1
-    plant = Plant(scenario)
-    steps = scenario.time.steps
-    dt = scenario.time.dt_s
-    misses = dict.fromkeys(agents, 0)
-    step_s: list[float] = []
-    overhead_s: list[float] = []
-    pub_event.put(wire.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
-    log.info("start: %d steps of %.3f s, %s", steps, dt, "real time" if realtime else "lockstep")
-    t0 = time.monotonic()
-    cpu = CpuMeter()
-    cpu.start()
-    pending: list[tuple[str, bytes]] = []  # truth of the step just flown, not yet sent
+    def _presence_changed(self, name: str, arrived: bool) -> None:
+        self.log.info("%s %s", name, "joined" if arrived else "left")
+        self.inbox.wake()  # a departed agent's control is no longer awaited
 
-    def publish_truth() -> None:
-        for a, payload in pending:
-            pub_truth[a].put(payload)
-        pending.clear()
+    def wait_for(self, needed: set[str]) -> bool:
+        """Wait for every participant before step 0; False on the start timeout or a signal."""
+        timeout_s = self.ctx.scenario.runtime.start_timeout_s
+        self.log.info("waiting for %s (up to %.0f s)", sorted(needed), timeout_s)
+        if self.presence.wait_for(needed, timeout_s, self.ctx.stop):
+            return True
+        if not self.ctx.stop.is_set():
+            self.log.error("start timeout: %s never joined", sorted(needed - self.presence.alive()))
+        return False
 
-    k = 0
-    for k in range(steps):
-        if stop.is_set():
-            log.info("stopping at step %d on signal", k)
-            break
-        inbox.begin(k)
-        measured = plant.measure()
-        for a in agents:
-            link.put(pub_meas[a].put, wire.encode(wire.Measurement(a, k, plant.t_s, measured[a])))
+    def run(self) -> int:
+        """Fly every step (measure -> collect controls -> integrate), then announce the end;
+        returns the number of steps flown."""
+        steps, dt = self.ctx.scenario.time.steps, self.ctx.scenario.time.dt_s
+        self.pub_event.put(wire.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
+        self.log.info(
+            "start: %d steps of %.3f s, %s", steps, dt, "real time" if self.realtime else "lockstep"
+        )
+        t0 = time.monotonic()
+        cpu = CpuMeter()
+        cpu.start()
+        k = 0
+        while k < steps and not self.ctx.stop.is_set():
+            published = self._measure(k)
+            until = (
+                t0 + (k + 1) * dt if self.realtime else published + self.ctx.scenario.runtime.step_deadline_s
+            )
+            self._integrate(k, self._collect(k, published, until))
+            if self.realtime:
+                time.sleep(max(0.0, t0 + (k + 1) * dt - time.monotonic()))
+            k += 1
+        if k < steps:
+            self.log.info("stopping at step %d on signal", k)
+        self._publish_truth()
+        self._announce_end(k, time.monotonic() - t0, cpu)
+        return k
+
+    def _measure(self, k: int) -> float:
+        """Publish every agent's measurement of step ``k``; returns when (monotonic s)."""
+        self.inbox.begin(k)
+        measured = self.plant.measure()
+        for a in self.agents:
+            payload = wire.encode(wire.Measurement(a, k, self.plant.t_s, measured[a]))
+            self.link.put(self.pub_measurement[a].put, payload)
         published = time.monotonic()
         # the previous step's truth only after the measurements: the agents wait for those
-        publish_truth()
-        until = t0 + (k + 1) * dt if realtime else published + scenario.runtime.step_deadline_s
-        got = inbox.collect(presence, agents, until)
-        if got and len(got) == len(agents):
+        self._publish_truth()
+        return published
+
+    def _collect(self, k: int, published: float, until: float) -> dict[str, wire.Control]:
+        """The controls of step ``k`` from every live agent, or those in by ``until``."""
+        got = self.inbox.collect(self.presence, self.agents, until)
+        if got and len(got) == len(self.agents):
             # publish -> last control, less the slowest solve: what the bus and glue cost
             waited = time.monotonic() - published
-            step_s.append(waited)
-            overhead_s.append(waited - max(c.solve_s for c in got.values()))
-        failsafe = {a for a in agents if a not in got}
-        for a in failsafe:
-            misses[a] += 1
-            if misses[a] == 1 or misses[a] % 20 == 0:
-                log.warning("step %d: no control from %s, failsafe (%d so far)", k, a, misses[a])
-        truth = plant.step({a: c.u for a, c in got.items()})
-        pending[:] = [
-            (a, wire.encode(wire.Truth(a, k + 1, plant.t_s, truth[a], plant.applied[a], a in failsafe)))
-            for a in agents
-        ]
-        if realtime:
-            time.sleep(max(0.0, t0 + (k + 1) * dt - time.monotonic()))
-    else:
-        k = steps
-    publish_truth()
-    elapsed = time.monotonic() - t0
-    detail = {
-        "steps": k,
-        "deadline_misses": misses,
-        "wall_s": elapsed,
-        "rejected": rejects.counts(),
-        "step_ms": timing_summary(step_s),
-        "bus_overhead_ms": timing_summary(overhead_s),
-        "measurements_dropped": link.dropped,
-    }
-    pub_event.put(wire.encode(wire.Event("end", k, detail)))
-    log.info(
-        "end after %d steps in %.2f s (%.1fx real time, %s), misses %s",
-        k,
-        elapsed,
-        k * dt / max(elapsed, 1e-9),
-        cpu.summary(k),
-        misses,
-    )
-    if wait_for_logger:
-        # keep serving until the logger has written its files and left
-        with presence.changed:
-            presence.changed.wait_for(
-                lambda: names.LOGGER not in presence.alive() or stop.is_set(), timeout=30
+            self.step_s.append(waited)
+            self.overhead_s.append(waited - max(c.solve_s for c in got.values()))
+        for a in self.agents:
+            if a not in got:
+                self.misses[a] += 1
+                if self.misses[a] == 1 or self.misses[a] % 20 == 0:
+                    self.log.warning(
+                        "step %d: no control from %s, failsafe (%d so far)", k, a, self.misses[a]
+                    )
+        return got
+
+    def _integrate(self, k: int, got: dict[str, wire.Control]) -> None:
+        """Apply the controls (the failsafe where one is missing) over one interval."""
+        truth = self.plant.step({a: c.u for a, c in got.items()})
+        self._pending_truth = [
+            (
+                a,
+                wire.encode(
+                    wire.Truth(a, k + 1, self.plant.t_s, truth[a], self.plant.applied[a], a not in got)
+                ),
             )
+            for a in self.agents
+        ]
+
+    def _publish_truth(self) -> None:
+        for a, payload in self._pending_truth:
+            self.pub_truth[a].put(payload)
+        self._pending_truth = []
+
+    def _announce_end(self, k: int, elapsed_s: float, cpu: CpuMeter) -> None:
+        detail = {
+            "steps": k,
+            "deadline_misses": self.misses,
+            "wall_s": elapsed_s,
+            "rejected": self.rejects.counts(),
+            "step_ms": timing_summary(self.step_s),
+            "bus_overhead_ms": timing_summary(self.overhead_s),
+            "measurements_dropped": self.link.dropped,
+        }
+        self.pub_event.put(wire.encode(wire.Event("end", k, detail)))
+        rtf = k * self.ctx.scenario.time.dt_s / max(elapsed_s, 1e-9)
+        self.log.info(
+            "end after %d steps in %.2f s (%.1fx real time, %s), misses %s",
+            k,
+            elapsed_s,
+            rtf,
+            cpu.summary(k),
+            self.misses,
+        )
+
+    def linger_for(self, name: str, timeout_s: float = 30.0) -> None:
+        """Keep serving until ``name`` (the logger, writing its files) has left."""
+        with self.presence.changed:
+            self.presence.changed.wait_for(
+                lambda: name not in self.presence.alive() or self.ctx.stop.is_set(), timeout=timeout_s
+            )
+
+
+def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tuple[str, ...] = ()) -> int:
+    """The plant's process body: wait for everyone, fly the mission, announce its end."""
+    proc = PlantProcess(ctx, realtime)
+    needed = set(ctx.scenario.agents.ids) | ({names.LOGGER} if wait_for_logger else set()) | set(wait_for)
+    if not proc.wait_for(needed):
+        return 0 if ctx.stop.is_set() else 1
+    proc.run()
+    if wait_for_logger:
+        proc.linger_for(names.LOGGER)
     return 0
 
 
-def main(
-    scenario: scn.Scenario,
-    bus: BusConfig,
-    realtime: bool,
-    wait_for_logger: bool,
-    verbose: bool,
-    wait_for: tuple[str, ...] = (),
-) -> int:
-    """Serve ``scenario`` and fly it once every participant is there."""
-    body = lambda ctx: fly(ctx, realtime, wait_for_logger, wait_for)  # noqa: E731
-    return run_process(names.PLANT, bus, body, scenario=scenario, verbose=verbose)
+def main(argv: list[str] | None = None) -> int:
+    """``python -m plant.run``: serve the scenario and fly it once every participant is there."""
+    return process_main("plant.run", build_parser(), _start, argv)
+
+
+def _start(args: argparse.Namespace) -> int:
+    return run_process(
+        names.PLANT,
+        bus_config_from_args(args),
+        lambda ctx: fly(ctx, args.realtime, not args.no_logger, tuple(args.wait_for)),
+        scenario=scenario_from_args(args),
+        verbose=args.verbose,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -221,16 +269,4 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 if __name__ == "__main__":
-    args = build_parser().parse_args()
-    sys.exit(
-        cli_exit_code(
-            "plant.run",
-            lambda: main(
-                scenario_from_args(args),
-                bus_config_from_args(args),
-                args.realtime,
-                not args.no_logger,
-                args.verbose,
-            ),
-        )
-    )
+    sys.exit(main())

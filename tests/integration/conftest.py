@@ -15,6 +15,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from common import names
 from common import scenario as scn
 from common.bus import BusConfig, Keys, open_session
 from mission.launcher import Mission, free_port, mission_commands
@@ -37,7 +38,7 @@ class MissionRun:
         return (self.run_dir / "logs" / f"{name}.log").read_text(errors="replace")
 
 
-OBSERVER = "observer"
+OBSERVER = names.OBSERVER
 
 
 @contextlib.contextmanager

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from common.lifecycle import CpuMeter
 
 
@@ -14,3 +16,31 @@ def test_cpu_summary_round_trips_through_a_log_line() -> None:
     ms = CpuMeter.ms_per_step(line)
     assert ms is not None and ms > 0
     assert CpuMeter.ms_per_step("no figure here") is None
+
+
+def test_every_entry_point_maps_bad_input_to_exit_2_in_one_line() -> None:
+    from agents.compiled import CompileError
+    from common.bus import BusError
+    from common.errors import PeerTimeout
+    from common.process import guarded
+    from common.scenario import ScenarioError
+
+    said: list[str] = []
+    for exc in (
+        ScenarioError("time.dt_s", "must be > 0"),
+        BusError("x"),
+        CompileError("y"),
+        PeerTimeout("z"),
+    ):
+
+        def body(exc: Exception = exc) -> int:
+            raise exc
+
+        assert guarded(said.append, body) == 2
+    assert said[0] == "scenario error: time.dt_s: must be > 0" and len(said) == 4
+
+    def bug() -> int:
+        raise KeyError("a bug is not bad input")
+
+    with pytest.raises(KeyError):
+        guarded(said.append, bug)

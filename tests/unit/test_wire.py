@@ -137,3 +137,51 @@ def test_reject_counter_counts_every_drop() -> None:
         counter.reject("plan", wire.WireError("bad_size"))
     counter.reject("control", wire.WireError("not_finite"))
     assert counter.counts() == {"plan:bad_size": 5, "control:not_finite": 1}
+
+
+def test_a_new_kind_is_one_registry_entry(tmp_path) -> None:
+    """Declaring a kind is all it takes: it encodes, decodes, validates and gets a
+    flight-log channel and schema, with no other code touched."""
+    from dataclasses import dataclass
+
+    from plant.flight_log import FlightLog, read_log, schemas
+
+    @dataclass(frozen=True)
+    class Battery:
+        agent: str
+        step: int
+        volts: np.ndarray
+        charging: bool
+
+    kind = wire.Kind(
+        "battery",
+        Battery,
+        (
+            wire.AGENT,
+            wire.STEP,
+            wire.Field("volts", wire.Vector(("cell1", "cell2"), ("V", "V")), "cell voltages"),
+            wire.Field("charging", wire.Flag(), "on the charger"),
+        ),
+        "a throw-away kind",
+    )
+    registry = wire.Registry([*wire.KINDS, kind])
+    msg = Battery("f1", 7, np.array([3.7, 3.6]), False)
+    back = registry.decode(registry.encode(msg), Battery, EXPECT, "f1")
+    assert back.step == 7 and back.volts.tobytes() == msg.volts.tobytes() and back.charging is False
+    bad = msgpack.packb({"v": 2, "kind": "battery", "agent": "f1", "step": 7, "volts": _f64(math.nan, 1.0)})
+    with pytest.raises(wire.WireError, match="not_finite"):
+        registry.decode(bad, Battery, EXPECT, "f1")
+    with pytest.raises(wire.WireError, match="sender_mismatch"):
+        registry.decode(registry.encode(msg), Battery, EXPECT, "f2")
+    schema = schemas(registry)["battery"]
+    assert schema["properties"]["volts"]["properties"]["cell1"]["description"] == "cell1 (V)"
+    log = FlightLog(tmp_path / "f.mcap", ("leader", "f1"), {}, registry)
+    log.write_message(msg, 0.05)
+    log.close()
+    topics = [t for t, _, _ in read_log(tmp_path / "f.mcap").messages]
+    assert topics == ["/battery/f1"]
+
+
+def test_a_dataclass_and_its_declared_fields_must_agree() -> None:
+    with pytest.raises(TypeError, match="fields"):
+        wire.Kind("bad", wire.Control, (wire.AGENT, wire.STEP), "fields missing")

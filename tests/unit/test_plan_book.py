@@ -1,0 +1,87 @@
+"""PlanBook: which plan an agent flies with at step k (the Jacobi scheme's k-1 plan)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from agents.plan_book import KEEP_STEPS, PlanBook
+from common.wire import PlanBroadcast
+
+
+def _plan(agent: str, step: int, prior: bool = False) -> PlanBroadcast:
+    return PlanBroadcast(agent, step, np.full((4, 6), float(step)), prior)
+
+
+def test_a_prior_made_at_the_step_is_ready_and_selected_until_a_solved_one_arrives() -> None:
+    book = PlanBook()
+    assert not book.ready("f1", 0) and book.select("f1", 0) is None
+    book.add(_plan("f1", 0, prior=True))
+    assert book.ready("f1", 0)
+    assert book.select("f1", 0).prior
+    assert not book.ready("f1", 1)  # step 1 needs the solved plan of step 0
+    book.add(_plan("f1", 0))
+    assert book.ready("f1", 1)
+    chosen = book.select("f1", 1)
+    assert chosen.step == 0 and not chosen.prior
+
+
+def test_select_takes_the_latest_solved_plan_before_the_step_never_a_later_one() -> None:
+    book = PlanBook()
+    for k in (3, 5, 9):
+        book.add(_plan("leader", k))
+    assert book.select("leader", 6).step == 5
+    assert book.select("leader", 10).step == 9
+    assert book.select("leader", 3) is None  # nothing solved before step 3, no prior
+    assert not book.ready("leader", 7)  # the plan of step 6 is missing: stale, not ready
+
+
+def test_a_prior_from_after_the_step_is_not_used() -> None:
+    book = PlanBook()
+    book.add(_plan("f2", 12, prior=True))  # it resumed at 12
+    assert book.select("f2", 11) is None
+    assert book.select("f2", 12).step == 12
+
+
+def test_old_solved_plans_are_trimmed() -> None:
+    book = PlanBook()
+    for k in range(30):
+        book.add(_plan("f1", k))
+    assert book.select("f1", 30 - KEEP_STEPS - 1) is None  # trimmed: older than KEEP_STEPS
+    assert book.select("f1", 30 - KEEP_STEPS).step == 29 - KEEP_STEPS
+
+
+def test_gather_leaves_a_departed_source_out_and_waits_for_the_awaited_one() -> None:
+    book = PlanBook()
+    book.add(_plan("f1", 4))
+    book.add(_plan("f2", 4))
+    alive = {"f1"}
+
+    def late() -> None:
+        time.sleep(0.05)
+        book.add(_plan("leader", 4))
+
+    threading.Thread(target=late).start()
+    t0 = time.monotonic()
+    got = book.gather(
+        ("leader", "f1", "f2"),
+        5,
+        awaited=lambda s: s == "leader",
+        alive=lambda s: s in alive | {"leader"},
+        give_up=lambda: False,
+        timeout_s=5.0,
+    )
+    assert time.monotonic() - t0 < 4.0  # woken by the plan, not by the timeout
+    assert sorted(got) == ["f1", "leader"]  # f2 departed: its last plan is a ghost
+    assert got["leader"].step == 4
+
+
+def test_gather_gives_up_when_told_and_returns_what_it_has() -> None:
+    book = PlanBook()
+    book.add(_plan("f1", 2))
+    got = book.gather(
+        ("leader", "f1"), 3, awaited=lambda s: True, alive=lambda s: True, give_up=lambda: True, timeout_s=5.0
+    )
+    assert list(got) == ["f1"]
