@@ -18,8 +18,8 @@ import numpy as np
 from agents import cost_terms as terms
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
-from common.model import DPHI, NU, NX, PHI, POSITION, VY, VZ, continuous_model, discretise
-from common.scenario import Scenario
+from common.model import ATTITUDE, DPHI, NU, NX, PHI, POSITION, VY, VZ, continuous_model, discretise
+from common.scenario import Scenario, ScenarioError
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,11 @@ class CentralisedOCP:
     """Built once for the scenario's agents; ``solve`` warm-starts from the last solution."""
 
     def __init__(self, scenario: Scenario, warm_start: bool = True) -> None:
+        if scenario.cost.roll_bound_rad > 0:
+            raise ScenarioError(
+                "cost.roll_bound_rad",
+                "the centralised baseline does not pose the soft roll bound: set it to 0",
+            )
         self.scenario = scenario
         self.ids = scenario.agents.ids
         p = scenario.vehicle.params()
@@ -67,6 +72,7 @@ class CentralisedOCP:
             g.append(x[:, 0] - x0[a])
             g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd) for k in range(n)]
             j += terms.control(u, self._hover, cost.r_diag, dt)
+            j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
         lead = xs[sc.leader]
         j += terms.tracking(lead[list(POSITION), 1:], ref[list(POSITION), 1:], cost.q_diag, dt)
         j += terms.terminal(lead[:, n], ref[:, n], cost.p_diag)

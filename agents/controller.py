@@ -1,6 +1,8 @@
 """One agent's receding-horizon controller: the numerics its process loop calls every step.
 
-It knows its own measured state and its neighbours' broadcast plans, never ground truth.
+Per step: :meth:`AgentController.observe` its sensors' reading (the estimator turns it into
+a state estimate, fed with the control it applied), then :meth:`AgentController.step` its
+OCP from that estimate and its neighbours' broadcast plans.  It never sees ground truth.
 The same class runs inside ``formation sim`` and inside ``python -m agents.run``, which is
 what makes the distributed run reproduce the single-process one bit for bit.
 """
@@ -11,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.estimator import Estimate, build_estimator
 from agents.ocp import AgentOCP, OcpShape, SolveResult
 from common.model import POSITION, continuous_model, discretise, hover_rollout
 from common.plan import Plan, aged, prior_plan
@@ -60,6 +63,10 @@ class AgentController:
         self._warm = warm_start
         self._roles: dict[str, Role] = {}
         self.role = self._role_under(scenario.leader)
+        self.estimator = build_estimator(scenario, scenario.initial_states()[agent_id])
+        self.estimate: Estimate | None = None
+        self._applied: np.ndarray | None = None
+        self._observed_step: int | None = None
 
     def _role_under(self, leader: str) -> Role:
         if leader not in self._roles:
@@ -117,42 +124,64 @@ class AgentController:
         it had never solved, so the mission's numbers do not change.
         """
         x0 = self.scenario.initial_states()
-        plans = {s: self.prior_plan(0, x0[s]) for s in self.plan_sources}
-        self.step(0, x0[self.agent], plans)
+        plans = {s: prior_plan(s, 0, x0[s], self.model, self.horizon_steps) for s in self.plan_sources}
+        self._solve(0, x0[self.agent], plans)
         self.ocp.reset()
 
-    def failed_step(self, step: int, measurement: np.ndarray, reason: str) -> Decision:
+    def observe(self, step: int, reading: np.ndarray) -> Estimate:
+        """Estimate the state at ``step`` from the sensors' ``reading`` (m,) and the control
+        applied since the last step observed (hover over any steps missed in between)."""
+        if self._observed_step is None and step > 0:
+            self.estimator.restart(reading)  # joining in flight: no prior but the reading
+        gap = 1 if self._observed_step is None else step - self._observed_step
+        self.estimate = self.estimator.step(reading, self._applied, gap, self.params.hover_input)
+        self._observed_step = step
+        return self.estimate
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state this agent believes it is in (6,): its last estimate."""
+        if self.estimate is None:
+            raise RuntimeError("observe() a reading before planning")
+        return self.estimate.state
+
+    def failed_step(self, step: int, reason: str) -> Decision:
         """What the agent does when its solve fails at ``step``: the OCP's safe control."""
-        result = self.ocp.fail(measurement, reason)
-        return Decision(control=result.control, plan=Plan(self.agent, step, result.states), result=result)
+        result = self.ocp.fail(self.state, reason)
+        return self._decided(step, result)
 
-    def prior_plan(self, step: int, measurement: np.ndarray) -> Plan:
-        """The plan announced before the first solve (own state propagated under hover)."""
-        return prior_plan(self.agent, step, measurement, self.model, self.horizon_steps)
+    def prior_plan(self, step: int) -> Plan:
+        """The plan announced before the first solve (own estimate propagated under hover)."""
+        return prior_plan(self.agent, step, self.state, self.model, self.horizon_steps)
 
-    def step(self, step: int, measurement: np.ndarray, plans: dict[str, Plan]) -> Decision:
-        """Solve step ``step`` from ``measurement`` (6,) and the latest ``plans`` of the sources.
+    def step(self, step: int, plans: dict[str, Plan]) -> Decision:
+        """Solve step ``step`` from the last estimate and the latest ``plans`` of the sources.
 
         A source missing from ``plans`` is flown without: a missing neighbour's distance term
         is switched off, and without the leader's plan a follower holds its own course
         (its state propagated under hover is its reference).
         """
+        return self._decided(step, self._solve(step, self.state, plans))
+
+    def _decided(self, step: int, result: SolveResult) -> Decision:
+        self._applied = result.control
+        return Decision(control=result.control, plan=Plan(self.agent, step, result.states), result=result)
+
+    def _solve(self, step: int, x: np.ndarray, plans: dict[str, Plan]) -> SolveResult:
+        """The OCP of the current role from state ``x`` (6,)."""
         if self.is_leader:
             t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
-            result = self.ocp.solve(measurement, self._reference.state(t))
+            return self.ocp.solve(x, self._reference.state(t))
+        leader_plan = plans.get(self.leader)
+        if leader_plan is not None:
+            reference = aged(leader_plan, step, self.model).copy()
+            reference[:, list(POSITION)] += self.role.offset
         else:
-            leader_plan = plans.get(self.leader)
-            if leader_plan is not None:
-                reference = aged(leader_plan, step, self.model).copy()
-                reference[:, list(POSITION)] += self.role.offset
-            else:
-                reference = hover_rollout(self.model, measurement, self.horizon_steps)
-            known = [plans.get(n) for n in self.neighbours]
-            nbr = np.zeros((len(known), self.horizon_steps + 1, 2))
-            for i, plan in enumerate(known):
-                if plan is not None:
-                    nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
-            weights = np.array([p is not None for p in known], dtype=float)
-            result = self.ocp.solve(measurement, reference, nbr, neighbour_weights=weights)
-        plan = Plan(agent=self.agent, step=step, states=result.states)
-        return Decision(control=result.control, plan=plan, result=result)
+            reference = hover_rollout(self.model, x, self.horizon_steps)
+        known = [plans.get(n) for n in self.neighbours]
+        nbr = np.zeros((len(known), self.horizon_steps + 1, 2))
+        for i, plan in enumerate(known):
+            if plan is not None:
+                nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
+        weights = np.array([p is not None for p in known], dtype=float)
+        return self.ocp.solve(x, reference, nbr, neighbour_weights=weights)

@@ -41,6 +41,20 @@ def distance(pos: ca.SX, other: ca.SX, d_m: float | ca.SX, weight: float | ca.SX
     return dt_s * weight * ca.sumsqr(d_m - dist)
 
 
+def attitude(roll: ca.SX, attitude_diag: tuple[float, ...], dt_s: float) -> ca.SX:
+    """dt sum_k (w_phi phi_k^2 + w_dphi phi'_k^2) on ``roll`` (2, K) = (phi, phi') rows: not
+    in Table II; it damps the lateral loop (docs/architecture.md).  Zero weights add nothing."""
+    if not any(attitude_diag):
+        return ca.SX(0)
+    return dt_s * ca.sum2(ca.sum1(roll * (ca.DM(np.diag(attitude_diag)) @ roll)))
+
+
+def slack(s: ca.SX, weight: float, dt_s: float) -> ca.SX:
+    """dt w sum_k (s_k + s_k^2): the exact (linear) and smooth (quadratic) penalty on the
+    slack of a softened bound, s >= 0 in the bound's unit (rad)."""
+    return dt_s * weight * (ca.sum1(s) + ca.sumsqr(s))
+
+
 def terminal(x_n: ca.SX, target: ca.SX, p_diag: tuple[float, ...]) -> ca.SX:
     """(x_N - x_target)' P (x_N - x_target)."""
     e = x_n - target

@@ -38,7 +38,7 @@ from agents import cost_terms as terms
 from agents.compiled import CompileError, compiled_nlpsol
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
-from common.model import NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
+from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.scenario import CostSpec, SolverSpec
 
 
@@ -134,6 +134,7 @@ class AgentOCP:
         g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd + ed @ w[:, k]) for k in range(n)]
 
         j = terms.control(u, self._hover, cost.r_diag, dt)
+        j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
         pos = x[list(POSITION), 1:]
         pos_ref = ref[list(POSITION), 1:]
         if shape.leader:
@@ -143,8 +144,16 @@ class AgentOCP:
             for i in range(nb):
                 j += terms.distance(pos, nbr[2 * i : 2 * i + 2, 1:], dist[i], cost.beta * nbw[i], dt)
         j += terms.terminal(x[:, n], ref[:, n], cost.p_diag)
+        # the soft roll bound |phi| <= roll_bound + s, s >= 0 penalised (attitude-bound scenario)
+        self._n_slack = n if cost.roll_bound_rad > 0 else 0
+        s = ca.SX.sym("s", self._n_slack)
+        g_roll = []
+        if self._n_slack:
+            j += terms.slack(s, cost.roll_slack_weight, dt)
+            phi = x[ATTITUDE[0], 1:].T
+            g_roll = [ca.vertcat(phi[k] - s[k], -phi[k] - s[k]) for k in range(n)]
 
-        dec = ca.veccat(x, v)
+        dec = ca.veccat(x, v, s)
         par = ca.veccat(x0, ref, nbr, w, nbw)
         quadratic = shape.leader
         opts = ipopt_options(
@@ -156,7 +165,7 @@ class AgentOCP:
             warm_start=self._warm,
         )
         self.ipopt_options = opts
-        nlp = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+        nlp = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll)}, opts)
         if solver.compiled:
             try:
                 nlp = compiled_nlpsol(nlp, opts, compile_missing=compile_missing)
@@ -164,7 +173,8 @@ class AgentOCP:
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
         self._call = SolverCall(nlp)
         self._n_dec = dec.numel()
-        self._n_g = NX * (n + 1)
+        self._n_dyn = NX * (n + 1)
+        self._n_g = self._n_dyn + 2 * self._n_slack
         self._n_par = par.numel()
         lower = np.zeros(NU)
         lower[0] = 0.0  # rotors cannot pull: thrust >= 0 N
@@ -172,9 +182,10 @@ class AgentOCP:
         lbv = np.tile(lower, n)
         ubv = np.ones(NU * n)
         inf = np.full(NX * (n + 1), np.inf)
-        self._lbx = np.concatenate([-inf, lbv])
-        self._ubx = np.concatenate([inf, ubv])
-        self._zeros_g = np.zeros(self._n_g)
+        self._lbx = np.concatenate([-inf, lbv, np.zeros(self._n_slack)])
+        self._ubx = np.concatenate([inf, ubv, np.full(self._n_slack, np.inf)])
+        self._lbg = np.concatenate([np.zeros(self._n_dyn), np.full(2 * self._n_slack, -np.inf)])
+        self._ubg = np.concatenate([np.zeros(self._n_dyn), np.full(2 * self._n_slack, cost.roll_bound_rad)])
 
     # -- solving ------------------------------------------------------------------------
     def solve(
@@ -215,8 +226,8 @@ class AgentOCP:
             p=p,
             lbx=self._lbx,
             ubx=self._ubx,
-            lbg=self._zeros_g,
-            ubg=self._zeros_g,
+            lbg=self._lbg,
+            ubg=self._ubg,
             lam_x0=guess["lam_x"],
             lam_g0=guess["lam_g"],
         )
@@ -254,12 +265,13 @@ class AgentOCP:
 
     def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.shape.horizon_steps
-        states = z[: NX * (n + 1)].reshape(n + 1, NX)
-        inputs = z[NX * (n + 1) :].reshape(n, NU) * self._scale
+        states = z[: self._n_dyn].reshape(n + 1, NX)
+        inputs = z[self._n_dyn : self._n_dyn + NU * n].reshape(n, NU) * self._scale
         return states, inputs
 
-    def _pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        return np.concatenate([states.ravel(), (inputs / self._scale).ravel()])
+    def _pack(self, states: np.ndarray, inputs: np.ndarray, slack: np.ndarray | None = None) -> np.ndarray:
+        slack = np.zeros(self._n_slack) if slack is None else slack
+        return np.concatenate([states.ravel(), (inputs / self._scale).ravel(), slack])
 
     def _initial_guess(self, x0: np.ndarray, reference: np.ndarray) -> dict[str, np.ndarray]:
         n = self.shape.horizon_steps
@@ -277,16 +289,24 @@ class AgentOCP:
         states[-1] = self._model.Ad @ states[-2] + self._model.Bd @ inputs[-1] + self._model.cd
         states[0] = x0
         inputs = _shift_rows(inputs)
+        nxs, nus = self._n_dyn, self._n_dyn + NU * n
+        slack = _shift_rows(self._last["x"][nus:]) if self._n_slack else None
         lam_x = self._last["lam_x"]
-        nxs = NX * (n + 1)
         lam_x = np.concatenate(
             [
                 _shift_rows(lam_x[:nxs].reshape(n + 1, NX)).ravel(),
-                _shift_rows(lam_x[nxs:].reshape(n, NU)).ravel(),
+                _shift_rows(lam_x[nxs:nus].reshape(n, NU)).ravel(),
+                _shift_rows(lam_x[nus:]) if self._n_slack else np.zeros(0),
             ]
         )
-        lam_g = _shift_rows(self._last["lam_g"].reshape(n + 1, NX)).ravel()
-        return {"x": self._pack(states, inputs), "lam_x": lam_x, "lam_g": lam_g}
+        lam_g = self._last["lam_g"]
+        lam_g = np.concatenate(
+            [
+                _shift_rows(lam_g[:nxs].reshape(n + 1, NX)).ravel(),
+                _shift_rows(lam_g[nxs:].reshape(n, 2)).ravel() if self._n_slack else np.zeros(0),
+            ]
+        )
+        return {"x": self._pack(states, inputs, slack), "lam_x": lam_x, "lam_g": lam_g}
 
     def _fallback(self, x0: np.ndarray, status: str, iterations: int, elapsed: float) -> SolveResult:
         """Safe control after a failed solve: the previous good plan, shifted, else hover."""

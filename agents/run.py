@@ -1,9 +1,10 @@
 """One quadrotor as its own OS process: ``python -m agents.run --id leader``.
 
-Per step (:meth:`AgentProcess.run`): measure (its own measurement from the plant), gather
-the step k-1 plans of its live plan sources (the lockstep Jacobi scheme; at its first
-step, their prior plans), decide (solve its OCP), publish plan then control.  It never
-reads ground truth.
+Per step (:meth:`AgentProcess.run`): measure (its own sensors' reading from the plant),
+estimate (its Kalman filter), gather the step k-1 plans of its live plan sources (the
+lockstep Jacobi scheme; at its first step, their prior plans), decide (solve its OCP from
+the estimate), publish plan then control (then the estimate, for the flight log).  It
+never reads ground truth.
 """
 
 from __future__ import annotations
@@ -20,13 +21,13 @@ from agents.controller import AgentController, Decision
 from agents.leadership import Leadership
 from agents.plan_book import PlanBook
 from common import wire
-from common.bus import add_bus_arguments, bus_config_from_args
+from common.bus import add_bus_arguments
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.plan import Plan
 from common.presence import Presence
-from common.process import ProcessContext, process_main, run_process
-from common.scenario_cli import add_scenario_arguments, overrides_from_args
+from common.process import ProcessContext, process_main
+from common.scenario_cli import add_scenario_arguments
 
 MEASUREMENT_QUEUE = 64
 
@@ -44,7 +45,11 @@ class AgentProcess:
         self.agent = agent
         self.fail_steps = fail_steps
         self.ctl = AgentController(scenario, agent)
-        self.expect = wire.Expect(frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1)
+        self.expect = wire.Expect(
+            frozenset(scenario.agents.ids),
+            scenario.time.horizon_steps + 1,
+            self.ctl.estimator.sensors.observed,
+        )
         self.rejects = wire.RejectCounter(ctx.log)
         self.gate = wire.StepGate()
         self.book = PlanBook()
@@ -59,10 +64,11 @@ class AgentProcess:
             ctx.session, ctx.keys, agent, scenario.succession(), self.presence, ctx.log
         )
         ctx.on_close(self.leadership.close)
-        ctx.subscribe(ctx.keys.measurement(agent), self._on_measurement)
+        ctx.subscribe(ctx.keys.of(wire.Measurement, agent), self._on_measurement)
         ctx.subscribe(ctx.keys.event, self._on_event)
-        self.pub_plan = ctx.publisher(ctx.keys.plan(agent))
-        self.pub_control = ctx.publisher(ctx.keys.control(agent))
+        self.pub_plan = ctx.publisher(ctx.keys.of(wire.PlanBroadcast, agent))
+        self.pub_control = ctx.publisher(ctx.keys.of(wire.Control, agent))
+        self.pub_estimate = ctx.publisher(ctx.keys.of(wire.EstimateReport, agent))
         lk = scenario.links
         self.link = LossyLink(lk.drop_probability, lk.delay_ms, scenario.seed, agent)
         ctx.on_close(self.link.close)
@@ -86,9 +92,10 @@ class AgentProcess:
 
     # -- the scheme -----------------------------------------------------------------------
     def run(self) -> None:
-        """measure -> gather plans -> decide -> publish, once per step, until the end."""
+        """measure -> estimate -> gather plans -> decide -> publish, once per step, until the end."""
         while (m := self._measure()) is not None:
             self.cpu.start()
+            self.ctl.observe(m.step, m.values)
             if m.step != self._last_step + 1 or self._last_step < 0:
                 self._announce_prior(m)
             plans = self._gather_plans(m.step, self._plan_wait(m.step))
@@ -135,11 +142,11 @@ class AgentProcess:
     def _decide(self, m: wire.Measurement, plans: dict[str, Plan]) -> Decision:
         if m.step in self.fail_steps:
             return self._injected_failure(m)
-        return self.ctl.step(m.step, m.state, plans)
+        return self.ctl.step(m.step, plans)
 
     def _injected_failure(self, m: wire.Measurement) -> Decision:
         """Fault injection: the step's solve is treated as failed, the safe control flown."""
-        return self.ctl.failed_step(m.step, m.state, "injected solver failure")
+        return self.ctl.failed_step(m.step, "injected solver failure")
 
     def _publish(self, step: int, decision: Decision) -> None:
         res = decision.result
@@ -148,6 +155,10 @@ class AgentProcess:
         )
         control = wire.Control(self.agent, step, decision.control, res.solve_s, res.iterations, res.success)
         self.link.put(self.pub_control.put, wire.encode(control))
+        est = self.ctl.estimate
+        t_s = step * self.ctx.scenario.time.dt_s
+        report = wire.EstimateReport(self.agent, step, t_s, est.state, est.covariance_diag, est.innovation)
+        self.pub_estimate.put(wire.encode(report))  # for the record only: not on any critical path
         if not res.success:
             self.failures += 1
             self.log.warning("step %d: %s", step, res.status)
@@ -160,7 +171,7 @@ class AgentProcess:
     def _announce_prior(self, m: wire.Measurement) -> None:
         """First step or a gap (joining, resuming after a stall): announce the hover plan
         the neighbours fly with until our first solved one arrives."""
-        prior = self.ctl.prior_plan(m.step, m.state)
+        prior = self.ctl.prior_plan(m.step)
         self.link.put(
             self.pub_plan.put, wire.encode(wire.PlanBroadcast(self.agent, m.step, prior.states, True))
         )
@@ -183,7 +194,7 @@ class AgentProcess:
         """Subscribe to the plans of the sources not yet heard (kept for the whole flight)."""
         for src in self.ctl.plan_sources:
             if src not in self._heard_since:
-                self.ctx.subscribe(self.ctx.keys.plan(src), self._on_plan)
+                self.ctx.subscribe(self.ctx.keys.of(wire.PlanBroadcast, src), self._on_plan)
                 self._heard_since[src] = step
 
     def _awaited(self, source: str, step: int) -> bool:
@@ -251,17 +262,12 @@ def fly(ctx: ProcessContext, agent: str, fail_steps: frozenset[int] = frozenset(
 def main(argv: list[str] | None = None) -> int:
     """``python -m agents.run --id X``: fly agent X until the plant announces the end or a
     signal arrives."""
-    return process_main("agents.run", build_parser(), _start, argv)
-
-
-def _start(args: argparse.Namespace) -> int:
-    return run_process(
-        f"agent[{args.agent}]",
-        bus_config_from_args(args),
-        lambda ctx: fly(ctx, args.agent, args.fail_solves),
-        scenario_file=args.scenario,
-        overrides=overrides_from_args(args),
-        verbose=args.verbose,
+    return process_main(
+        "agents.run",
+        build_parser(),
+        lambda a: f"agent[{a.agent}]",
+        lambda ctx, a: fly(ctx, a.agent, a.fail_solves),
+        argv,
     )
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import zenoh
 
 from common.errors import SetupError
+from common.wire import KINDS
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
@@ -71,17 +72,13 @@ class Keys:
     def __init__(self, run: str) -> None:
         self.prefix = f"formation/{run}"
 
-    def measurement(self, agent: str) -> str:
-        return f"{self.prefix}/measurement/{agent}"
+    def of(self, kind: type, agent: str) -> str:
+        """The key an agent's messages of class ``kind`` travel on (``measurement/f1``)."""
+        return f"{self.prefix}/{KINDS.of(kind).name}/{agent}"
 
-    def truth(self, agent: str) -> str:
-        return f"{self.prefix}/truth/{agent}"
-
-    def control(self, agent: str) -> str:
-        return f"{self.prefix}/control/{agent}"
-
-    def plan(self, agent: str) -> str:
-        return f"{self.prefix}/plan/{agent}"
+    def every(self, kind: type) -> str:
+        """Every agent's messages of class ``kind`` (``control/*``)."""
+        return self.all(KINDS.of(kind).name)
 
     def alive(self, name: str) -> str:
         return f"{self.prefix}/alive/{name}"
@@ -91,6 +88,7 @@ class Keys:
         return f"{self.prefix}/leader/{agent}"
 
     def all(self, topic: str) -> str:
+        """Every name under ``topic`` (message kinds: use :meth:`every`)."""
         return f"{self.prefix}/{topic}/*"
 
     @property

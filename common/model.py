@@ -31,6 +31,10 @@ NX = len(STATE_NAMES)
 NU = len(INPUT_NAMES)
 POSITION = (Y, Z)
 """Indices of the planar position Gamma = (y, z) in the state."""
+ATTITUDE = (PHI, DPHI)
+"""Indices of roll and roll rate."""
+PROCESS_NOISE_ROWS = (VY, VZ, DPHI)
+"""The paper's w = [0, w1, 0, w2, 0, w3]: noise enters the rate rows."""
 
 
 @dataclass(frozen=True)

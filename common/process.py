@@ -20,9 +20,10 @@ from typing import Any, TypeVar
 import zenoh
 
 from common import scenario as scn
-from common.bus import BusConfig, Keys, direct, open_session
+from common.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
 from common.errors import USAGE_EXIT, SetupError
 from common.lifecycle import setup_logging, stop_on_signals
+from common.scenario_cli import overrides_from_args
 from common.scenario_service import fetch_scenario
 
 T = TypeVar("T")
@@ -65,13 +66,26 @@ def cli_exit_code(prog: str, body: Callable[[], int]) -> int:
 def process_main(
     prog: str,
     parser: argparse.ArgumentParser,
-    start: Callable[[argparse.Namespace], int],
+    name: Callable[[argparse.Namespace], str],
+    body: Callable[[ProcessContext, argparse.Namespace], int],
     argv: list[str] | None = None,
 ) -> int:
-    """A process's ``main``: parse ``argv`` and ``start`` it; flags that do not make a valid
-    config are one line and exit 2."""
+    """A process's ``main``: parse ``argv`` (the flags of add_bus_arguments and
+    add_scenario_arguments, and ``--verbose``) and :func:`run_process` ``body`` as
+    ``name(args)``; flags that do not make a valid config are one line and exit 2."""
     args = parser.parse_args(argv)
-    return cli_exit_code(prog, lambda: start(args))
+
+    def start() -> int:
+        return run_process(
+            name(args),
+            bus_config_from_args(args),
+            lambda ctx: body(ctx, args),
+            scenario_file=args.scenario,
+            overrides=overrides_from_args(args),
+            verbose=args.verbose,
+        )
+
+    return cli_exit_code(prog, start)
 
 
 @dataclass

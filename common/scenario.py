@@ -18,10 +18,14 @@ import numpy as np
 from common.formation import KINDS as FORMATION_KINDS
 from common.formation import Formation
 from common.formation import build as build_formation
-from common.model import NX, POSITION, QuadrotorParams
+from common.model import DPHI, NX, PHI, POSITION, STATE_NAMES, QuadrotorParams, Y, Z
 from common.reference import SineReference
+from common.sensors import Sensor, SensorModel
 
 NOISE_KINDS = ("none", "process", "localisation", "both")
+SENSOR_SETS = ("fix_imu", "full_state", "custom")
+ESTIMATOR_KINDS = ("kalman", "none")
+PLANT_MODELS = ("linear", "nonlinear")
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
 
 
@@ -122,7 +126,8 @@ class NoiseSpec:
     process_gain_diag: tuple[float, ...] = (1.0,) * NX
     """Diagonal of the paper's K; w enters the rate rows (m/s^2, m/s^2, rad/s^2)."""
     localisation_gain_diag: tuple[float, ...] = (1.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-    """Per-state gain of the localisation noise (default: position y, z only, in m)."""
+    """Per-state gain of the ``full_state`` sensor set's noise, times sigma (default: on
+    position y, z only, in m: the paper's literal reading)."""
 
     def validate(self, path: str) -> None:
         if self.kind not in NOISE_KINDS:
@@ -155,9 +160,18 @@ class CostSpec:
     """Follower's inter-agent distance penalty weight (1/m^2)."""
     slot_weight: float = 0.0
     """Follower's running weight on the slot position error (1/m^2); 0 leaves it to P."""
+    roll_bound_rad: float = 0.0
+    """A soft state bound |phi| <= roll_bound_rad in every OCP (0: none, as Table II); the
+    attitude-bound scenario's reading of the paper's pi/10."""
+    roll_slack_weight: float = 1000.0
+    """Penalty on the roll bound's slack s: dt w (s + s^2) per step (1/rad, 1/rad^2)."""
+    attitude_diag: tuple[float, ...] = (0.0, 0.0)
+    """Every agent's running weight on roll phi (1/rad^2) and roll rate phi' (s^2/rad^2):
+    not in Table II (0, 0 is its literal cost); a small roll-rate weight damps the lateral
+    loop under noise (docs/architecture.md)."""
 
     def validate(self, path: str) -> None:
-        for name, n in (("q_diag", 2), ("r_diag", 2), ("p_diag", NX)):
+        for name, n in (("q_diag", 2), ("r_diag", 2), ("p_diag", NX), ("attitude_diag", 2)):
             values = getattr(self, name)
             if len(values) != n:
                 raise ScenarioError(f"{path}.{name}", f"needs {n} entries, got {len(values)}")
@@ -166,7 +180,117 @@ class CostSpec:
         if any(v <= 0 for v in self.r_diag):
             raise ScenarioError(f"{path}.r_diag", f"R must be positive definite, got {list(self.r_diag)}")
         _non_negative(f"{path}.beta", self.beta)
+        _non_negative(f"{path}.roll_bound_rad", self.roll_bound_rad)
+        _positive(f"{path}.roll_slack_weight", self.roll_slack_weight)
         _non_negative(f"{path}.slot_weight", self.slot_weight)
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One sensor of a ``custom`` set."""
+
+    name: str = "fix"
+    states: tuple[str, ...] = ("y", "z")
+    """State names it observes (common.model.STATE_NAMES)."""
+    sigma: tuple[float, ...] = (0.2, 0.2)
+    """Noise standard deviation per observed state, in its unit (m, m/s, rad, rad/s)."""
+
+    def validate(self, path: str) -> None:
+        for i, name in enumerate(self.states):
+            if name not in STATE_NAMES:
+                raise ScenarioError(
+                    f"{path}.states[{i}]", f"{name!r} is not a state ({', '.join(STATE_NAMES)})"
+                )
+        if len(set(self.states)) != len(self.states) or not self.states:
+            raise ScenarioError(f"{path}.states", f"needs distinct states, got {list(self.states)}")
+        if len(self.sigma) != len(self.states):
+            raise ScenarioError(f"{path}.sigma", f"needs {len(self.states)} entries, got {len(self.sigma)}")
+        if any(s < 0 for s in self.sigma):
+            raise ScenarioError(f"{path}.sigma", f"must be >= 0, got {list(self.sigma)}")
+
+
+@dataclass(frozen=True)
+class SensorsSpec:
+    """What each quadrotor's sensors measure (the plant publishes only that)."""
+
+    set: str = "fix_imu"
+    """fix_imu: a position fix (y, z) with sigma = noise.sigma (Table I) and an IMU (roll,
+    roll rate) with ``imu_sigma``, velocities unmeasured | full_state: every state, with
+    noise.sigma times noise.localisation_gain_diag (the paper's literal reading) | custom:
+    the ``devices`` below."""
+    imu_sigma: tuple[float, ...] = (0.01, 0.02)
+    """fix_imu's IMU noise on roll (rad) and roll rate (rad/s)."""
+    devices: tuple[SensorSpec, ...] = ()
+    """The sensors of a ``custom`` set."""
+
+    def validate(self, path: str) -> None:
+        if self.set not in SENSOR_SETS:
+            raise ScenarioError(f"{path}.set", f"must be one of {SENSOR_SETS}, got {self.set!r}")
+        if len(self.imu_sigma) != 2 or any(s < 0 for s in self.imu_sigma):
+            raise ScenarioError(f"{path}.imu_sigma", f"needs 2 entries >= 0, got {list(self.imu_sigma)}")
+        if self.set == "custom" and not self.devices:
+            raise ScenarioError(f"{path}.devices", "a custom sensor set needs at least one device")
+        seen: set[str] = set()
+        for i, device in enumerate(self.devices):
+            twice = seen & set(device.states)
+            if twice:
+                raise ScenarioError(f"{path}.devices[{i}].states", f"{sorted(twice)} observed twice")
+            seen |= set(device.states)
+
+    def model(self, noise: "NoiseSpec") -> SensorModel:
+        """The sensors of this set under ``noise`` (its sigma, mean and whether it is on)."""
+        if self.set == "fix_imu":
+            sensors = (
+                Sensor("fix", (Y, Z), (noise.sigma, noise.sigma)),
+                Sensor("imu", (PHI, DPHI), tuple(self.imu_sigma)),
+            )
+        elif self.set == "full_state":
+            sigma = tuple(noise.sigma * g for g in noise.localisation_gain_diag)
+            sensors = (Sensor("full_state", tuple(range(NX)), sigma),)
+        else:
+            sensors = tuple(
+                Sensor(d.name, tuple(STATE_NAMES.index(s) for s in d.states), tuple(d.sigma))
+                for d in self.devices
+            )
+        return SensorModel(sensors, noisy=noise.localisation, mean=noise.mean)
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """Each agent's state estimator (agents/estimator.py)."""
+
+    kind: str = "kalman"
+    """kalman: a Kalman filter on the exact ZOH model | none: the measurement is the state
+    (only where the sensors measure every state)."""
+    q_scale: float = 0.7
+    """Tuning knob: the filter assumes the model's process noise (noise.sigma on the rate
+    rows when process noise is on, else ``process_floor``) times this; > 1 trusts the
+    readings more, < 1 the model (0.7: the closed loop's best over seeds, docs/results.md)."""
+    process_floor: float = 0.002
+    """Least process-noise sigma the filter assumes per rate row (m/s^2, rad/s^2), so it
+    keeps tracking a plant that departs from the model (nonlinear plant, no noise)."""
+    measurement_floor: float = 1e-4
+    """Least measurement sigma the filter assumes (noise off: readings are trusted)."""
+
+    def validate(self, path: str) -> None:
+        if self.kind not in ESTIMATOR_KINDS:
+            raise ScenarioError(f"{path}.kind", f"must be one of {ESTIMATOR_KINDS}, got {self.kind!r}")
+        _positive(f"{path}.q_scale", self.q_scale)
+        _positive(f"{path}.process_floor", self.process_floor)
+        _positive(f"{path}.measurement_floor", self.measurement_floor)
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """The simulated world."""
+
+    model: str = "linear"
+    """linear: the paper's hover linearisation, exact ZOH (the agents' own model) |
+    nonlinear: the planar quadrotor y'' = -(u1/m) sin phi, z'' = (u1/m) cos phi - g."""
+
+    def validate(self, path: str) -> None:
+        if self.model not in PLANT_MODELS:
+            raise ScenarioError(f"{path}.model", f"must be one of {PLANT_MODELS}, got {self.model!r}")
 
 
 @dataclass(frozen=True)
@@ -316,6 +440,13 @@ class Scenario:
     solver: SolverSpec = field(default_factory=SolverSpec)
     runtime: RuntimeSpec = field(default_factory=RuntimeSpec)
     links: LinksSpec = field(default_factory=LinksSpec)
+    sensors: SensorsSpec = field(default_factory=SensorsSpec)
+    estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    plant: PlantSpec = field(default_factory=PlantSpec)
+
+    def sensor_model(self) -> SensorModel:
+        """Every agent's sensors under this scenario's noise."""
+        return self.sensors.model(self.noise)
 
     @property
     def leader(self) -> str:
@@ -423,7 +554,21 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
         leader = scenario.agents.ids[int(rng.integers(len(scenario.agents.ids)))]
         scenario = dataclasses.replace(scenario, agents=dataclasses.replace(scenario.agents, leader=leader))
     scenario.formation_geometry()  # the agents must fit the formation
+    _check_estimator(scenario)
     return scenario
+
+
+def _check_estimator(scenario: Scenario) -> None:
+    try:
+        sensors = scenario.sensor_model()
+    except ValueError as exc:
+        raise ScenarioError("sensors", str(exc).removeprefix("sensors: ")) from None
+    if scenario.estimator.kind == "none" and sensors.unobserved:
+        raise ScenarioError(
+            "estimator.kind",
+            f"'none' flies on the raw measurement, but sensors.set = {scenario.sensors.set!r} does not "
+            f"measure {', '.join(sensors.unobserved)}: use 'kalman' or sensors.set = 'full_state'",
+        )
 
 
 def to_dict(scenario: Scenario) -> dict[str, Any]:

@@ -26,6 +26,9 @@ OVERRIDES: tuple[tuple[str, type, str, str], ...] = (
     ("--drop", float, "links.drop_probability", "override links.drop_probability (fault study)"),
     ("--delay-ms", float, "links.delay_ms", "override links.delay_ms (fault study)"),
     ("--compiled", bool, "solver.compiled", "set solver.compiled: OCPs as C compiled with cc, cached"),
+    ("--plant", str, "plant.model", "override plant.model: the linear model or the nonlinear quadrotor"),
+    ("--sensors", str, "sensors.set", "override sensors.set: what the plant publishes to each agent"),
+    ("--estimator", str, "estimator.kind", "override estimator.kind (none needs --sensors full_state)"),
 )
 
 
@@ -41,7 +44,13 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
         default=str(scn.DEFAULT_SCENARIO) if file_default else None,
         help="scenario TOML file" + ("" if file_default else " (default: fetch it from the plant)"),
     )
-    choices = {"--noise": scn.NOISE_KINDS, "--formation": scn.FORMATION_KINDS}
+    choices = {
+        "--noise": scn.NOISE_KINDS,
+        "--formation": scn.FORMATION_KINDS,
+        "--plant": scn.PLANT_MODELS,
+        "--sensors": scn.SENSOR_SETS,
+        "--estimator": scn.ESTIMATOR_KINDS,
+    }
     for flag, kind, _field, text in OVERRIDES:
         if kind is bool:  # a switch that only ever turns the field on; unset leaves the file's value
             group.add_argument(flag, action="store_const", const=True, default=None, help=text)

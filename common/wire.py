@@ -27,7 +27,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from common.model import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
+from common.model import INPUT_NAMES, INPUT_UNITS, NX, STATE_NAMES, STATE_UNITS
 
 SCHEMA_VERSION = 2
 MAX_PAYLOAD_BYTES = 1 << 20
@@ -52,6 +52,8 @@ class Expect:
     """Known agent ids."""
     plan_rows: int = 0
     """N+1 rows a plan must have (0: any up to MAX_PLAN_ROWS)."""
+    observed: tuple[int, ...] = ()
+    """The states a measurement must read, in order (empty: any)."""
 
 
 # -- field codecs: one per kind of value on the wire -------------------------------------
@@ -74,89 +76,94 @@ def _array_from(value: Any, name: str, size: int) -> np.ndarray:
     return a
 
 
-@dataclass(frozen=True)
-class Text:
-    """A non-empty string of at most 64 characters (ids, event names)."""
+class _Scalar:
+    """A value msgpack carries as is: checked, encoded, logged and described the same way."""
 
-    def encode(self, name: str, value: str) -> dict[str, Any]:
-        return {name: value}
+    json_type = ""
+    cast: Callable[[Any], Any] = staticmethod(lambda value: value)
+    """Plain Python value for msgpack (numpy scalars are not)."""
+    default: Any = None
+    """The value of a missing field (None: a missing field is a bad one)."""
 
-    def decode(self, raw: dict[str, Any], name: str) -> str:
-        value = raw.get(name)
-        if not isinstance(value, str) or not value or len(value) > MAX_TEXT:
+    def valid(self, value: Any) -> bool:
+        raise NotImplementedError
+
+    def encode(self, name: str, value: Any) -> dict[str, Any]:
+        return {name: self.cast(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> Any:
+        value = raw.get(name, self.default)
+        if not self.valid(value):
             raise WireError("bad_field", name)
         return value
 
-    def record(self, value: str) -> Any:
+    def record(self, value: Any) -> Any:
         return value
 
     def schema(self, description: str) -> dict[str, Any]:
-        return {"type": "string", "description": description}
+        return {"type": self.json_type, "description": description}
 
 
 @dataclass(frozen=True)
-class Integer:
+class Text(_Scalar):
+    """A non-empty string of at most 64 characters (ids, event names)."""
+
+    json_type = "string"
+
+    def valid(self, value: Any) -> bool:
+        return isinstance(value, str) and 0 < len(value) <= MAX_TEXT
+
+
+@dataclass(frozen=True)
+class Integer(_Scalar):
     """An integer in [lo, hi] (steps, counts)."""
 
     lo: int = -1
     hi: int = MAX_STEP
+    json_type = "integer"
+    cast = int
 
-    def encode(self, name: str, value: int) -> dict[str, Any]:
-        return {name: int(value)}
-
-    def decode(self, raw: dict[str, Any], name: str) -> int:
-        value = raw.get(name)
-        if isinstance(value, bool) or not isinstance(value, int) or not (self.lo <= value <= self.hi):
-            raise WireError("bad_field", name)
-        return value
-
-    def record(self, value: int) -> Any:
-        return value
-
-    def schema(self, description: str) -> dict[str, Any]:
-        return {"type": "integer", "description": description}
+    def valid(self, value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and self.lo <= value <= self.hi
 
 
 @dataclass(frozen=True)
-class Number:
+class Number(_Scalar):
     """A finite float64."""
 
-    def encode(self, name: str, value: float) -> dict[str, Any]:
-        return {name: float(value)}
+    json_type = "number"
+    cast = float
+
+    def valid(self, value: Any) -> bool:
+        return isinstance(value, int | float) and not isinstance(value, bool)
 
     def decode(self, raw: dict[str, Any], name: str) -> float:
-        value = raw.get(name)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise WireError("bad_field", name)
+        value = super().decode(raw, name)
         if not math.isfinite(value):
             raise WireError("not_finite", name)
         return float(value)
 
-    def record(self, value: float) -> Any:
-        return value
 
-    def schema(self, description: str) -> dict[str, Any]:
-        return {"type": "number", "description": description}
+@dataclass(frozen=True)
+class Flag(_Scalar):
+    """A boolean."""
+
+    json_type = "boolean"
+    cast = bool
+
+    def valid(self, value: Any) -> bool:
+        return isinstance(value, bool)
 
 
 @dataclass(frozen=True)
-class Flag:
-    """A boolean."""
+class Mapping(_Scalar):
+    """A free-form msgpack map (an event's details); missing is empty."""
 
-    def encode(self, name: str, value: bool) -> dict[str, Any]:
-        return {name: bool(value)}
+    json_type = "object"
+    default = {}  # noqa: RUF012 - read only, never mutated
 
-    def decode(self, raw: dict[str, Any], name: str) -> bool:
-        value = raw.get(name)
-        if not isinstance(value, bool):
-            raise WireError("bad_field", name)
-        return value
-
-    def record(self, value: bool) -> Any:
-        return value
-
-    def schema(self, description: str) -> dict[str, Any]:
-        return {"type": "boolean", "description": description}
+    def valid(self, value: Any) -> bool:
+        return isinstance(value, dict)
 
 
 def _named_schema(
@@ -213,26 +220,55 @@ class Rows:
 
 
 @dataclass(frozen=True)
-class Mapping:
-    """A free-form msgpack map (an event's details)."""
+class StateIndices:
+    """Distinct state indices (1 to 6 of them) in a chosen order; the flight log writes
+    their names (``["y", "z", "phi", "dphi"]``)."""
 
-    def encode(self, name: str, value: dict[str, Any]) -> dict[str, Any]:
-        return {name: value}
+    def encode(self, name: str, value: tuple[int, ...]) -> dict[str, Any]:
+        return {name: [int(i) for i in value]}
 
-    def decode(self, raw: dict[str, Any], name: str) -> dict[str, Any]:
-        value = raw.get(name, {})
-        if not isinstance(value, dict):
+    def decode(self, raw: dict[str, Any], name: str) -> tuple[int, ...]:
+        value = raw.get(name)
+        if not isinstance(value, list) or not 1 <= len(value) <= NX:
             raise WireError("bad_field", name)
-        return value
+        if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < NX for i in value):
+            raise WireError("bad_field", name)
+        if len(set(value)) != len(value):
+            raise WireError("bad_field", name)
+        return tuple(value)
 
-    def record(self, value: dict[str, Any]) -> Any:
-        return value
+    def record(self, value: tuple[int, ...]) -> Any:
+        return [STATE_NAMES[i] for i in value]
 
     def schema(self, description: str) -> dict[str, Any]:
-        return {"type": "object", "description": description}
+        return {
+            "type": "array",
+            "items": {"type": "string", "enum": list(STATE_NAMES)},
+            "description": description,
+        }
 
 
-Codec = Text | Integer | Number | Flag | Vector | Rows | Mapping
+@dataclass(frozen=True)
+class Readings:
+    """1 to 6 float64 values whose meaning another field gives (a measurement's rows)."""
+
+    def encode(self, name: str, value: np.ndarray) -> dict[str, Any]:
+        return {name: _floats(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> np.ndarray:
+        value = raw.get(name)
+        if not isinstance(value, bytes) or not 1 <= len(value) // _F64.itemsize <= NX:
+            raise WireError("bad_size" if isinstance(value, bytes) else "bad_field", name)
+        return _array_from(value, name, len(value) // _F64.itemsize)
+
+    def record(self, value: np.ndarray) -> Any:
+        return [float(v) for v in value]
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "array", "items": {"type": "number"}, "description": description}
+
+
+Codec = Text | Integer | Number | Flag | Vector | Rows | Mapping | StateIndices | Readings
 
 
 @dataclass(frozen=True)
@@ -283,12 +319,26 @@ class Kind:
 # -- the messages ------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Measurement:
-    """An agent's localisation of itself at ``step`` (plant -> agent)."""
+    """What an agent's sensors read at ``step`` (plant -> agent): ``values[i]`` is a reading
+    of state ``observed[i]`` (common.sensors)."""
 
     agent: str
     step: int
     t_s: float
-    state: np.ndarray  # (6,) SI units
+    observed: tuple[int, ...]
+    values: np.ndarray  # (len(observed),) in the states' units
+
+
+@dataclass(frozen=True)
+class EstimateReport:
+    """An agent's state estimate at ``step`` (agent -> logger)."""
+
+    agent: str
+    step: int
+    t_s: float
+    state: np.ndarray  # (6,)
+    covariance_diag: np.ndarray  # (6,) unit^2
+    innovation: np.ndarray  # (len(observed),): reading minus its prediction
 
 
 @dataclass(frozen=True)
@@ -335,12 +385,20 @@ class Event:
     detail: dict[str, Any] = field(default_factory=dict)
 
 
+def _readings_match(msg: Measurement, expect: Expect) -> None:
+    if len(msg.values) != len(msg.observed):
+        raise WireError("bad_size", "values")
+    if expect.observed and msg.observed != expect.observed:
+        raise WireError("sensor_mismatch", f"{list(msg.observed)}")
+
+
 def _plan_rows(msg: PlanBroadcast, expect: Expect) -> None:
     if expect.plan_rows and msg.states.shape[0] != expect.plan_rows:
         raise WireError("bad_size", "rows")
 
 
 _STATE = Vector(STATE_NAMES, STATE_UNITS)
+_SQUARED = tuple(f"({u})^2" for u in STATE_UNITS)
 _INPUT = Vector(INPUT_NAMES, INPUT_UNITS)
 
 
@@ -422,8 +480,28 @@ KINDS = Registry(
         Kind(
             "measurement",
             Measurement,
-            (AGENT, STEP, TIME, Field("state", _STATE, "the agent's localisation of itself at t_s")),
-            "an agent's own localisation (plant -> agent)",
+            (
+                AGENT,
+                STEP,
+                TIME,
+                Field("observed", StateIndices(), "the states read, in the order of values"),
+                Field("values", Readings(), "the readings at t_s, in the observed states' units"),
+            ),
+            "what an agent's sensors read (plant -> agent)",
+            check=_readings_match,
+        ),
+        Kind(
+            "estimate",
+            EstimateReport,
+            (
+                AGENT,
+                STEP,
+                TIME,
+                Field("state", _STATE, "the agent's estimate of its state at t_s"),
+                Field("covariance_diag", Vector(STATE_NAMES, _SQUARED), "diagonal of its covariance"),
+                Field("innovation", Readings(), "reading minus its prediction, per observed state"),
+            ),
+            "an agent's state estimate (agent -> logger)",
         ),
         Kind(
             "truth",
@@ -473,7 +551,7 @@ KINDS = Registry(
     ]
 )
 
-Message = Measurement | Truth | Control | PlanBroadcast | Event
+Message = Measurement | EstimateReport | Truth | Control | PlanBroadcast | Event
 
 
 def encode(msg: Message) -> bytes:

@@ -202,18 +202,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser(
-        "paper", help="the paper's open-loop FHOCP and its Table III beside ours", formatter_class=fmt
-    )
-    add_scenario_arguments(p)
+    def command(name: str, func: Callable[[argparse.Namespace], int], text: str, scenario: bool):
+        """A subcommand running ``func``, with the scenario flags if it flies one."""
+        p = sub.add_parser(name, help=text, formatter_class=fmt)
+        if scenario:
+            add_scenario_arguments(p)
+        p.set_defaults(func=func)
+        return p
+
+    p = command("paper", cmd_paper, "the paper's open-loop FHOCP and its Table III beside ours", True)
     p.add_argument("--json", metavar="FILE", help="write the metrics documents of every case")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(func=cmd_paper)
 
-    s = sub.add_parser(
-        "sim", help="receding-horizon closed loop, every agent in this one process", formatter_class=fmt
-    )
-    add_scenario_arguments(s)
+    s = command("sim", cmd_sim, "receding-horizon closed loop, every agent in this one process", True)
     s.add_argument("--json", metavar="FILE", help="write the metrics document")
     s.add_argument("--run", default="sim", help="run name recorded in the metrics document")
     s.add_argument("--cold", action="store_true", help="solve every step from a cold start (no warm start)")
@@ -221,14 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--centralised", action="store_true", help="one joint OCP for all agents per step (the baseline)"
     )
     s.add_argument("--quiet", action="store_true", help="no progress line")
-    s.set_defaults(func=cmd_sim)
 
-    u = sub.add_parser(
-        "up",
-        help="the whole distributed mission: plant, logger and one process per agent",
-        formatter_class=fmt,
-    )
-    add_scenario_arguments(u)
+    u = command("up", cmd_up, "the whole distributed mission: plant, logger and one process per agent", True)
     u.add_argument(
         "--topology",
         choices=TOPOLOGIES,
@@ -241,36 +236,30 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock at dt")
     u.add_argument("--quiet", action="store_true", help="no progress bar, only the final table")
     u.add_argument("--report", action="store_true", help="make the figures of `formation report` at the end")
-    u.set_defaults(func=cmd_up)
 
-    rp = sub.add_parser(
+    rp = command(
         "report",
-        help="figures and an animation from a run's flight.mcap (RUN_B overlays a second run)",
-        formatter_class=fmt,
+        cmd_report,
+        "figures and an animation from a run's flight.mcap (RUN_B overlays a second run)",
+        False,
     )
     rp.add_argument("runs", nargs="+", metavar="RUN", help="run directories (runs/<run>), first one reported")
     rp.add_argument("--out", help="output directory (default: RUN/report)")
-    rp.set_defaults(func=cmd_report)
 
-    cc = sub.add_parser(
+    command(
         "compile",
-        help="fill the compiled-OCP cache for the scenario's agents (what --compiled uses)",
-        formatter_class=fmt,
+        cmd_compile,
+        "fill the compiled-OCP cache for the scenario's agents (what --compiled uses)",
+        True,
     )
-    add_scenario_arguments(cc)
-    cc.set_defaults(func=cmd_compile)
 
-    c = sub.add_parser(
-        "compose", help="docker-compose.yml for the scenario's agents (one service each)", formatter_class=fmt
+    c = command(
+        "compose", cmd_compose, "docker-compose.yml for the scenario's agents (one service each)", True
     )
-    add_scenario_arguments(c)
     c.add_argument("--run", default="mission", help="run name of the containers")
     c.add_argument("-o", "--output", default="docker-compose.yml", help="file to write, - for stdout")
-    c.set_defaults(func=cmd_compose)
 
-    r = sub.add_parser(
-        "router", help="a Zenoh router in this process (stand-in for zenohd)", formatter_class=fmt
-    )
+    r = command("router", cmd_router, "a Zenoh router in this process (stand-in for zenohd)", False)
     r.add_argument(
         "--listen",
         action="append",
@@ -279,7 +268,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="endpoint, repeatable (default tcp/127.0.0.1:7447)",
     )
     r.add_argument("--lease-ms", type=int, default=1000, help="Zenoh transport lease (ms)")
-    r.set_defaults(func=cmd_router)
     return parser
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from agents.centralised import CentralisedOCP
 from agents.controller import AgentController, Decision
+from agents.estimator import build_estimator
 from common.model import NU, NX
 from common.plan import Plan
 from common.scenario import Scenario
@@ -36,6 +37,8 @@ class ClosedLoopResult:
     solve_s: dict[str, list[float]] = field(default_factory=dict)
     failures: dict[str, int] = field(default_factory=dict)
     iterations: dict[str, list[int]] = field(default_factory=dict)
+    estimates: dict[str, np.ndarray] = field(default_factory=dict)
+    """Each agent's state estimate per step, (K, 6): row k at t_k, what it planned from."""
 
 
 class _Trace:
@@ -52,10 +55,20 @@ class _Trace:
         self.solve_s: dict[str, list[float]] = {a: [] for a in self.ids}
         self.iterations: dict[str, list[int]] = {a: [] for a in self.ids}
         self.failures = dict.fromkeys(self.ids, 0)
+        self.estimates = {a: np.empty((self.steps, NX)) for a in self.ids}
 
-    def record(self, k: int, plant: Plant, truth: dict[str, np.ndarray], solves: dict[str, tuple]) -> None:
-        """``solves[a]`` = (solve time s, iterations, success) of what agent ``a`` flew."""
+    def record(
+        self,
+        k: int,
+        plant: Plant,
+        truth: dict[str, np.ndarray],
+        solves: dict[str, tuple],
+        estimates: dict[str, np.ndarray],
+    ) -> None:
+        """``solves[a]`` = (solve time s, iterations, success) of what agent ``a`` flew, from
+        its estimate ``estimates[a]`` (6,) of step ``k``."""
         for a in self.ids:
+            self.estimates[a][k] = estimates[a]
             self.states[a][k + 1] = truth[a]
             self.controls[a][k] = plant.applied[a]
             solve_s, iterations, success = solves[a]
@@ -66,7 +79,7 @@ class _Trace:
     def result(self) -> ClosedLoopResult:
         times = np.arange(self.steps + 1) * self.dt_s
         return ClosedLoopResult(
-            times, self.states, self.controls, self.solve_s, self.failures, self.iterations
+            times, self.states, self.controls, self.solve_s, self.failures, self.iterations, self.estimates
         )
 
 
@@ -87,33 +100,40 @@ def run_closed_loop(
     trace = _Trace(scenario, plant)
     plans: dict[str, Plan] = {}
     for k in range(trace.steps):
-        measured = plant.measure()
+        readings = plant.measure()
+        for a, c in controllers.items():
+            c.observe(k, readings[a])
         if k == 0:
-            plans = {a: controllers[a].prior_plan(0, measured[a]) for a in ids}
-        decisions = {
-            a: c.step(k, measured[a], {s: plans[s] for s in c.plan_sources}) for a, c in controllers.items()
-        }
+            plans = {a: controllers[a].prior_plan(0) for a in ids}
+        decisions = {a: c.step(k, {s: plans[s] for s in c.plan_sources}) for a, c in controllers.items()}
         plans = {a: d.plan for a, d in decisions.items()}
         truth = plant.step({a: d.control for a, d in decisions.items()})
         r = {a: (d.result.solve_s, d.result.iterations, d.result.success) for a, d in decisions.items()}
-        trace.record(k, plant, truth, r)
+        trace.record(k, plant, truth, r, {a: c.state for a, c in controllers.items()})
         if on_step is not None:
             on_step(k, trace.steps, decisions)
     return trace.result()
 
 
 def run_centralised(scenario: Scenario, warm_start: bool = True, on_step=None) -> ClosedLoopResult:
-    """The same mission with one joint OCP for all agents per step (the baseline).
+    """The same mission with one joint OCP for all agents per step (the baseline), each
+    agent's state estimated by the same estimator as the distributed agents'.
 
     ``solve_s`` holds the joint solve time under every agent's name (one solve serves all).
     """
     plant = Plant(scenario)
     joint = CentralisedOCP(scenario, warm_start=warm_start)
     trace = _Trace(scenario, plant)
+    estimators = {a: build_estimator(scenario, x0) for a, x0 in scenario.initial_states().items()}
+    applied: dict[str, np.ndarray | None] = dict.fromkeys(trace.ids)
     for k in range(trace.steps):
-        res = joint.solve(k, plant.measure())
+        readings = plant.measure()
+        x = {a: estimators[a].step(readings[a], applied[a]).state for a in trace.ids}
+        res = joint.solve(k, x)
+        applied = dict(res.controls)
         truth = plant.step(res.controls)
-        trace.record(k, plant, truth, dict.fromkeys(trace.ids, (res.solve_s, res.iterations, res.success)))
+        solves = dict.fromkeys(trace.ids, (res.solve_s, res.iterations, res.success))
+        trace.record(k, plant, truth, solves, x)
         if on_step is not None:
             on_step(k, trace.steps, None)
     return trace.result()

@@ -77,4 +77,4 @@ class Progress:
 
 
 def subscribe(session: zenoh.Session, keys: Keys, progress: Progress) -> zenoh.Subscriber:
-    return session.declare_subscriber(keys.all("truth"), progress.on_truth)
+    return session.declare_subscriber(keys.every(wire.Truth), progress.on_truth)

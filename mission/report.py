@@ -40,6 +40,10 @@ class FlightData:
     """(K, 2) applied inputs per agent (over the interval ending at each sample)."""
     failsafe: dict[str, np.ndarray]
     solve_ms: dict[str, np.ndarray]
+    estimates: dict[str, dict[int, dict]]
+    """Per agent, the flight log's estimate records by step (empty for logs without them)."""
+    readings: dict[str, dict[int, dict[str, float]]]
+    """Per agent, its sensors' readings by step, by state name."""
 
     @property
     def reference(self) -> np.ndarray:
@@ -51,6 +55,8 @@ def read_flight(run_dir: Path) -> FlightData:
     path = Path(run_dir) / FILE_NAME
     log = read_log(path)
     truth: dict[str, dict[int, dict]] = {}
+    estimates: dict[str, dict[int, dict]] = {}
+    readings: dict[str, dict[int, dict[str, float]]] = {}
     solve: dict[str, list[float]] = {}
     meta = log.metadata.get(SCENARIO_METADATA)
     scenario_dict = json.loads(meta["toml_dict"]) if meta else None
@@ -64,6 +70,12 @@ def read_flight(run_dir: Path) -> FlightData:
             # flight logs written before the message registry carry solve_ms
             solve_ms = body["solve_s"] * 1e3 if "solve_s" in body else body["solve_ms"]
             solve.setdefault(body["agent"], []).append(solve_ms)
+        elif kind == "estimate":
+            body = json.loads(data)
+            estimates.setdefault(body["agent"], {})[body["step"]] = body
+        elif kind == "measurement":
+            body = json.loads(data)
+            readings.setdefault(body["agent"], {})[body["step"]] = _reading(body)
     if scenario_dict is None:
         raise ValueError(f"{path}: no scenario metadata")
     scenario = scn.from_dict(scenario_dict)
@@ -83,7 +95,64 @@ def read_flight(run_dir: Path) -> FlightData:
         controls=controls,
         failsafe=failsafe,
         solve_ms={a: np.asarray(v) for a, v in solve.items()},
+        estimates=estimates,
+        readings=readings,
     )
+
+
+def _reading(body: dict[str, Any]) -> dict[str, float]:
+    """A measurement record's readings by state name (logs before honest sensors carried
+    the whole ``state``)."""
+    if "values" in body:
+        return dict(zip(body["observed"], body["values"], strict=True))
+    return dict(body["state"])
+
+
+def estimation_errors(d: FlightData, agent: str) -> dict[str, np.ndarray]:
+    """Per position axis, (steps, estimate - truth, 2 sigma, reading - truth) of ``agent``
+    at the steps that have truth and an estimate (m)."""
+    truth = {round(t / d.scenario.time.dt_s): x for t, x in zip(d.times_s, d.states[agent], strict=True)}
+    est = d.estimates.get(agent, {})
+    steps = np.array(sorted(set(est) & set(truth)), dtype=int)
+    out = {}
+    for name in ("y", "z"):
+        i = STATE_NAMES.index(name)
+        true = np.array([truth[k][i] for k in steps])
+        fix = np.array([d.readings.get(agent, {}).get(k, {}).get(name, np.nan) for k in steps])
+        out[name] = np.array(
+            [
+                steps,
+                np.array([est[k]["state"][name] for k in steps]) - true,
+                2 * np.sqrt([est[k]["covariance_diag"][name] for k in steps]),
+                fix - true,
+            ]
+        )
+    return out
+
+
+def plot_estimates(d: FlightData, out: Path) -> Path | None:
+    """Each agent's position estimate and its fixes against the truth (errors, m), with the
+    filter's own 2-sigma band; None for a flight log without estimates."""
+    agents = [a for a in d.scenario.agents.ids if d.estimates.get(a)]
+    if not agents:
+        return None
+    fig, axes = plt.subplots(len(agents), 2, figsize=(10, 2.4 * len(agents)), sharex=True, squeeze=False)
+    for row, agent in enumerate(agents):
+        for col, (name, (steps, err, band, fix)) in enumerate(estimation_errors(d, agent).items()):
+            ax = axes[row][col]
+            t = steps * d.scenario.time.dt_s
+            ax.plot(t, fix, ".", ms=2, color="0.6", label="fix - truth")
+            ax.fill_between(t, -band, band, color="tab:blue", alpha=0.15, label="estimate's 2 sigma")
+            ax.plot(t, err, color="tab:blue", lw=1, label="estimate - truth")
+            rms = np.sqrt(np.nanmean(err**2))
+            ax.set_title(f"{agent}: {name} (estimate RMS {rms:.3f} m)", fontsize=9)
+            ax.set_ylabel("error [m]")
+            ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="upper right")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(f"Estimate vs truth vs fixes ({d.run})")
+    return _save(fig, out / "estimates.png")
 
 
 def _pos(x: np.ndarray) -> np.ndarray:
@@ -302,6 +371,8 @@ def make_report(run_dirs: list[Path], out: Path | None = None) -> dict[str, Any]
         plot_formation_snapshots(d, out),
         plot_distance_errors(d, out),
         plot_solve_times(d, out),
+        plot_estimates(d, out),
         animate(d, out),
     ]
+    files = [f for f in files if f is not None]
     return {"files": files, "tracking_error_m": tracking_error(d), "distance_errors_m": distance_errors(d)}

@@ -23,11 +23,11 @@ import zenoh
 
 from common import names, wire
 from common import scenario as scn
-from common.bus import Keys, add_bus_arguments, bus_config_from_args
+from common.bus import Keys, add_bus_arguments
 from common.lifecycle import CpuMeter
 from common.model import NU, NX
-from common.process import ProcessContext, process_main, run_process
-from common.scenario_cli import add_scenario_arguments, overrides_from_args
+from common.process import ProcessContext, process_main
+from common.scenario_cli import add_scenario_arguments
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
 from plant.flight_log import FlightLog, json_safe
 from plant.metrics import score_scenario, score_with_handovers
@@ -189,17 +189,12 @@ def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> Non
 def main(argv: list[str] | None = None) -> int:
     """``python -m plant.logger``: record the run until the plant announces the end; write
     and print the metrics."""
-    return process_main("plant.logger", build_parser(), _start, argv)
-
-
-def _start(args: argparse.Namespace) -> int:
-    return run_process(
-        names.LOGGER,
-        bus_config_from_args(args),
-        lambda ctx: record_run(ctx, Path(args.out)),
-        scenario_file=args.scenario,
-        overrides=overrides_from_args(args),
-        verbose=args.verbose,
+    return process_main(
+        "plant.logger",
+        build_parser(),
+        lambda _a: names.LOGGER,
+        lambda ctx, a: record_run(ctx, Path(a.out)),
+        argv,
     )
 
 
@@ -210,7 +205,7 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     ctx.on_close(flight.close)
     rec = Recorder(scenario, log, flight)
     for kind in wire.KINDS:
-        key = keys.all(kind.name) if kind.from_agent else keys.event
+        key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
     ctx.hold(
         ctx.session.liveliness().declare_subscriber(keys.all("leader"), lambda s: rec.on_leader(s, keys))

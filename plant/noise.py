@@ -10,11 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.model import DPHI, NX, VY, VZ
+from common.model import NX, PROCESS_NOISE_ROWS
 from common.scenario import NoiseSpec
 
-PROCESS_ROWS = (VY, VZ, DPHI)
-"""The paper's w = [0, w1, 0, w2, 0, w3]: noise enters the rate rows."""
+PROCESS_ROWS = PROCESS_NOISE_ROWS
 
 
 @dataclass
@@ -38,11 +37,6 @@ def noise_streams(seed: int, agents: tuple[str, ...]) -> dict[str, AgentNoise]:
 def process_sample(rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:
     """One held w for a control interval, (6,) with entries on the rate rows."""
     return process_sequence(rng, spec, 1)[0]
-
-
-def localisation_sample(rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:
-    """One localisation error on the measured state, (6,), scaled per state."""
-    return rng.normal(spec.mean, spec.sigma, size=NX) * np.asarray(spec.localisation_gain_diag)
 
 
 def process_sequence(rng: np.random.Generator, spec: NoiseSpec, steps: int) -> np.ndarray:

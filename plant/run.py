@@ -17,12 +17,12 @@ import time
 import zenoh
 
 from common import names, wire
-from common.bus import Keys, add_bus_arguments, bus_config_from_args
+from common.bus import Keys, add_bus_arguments
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.presence import Presence
-from common.process import ProcessContext, process_main, run_process
-from common.scenario_cli import add_scenario_arguments, scenario_from_args
+from common.process import ProcessContext, process_main
+from common.scenario_cli import add_scenario_arguments
 from common.scenario_service import serve_scenario
 from plant.metrics import timing_summary
 from plant.sim import Plant
@@ -87,12 +87,12 @@ class PlantProcess:
         ctx.on_close(self.presence.undeclare)
         # Announce the scenario to any process that asks (agents and logger started without a file).
         ctx.hold(serve_scenario(ctx.session, keys, scenario))
-        ctx.subscribe(keys.all("control"), self.inbox.on_sample)
-        self.pub_measurement = {a: ctx.publisher(keys.measurement(a)) for a in self.agents}
+        ctx.subscribe(keys.every(wire.Control), self.inbox.on_sample)
+        self.pub_measurement = {a: ctx.publisher(keys.of(wire.Measurement, a)) for a in self.agents}
         lk = scenario.links
         self.link = LossyLink(lk.drop_probability, lk.delay_ms, scenario.seed, names.PLANT)
         ctx.on_close(self.link.close)
-        self.pub_truth = {a: ctx.publisher(keys.truth(a)) for a in self.agents}
+        self.pub_truth = {a: ctx.publisher(keys.of(wire.Truth, a)) for a in self.agents}
         self.pub_event = ctx.publisher(keys.event)
         ctx.token(keys.alive(names.PLANT))
         self.plant = Plant(scenario)
@@ -146,8 +146,9 @@ class PlantProcess:
         """Publish every agent's measurement of step ``k``; returns when (monotonic s)."""
         self.inbox.begin(k)
         measured = self.plant.measure()
+        observed = self.plant.sensors.observed
         for a in self.agents:
-            payload = wire.encode(wire.Measurement(a, k, self.plant.t_s, measured[a]))
+            payload = wire.encode(wire.Measurement(a, k, self.plant.t_s, observed, measured[a]))
             self.link.put(self.pub_measurement[a].put, payload)
         published = time.monotonic()
         # the previous step's truth only after the measurements: the agents wait for those
@@ -232,17 +233,11 @@ def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tu
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m plant.run``: serve the scenario and fly it once every participant is there."""
-    return process_main("plant.run", build_parser(), _start, argv)
+    return process_main("plant.run", build_parser(), lambda _a: names.PLANT, _fly_from_args, argv)
 
 
-def _start(args: argparse.Namespace) -> int:
-    return run_process(
-        names.PLANT,
-        bus_config_from_args(args),
-        lambda ctx: fly(ctx, args.realtime, not args.no_logger, tuple(args.wait_for)),
-        scenario=scenario_from_args(args),
-        verbose=args.verbose,
-    )
+def _fly_from_args(ctx: ProcessContext, args: argparse.Namespace) -> int:
+    return fly(ctx, args.realtime, not args.no_logger, tuple(args.wait_for))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,12 +1,63 @@
-"""Ground truth: every agent's true state, integrated exactly under the applied controls."""
+"""Ground truth: every agent's true state under the applied controls, and what its sensors read.
+
+``plant.model = "linear"`` integrates the agents' own model exactly (ZOH); ``"nonlinear"``
+integrates the planar quadrotor the linearisation came from, with the control and the
+noise held over the interval (RK4, fine enough to be within 1e-9 of the exact solution
+over a step: tests/unit/test_model.py)::
+
+    y''   = -(u1 / m) sin(phi) + w1
+    z''   =  (u1 / m) cos(phi) - g + w2
+    phi'' =  u2 / Ixx          + w3
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from common.model import continuous_model, discretise, step
+from common.model import DPHI, NX, PHI, VY, VZ, QuadrotorParams, Y, Z, continuous_model, discretise, step
 from common.scenario import Scenario
-from plant.noise import localisation_sample, noise_streams, process_sample
+from common.sensors import SensorModel
+from plant.noise import noise_streams, process_sample
+
+RK4_SUBSTEPS = 10
+"""RK4 steps per control interval of the nonlinear plant (error < 1e-12 m over a step)."""
+
+
+def nonlinear_rates(x: np.ndarray, u: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """xdot of the planar quadrotor (no noise), (6,) in SI units."""
+    a = u[0] / params.mass_kg
+    xdot = np.empty(NX)
+    xdot[Y] = x[VY]
+    xdot[VY] = -a * np.sin(x[PHI])
+    xdot[Z] = x[VZ]
+    xdot[VZ] = a * np.cos(x[PHI]) - params.gravity_m_s2
+    xdot[PHI] = x[DPHI]
+    xdot[DPHI] = u[1] / params.ixx_kg_m2
+    return xdot
+
+
+def nonlinear_step(
+    x: np.ndarray,
+    u: np.ndarray,
+    kw: np.ndarray,
+    params: QuadrotorParams,
+    dt_s: float,
+    substeps: int = RK4_SUBSTEPS,
+) -> np.ndarray:
+    """The nonlinear state after ``dt_s`` (s) with ``u`` (2,) and the noise rates ``kw``
+    (6,, the paper's K w) held, by classical RK4 in ``substeps`` steps."""
+    h = dt_s / substeps
+
+    def f(s: np.ndarray) -> np.ndarray:
+        return nonlinear_rates(s, u, params) + kw
+
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
 
 
 class Plant:
@@ -15,8 +66,10 @@ class Plant:
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         self.params = scenario.vehicle.params()
-        gain = np.diag(scenario.noise.process_gain_diag)
-        self.model = discretise(continuous_model(self.params, gain), scenario.time.dt_s)
+        self.gain = np.diag(scenario.noise.process_gain_diag)
+        self.model = discretise(continuous_model(self.params, self.gain), scenario.time.dt_s)
+        self.nonlinear = scenario.plant.model == "nonlinear"
+        self.sensors: SensorModel = scenario.sensor_model()
         self.states = {a: x.copy() for a, x in scenario.initial_states().items()}
         self._noise = noise_streams(scenario.seed, scenario.agents.ids)
         self.k = 0
@@ -31,13 +84,12 @@ class Plant:
         return self.k * self.scenario.time.dt_s
 
     def measure(self) -> dict[str, np.ndarray]:
-        """Each agent's localisation of itself at step ``k`` (truth plus noise if enabled)."""
-        spec = self.scenario.noise
-        out = {}
-        for agent, x in self.states.items():
-            e = localisation_sample(self._noise[agent].localisation, spec)
-            out[agent] = x + e if spec.localisation else x.copy()
-        return out
+        """What each agent's sensors read at step ``k``: (m,) per agent, rows in
+        ``sensors.observed`` order (truth plus noise when localisation noise is on)."""
+        return {
+            agent: self.sensors.measure(x, self._noise[agent].localisation.standard_normal(NX))
+            for agent, x in self.states.items()
+        }
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """The actuators' limits: thrust in [0, u1_max] N, torque in [-u2_max, u2_max] N m."""
@@ -54,6 +106,11 @@ class Plant:
             w = process_sample(self._noise[agent].process, spec)
             u = self.saturate(np.asarray(controls.get(agent, hover), dtype=float))
             self.applied[agent] = u
-            self.states[agent] = step(self.model, x, u, w if spec.process else None)
+            w_on = w if spec.process else None
+            if self.nonlinear:
+                kw = self.gain @ w if w_on is not None else np.zeros(NX)
+                self.states[agent] = nonlinear_step(x, u, kw, self.params, self.scenario.time.dt_s)
+            else:
+                self.states[agent] = step(self.model, x, u, w_on)
         self.k += 1
         return {a: x.copy() for a, x in self.states.items()}

@@ -27,6 +27,7 @@ PNGS = (
     "formation_snapshots.png",
     "distance_errors.png",
     "solve_times.png",
+    "estimates.png",
 )
 
 
@@ -98,6 +99,22 @@ def test_report_from_the_log_alone(flown: Path, tmp_path: Path) -> None:
     assert abs(np.sqrt(np.mean(e * e)) - metrics["tracking_rmse_m"]) < 1e-12
     for name, err in result["distance_errors_m"].items():
         assert abs(np.sqrt(np.mean(err * err)) - metrics["pair_distance_rmse_m"][name]) < 1e-12
+
+
+def test_the_log_holds_each_agents_estimate_and_honest_fixes(flown: Path) -> None:
+    """Every agent logged its estimate at every step; the fixes' errors against the truth
+    have the sensor's sigma (0.2 m), the estimate's are smaller and inside its 3 sigma."""
+    from mission.report import estimation_errors, read_flight
+
+    d = read_flight(flown)
+    for agent in d.scenario.agents.ids:
+        assert sorted(d.estimates[agent]) == list(range(60))
+        assert set(d.readings[agent][5]) == {"y", "z", "phi", "dphi"}  # no velocities: not measured
+        for steps, err, two_sigma, fix in estimation_errors(d, agent).values():
+            assert len(steps) == 59  # truth from step 1 on
+            assert 0.12 < np.std(fix) < 0.3
+            assert np.sqrt(np.mean(err**2)) < 0.6 * np.std(fix)
+            assert np.mean(np.abs(err) < 1.5 * two_sigma) > 0.9
 
 
 def test_sigkilled_logger_leaves_a_readable_log(spawn) -> None:

@@ -30,19 +30,22 @@ def test_closed_loop_is_deterministic(nominal: scn.Scenario) -> None:
         np.testing.assert_array_equal(a.states[agent], b.states[agent])
 
 
-@pytest.mark.parametrize("kind", ["process", "localisation", "both"])
-def test_noisy_closed_loop_stays_in_a_band(kind: str) -> None:
-    """Noisy saturated loops are sensitive to the seed: assert a band over seeds."""
-    tracking = []
-    formation = []
-    for seed in (1, 2):
-        s = scn.load(overrides={"noise.kind": kind, "seed": seed})
+@pytest.mark.parametrize(
+    ("kind", "leader_median_m"),
+    # bench.quality's medians over seeds 0-9 of the full 10 s flight are 0.06-0.12 m
+    # (docs/results.md); these 5 s flights get a margin above them
+    [("process", 0.12), ("localisation", 0.09), ("both", 0.16)],
+)
+def test_noisy_closed_loop_stays_in_a_band_over_ten_seeds(kind: str, leader_median_m: float) -> None:
+    """Noisy saturated loops are sensitive to the seed: a band over seeds 0-9, no runaway."""
+    tracking, pairs = [], []
+    for seed in range(10):
+        s = scn.load(overrides={"noise.kind": kind, "seed": seed, "time.duration_s": 5.0})
         doc = closed_loop_metrics(s, run_closed_loop(s), run="t")
         tracking.append(doc["tracking_rmse_m"])
-        formation.extend(doc["formation_rmse_m"].values())
-    # noise of sigma 0.2 leaves a visible error, yet the swarm keeps on the reference
-    assert 1e-3 < np.median(tracking) < 0.6, tracking
-    assert 1e-3 < np.median(formation) < 0.8, formation
+        pairs.extend(doc["pair_distance_rmse_m"].values())
+    assert 1e-3 < np.median(tracking) < leader_median_m, tracking
+    assert max(tracking) < 0.5 and max(pairs) < 0.5, (tracking, pairs)  # no runaway
 
 
 def test_paper_experiment_nominal_and_noisy(paper: scn.Scenario) -> None:

@@ -68,3 +68,44 @@ def test_bad_parameters_are_named() -> None:
         QuadrotorParams(mass_kg=-1.0)
     with pytest.raises(ValueError, match="dt_s"):
         discretise(continuous_model(P), 0.0)
+
+
+def test_nonlinear_plant_step_is_within_1e_9_of_the_exact_solution() -> None:
+    """RK4 with the plant's substeps against the exact flow: with the roll held level the
+    motion is a closed-form parabola; with the roll turning, a 4096-step reference."""
+    from plant.sim import nonlinear_step
+
+    p = QuadrotorParams()
+    dt = 0.05
+    u = np.array([1.1 * p.hover_thrust_n, 0.0])
+    kw = np.array([0, 0.3, 0, -0.2, 0, 0.0])
+    x0 = np.array([0.1, 0.5, 1.0, -0.2, 0.15, 0.0])
+    a_y = -(u[0] / p.mass_kg) * np.sin(x0[4]) + kw[1]
+    a_z = (u[0] / p.mass_kg) * np.cos(x0[4]) - p.gravity_m_s2 + kw[3]
+    exact = x0 + np.array(
+        [x0[1] * dt + 0.5 * a_y * dt**2, a_y * dt, x0[3] * dt + 0.5 * a_z * dt**2, a_z * dt, 0, 0]
+    )
+    np.testing.assert_allclose(nonlinear_step(x0, u, kw, p, dt), exact, rtol=0, atol=1e-12)
+    # turning: full torque and roll noise, far from hover
+    u = np.array([1.2 * p.hover_thrust_n, -p.torque_max_n_m])
+    kw = np.array([0, 0.2, 0, 0.2, 0, 0.2])
+    x0 = np.array([0.0, 1.0, 1.0, 0.3, 0.4, -2.0])
+    fine = nonlinear_step(x0, u, kw, p, dt, substeps=4096)
+    assert np.abs(nonlinear_step(x0, u, kw, p, dt) - fine).max() < 1e-9
+
+
+def test_nonlinear_plant_agrees_with_the_linearisation_near_hover() -> None:
+    """The linear model is the nonlinear one's first order: near hover they differ by
+    second-order terms in the roll (the thrust's cos phi and sin phi - phi)."""
+    from plant.sim import nonlinear_step
+
+    p = QuadrotorParams()
+    dt = 0.05
+    lin = discretise(continuous_model(p), dt)
+    gaps = []
+    for phi in (1e-3, 1e-2):
+        x0 = np.array([0.0, 0.5, 1.0, 0.0, phi, 0.0])
+        u = p.hover_input
+        gaps.append(np.abs(nonlinear_step(x0, u, np.zeros(6), p, dt) - step(lin, x0, u)).max())
+        assert gaps[-1] < 0.6 * p.gravity_m_s2 * phi**2 * dt  # vz loses g phi^2 / 2 over dt
+    assert 90 < gaps[1] / gaps[0] < 110  # second order in the roll

@@ -10,7 +10,7 @@ import pytest
 from agents.ipopt_options import ipopt_options
 from agents.ocp import AgentOCP, OcpShape
 from common import scenario as scn
-from common.model import continuous_model, discretise
+from common.model import POSITION, continuous_model, discretise
 from common.plan import aged
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 
@@ -43,7 +43,9 @@ def test_bounds_hold_in_every_solution(noisy_run) -> None:
 def test_follower_plans_hold_slot_distances(nominal: scn.Scenario) -> None:
     """Every follower plan of the nominal closed loop keeps its distances within 1e-3 m of d
     to the neighbours' plans it was solved against (their step k-1 plans, shifted), once
-    the first exchanges have replaced the hover priors of step 0 (k >= 5)."""
+    the first exchanges have replaced the hover priors of step 0 (k >= 5).  Table II's cost
+    (no roll-rate damping, which trades a little distance for a calmer roll)."""
+    nominal = dataclasses.replace(nominal, cost=dataclasses.replace(nominal.cost, attitude_diag=(0.0, 0.0)))
     worst: dict[tuple[str, str], float] = {}
     previous: dict = {}
     geometry = nominal.formation_geometry()
@@ -52,7 +54,7 @@ def test_follower_plans_hold_slot_distances(nominal: scn.Scenario) -> None:
     def check(k: int, _total: int, decisions: dict) -> None:
         for f in nominal.followers if k >= 5 else ():
             for n, d in geometry.neighbours(f).items():
-                against = aged(previous[n].plan, k, model)[:, [0, 2]]
+                against = aged(previous[n].plan, k, model)[:, list(POSITION)]
                 gap = np.linalg.norm(decisions[f].plan.positions() - against, axis=1)
                 worst[(f, n)] = max(worst.get((f, n), 0.0), float(np.max(np.abs(gap - d))))
         previous.update(decisions)

@@ -24,7 +24,10 @@ def vec(n: int):
 
 
 messages = st.one_of(
-    st.builds(wire.Measurement, agent, step, finite, vec(6)),
+    st.lists(st.integers(0, 5), min_size=1, max_size=6, unique=True).flatmap(
+        lambda obs: st.builds(wire.Measurement, agent, step, finite, st.just(tuple(obs)), vec(len(obs)))
+    ),
+    st.builds(wire.EstimateReport, agent, step, finite, vec(6), vec(6), vec(4)),
     st.builds(wire.Truth, agent, step, finite, vec(6), vec(2), st.booleans()),
     st.builds(wire.Control, agent, step, vec(2), finite, st.integers(0, 1000), st.booleans()),
     st.builds(wire.PlanBroadcast, agent, step, vec(31 * 6).map(lambda a: a.reshape(31, 6)), st.booleans()),
@@ -185,3 +188,21 @@ def test_a_new_kind_is_one_registry_entry(tmp_path) -> None:
 def test_a_dataclass_and_its_declared_fields_must_agree() -> None:
     with pytest.raises(TypeError, match="fields"):
         wire.Kind("bad", wire.Control, (wire.AGENT, wire.STEP), "fields missing")
+
+
+@pytest.mark.parametrize(
+    ("observed", "values", "reason"),
+    [
+        ([0, 2], _f64(1.0), "bad_size"),  # two states, one reading
+        ([0, 0], _f64(1.0, 2.0), "bad_field"),  # a state twice
+        ([0, 6], _f64(1.0, 2.0), "bad_field"),  # no state 6
+        ([], b"", "bad_field"),
+        ([0, 2, 4, 5], _f64(1, 2, 3, 4), "sensor_mismatch"),  # not what this agent's sensors read
+    ],
+)
+def test_a_measurement_must_read_the_agents_own_sensors(observed: list, values: bytes, reason: str) -> None:
+    expect = wire.Expect(AGENTS, observed=(0, 2, 4))
+    body = {"v": 2, "kind": "measurement", "agent": "f1", "step": 3, "t_s": 0.15, "observed": observed}
+    with pytest.raises(wire.WireError) as info:
+        wire.decode(msgpack.packb({**body, "values": values}), wire.Measurement, expect, "f1")
+    assert info.value.reason == reason

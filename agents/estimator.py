@@ -1,0 +1,163 @@
+"""Each agent's state estimator: what it believes its own state is, from its own sensors
+and the control it applied.  The do-mpc verb: ``step(measurement, applied_control) ->
+estimate``.
+
+- :class:`KalmanFilter`: the exact ZOH model the OCP plans with (``x+ = Ad x + Bd u + cd``,
+  process noise ``Ed w``), measurements ``y = C x + v`` from the declared sensors.
+- :class:`IdentityEstimator` (``estimator.kind = "none"``): the reading is the state; only
+  where the sensors measure every state.
+
+Covariances come from the scenario (common/scenario.py ``EstimatorSpec``): the model's
+process noise on the rate rows (noise.sigma when process noise is on, never below
+``process_floor``, times ``q_scale``) and each sensor's sigma in effect (never below
+``measurement_floor``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.model import NX, PROCESS_NOISE_ROWS, DiscreteModel, continuous_model, discretise
+from common.scenario import Scenario
+from common.sensors import SensorModel
+
+JOIN_SIGMA = 1.0
+"""Prior sigma of a state no sensor measures when an agent joins in flight (m/s, rad/s)."""
+STEADY_STATE_ITERATIONS = 2000
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What an agent believes at one step."""
+
+    state: np.ndarray
+    """(6,) estimated state (SI units, common.model.STATE_NAMES)."""
+    covariance_diag: np.ndarray
+    """(6,) diagonal of the estimate's covariance (unit^2 per state)."""
+    innovation: np.ndarray
+    """(m,) measurement minus its prediction, in the rows' units."""
+
+
+class KalmanFilter:
+    """A linear Kalman filter (predict with the applied control, then update with the
+    reading); Joseph-form covariance update."""
+
+    def __init__(
+        self,
+        model: DiscreteModel,
+        sensors: SensorModel,
+        process_cov: np.ndarray,
+        measurement_cov: np.ndarray,
+        x0: np.ndarray,
+        p0: np.ndarray | None = None,
+    ) -> None:
+        """``process_cov`` (6, 6) is the covariance of ``Ed w`` over one interval,
+        ``measurement_cov`` (m, m) of v; ``x0`` the prior state of the first step and ``p0``
+        its covariance (default: the filter's steady-state predicted covariance)."""
+        self.model = model
+        self.sensors = sensors
+        self.C = sensors.C
+        self.Q = np.asarray(process_cov, dtype=float)
+        self.R = np.asarray(measurement_cov, dtype=float)
+        self._prior_x = np.asarray(x0, dtype=float).copy()
+        self._prior_p = self.steady_state_prediction() if p0 is None else np.asarray(p0, dtype=float)
+        self.x: np.ndarray | None = None
+        self.P: np.ndarray | None = None
+
+    def steady_state_prediction(self) -> np.ndarray:
+        """The predicted covariance the filter converges to (the discrete Riccati solution),
+        by iterating the recursion from Q."""
+        a, c = self.model.Ad, self.C
+        p = self.Q.copy()
+        for _ in range(STEADY_STATE_ITERATIONS):
+            s = c @ p @ c.T + self.R
+            k = p @ c.T @ np.linalg.inv(s)
+            p_next = a @ (p - k @ c @ p) @ a.T + self.Q
+            if np.allclose(p_next, p, rtol=1e-13, atol=1e-18):
+                return 0.5 * (p_next + p_next.T)
+            p = p_next
+        return 0.5 * (p + p.T)
+
+    def gain(self, p_pred: np.ndarray) -> np.ndarray:
+        """The Kalman gain for predicted covariance ``p_pred``, (6, m)."""
+        s = self.C @ p_pred @ self.C.T + self.R
+        return np.linalg.solve(s.T, (p_pred @ self.C.T).T).T
+
+    def restart(self, y: np.ndarray) -> None:
+        """Joining in flight with no prior: measured states from the reading, the others 0
+        with a wide prior (JOIN_SIGMA)."""
+        x = np.zeros(NX)
+        obs = list(self.sensors.observed)
+        x[obs] = y
+        p = np.eye(NX) * JOIN_SIGMA**2
+        p[obs, obs] = np.diag(self.R)
+        self._prior_x, self._prior_p = x, p
+        self.x = self.P = None
+
+    def step(
+        self, y: np.ndarray, applied: np.ndarray | None, intervals: int = 1, hover: np.ndarray | None = None
+    ) -> Estimate:
+        """Update with reading ``y`` (m,) taken ``intervals`` control intervals after the last
+        one, ``applied`` (2,) (N, N m) having been applied over the first of them and
+        ``hover`` over the rest (a stall); the first call starts from the prior."""
+        if self.x is None:
+            x_pred, p_pred = self._prior_x, self._prior_p
+        else:
+            m = self.model
+            x_pred, p_pred = self.x, self.P
+            for i in range(intervals):
+                u = applied if i == 0 or hover is None else hover
+                x_pred = m.Ad @ x_pred + m.Bd @ u + m.cd
+                p_pred = m.Ad @ p_pred @ m.Ad.T + self.Q
+        innovation = np.asarray(y, dtype=float) - self.C @ x_pred
+        k = self.gain(p_pred)
+        self.x = x_pred + k @ innovation
+        ikc = np.eye(NX) - k @ self.C
+        self.P = ikc @ p_pred @ ikc.T + k @ self.R @ k.T
+        return Estimate(self.x.copy(), np.diag(self.P).copy(), innovation)
+
+
+class IdentityEstimator:
+    """``estimator.kind = "none"``: fly on the raw reading (it must measure every state)."""
+
+    def __init__(self, sensors: SensorModel) -> None:
+        if sensors.unobserved:
+            raise ValueError(f"estimator none: the sensors do not measure {', '.join(sensors.unobserved)}")
+        self.sensors = sensors
+        self._order = np.argsort(sensors.observed)
+        self._var = sensors.sigma_in_effect[self._order] ** 2
+
+    def restart(self, y: np.ndarray) -> None:
+        """Nothing to forget."""
+
+    def step(
+        self, y: np.ndarray, applied: np.ndarray | None, intervals: int = 1, hover: np.ndarray | None = None
+    ) -> Estimate:
+        state = np.asarray(y, dtype=float)[self._order]
+        return Estimate(state, self._var.copy(), np.zeros(len(self._order)))
+
+
+def filter_covariances(scenario: Scenario, model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, R): the process-noise covariance of one interval (6, 6) and the measurement
+    covariance (m, m) the scenario implies (module docstring)."""
+    spec, noise = scenario.estimator, scenario.noise
+    sigma_w = max(noise.sigma if noise.process else 0.0, spec.process_floor) * spec.q_scale
+    w_var = np.zeros(NX)
+    w_var[list(PROCESS_NOISE_ROWS)] = sigma_w**2
+    q = model.Ed @ np.diag(w_var) @ model.Ed.T
+    sigma_v = np.maximum(scenario.sensor_model().sigma_in_effect, spec.measurement_floor)
+    return q, np.diag(sigma_v**2)
+
+
+def build_estimator(scenario: Scenario, x0: np.ndarray) -> KalmanFilter | IdentityEstimator:
+    """The estimator the scenario asks for, with prior state ``x0`` (6,) at step 0."""
+    sensors = scenario.sensor_model()
+    if scenario.estimator.kind == "none":
+        return IdentityEstimator(sensors)
+    params = scenario.vehicle.params()
+    gain = np.diag(scenario.noise.process_gain_diag)
+    model = discretise(continuous_model(params, gain), scenario.time.dt_s)
+    q, r = filter_covariances(scenario, model)
+    return KalmanFilter(model, sensors, q, r, x0)

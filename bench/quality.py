@@ -1,0 +1,183 @@
+"""Closed-loop quality as bands over seeds: a noisy loop that saturates is judged by the
+median and range over seeds, never by one seed.
+
+Each configuration (scenario x noise kind x estimator x plant model) flies ``formation
+sim`` for seeds 0-9 (``--seeds``) and reports, as median [min, max] over the seeds: the
+leader's tracking RMSE, each pair's distance RMSE, the estimation error (RMS of the
+agents' estimated position against the truth), and per configuration the largest |roll|,
+the runaways (a seed whose tracking or any pair RMSE is over 0.5 m), solver failures,
+solve-time median / p95 and Ipopt iterations.  Estimator ``none`` flies the paper's raw
+full-state reading (``sensors.set = "full_state"``): the only set it can fly.
+
+Prints one JSON document to stdout and draws ``docs/quality.png`` (``--png``).
+Run: ``.venv/bin/python -m bench.quality [--jobs 2] [--seeds 0-9] [--png docs/quality.png]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.run import parse_steps
+from common import scenario as scn
+from common.model import PHI, POSITION
+from mission.closed_loop import closed_loop_metrics, run_closed_loop
+
+SCENARIOS = {
+    "paper": scn.DEFAULT_SCENARIO,
+    "attitude-bound": scn.DEFAULT_SCENARIO.parent / "attitude-bound.toml",
+}
+NOISE = ("none", "process", "localisation", "both")
+ESTIMATORS = ("kalman", "none")
+PLANTS = ("linear", "nonlinear")
+RUNAWAY_M = 0.5
+
+
+def overrides(config: dict[str, Any], seed: int) -> dict[str, Any]:
+    """The scenario overrides of one configuration and seed."""
+    out: dict[str, Any] = {
+        **config.get("set", {}),
+        "noise.kind": config["noise"],
+        "seed": seed,
+        "estimator.kind": config["estimator"],
+        "plant.model": config["plant"],
+    }
+    if config["estimator"] == "none":
+        out["sensors.set"] = "full_state"
+    return out
+
+
+def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
+    """One seed of one configuration: its figures."""
+    scenario = scn.load(SCENARIOS[config["scenario"]], overrides(config, seed))
+    result = run_closed_loop(scenario)
+    doc = closed_loop_metrics(scenario, result, run=f"quality-{seed}")
+    est_err = [
+        result.estimates[a][:, list(POSITION)] - result.states[a][:-1, list(POSITION)]
+        for a in scenario.agents.ids
+    ]
+    pos_err = np.concatenate(est_err)
+    return {
+        "seed": seed,
+        "tracking_rmse_m": doc["tracking_rmse_m"],
+        "pair_distance_rmse_m": doc["pair_distance_rmse_m"],
+        "estimation_rmse_m": float(np.sqrt(np.mean(np.sum(pos_err**2, axis=1)))),
+        "max_abs_roll_rad": float(max(np.abs(s[:, PHI]).max() for s in result.states.values())),
+        "solver_failures": int(sum(result.failures.values())),
+        "solve_ms": [float(v * 1e3) for s in result.solve_s.values() for v in s],
+        "iterations": [int(i) for s in result.iterations.values() for i in s],
+    }
+
+
+def band(values: list[float]) -> dict[str, float]:
+    """median [min, max] of one figure over the seeds."""
+    a = np.asarray(values, dtype=float)
+    return {"median": float(np.median(a)), "min": float(a.min()), "max": float(a.max())}
+
+
+def summarise(config: dict[str, str], runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One configuration's row: bands over its seeds."""
+    pairs = sorted(runs[0]["pair_distance_rmse_m"])
+    worst_pair = [max(r["pair_distance_rmse_m"].values()) for r in runs]
+    runaway = [
+        r["seed"]
+        for r, w in zip(runs, worst_pair, strict=True)
+        if r["tracking_rmse_m"] > RUNAWAY_M or w > RUNAWAY_M
+    ]
+    solve = np.concatenate([r["solve_ms"] for r in runs])
+    return {
+        **config,
+        "seeds": [r["seed"] for r in runs],
+        "tracking_rmse_m": band([r["tracking_rmse_m"] for r in runs]),
+        "pair_distance_rmse_m": {p: band([r["pair_distance_rmse_m"][p] for r in runs]) for p in pairs},
+        "estimation_rmse_m": band([r["estimation_rmse_m"] for r in runs]),
+        "max_abs_roll_rad": float(max(r["max_abs_roll_rad"] for r in runs)),
+        "runaway_seeds": runaway,
+        "solver_failures": int(sum(r["solver_failures"] for r in runs)),
+        "solve_ms": {"median": float(np.median(solve)), "p95": float(np.percentile(solve, 95))},
+        "iterations_median": float(np.median(np.concatenate([r["iterations"] for r in runs]))),
+        "per_seed_tracking_rmse_m": [r["tracking_rmse_m"] for r in runs],
+    }
+
+
+def configurations(args: argparse.Namespace) -> list[dict[str, Any]]:
+    keys = ("scenario", "noise", "estimator", "plant")
+    grid = itertools.product(args.scenarios, args.noise, args.estimators, args.plants)
+    extra = {"set": dict(args.set)} if args.set else {}
+    return [{**dict(zip(keys, values, strict=True)), **extra} for values in grid]
+
+
+def setting(text: str) -> tuple[str, Any]:
+    """``--set cost.attitude_diag=[0,5]``: a dotted scenario key and a JSON value."""
+    key, sep, value = text.partition("=")
+    try:
+        return key, json.loads(value) if sep else None
+    except json.JSONDecodeError:
+        raise argparse.ArgumentTypeError(f"not KEY=JSON: {text!r}") from None
+
+
+def draw(rows: list[dict[str, Any]], path: Path) -> None:
+    """A box per configuration of the per-seed tracking RMSE (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(8, 0.45 * len(rows)), 5))
+    data = [np.maximum(r["per_seed_tracking_rmse_m"], 1e-6) for r in rows]
+    labels = [f"{r['scenario'][:5]} {r['noise'][:5]} {r['estimator'][:4]} {r['plant'][:3]}" for r in rows]
+    ax.boxplot(data, whis=(0, 100))
+    ax.set_xticks(range(1, len(rows) + 1), labels, rotation=75, fontsize=7)
+    ax.set_yscale("log")
+    ax.axhline(0.0836, color="tab:red", lw=0.8, ls="--", label="paper, noisy leader (0.0836 m)")
+    ax.set_ylabel("leader tracking RMSE [m], seeds as a box (whiskers: min, max)")
+    ax.set_title("Closed-loop quality over seeds (python -m bench.quality)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seeds", type=parse_steps, default=frozenset(range(10)), help="e.g. 0-9 or 20-39")
+    parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS), default=sorted(SCENARIOS))
+    parser.add_argument("--noise", nargs="+", choices=NOISE, default=list(NOISE))
+    parser.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(ESTIMATORS))
+    parser.add_argument("--plants", nargs="+", choices=PLANTS, default=list(PLANTS))
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (the machine has 2 cores)")
+    parser.add_argument(
+        "--set", type=setting, action="append", metavar="KEY=JSON", help="a scenario override for every run"
+    )
+    parser.add_argument("--png", type=Path, help="draw the boxes to this file (docs/quality.png)")
+    args = parser.parse_args(argv)
+    configs = configurations(args)
+    seeds = sorted(args.seeds)
+    jobs = [(c, s) for c in configs for s in seeds]
+    print(f"bench.quality: {len(configs)} configurations x {len(seeds)} seeds", file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        results = []
+        for i, r in enumerate(pool.map(fly, *zip(*jobs, strict=True)), 1):
+            results.append(r)
+            if i % len(seeds) == 0:
+                print(f"  {i}/{len(jobs)} runs", file=sys.stderr, flush=True)
+    rows = [summarise(c, results[i * len(seeds) : (i + 1) * len(seeds)]) for i, c in enumerate(configs)]
+    if args.png:
+        draw(rows, args.png)
+    print(json.dumps({"bench": "quality", "runaway_m": RUNAWAY_M, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,158 @@
+"""The agents' Kalman filter against independent references, and its statistical honesty."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from agents.estimator import IdentityEstimator, KalmanFilter, build_estimator
+from common import scenario as scn
+from common.model import NX, Y, Z
+from plant.sim import Plant
+
+
+def _dare_filter(a: np.ndarray, c: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The filter's steady predicted covariance P = A P A' - A P C' (C P C' + R)^-1 C P A' + Q,
+    from the stable invariant subspace of the symplectic matrix (the control DARE with
+    A -> A', B -> C'), independent of the filter's own recursion."""
+    at, b = a.T, c.T
+    ait = np.linalg.inv(at).T  # (A')^-T = A^-1
+    g = b @ np.linalg.solve(r, b.T)
+    z = np.block([[at + g @ ait @ q, -g @ ait], [-ait @ q, ait]])
+    vals, vecs = np.linalg.eig(z)
+    stable = vecs[:, np.abs(vals) < 1.0]
+    n = a.shape[0]
+    assert stable.shape[1] == n
+    p = np.real(stable[n:] @ np.linalg.inv(stable[:n]))
+    return 0.5 * (p + p.T)
+
+
+@pytest.fixture(scope="module")
+def both() -> scn.Scenario:
+    """Process and sensor noise on, the filter's covariances matched to them."""
+    return scn.load(overrides={"noise.kind": "both"})
+
+
+def test_steady_state_gain_equals_the_discrete_riccati_solution(both: scn.Scenario) -> None:
+    kf = build_estimator(both, both.initial_states()["leader"])
+    p_ref = _dare_filter(kf.model.Ad, kf.C, kf.Q, kf.R)
+    p = kf.steady_state_prediction()
+    np.testing.assert_allclose(p, p_ref, rtol=1e-6, atol=1e-12)
+    k_ref = p_ref @ kf.C.T @ np.linalg.inv(kf.C @ p_ref @ kf.C.T + kf.R)
+    np.testing.assert_allclose(kf.gain(p), k_ref, rtol=1e-6, atol=1e-10)
+    # the time-varying filter settles on the same gain
+    x = both.initial_states()["leader"]
+    for _ in range(400):
+        kf.step(kf.C @ x, both.vehicle.params().hover_input)
+    p_pred = kf.model.Ad @ kf.P @ kf.model.Ad.T + kf.Q
+    np.testing.assert_allclose(kf.gain(p_pred), k_ref, rtol=1e-6, atol=1e-10)
+
+
+def test_on_a_noiseless_plant_the_estimate_converges_to_the_truth() -> None:
+    s = scn.load(overrides={"noise.kind": "none"})
+    plant = Plant(s)
+    hover = s.vehicle.params().hover_input
+    controls = {a: hover + np.array([0.01, 1e-7]) for a in s.agents.ids}  # climb and roll a little
+    kf = build_estimator(s, s.initial_states()["f1"])
+    kf.restart(plant.measure()["f1"])  # no prior: the velocities start 0.5 m/s off
+    errors = []
+    for _ in range(200):
+        est = kf.step(plant.measure()["f1"], controls["f1"])
+        errors.append(np.abs(est.state - plant.states["f1"]).max())
+        plant.step(controls)
+    assert errors[0] > 0.1
+    assert max(errors[-20:]) < 1e-6
+
+
+def test_estimation_error_stays_within_its_predicted_covariance() -> None:
+    """NEES over Monte Carlo runs at a fixed step: with the filter's model matched to the
+    plant, M runs' summed e' P^-1 e is chi-square with 6 M degrees of freedom.  The two-sided
+    99 % interval is tested, so a correct filter fails on 1 % of random seeds; these three
+    seeds are fixed."""
+    s = scn.load(overrides={"noise.kind": "both", "estimator.q_scale": 1.0})  # matched to the plant
+    hover = s.vehicle.params().hover_input
+    runs, steps = 150, 40
+    dof = NX * runs
+    lo, hi = dof - 2.576 * np.sqrt(2 * dof), dof + 2.576 * np.sqrt(2 * dof)  # normal approx. of chi2
+    for seed in (1, 2, 3):
+        nees = 0.0
+        for run in range(runs):
+            sc = dataclasses.replace(s, seed=seed * 1000 + run)
+            plant = Plant(sc)
+            kf = build_estimator(sc, sc.initial_states()["leader"])
+            for _ in range(steps):
+                plant.step({})  # hover, with process noise
+                est = kf.step(plant.measure()["leader"], hover)
+            e = plant.states["leader"] - est.state
+            nees += float(e @ np.linalg.solve(kf.P, e))
+        assert lo < nees < hi, (seed, nees, lo, hi)
+    assert s.noise.process and s.noise.localisation and est.innovation.shape == (4,)
+
+
+def test_identity_estimator_refuses_sensors_that_miss_states() -> None:
+    s = scn.load()
+    with pytest.raises(ValueError, match="vy, vz"):
+        IdentityEstimator(s.sensor_model())
+    with pytest.raises(scn.ScenarioError) as info:
+        scn.load(overrides={"estimator.kind": "none"})
+    assert info.value.path == "estimator.kind" and "vy, vz" in str(info.value)
+    raw = scn.load(overrides={"estimator.kind": "none", "sensors.set": "full_state", "noise.kind": "none"})
+    ident = build_estimator(raw, raw.initial_states()["leader"])
+    x = np.arange(6.0)
+    np.testing.assert_array_equal(ident.step(x, None).state, x)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"sensors.set": "gps"}, "sensors.set"),
+        ({"sensors.set": "custom"}, "sensors.devices"),
+        (
+            {"sensors.set": "custom", "sensors.devices": [{"name": "a", "states": ["yy"], "sigma": [1.0]}]},
+            "sensors.devices[0].states[0]",
+        ),
+        (
+            {
+                "sensors.set": "custom",
+                "sensors.devices": [{"name": "a", "states": ["y"], "sigma": [1.0, 2.0]}],
+            },
+            "sensors.devices[0].sigma",
+        ),
+        (
+            {
+                "sensors.set": "custom",
+                "sensors.devices": [
+                    {"name": "a", "states": ["y"], "sigma": [1.0]},
+                    {"name": "b", "states": ["y", "z"], "sigma": [1.0, 1.0]},
+                ],
+            },
+            "sensors.devices[1].states",
+        ),
+        ({"sensors.imu_sigma": [0.1]}, "sensors.imu_sigma"),
+        ({"estimator.kind": "ekf"}, "estimator.kind"),
+        ({"estimator.q_scale": 0.0}, "estimator.q_scale"),
+        ({"plant.model": "rigid"}, "plant.model"),
+    ],
+)
+def test_sensor_and_estimator_validation_names_the_field(change: dict, field: str) -> None:
+    with pytest.raises(scn.ScenarioError) as info:
+        scn.load(overrides=change)
+    assert info.value.path == field, str(info.value)
+
+
+def test_a_custom_sensor_set_is_what_the_plant_publishes_and_the_filter_inverts() -> None:
+    devices = [
+        {"name": "fix", "states": ["z", "y"], "sigma": [0.1, 0.3]},
+        {"name": "gyro", "states": ["dphi"], "sigma": [0.01]},
+    ]
+    s = scn.load(overrides={"sensors.set": "custom", "sensors.devices": devices, "noise.kind": "none"})
+    model = s.sensor_model()
+    assert model.observed == (Z, Y, 5)
+    reading = Plant(s).measure()["f1"]
+    x0 = s.initial_states()["f1"]
+    np.testing.assert_array_equal(reading, x0[[Z, Y, 5]])
+    kf = build_estimator(s, x0)
+    assert isinstance(kf, KalmanFilter) and kf.C.shape == (3, NX)
+    np.testing.assert_allclose(kf.step(reading, None).state, x0, atol=1e-12)
