@@ -43,6 +43,21 @@ def _positive(path: str, value: float) -> None:
         raise ScenarioError(path, f"must be > 0, got {value!r}")
 
 
+def _require(
+    path: str, spec: Any, positive: tuple[str, ...] = (), non_negative: tuple[str, ...] = ()
+) -> None:
+    """Check the named number fields of ``spec``: > 0, and >= 0."""
+    for name in positive:
+        _positive(f"{path}.{name}", getattr(spec, name))
+    for name in non_negative:
+        _non_negative(f"{path}.{name}", getattr(spec, name))
+
+
+def _one_of(path: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ScenarioError(path, f"must be one of {choices}, got {value!r}")
+
+
 def _non_negative(path: str, value: float) -> None:
     if not value >= 0:
         raise ScenarioError(path, f"must be >= 0, got {value!r}")
@@ -60,9 +75,7 @@ class TimeSpec:
     """MPC prediction horizon (s)."""
 
     def validate(self, path: str) -> None:
-        _positive(f"{path}.dt_s", self.dt_s)
-        _positive(f"{path}.duration_s", self.duration_s)
-        _positive(f"{path}.horizon_s", self.horizon_s)
+        _require(path, self, positive=("dt_s", "duration_s", "horizon_s"))
         if self.horizon_s < self.dt_s:
             raise ScenarioError(
                 f"{path}.horizon_s", f"{self.horizon_s} s is shorter than dt_s = {self.dt_s} s"
@@ -96,8 +109,7 @@ class VehicleSpec:
     """u2_max / Ixx (rad/s^2); the paper's u2_max = Ixx pi / 10."""
 
     def validate(self, path: str) -> None:
-        for name in ("mass_kg", "ixx_kg_m2", "gravity_m_s2", "torque_max_over_ixx_rad_s2"):
-            _positive(f"{path}.{name}", getattr(self, name))
+        _require(path, self, positive=("mass_kg", "ixx_kg_m2", "gravity_m_s2", "torque_max_over_ixx_rad_s2"))
         if not self.thrust_max_over_hover >= 1.0:
             raise ScenarioError(
                 f"{path}.thrust_max_over_hover",
@@ -130,8 +142,7 @@ class NoiseSpec:
     position y, z only, in m: the paper's literal reading)."""
 
     def validate(self, path: str) -> None:
-        if self.kind not in NOISE_KINDS:
-            raise ScenarioError(f"{path}.kind", f"must be one of {NOISE_KINDS}, got {self.kind!r}")
+        _one_of(f"{path}.kind", self.kind, NOISE_KINDS)
         _non_negative(f"{path}.sigma", self.sigma)
         for name in ("process_gain_diag", "localisation_gain_diag"):
             if len(getattr(self, name)) != NX:
@@ -179,10 +190,12 @@ class CostSpec:
                 raise ScenarioError(f"{path}.{name}", f"weights must be >= 0, got {list(values)}")
         if any(v <= 0 for v in self.r_diag):
             raise ScenarioError(f"{path}.r_diag", f"R must be positive definite, got {list(self.r_diag)}")
-        _non_negative(f"{path}.beta", self.beta)
-        _non_negative(f"{path}.roll_bound_rad", self.roll_bound_rad)
-        _positive(f"{path}.roll_slack_weight", self.roll_slack_weight)
-        _non_negative(f"{path}.slot_weight", self.slot_weight)
+        _require(
+            path,
+            self,
+            positive=("roll_slack_weight",),
+            non_negative=("beta", "roll_bound_rad", "slot_weight"),
+        )
 
 
 @dataclass(frozen=True)
@@ -224,8 +237,7 @@ class SensorsSpec:
     """The sensors of a ``custom`` set."""
 
     def validate(self, path: str) -> None:
-        if self.set not in SENSOR_SETS:
-            raise ScenarioError(f"{path}.set", f"must be one of {SENSOR_SETS}, got {self.set!r}")
+        _one_of(f"{path}.set", self.set, SENSOR_SETS)
         if len(self.imu_sigma) != 2 or any(s < 0 for s in self.imu_sigma):
             raise ScenarioError(f"{path}.imu_sigma", f"needs 2 entries >= 0, got {list(self.imu_sigma)}")
         if self.set == "custom" and not self.devices:
@@ -273,11 +285,8 @@ class EstimatorSpec:
     """Least measurement sigma the filter assumes (noise off: readings are trusted)."""
 
     def validate(self, path: str) -> None:
-        if self.kind not in ESTIMATOR_KINDS:
-            raise ScenarioError(f"{path}.kind", f"must be one of {ESTIMATOR_KINDS}, got {self.kind!r}")
-        _positive(f"{path}.q_scale", self.q_scale)
-        _positive(f"{path}.process_floor", self.process_floor)
-        _positive(f"{path}.measurement_floor", self.measurement_floor)
+        _one_of(f"{path}.kind", self.kind, ESTIMATOR_KINDS)
+        _require(path, self, positive=("q_scale", "process_floor", "measurement_floor"))
 
 
 @dataclass(frozen=True)
@@ -289,8 +298,7 @@ class PlantSpec:
     nonlinear: the planar quadrotor y'' = -(u1/m) sin phi, z'' = (u1/m) cos phi - g."""
 
     def validate(self, path: str) -> None:
-        if self.model not in PLANT_MODELS:
-            raise ScenarioError(f"{path}.model", f"must be one of {PLANT_MODELS}, got {self.model!r}")
+        _one_of(f"{path}.model", self.model, PLANT_MODELS)
 
 
 @dataclass(frozen=True)
@@ -335,8 +343,7 @@ class FormationSpec:
     """Kind "slots": one (y, z) offset from the leader per follower, in agent order (m)."""
 
     def validate(self, path: str) -> None:
-        if self.kind not in FORMATION_KINDS:
-            raise ScenarioError(f"{path}.kind", f"must be one of {FORMATION_KINDS}, got {self.kind!r}")
+        _one_of(f"{path}.kind", self.kind, FORMATION_KINDS)
         _positive(f"{path}.d_leader_follower_m", self.d_leader_follower_m)
         _positive(f"{path}.d_follower_follower_m", self.d_follower_follower_m)
         _positive(f"{path}.spacing_m", self.spacing_m)
@@ -389,8 +396,7 @@ class SolverSpec:
     def validate(self, path: str) -> None:
         if self.max_iter < 1:
             raise ScenarioError(f"{path}.max_iter", f"must be >= 1, got {self.max_iter}")
-        _positive(f"{path}.tol", self.tol)
-        _positive(f"{path}.max_wall_time_s", self.max_wall_time_s)
+        _require(path, self, positive=("tol", "max_wall_time_s"))
 
 
 @dataclass(frozen=True)
@@ -403,8 +409,7 @@ class RuntimeSpec:
     """How long the plant waits for every participant before step 0 (s)."""
 
     def validate(self, path: str) -> None:
-        _positive(f"{path}.step_deadline_s", self.step_deadline_s)
-        _positive(f"{path}.start_timeout_s", self.start_timeout_s)
+        _require(path, self, positive=("step_deadline_s", "start_timeout_s"))
 
 
 @dataclass(frozen=True)

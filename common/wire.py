@@ -318,47 +318,51 @@ class Kind:
 
 # -- the messages ------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Measurement:
-    """What an agent's sensors read at ``step`` (plant -> agent): ``values[i]`` is a reading
-    of state ``observed[i]`` (common.sensors)."""
+class AgentStep:
+    """What every agent-sent or per-agent message starts with: whose, and which step."""
 
     agent: str
     step: int
+
+
+@dataclass(frozen=True)
+class AgentSample(AgentStep):
+    """A per-agent message about the instant t_s = step dt."""
+
     t_s: float
+
+
+@dataclass(frozen=True)
+class Measurement(AgentSample):
+    """What an agent's sensors read at ``step`` (plant -> agent): ``values[i]`` is a reading
+    of state ``observed[i]`` (common.sensors)."""
+
     observed: tuple[int, ...]
     values: np.ndarray  # (len(observed),) in the states' units
 
 
 @dataclass(frozen=True)
-class EstimateReport:
+class EstimateReport(AgentSample):
     """An agent's state estimate at ``step`` (agent -> logger)."""
 
-    agent: str
-    step: int
-    t_s: float
     state: np.ndarray  # (6,)
     covariance_diag: np.ndarray  # (6,) unit^2
     innovation: np.ndarray  # (len(observed),): reading minus its prediction
 
 
 @dataclass(frozen=True)
-class Truth:
+class Truth(AgentSample):
     """Ground truth at ``step`` and the control applied over the interval before it (plant -> logger)."""
 
-    agent: str
-    step: int
-    t_s: float
     state: np.ndarray  # (6,)
     control: np.ndarray  # (2,) N, N m
     failsafe: bool
 
 
 @dataclass(frozen=True)
-class Control:
+class Control(AgentStep):
     """An agent's input for the interval starting at ``step`` (agent -> plant)."""
 
-    agent: str
-    step: int
     u: np.ndarray  # (2,) N, N m
     solve_s: float
     iterations: int
@@ -366,12 +370,10 @@ class Control:
 
 
 @dataclass(frozen=True)
-class PlanBroadcast:
+class PlanBroadcast(AgentStep):
     """An agent's predicted states as broadcast to its neighbours, row 0 at ``step``;
     ``prior`` for the pre-solve hover plan.  (The numerics' own value is ``common.plan.Plan``.)"""
 
-    agent: str
-    step: int
     states: np.ndarray  # (N+1, 6)
     prior: bool
 

@@ -63,6 +63,7 @@ def test_lockstep_mission_equals_single_process(
     scenario = scn.load(
         unhurried, overrides={"noise.kind": noise, **({"seed": int(extra[1])} if extra else {})}
     )
+    assert scenario.estimator.kind == "kalman" and scenario.sensor_model().unobserved  # filter on
     reference = run_closed_loop(scenario)
     for agent in scenario.agents.ids:
         np.testing.assert_allclose(run.states(agent), reference.states[agent], rtol=0, atol=1e-9)
