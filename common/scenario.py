@@ -27,6 +27,8 @@ SENSOR_SETS = ("fix_imu", "full_state", "custom")
 ESTIMATOR_KINDS = ("kalman", "none")
 PLANT_MODELS = ("linear", "nonlinear")
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
+TABLE2_SCENARIO = DEFAULT_SCENARIO.parent / "paper-table2.toml"
+"""The paper's mission with Table II's cost taken literally (``formation paper`` flies it)."""
 
 
 class ScenarioError(ValueError):

@@ -19,7 +19,7 @@ from common.bus import DEFAULT_ENDPOINT, BusConfig, Keys, open_session
 from common.errors import INTERRUPTED_EXIT
 from common.lifecycle import setup_logging, stop_on_signals
 from common.process import cli_exit_code
-from common.scenario import Scenario
+from common.scenario import TABLE2_SCENARIO, Scenario
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.compose import compose_yaml
@@ -211,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     p = command("paper", cmd_paper, "the paper's open-loop FHOCP and its Table III beside ours", True)
+    p.set_defaults(scenario=str(TABLE2_SCENARIO))  # Table III was made with Table II's cost
     p.add_argument("--json", metavar="FILE", help="write the metrics documents of every case")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 

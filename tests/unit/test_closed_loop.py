@@ -48,8 +48,8 @@ def test_noisy_closed_loop_stays_in_a_band_over_ten_seeds(kind: str, leader_medi
     assert max(tracking) < 0.5 and max(pairs) < 0.5, (tracking, pairs)  # no runaway
 
 
-def test_paper_experiment_nominal_and_noisy(paper: scn.Scenario) -> None:
-    result = paper_experiment(paper)
+def test_paper_experiment_nominal_and_noisy() -> None:
+    result = paper_experiment(scn.load(scn.TABLE2_SCENARIO))  # what `formation paper` flies
     nominal = result["nominal"]
     assert nominal["tracking_rmse_m"] < 1e-4
     assert all(v < 1e-3 for v in nominal["formation_rmse_m"].values())
