@@ -123,6 +123,33 @@ def setting(text: str) -> tuple[str, Any]:
         raise argparse.ArgumentTypeError(f"not KEY=JSON: {text!r}") from None
 
 
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """The rows as the table of docs/results.md: median [min, max] over the seeds (m)."""
+
+    def f(v: float) -> str:
+        return f"{v:.4f}" if v >= 1e-3 else f"{v:.1e}"
+
+    def b(x: dict[str, float]) -> str:
+        return f"{f(x['median'])} [{f(x['min'])}, {f(x['max'])}]"
+
+    head = (
+        "| scenario | noise | estimator | plant | leader tracking | pairs (median) | estimate error |"
+        " max abs roll [rad] | runaways | failures | solve median / p95 [ms] | iterations |"
+    )
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        pairs = ", ".join(f"{k} {f(v['median'])}" for k, v in r["pair_distance_rmse_m"].items())
+        config = f"{r['scenario']} | {r['noise']} | {r['estimator']} | {r['plant']}"
+        runaways = ", ".join(map(str, r["runaway_seeds"])) or "none"
+        lines.append(
+            f"| {config} | {b(r['tracking_rmse_m'])} | {pairs} | {f(r['estimation_rmse_m']['median'])} |"
+            f" {r['max_abs_roll_rad']:.2f} | {runaways} | "
+            f"{r['solver_failures']} | {r['solve_ms']['median']:.2f} / {r['solve_ms']['p95']:.2f} | "
+            f"{r['iterations_median']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def draw(rows: list[dict[str, Any]], path: Path) -> None:
     """A box per configuration of the per-seed tracking RMSE (log scale)."""
     import matplotlib
@@ -160,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--set", type=setting, action="append", metavar="KEY=JSON", help="a scenario override for every run"
     )
+    parser.add_argument("--table", type=Path, help="write the markdown table of docs/results.md here")
     parser.add_argument("--png", type=Path, help="draw the boxes to this file (docs/quality.png)")
     args = parser.parse_args(argv)
     configs = configurations(args)
@@ -175,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [summarise(c, results[i * len(seeds) : (i + 1) * len(seeds)]) for i, c in enumerate(configs)]
     if args.png:
         draw(rows, args.png)
+    if args.table:
+        args.table.write_text(markdown(rows), encoding="utf-8")
     print(json.dumps({"bench": "quality", "runaway_m": RUNAWAY_M, "rows": rows}, indent=1))
     return 0
 
