@@ -161,17 +161,21 @@ class AgentController:
         is switched off, and without the leader's plan a follower holds its own course
         (its state propagated under hover is its reference).
         """
-        return self._decided(step, self._solve(step, self.state, plans))
+        return self._decided(step, self._solve(step, self.state, plans, self.estimate.disturbance))
 
     def _decided(self, step: int, result: SolveResult) -> Decision:
         self._applied = result.control
         return Decision(control=result.control, plan=Plan(self.agent, step, result.states), result=result)
 
-    def _solve(self, step: int, x: np.ndarray, plans: dict[str, Plan]) -> SolveResult:
-        """The OCP of the current role from state ``x`` (6,)."""
+    def _solve(
+        self, step: int, x: np.ndarray, plans: dict[str, Plan], disturbance: np.ndarray | None = None
+    ) -> SolveResult:
+        """The OCP of the current role from state ``x`` (6,), planning with the estimated
+        ``disturbance`` (6,) held over the horizon when the estimator has one."""
+        w = None if disturbance is None else np.tile(disturbance, (self.horizon_steps, 1))
         if self.is_leader:
             t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
-            return self.ocp.solve(x, self._reference.state(t))
+            return self.ocp.solve(x, self._reference.state(t), disturbance=w)
         leader_plan = plans.get(self.leader)
         if leader_plan is not None:
             reference = aged(leader_plan, step, self.model).copy()
@@ -184,4 +188,4 @@ class AgentController:
             if plan is not None:
                 nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
         weights = np.array([p is not None for p in known], dtype=float)
-        return self.ocp.solve(x, reference, nbr, neighbour_weights=weights)
+        return self.ocp.solve(x, reference, nbr, disturbance=w, neighbour_weights=weights)

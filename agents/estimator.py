@@ -38,11 +38,18 @@ class Estimate:
     """(6,) diagonal of the estimate's covariance (unit^2 per state)."""
     innovation: np.ndarray
     """(m,) measurement minus its prediction, in the rows' units."""
+    disturbance: np.ndarray | None = None
+    """(6,) estimated w (the rate rows' acceleration bias, m/s^2 and rad/s^2), or None
+    when the filter does not estimate one."""
 
 
 class KalmanFilter:
     """A linear Kalman filter (predict with the applied control, then update with the
-    reading); Joseph-form covariance update."""
+    reading); Joseph-form covariance update.
+
+    With ``disturbance_cov`` it also estimates a slowly varying acceleration bias d on the
+    rate rows (a random walk entering like the paper's w): the offset-free MPC estimator,
+    whose d the OCP then plans with; it absorbs a plant that departs from the model."""
 
     def __init__(
         self,
@@ -52,24 +59,43 @@ class KalmanFilter:
         measurement_cov: np.ndarray,
         x0: np.ndarray,
         p0: np.ndarray | None = None,
+        disturbance_cov: np.ndarray | None = None,
     ) -> None:
         """``process_cov`` (6, 6) is the covariance of ``Ed w`` over one interval,
         ``measurement_cov`` (m, m) of v; ``x0`` the prior state of the first step and ``p0``
-        its covariance (default: the filter's steady-state predicted covariance)."""
+        its covariance (default: the filter's steady-state predicted covariance);
+        ``disturbance_cov`` (3, 3) the bias's random-walk covariance per interval."""
         self.model = model
         self.sensors = sensors
-        self.C = sensors.C
-        self.Q = np.asarray(process_cov, dtype=float)
+        nd = 0 if disturbance_cov is None else len(PROCESS_NOISE_ROWS)
+        n = NX + nd
+        self.A = np.eye(n)
+        self.A[:NX, :NX] = model.Ad
+        if nd:
+            self.A[:NX, NX:] = model.Ed[:, list(PROCESS_NOISE_ROWS)]
+        self.B = np.zeros((n, model.Bd.shape[1]))
+        self.B[:NX] = model.Bd
+        self.c = np.zeros(n)
+        self.c[:NX] = model.cd
+        self.C = np.hstack([sensors.C, np.zeros((len(sensors.observed), nd))])
+        self.Q = np.zeros((n, n))
+        self.Q[:NX, :NX] = process_cov
+        if nd:
+            self.Q[NX:, NX:] = disturbance_cov
         self.R = np.asarray(measurement_cov, dtype=float)
-        self._prior_x = np.asarray(x0, dtype=float).copy()
+        self._prior_x = np.concatenate([np.asarray(x0, dtype=float), np.zeros(nd)])
         self._prior_p = self.steady_state_prediction() if p0 is None else np.asarray(p0, dtype=float)
         self.x: np.ndarray | None = None
         self.P: np.ndarray | None = None
 
+    @property
+    def estimates_disturbance(self) -> bool:
+        return self.A.shape[0] > NX
+
     def steady_state_prediction(self) -> np.ndarray:
         """The predicted covariance the filter converges to (the discrete Riccati solution),
         by iterating the recursion from Q."""
-        a, c = self.model.Ad, self.C
+        a, c = self.A, self.C
         p = self.Q.copy()
         for _ in range(STEADY_STATE_ITERATIONS):
             s = c @ p @ c.T + self.R
@@ -81,18 +107,20 @@ class KalmanFilter:
         return 0.5 * (p + p.T)
 
     def gain(self, p_pred: np.ndarray) -> np.ndarray:
-        """The Kalman gain for predicted covariance ``p_pred``, (6, m)."""
+        """The Kalman gain for predicted covariance ``p_pred``, (n, m)."""
         s = self.C @ p_pred @ self.C.T + self.R
         return np.linalg.solve(s.T, (p_pred @ self.C.T).T).T
 
     def restart(self, y: np.ndarray) -> None:
         """Joining in flight with no prior: measured states from the reading, the others 0
-        with a wide prior (JOIN_SIGMA)."""
-        x = np.zeros(NX)
+        with a wide prior (JOIN_SIGMA); the bias 0 with its steady-state spread."""
+        n = self.A.shape[0]
+        x = np.zeros(n)
         obs = list(self.sensors.observed)
         x[obs] = y
-        p = np.eye(NX) * JOIN_SIGMA**2
+        p = np.eye(n) * JOIN_SIGMA**2
         p[obs, obs] = np.diag(self.R)
+        p[NX:, NX:] = self._prior_p[NX:, NX:]
         self._prior_x, self._prior_p = x, p
         self.x = self.P = None
 
@@ -105,18 +133,21 @@ class KalmanFilter:
         if self.x is None:
             x_pred, p_pred = self._prior_x, self._prior_p
         else:
-            m = self.model
             x_pred, p_pred = self.x, self.P
             for i in range(intervals):
                 u = applied if i == 0 or hover is None else hover
-                x_pred = m.Ad @ x_pred + m.Bd @ u + m.cd
-                p_pred = m.Ad @ p_pred @ m.Ad.T + self.Q
+                x_pred = self.A @ x_pred + self.B @ u + self.c
+                p_pred = self.A @ p_pred @ self.A.T + self.Q
         innovation = np.asarray(y, dtype=float) - self.C @ x_pred
         k = self.gain(p_pred)
         self.x = x_pred + k @ innovation
-        ikc = np.eye(NX) - k @ self.C
+        ikc = np.eye(len(self.x)) - k @ self.C
         self.P = ikc @ p_pred @ ikc.T + k @ self.R @ k.T
-        return Estimate(self.x.copy(), np.diag(self.P).copy(), innovation)
+        disturbance = None
+        if self.estimates_disturbance:
+            disturbance = np.zeros(NX)
+            disturbance[list(PROCESS_NOISE_ROWS)] = self.x[NX:]
+        return Estimate(self.x[:NX].copy(), np.diag(self.P)[:NX].copy(), innovation, disturbance)
 
 
 class IdentityEstimator:
@@ -160,4 +191,6 @@ def build_estimator(scenario: Scenario, x0: np.ndarray) -> KalmanFilter | Identi
     gain = np.diag(scenario.noise.process_gain_diag)
     model = discretise(continuous_model(params, gain), scenario.time.dt_s)
     q, r = filter_covariances(scenario, model)
-    return KalmanFilter(model, sensors, q, r, x0)
+    sigma_d = scenario.estimator.disturbance_sigma
+    d_cov = np.eye(len(PROCESS_NOISE_ROWS)) * sigma_d**2 if sigma_d > 0 else None
+    return KalmanFilter(model, sensors, q, r, x0, disturbance_cov=d_cov)

@@ -285,10 +285,18 @@ class EstimatorSpec:
     keeps tracking a plant that departs from the model (nonlinear plant, no noise)."""
     measurement_floor: float = 1e-4
     """Least measurement sigma the filter assumes (noise off: readings are trusted)."""
+    disturbance_sigma: float = 0.0
+    """> 0: also estimate an acceleration bias on the rate rows, a random walk of this sigma
+    per interval (m/s^2, rad/s^2), and plan with it (offset-free MPC); 0: off."""
 
     def validate(self, path: str) -> None:
         _one_of(f"{path}.kind", self.kind, ESTIMATOR_KINDS)
-        _require(path, self, positive=("q_scale", "process_floor", "measurement_floor"))
+        _require(
+            path,
+            self,
+            positive=("q_scale", "process_floor", "measurement_floor"),
+            non_negative=("disturbance_sigma",),
+        )
 
 
 @dataclass(frozen=True)

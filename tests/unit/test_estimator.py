@@ -156,3 +156,31 @@ def test_a_custom_sensor_set_is_what_the_plant_publishes_and_the_filter_inverts(
     kf = build_estimator(s, x0)
     assert isinstance(kf, KalmanFilter) and kf.C.shape == (3, NX)
     np.testing.assert_allclose(kf.step(reading, None).state, x0, atol=1e-12)
+
+
+def test_a_constant_acceleration_bias_is_estimated_and_absorbed() -> None:
+    """Offset-free estimation: a plant pushed by a constant w that the model does not have.
+    With ``disturbance_sigma`` the filter learns w and tracks the state; without, it lags."""
+    from common.model import continuous_model, discretise, step
+
+    bias = np.array([0.0, 0.3, 0.0, -0.2, 0.0, 0.1])
+    position_error = {}
+    for sigma_d in (0.0, 0.01):
+        s = scn.load(overrides={"noise.kind": "localisation", "estimator.disturbance_sigma": sigma_d})
+        plant_model = discretise(continuous_model(s.vehicle.params()), s.time.dt_s)
+        x = s.initial_states()["leader"]
+        hover = s.vehicle.params().hover_input
+        kf = build_estimator(s, x)
+        rng = np.random.default_rng(7)
+        late = []
+        for k in range(400):
+            est = kf.step(s.sensor_model().measure(x, rng.standard_normal(NX)), hover)
+            if k >= 300:
+                late.append(np.abs(est.state[[Y, Z]] - x[[Y, Z]]).max())
+            x = step(plant_model, x, hover, bias)
+        position_error[sigma_d] = float(np.mean(late))
+        if sigma_d:
+            np.testing.assert_allclose(est.disturbance, bias, atol=0.05)
+        else:
+            assert est.disturbance is None
+    assert position_error[0.01] < 0.1 < position_error[0.0], position_error
