@@ -164,8 +164,10 @@ def draw(rows: list[dict[str, Any]], path: Path) -> None:
     ax.set_xticks(range(1, len(rows) + 1), labels, rotation=75, fontsize=7)
     ax.set_yscale("log")
     ax.axhline(0.0836, color="tab:red", lw=0.8, ls="--", label="paper, noisy leader (0.0836 m)")
-    ax.set_ylabel("leader tracking RMSE [m], seeds as a box (whiskers: min, max)")
-    ax.set_title("Closed-loop quality over seeds (python -m bench.quality)")
+    ax.set_ylabel("leader tracking RMSE [m]")
+    ax.set_title(
+        "Closed-loop quality over seeds (python -m bench.quality): a box per configuration, whiskers min-max"
+    )
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
     fig.tight_layout()
