@@ -4,7 +4,9 @@ The leader holds a liveliness token ``formation/<run>/leader/<id>``.  When the l
 leaves (its tokens vanish), every agent picks the same successor: the next live agent
 after it in the scenario's succession order.  The successor claims the token; an agent
 that starts late (or comes back) learns the current leader from the token's history and
-joins as a follower.
+joins as a follower.  Once settled, an agent takes a claim only from the leader it knows
+or, when that leader is gone, from its rightful successor: a claim without a vacancy (an
+agent's own certificate lets it declare ``leader/<itself>``) is ignored and counted.
 """
 
 from __future__ import annotations
@@ -17,15 +19,7 @@ import zenoh
 
 from common.bus import Keys
 from common.presence import Presence
-
-
-def successor(succession: tuple[str, ...], gone: str, alive: frozenset[str]) -> str | None:
-    """The next agent after ``gone`` in ``succession`` (cyclic) that is alive, else None."""
-    i = succession.index(gone)
-    for agent in succession[i + 1 :] + succession[:i]:
-        if agent in alive:
-            return agent
-    return None
+from common.succession import rightful_claim, successor
 
 
 class Leadership:
@@ -51,6 +45,8 @@ class Leadership:
         self._claimed: set[str] = set()  # leader tokens seen alive
         self._token = None
         self._frozen = False
+        self._settled = False
+        self.ignored_claims = 0
         self._sub = session.liveliness().declare_subscriber(keys.all("leader"), self._sample, history=True)
 
     def current(self) -> str:
@@ -61,12 +57,16 @@ class Leadership:
         """At start: learn an existing leader from the tokens' history, or claim the lead if
         this agent is first in succession and nobody holds it."""
         deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
+        try:
+            while time.monotonic() < deadline:
+                with self._lock:
+                    if self._claimed:
+                        return
+                time.sleep(0.02)
+            self.claim_if_mine()
+        finally:
             with self._lock:
-                if self._claimed:
-                    return
-            time.sleep(0.02)
-        self.claim_if_mine()
+                self._settled = True
 
     def claim_if_mine(self) -> None:
         with self._lock:
@@ -99,15 +99,26 @@ class Leadership:
             return
         if sample.kind == zenoh.SampleKind.PUT:
             with self._lock:
-                self._claimed.add(name)
-                changed = name != self._current
-                self._current = name
-            if changed:
+                if self._settled and not self._rightful(name):
+                    self.ignored_claims += 1
+                    ignored = True
+                else:
+                    ignored = False
+                    self._claimed.add(name)
+                    changed = name != self._current
+                    self._current = name
+            if ignored:
+                self._log.warning("ignoring %s's claim to lead: %s leads", name, self._current)
+            elif changed:
                 self._log.info("%s leads the formation", name)
         else:
             with self._lock:
                 self._claimed.discard(name)
             self.departed(name)
+
+    def _rightful(self, claimant: str) -> bool:
+        """A claim by the leader we know, or by its successor once it is gone (lock held)."""
+        return rightful_claim(claimant, self._current, self._succession, self._presence.alive())
 
     def close(self) -> None:
         self._sub.undeclare()  # first: our own token's departure is no handover

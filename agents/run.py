@@ -265,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     return process_main(
         "agents.run",
         build_parser(),
-        lambda a: f"agent[{a.agent}]",
+        lambda a: a.agent,
         lambda ctx, a: fly(ctx, a.agent, a.fail_solves),
         argv,
     )

@@ -2,7 +2,7 @@
 per-step time split into solve and bus overhead, start-up time.
 
 Prints one JSON document.  Run: ``.venv/bin/python -m bench.mission [--topology peer|router]
-[--noise none|process|localisation|both] [--realtime]``.
+[--noise none|process|localisation|both] [--realtime] [--insecure]``.
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ import tempfile
 from pathlib import Path
 
 from common import scenario as scn
+from common.pki import make_pki
+from mission.cli import identities
 from mission.launcher import run_mission
 
 
@@ -23,9 +25,16 @@ def main() -> None:
     parser.add_argument("--topology", choices=("peer", "router"), default="peer")
     parser.add_argument("--noise", default="none")
     parser.add_argument("--realtime", action="store_true")
+    parser.add_argument(
+        "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"
+    )
     args = parser.parse_args()
     scenario = scn.load(overrides={"noise.kind": args.noise})
     with tempfile.TemporaryDirectory() as tmp:
+        pki = None
+        if not args.insecure:
+            pki = Path(tmp) / "pki"
+            make_pki(pki, identities(scenario.agents.ids), scenario.agents.ids)
         codes, doc, total = run_mission(
             scenario.agents.ids,
             ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", args.noise),
@@ -33,6 +42,7 @@ def main() -> None:
             "bench",
             topology=args.topology,
             realtime=args.realtime,
+            pki=None if pki is None else str(pki),
         )
     wall = doc["wall_s"]
     print(
@@ -42,6 +52,7 @@ def main() -> None:
                 "topology": args.topology,
                 "noise": args.noise,
                 "realtime": args.realtime,
+                "transport": "tcp (insecure)" if args.insecure else "mutual TLS",
                 "exit_codes": codes,
                 "steps": doc["steps"],
                 "mission_wall_s": wall,

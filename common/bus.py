@@ -1,8 +1,12 @@
 """Zenoh sessions from a small config, the key space of a run, and the shared bus flags.
 
 Defaults suit one machine: peer mode on 127.0.0.1 with multicast scouting off; the plant
-listens on ``tcp/127.0.0.1:7447`` and every other peer connects to it and learns the rest
-of the mesh by gossip.  ``--mode client --connect tcp/HOST:7447`` goes through a router.
+listens on ``tls/127.0.0.1:7447`` and every other peer connects to it and learns the rest
+of the mesh by gossip.  ``--mode client --connect tls/HOST:7447`` goes through a router.
+
+Secure by default: every link is mutual TLS with the deployment's certificates
+(common/pki.py, ``--pki DIR``); ``--insecure`` is plain TCP for debugging only and says so
+at every start.
 """
 
 from __future__ import annotations
@@ -16,11 +20,21 @@ from dataclasses import dataclass
 
 import zenoh
 
+from common.acl import access_control
 from common.errors import SetupError
+from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir
 from common.wire import KINDS
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_PORT = 7447
 MODES = ("peer", "client", "router")
+
+
+def endpoint(host: str, port: int, secure: bool = True) -> str:
+    """``tls/HOST:PORT`` (or ``tcp/`` when insecure)."""
+    return f"{'tls' if secure else 'tcp'}/{host}:{port}"
+
+
+DEFAULT_ENDPOINT = endpoint("127.0.0.1", DEFAULT_PORT)
 
 
 class BusError(SetupError):
@@ -39,6 +53,8 @@ class BusConfig:
     """Key prefix: all keys live under ``formation/<run>/``."""
     lease_ms: int = 1000
     """Transport lease: how soon a hung peer is declared gone (ms)."""
+    tls: Credentials | None = None
+    """This process's certificate, key and the CA; None: plain TCP (``--insecure``)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -47,7 +63,11 @@ class BusConfig:
             raise ValueError(f"run: {self.run!r} must be a non-empty name without / * $ ? #")
         for ep in (*self.connect, *self.listen):
             if "/" not in ep:
-                raise ValueError(f"endpoint {ep!r} must look like tcp/HOST:PORT")
+                raise ValueError(f"endpoint {ep!r} must look like tls/HOST:PORT")
+            wanted = "tls" if self.tls else "tcp"
+            if ep.partition("/")[0] != wanted:
+                how = "mutual TLS" if self.tls else "--insecure"
+                raise ValueError(f"endpoint {ep!r}: this process speaks {wanted} ({how})")
         if self.mode == "client" and not self.connect:
             raise ValueError("connect: client mode needs a router endpoint (--connect tcp/HOST:PORT)")
 
@@ -62,8 +82,29 @@ class BusConfig:
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         elif self.mode == "peer":
-            conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+            conf.insert_json5(
+                "listen/endpoints", json.dumps([endpoint("127.0.0.1", 0, self.tls is not None)])
+            )
+        if self.tls is not None:
+            conf.insert_json5("transport/link/tls", json.dumps(tls_config(self.tls)))
+            acl = access_control(self.tls.agents, behind_router=self.mode == "client")
+            conf.insert_json5("access_control", json.dumps(acl))
         return conf
+
+
+def tls_config(creds: Credentials) -> dict[str, object]:
+    """Zenoh's ``transport/link/tls`` for mutual TLS with ``creds`` (listen and connect alike:
+    a peer does both)."""
+    cert, key = str(creds.certificate), str(creds.key)
+    return {
+        "root_ca_certificate": str(creds.ca),
+        "listen_certificate": cert,
+        "listen_private_key": key,
+        "connect_certificate": cert,
+        "connect_private_key": key,
+        "enable_mtls": True,
+        "verify_name_on_connect": True,
+    }
 
 
 class Keys:
@@ -133,9 +174,9 @@ def open_session(config: BusConfig) -> zenoh.Session:
 
 
 def _reachable(endpoint: str, timeout_s: float = 2.0) -> bool:
-    """Whether a tcp endpoint accepts connections (other protocols are left to Zenoh)."""
+    """Whether a tcp or tls endpoint accepts TCP connections (other protocols are left to Zenoh)."""
     proto, _, addr = endpoint.partition("/")
-    if proto != "tcp":
+    if proto not in ("tcp", "tls"):
         return True
     host, _, port = addr.rpartition(":")
     try:
@@ -177,16 +218,43 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_default: tuple[
     )
     group.add_argument("--run", default="mission", help="run name: the key prefix formation/<run>/")
     group.add_argument("--lease-ms", type=int, default=1000, help="Zenoh transport lease (ms)")
+    add_security_arguments(group)
     parser.set_defaults(_listen_default=listen_default)
 
 
-def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
-    """A BusConfig from the flags of :func:`add_bus_arguments`; raises ValueError."""
-    listen = tuple(args.listen or args._listen_default)
+def add_security_arguments(group: argparse._ActionsContainer) -> None:
+    """``--pki DIR`` and ``--insecure``, for every process and ``formation up``."""
+    group.add_argument(
+        "--pki",
+        metavar="DIR",
+        help=f"certificates of the deployment (formation pki); default ${PKI_ENV} or ./{DEFAULT_PKI_DIR}",
+    )
+    group.add_argument(
+        "--insecure",
+        action="store_true",
+        help="plain TCP, no certificates: for debugging only, never deployed",
+    )
+
+
+def credentials_from_args(args: argparse.Namespace, identity: str) -> Credentials | None:
+    """``identity``'s certificate from ``--pki`` (None with ``--insecure``); raises PkiError."""
+    if args.insecure:
+        return None
+    return Credentials.of(identity, pki_dir(args.pki))
+
+
+def bus_config_from_args(args: argparse.Namespace, identity: str) -> BusConfig:
+    """A BusConfig for process ``identity`` from the flags of :func:`add_bus_arguments`;
+    raises ValueError, or PkiError when its certificate is missing."""
+    tls = credentials_from_args(args, identity)
+    secure = tls is not None
+    listen = tuple(
+        args.listen or (ep.replace("tls/", "tcp/") if not secure else ep for ep in args._listen_default)
+    )
     connect = tuple(args.connect or ())
     is_hub = bool(args._listen_default)  # the plant listens; everyone else connects to it
     if not connect and args.mode != "router" and not is_hub:
-        connect = (DEFAULT_ENDPOINT,)
+        connect = (endpoint("127.0.0.1", DEFAULT_PORT, secure),)
     return BusConfig(
         mode=args.mode,
         connect=connect,
@@ -194,4 +262,5 @@ def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
         multicast_scouting=args.multicast_scouting,
         run=args.run,
         lease_ms=args.lease_ms,
+        tls=tls,
     )

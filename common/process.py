@@ -66,19 +66,21 @@ def cli_exit_code(prog: str, body: Callable[[], int]) -> int:
 def process_main(
     prog: str,
     parser: argparse.ArgumentParser,
-    name: Callable[[argparse.Namespace], str],
+    identity: Callable[[argparse.Namespace], str],
     body: Callable[[ProcessContext, argparse.Namespace], int],
     argv: list[str] | None = None,
 ) -> int:
     """A process's ``main``: parse ``argv`` (the flags of add_bus_arguments and
-    add_scenario_arguments, and ``--verbose``) and :func:`run_process` ``body`` as
-    ``name(args)``; flags that do not make a valid config are one line and exit 2."""
+    add_scenario_arguments, and ``--verbose``) and :func:`run_process` ``body`` as process
+    ``identity(args)`` (its certificate's name and its log label); flags that do not make a
+    valid config, or a missing certificate, are one line and exit 2."""
     args = parser.parse_args(argv)
 
     def start() -> int:
+        name = identity(args)
         return run_process(
-            name(args),
-            bus_config_from_args(args),
+            name,
+            bus_config_from_args(args, name),
             lambda ctx: body(ctx, args),
             scenario_file=args.scenario,
             overrides=overrides_from_args(args),
@@ -135,6 +137,8 @@ def run_process(
     of :data:`EXIT_CODES` for bad input."""
     log = setup_logging(name, verbose)
     stop = stop_on_signals()
+    if bus.tls is None:
+        log.warning("INSECURE: plain TCP without certificates; anyone on the network can fly this mission")
 
     def inner() -> int:
         local = scenario or (scn.load(scenario_file, overrides) if scenario_file else None)

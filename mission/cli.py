@@ -15,9 +15,18 @@ from typing import Any
 from agents.compiled import cache_dir
 from agents.controller import AgentController
 from common import names
-from common.bus import DEFAULT_ENDPOINT, BusConfig, Keys, open_session
+from common.bus import (
+    DEFAULT_PORT,
+    BusConfig,
+    Keys,
+    add_security_arguments,
+    credentials_from_args,
+    endpoint,
+    open_session,
+)
 from common.errors import INTERRUPTED_EXIT
 from common.lifecycle import setup_logging, stop_on_signals
+from common.pki import DEFAULT_PKI_DIR, Credentials, make_pki, pki_dir
 from common.process import cli_exit_code
 from common.scenario import TABLE2_SCENARIO, Scenario
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
@@ -89,6 +98,28 @@ def precompile(scenario: Scenario, say: Callable[[str], None]) -> None:
         say(f"  {i}/{n} {agent}: {time.monotonic() - t0:.1f} s")
 
 
+def identities(agents: tuple[str, ...]) -> tuple[str, ...]:
+    """Every process identity of a deployment: one certificate each."""
+    return (names.PLANT, names.LOGGER, names.ROUTER, names.OBSERVER, *agents)
+
+
+def ensure_pki(directory: Path, agents: tuple[str, ...], say: Callable[[str], None]) -> Path:
+    """The deployment's certificates in ``directory``, made for the identities that lack one."""
+    missing = [i for i in identities(agents) if not (directory / f"{i}.pem").is_file()]
+    if missing:
+        say(f"formation: certificates for {', '.join(missing)} into {directory} (formation pki)")
+        make_pki(directory, identities(agents), agents)
+    return directory
+
+
+def cmd_pki(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)
+    directory = Path(args.out)
+    made = make_pki(directory, identities(scenario.agents.ids), scenario.agents.ids, tuple(args.host))
+    print(f"{directory}: CA and {len(made)} certificates ({', '.join(c.identity for c in made)}); keys 0600")
+    return 0
+
+
 def cmd_compile(args: argparse.Namespace) -> int:
     precompile(scenario_from_args(args), lambda m: print(m, file=sys.stderr, flush=True))
     return 0
@@ -98,6 +129,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)  # fail here, before any process starts
     run = args.run or f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     port = args.port or free_port()
+    say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    pki = None if args.insecure else ensure_pki(pki_dir(args.pki), scenario.agents.ids, say)
     specs = mission_commands(
         scenario.agents.ids,
         scenario_args=scenario_flags(args),
@@ -106,9 +139,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         run=run,
         out=str(Path(args.out).resolve()),
         realtime=args.realtime,
+        pki=None if pki is None else str(pki.resolve()),
     )
     run_dir = Path(args.out) / run
-    say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if scenario.solver.compiled:
         precompile(scenario, say)
     say(
@@ -126,8 +159,9 @@ def cmd_up(args: argparse.Namespace) -> int:
             # a session of our own, opened after the children were spawned (no fork with a live session)
             watch = BusConfig(
                 mode="client" if args.topology == "router" else "peer",
-                connect=(f"tcp/127.0.0.1:{port}",),
+                connect=(endpoint("127.0.0.1", port, secure=pki is not None),),
                 run=run,
+                tls=None if pki is None else Credentials.of(names.OBSERVER, pki),
             )
             with open_session(watch) as session:
                 sub = subscribe_progress(session, Keys(run), progress)
@@ -185,7 +219,10 @@ def cmd_compose(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     log = setup_logging("router")
     stop = stop_on_signals()
-    bus = BusConfig(mode="router", listen=tuple(args.listen), lease_ms=args.lease_ms)
+    tls = credentials_from_args(args, names.ROUTER)  # a router's ACL: the per-role rules
+    bus = BusConfig(mode="router", listen=tuple(args.listen), lease_ms=args.lease_ms, tls=tls)
+    if tls is None:
+        log.warning("INSECURE: plain TCP without certificates")
     with open_session(bus):
         log.info("Zenoh router listening on %s", ", ".join(args.listen))
         stop.wait()
@@ -237,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock at dt")
     u.add_argument("--quiet", action="store_true", help="no progress bar, only the final table")
     u.add_argument("--report", action="store_true", help="make the figures of `formation report` at the end")
+    add_security_arguments(u)
 
     rp = command(
         "report",
@@ -246,6 +284,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("runs", nargs="+", metavar="RUN", help="run directories (runs/<run>), first one reported")
     rp.add_argument("--out", help="output directory (default: RUN/report)")
+
+    k = command("pki", cmd_pki, "make the deployment's CA and a certificate per process identity", True)
+    k.add_argument("--out", default=str(DEFAULT_PKI_DIR), help="directory (keep it out of version control)")
+    k.add_argument(
+        "--host", action="append", default=[], help="another name or address a listener is reached by"
+    )
 
     command(
         "compile",
@@ -266,9 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help="endpoint, repeatable (default tcp/127.0.0.1:7447)",
+        help="endpoint, repeatable (default tls/127.0.0.1:7447, tcp/ with --insecure)",
     )
     r.add_argument("--lease-ms", type=int, default=1000, help="Zenoh transport lease (ms)")
+    add_security_arguments(r)
     return parser
 
 
@@ -276,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "router" and not args.listen:
-        args.listen = [DEFAULT_ENDPOINT]
+        args.listen = [endpoint("127.0.0.1", DEFAULT_PORT, secure=not args.insecure)]
     try:
         return cli_exit_code(f"formation {args.command}", lambda: int(args.func(args)))
     except KeyboardInterrupt:

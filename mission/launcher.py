@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common import names
-from common.bus import wait_listening
+from common.bus import endpoint, wait_listening
 
 TOPOLOGIES = ("peer", "router")
 
@@ -50,26 +50,31 @@ def mission_commands(
     out: str = "runs",
     realtime: bool = False,
     python: str = sys.executable,
+    pki: str | None = None,
 ) -> list[ProcessSpec]:
     """The commands of every process, in start order.
 
     ``scenario_args`` (``--scenario FILE`` and overrides) go to the plant only: the logger
     and the agents fetch the effective scenario from the plant's queryable.  ``host`` is
-    the hub's address (``zenoh`` in docker-compose).
+    the hub's address (``zenoh`` in docker-compose).  ``pki`` is the certificates'
+    directory every process is given (mutual TLS); None runs them ``--insecure``.
     """
     if topology not in TOPOLOGIES:
         raise ValueError(f"topology: must be one of {TOPOLOGIES}, got {topology!r}")
-    endpoint = f"tcp/{host}:{port}"
+    hub = endpoint(host, port, secure=pki is not None)
     if topology == "peer":
-        hub_bus = ("--listen", endpoint)
-        bus = ("--connect", endpoint)
+        hub_bus = ("--listen", hub)
+        bus = ("--connect", hub)
     else:
-        hub_bus = ("--mode", "client", "--connect", endpoint)
+        hub_bus = ("--mode", "client", "--connect", hub)
         bus = hub_bus
+    security = ("--pki", pki) if pki is not None else ("--insecure",)
+    hub_bus, bus = (*hub_bus, *security), (*bus, *security)
     common = ("--run", run)
     specs = []
     if topology == "router":
-        specs.append(ProcessSpec(names.ROUTER, (python, "-m", "mission.cli", "router", "--listen", endpoint)))
+        router = (python, "-m", "mission.cli", "router", "--listen", hub, *security)
+        specs.append(ProcessSpec(names.ROUTER, router))
     plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *common)
     specs.append(ProcessSpec(names.PLANT, plant + (("--realtime",) if realtime else ())))
     specs.append(ProcessSpec(names.LOGGER, (python, "-m", "plant.logger", *bus, *common, "--out", out)))
@@ -98,7 +103,9 @@ class Mission:
                 spec.argv, stdout=f, stderr=subprocess.STDOUT, start_new_session=True, env=env
             )
             # the hub (router or plant) must listen before the rest connect
-            hub_down = spec is self.specs[0] and not wait_listening(f"tcp/127.0.0.1:{self.port}", 30)
+            # (a TCP accept: TLS listens on TCP too)
+            tcp = endpoint("127.0.0.1", self.port, secure=False)
+            hub_down = spec is self.specs[0] and not wait_listening(tcp, 30)
             if hub_down:
                 raise RuntimeError(f"{spec.name} did not listen on port {self.port}; see its log")
         return self
@@ -157,8 +164,10 @@ def run_mission(
     topology: str = "peer",
     realtime: bool = False,
     timeout_s: float = 600.0,
+    pki: str | None = None,
 ) -> tuple[dict[str, int | None], dict, float]:
-    """Fly one mission to its end: (exit codes, metrics document, wall time incl. start-up s)."""
+    """Fly one mission to its end: (exit codes, metrics document, wall time incl. start-up s);
+    over mutual TLS with the certificates in ``pki``, plain TCP without."""
     port = free_port()
     specs = mission_commands(
         agents,
@@ -168,6 +177,7 @@ def run_mission(
         run=run,
         out=str(out),
         realtime=realtime,
+        pki=pki,
     )
     t0 = time.monotonic()
     with Mission(specs, out / run / "logs", port) as m:

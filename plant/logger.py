@@ -26,8 +26,10 @@ from common import scenario as scn
 from common.bus import Keys, add_bus_arguments
 from common.lifecycle import CpuMeter
 from common.model import NU, NX
+from common.presence import Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
+from common.succession import rightful_claim
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
 from plant.flight_log import FlightLog, json_safe
 from plant.metrics import score_scenario, score_with_handovers
@@ -60,6 +62,9 @@ class Recorder:
         self.handovers: list[dict[str, Any]] = []
         self._leader = scenario.leader
         self._last_truth_step = 0
+        self.presence: Presence | None = None
+        """Who is alive, to check leadership claims against (set by the process)."""
+        self.ignored_claims = 0
 
     def handler(self, cls: type, keys: Keys):
         """The subscriber callback for messages of class ``cls``."""
@@ -100,8 +105,13 @@ class Recorder:
         if sample.kind != zenoh.SampleKind.PUT:
             return
         name = keys.last_segment(str(sample.key_expr))
+        alive = self.presence.alive() if self.presence is not None else frozenset()
         with self.lock:
             if name == self._leader or name not in self.scenario.agents.ids or self.end is not None:
+                return
+            if not rightful_claim(name, self._leader, self.scenario.succession(), alive):
+                self.ignored_claims += 1
+                self.log.warning("ignoring %s's claim to lead: %s leads", name, self._leader)
                 return
             self._leader = name
             step = self._last_truth_step
@@ -154,6 +164,7 @@ class Recorder:
                 extra["step_ms"] = self.end.detail.get("step_ms", {})
                 extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
             extra["handovers"] = list(self.handovers)
+            extra["ignored_leader_claims"] = self.ignored_claims
             states = {a: s[: done + 1] for a, s in self.states.items()}
             doc = score_scenario(
                 sc,
@@ -204,6 +215,8 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
     rec = Recorder(scenario, log, flight)
+    rec.presence = Presence(ctx.session, keys)
+    ctx.on_close(rec.presence.undeclare)
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))

@@ -17,7 +17,7 @@ import time
 import zenoh
 
 from common import names, wire
-from common.bus import Keys, add_bus_arguments
+from common.bus import DEFAULT_ENDPOINT, Keys, add_bus_arguments
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.presence import Presence
@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_scenario_arguments(parser)
-    add_bus_arguments(parser, listen_default=("tcp/127.0.0.1:7447",))
+    add_bus_arguments(parser, listen_default=(DEFAULT_ENDPOINT,))
     parser.add_argument(
         "--realtime", action="store_true", help="tick on the wall clock at dt instead of lockstep"
     )

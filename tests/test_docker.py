@@ -33,6 +33,7 @@ def test_services_are_the_launcher_commands(compose: dict) -> None:
         run="mission",
         out="/runs",
         python="python",
+        pki="/pki",
     )
     expected = {s.name: list(s.argv) for s in expected if s.name != "router"}
     services = compose["services"]
@@ -110,3 +111,24 @@ def test_compose_scales_agents_by_scenario(tmp_path: Path) -> None:
     assert set(services) == {"zenoh", "plant", "logger", "leader", "f1", "f2", "f3", "f4"}
     plant = services["plant"]["command"]
     assert plant[plant.index("--agents") + 1] == "5" and "/scenarios/paper.toml" in plant
+
+
+def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict) -> None:
+    """Secure by default in compose too: the router listens on tls/ with client
+    certificates required, every role connects with --pki /pki, nothing speaks tcp/."""
+    import json
+
+    router = compose["services"]["zenoh"]
+    cmd = router["command"]
+    assert cmd[cmd.index("--listen") + 1].startswith("tls/")
+    tls = json.loads(next(c for c in cmd if c.startswith("transport/link/tls:")).partition(":")[2])
+    assert tls["enable_mtls"] is True and tls["root_ca_certificate"] == "/pki/ca.pem"
+    assert "./pki:/pki:ro" in router["volumes"]
+    acl = json.loads(next(c for c in cmd if c.startswith("access_control:")).partition(":")[2])
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    assert {s["id"] for s in acl["subjects"]} == {"plant", "logger", "observer", *scn.load().agents.ids}
+    for name, svc in compose["services"].items():
+        text = " ".join(svc["command"])
+        assert "tcp/" not in text and "--insecure" not in text, name
+        if name != "zenoh":
+            assert svc["command"][svc["command"].index("--pki") + 1] == "/pki", name

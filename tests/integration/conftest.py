@@ -17,7 +17,8 @@ import pytest
 
 from common import names
 from common import scenario as scn
-from common.bus import BusConfig, Keys, open_session
+from common.bus import BusConfig, Keys, endpoint, open_session
+from common.pki import Credentials, pki_dir
 from mission.launcher import Mission, free_port, mission_commands
 
 
@@ -42,10 +43,12 @@ OBSERVER = names.OBSERVER
 
 
 @contextlib.contextmanager
-def observer(port: int, run: str):
-    """A session for a ``during`` hook; call the yielded ``ready()`` once subscribed, and the
-    plant (started with ``--wait-for observer``) begins its first step."""
-    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+def observer(port: int, run: str, insecure: bool = False):
+    """A session for a ``during`` hook (with the observer's certificate, or plain TCP for an
+    ``insecure`` mission); call the yielded ``ready()`` once subscribed, and the plant
+    (started with ``--wait-for observer``) begins its first step."""
+    tls = None if insecure else Credentials.of(OBSERVER, pki_dir())
+    bus = BusConfig(mode="peer", connect=(endpoint("127.0.0.1", port, not insecure),), run=run, tls=tls)
     with open_session(bus) as session:
         tokens = []
 
@@ -100,6 +103,7 @@ def spawn(tmp_path: Path) -> Iterator:
         during=None,
         extra_args: dict[str, tuple[str, ...]] | None = None,
         scenario_file: Path | None = None,
+        insecure: bool = False,
     ) -> MissionRun:
         port = free_port()
         run = f"it-{topology}-{port}"
@@ -110,6 +114,7 @@ def spawn(tmp_path: Path) -> Iterator:
             port=port,
             run=run,
             out=str(tmp_path),
+            pki=None if insecure else str(pki_dir()),
         )
         extra = dict(extra_args or {})
         if during is not None:  # the plant starts only once the hook is listening
@@ -129,3 +134,16 @@ def spawn(tmp_path: Path) -> Iterator:
         m.stop(grace_s=2.0)
         for p in m.procs.values():
             assert not _alive(p.pid) or p.poll() is not None
+
+
+@pytest.fixture(scope="session")
+def unhurried(tmp_path_factory) -> Path:
+    """The paper scenario with a generous solve cap and step deadline: on a loaded machine a
+    capped solve or a missed deadline is a legitimate, timing-dependent fallback, which an
+    equality test of two implementations must not depend on."""
+    text = scn.DEFAULT_SCENARIO.read_text()
+    text = text.replace("max_wall_time_s = 0.5", "max_wall_time_s = 30.0")
+    text = text.replace("step_deadline_s = 2.0", "step_deadline_s = 30.0")
+    path = tmp_path_factory.mktemp("scenario") / "unhurried.toml"
+    path.write_text(text)
+    return path

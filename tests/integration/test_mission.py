@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 import zenoh
 
+from common import names, wire
 from common import scenario as scn
-from common import wire
-from common.bus import BusConfig, Keys, open_session
+from common.bus import BusConfig, Keys, endpoint, open_session
+from common.pki import Credentials, pki_dir
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from tests.integration.conftest import kill_at_step, observer, signal_at_step
@@ -38,19 +39,6 @@ def _no_survivors(run) -> None:
     for pid in run.pids:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
-
-
-@pytest.fixture(scope="module")
-def unhurried(tmp_path_factory) -> Path:
-    """The paper scenario with a generous solve cap and step deadline: on a loaded machine a
-    capped solve or a missed deadline is a legitimate, timing-dependent fallback, which an
-    equality test of two implementations must not depend on."""
-    text = scn.DEFAULT_SCENARIO.read_text()
-    text = text.replace("max_wall_time_s = 0.5", "max_wall_time_s = 30.0")
-    text = text.replace("step_deadline_s = 2.0", "step_deadline_s = 30.0")
-    path = tmp_path_factory.mktemp("scenario") / "unhurried.toml"
-    path.write_text(text)
-    return path
 
 
 @pytest.mark.parametrize(("topology", "noise", "extra"), CASES, ids=[f"{c[0]}-{c[1]}" for c in CASES])
@@ -135,7 +123,7 @@ def _fuzz(mission, port: int, run: str, report: dict) -> None:
 
     logged = 0  # payloads on keys the logger subscribes to: it must reject every one
     block = zenoh.CongestionControl.BLOCK
-    with observer(port, run) as (session, ready):
+    with observer(port, run, insecure=True) as (session, ready):
         presence = Presence(session, Keys(run))
         assert presence.wait_for({"plant", "logger"}, timeout_s=60)
         presence.undeclare()
@@ -162,9 +150,13 @@ def _fuzz(mission, port: int, run: str, report: dict) -> None:
 
 
 def test_fuzzed_bus_changes_nothing_and_every_bad_payload_is_counted(spawn) -> None:
+    """The second line of defence, message validation, met head on: on an --insecure
+    mission (with TLS and access control the garbage would not reach anyone,
+    test_security.py) every bad payload and replay reaches the logger and is rejected."""
     clean = run_closed_loop(scn.load(overrides={"noise.kind": "both", "seed": 3}))
     report: dict = {}
-    run = spawn("peer", ("--noise", "both", "--seed", "3"), during=lambda m, p, r: _fuzz(m, p, r, report))
+    fuzz = lambda m, p, r: _fuzz(m, p, r, report)  # noqa: E731
+    run = spawn("peer", ("--noise", "both", "--seed", "3"), during=fuzz, insecure=True)
     assert all(code == 0 for code in run.codes.values()), run.codes
     assert report["logged"] > 2500 and report["replayed_keys"] >= 12
     doc = json.loads((run.run_dir / "metrics.json").read_text())
@@ -180,12 +172,14 @@ def _agent(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_unreachable_router_is_one_line_and_exit_2() -> None:
-    bad = _agent("--id", "leader", "--mode", "client", "--connect", "tcp/127.0.0.1:9")
+    bad = _agent("--id", "leader", "--mode", "client", "--connect", "tls/127.0.0.1:9")
     assert bad.returncode == 2 and "not reachable" in bad.stderr and "Traceback" not in bad.stderr
 
 
 def test_unknown_agent_id_exits_2() -> None:
-    bad = _agent("--id", "ghost", "--scenario", str(scn.DEFAULT_SCENARIO), "--listen", "tcp/127.0.0.1:0")
+    # --insecure: with TLS the missing certificate of 'ghost' would be the first error
+    scenario = ("--scenario", str(scn.DEFAULT_SCENARIO))
+    bad = _agent("--id", "ghost", *scenario, "--insecure", "--listen", "tcp/127.0.0.1:0")
     assert bad.returncode == 2 and "unknown agent id 'ghost'" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -240,7 +234,8 @@ def test_restarted_follower_rejoins_and_the_formation_reforms(spawn) -> None:
 def _hang_f1(mission, port: int, run: str) -> None:
     """SIGSTOP f1 at step 40, time how soon the swarm sees it gone, SIGKILL it after the end."""
     left = threading.Event()
-    bus = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run=run)
+    tls = Credentials.of(names.OBSERVER, pki_dir())
+    bus = BusConfig(mode="peer", connect=(endpoint("127.0.0.1", port),), run=run, tls=tls)
     with open_session(bus) as session:
         presence = Presence(
             session, Keys(run), on_change=lambda n, up: left.set() if n == "f1" and not up else None
@@ -322,13 +317,17 @@ def test_mission_completes_over_lossy_late_links(spawn) -> None:
         (("-m", "mission.cli", "up", "--drop", "2"), "links.drop_probability"),
         (("-m", "mission.cli", "sim", "--scenario", "/nonexistent.toml"), "no such file"),
         (("-m", "mission.cli", "report", "/nonexistent"), "does not exist"),
-        (("-m", "plant.run", "--connect", "nonsense"), "must look like tcp/HOST:PORT"),
+        (("-m", "plant.run", "--connect", "nonsense"), "must look like tls/HOST:PORT"),
+        (("-m", "plant.run", "--connect", "tcp/127.0.0.1:7447"), "this process speaks tls"),
+        (("-m", "agents.run", "--id", "f1", "--pki", "{empty}"), "no certificate for 'f1'"),
+        (("-m", "plant.logger", "--pki", "{empty}"), "no certificate for 'logger'"),
     ],
 )
 def test_bad_files_and_flags_are_one_line_and_exit_2(tmp_path, argv: tuple, needle: str) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(scn.DEFAULT_SCENARIO.read_text().replace("mass_kg = 0.028", "mass_kg = -0.028"))
-    cmd = [sys.executable, *(a.format(bad=bad) for a in argv)]
+    empty = tmp_path / "no-pki"
+    cmd = [sys.executable, *(a.format(bad=bad, empty=empty) for a in argv)]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out.stderr
     assert needle in out.stderr and "Traceback" not in out.stderr

@@ -1,0 +1,121 @@
+"""Access control by role, default deny: who may put, declare and read which keys.
+
+Zenoh's ``access_control`` filters every message on every link by the remote end's
+certificate common name (its identity, common/pki.py).  The rules are generated here from
+the deployment's identities (``formation pki`` writes them to ``acl.json`` beside the
+certificates, so every process and the router load the same rules, never hand-copied):
+
+- plant: puts ``measurement/*``, ``truth/*``, ``event``; serves and answers ``scenario``;
+  token ``alive/plant``; is sent ``control/*``.
+- agent X: puts ``plan/X``, ``control/X``, ``estimate/X``; tokens ``alive/X``, ``leader/X``;
+  asks ``scenario``; is sent ``measurement/X``, ``plan/*``, ``event``.
+- logger: puts ``metrics``; token ``alive/logger``; asks ``scenario``; is sent everything.
+- observer: token ``alive/observer``; asks ``scenario``; is sent everything.
+
+Everyone may declare subscribers and liveliness subscribers and query liveliness (what
+they are then *sent* is the right column).  Keys are ``formation/*/...``: any run name.
+Behind a router (``--mode client``) a process's only link is to the router, which
+enforces these rules per client; the clients trust the router's link.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from common import names
+
+ALL = "formation/*/**"
+_DECLARE_ANY = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+_EGRESS_ANY = [
+    "declare_subscriber",
+    "declare_liveliness_subscriber",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_queryable",
+    "query",
+    "reply",
+]
+
+
+def _keys(*suffixes: str) -> list[str]:
+    return [f"formation/*/{s}" for s in suffixes]
+
+
+def _may_put(identity: str, agents: tuple[str, ...]) -> list[str]:
+    if identity == names.PLANT:
+        return _keys("measurement/*", "truth/*", "event")
+    if identity in agents:
+        return _keys(f"plan/{identity}", f"control/{identity}", f"estimate/{identity}")
+    if identity == names.LOGGER:
+        return _keys("metrics")
+    return []
+
+
+def _may_read(identity: str, agents: tuple[str, ...]) -> list[str]:
+    if identity == names.PLANT:
+        return _keys("control/*")
+    if identity in agents:
+        return _keys(f"measurement/{identity}", "plan/*", "event")
+    return [ALL]  # logger and observer read everything of the run
+
+
+def _tokens(identity: str, agents: tuple[str, ...]) -> list[str]:
+    own = _keys(f"alive/{identity}")
+    return own + (_keys(f"leader/{identity}") if identity in agents else [])
+
+
+def access_control(agents: tuple[str, ...], *, behind_router: bool = False) -> dict[str, Any]:
+    """Zenoh's ``access_control`` config (default deny) for a deployment of ``agents``;
+    ``behind_router``: a client's, trusting only its router's link."""
+    if behind_router:
+        rule = {"id": "router", "messages": ["put", *_EGRESS_ANY], "flows": ["ingress", "egress"]}
+        rule |= {"permission": "allow", "key_exprs": [ALL]}
+        subject = {"id": "router", "cert_common_names": [names.ROUTER]}
+        policy = {"rules": ["router"], "subjects": ["router"]}
+        return {
+            "enabled": True,
+            "default_permission": "deny",
+            "rules": [rule],
+            "subjects": [subject],
+            "policies": [policy],
+        }
+    identities = (names.PLANT, names.LOGGER, names.OBSERVER, *agents)
+    rules: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+
+    def rule(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> str:
+        if keys:
+            rules.append(
+                {
+                    "id": rule_id,
+                    "messages": messages,
+                    "flows": [flow],
+                    "permission": "allow",
+                    "key_exprs": keys,
+                }
+            )
+        return rule_id
+
+    for ident in identities:
+        ids = [
+            rule(f"{ident}:put", ["put"], "ingress", _may_put(ident, agents)),
+            rule(f"{ident}:tokens", ["liveliness_token"], "ingress", _tokens(ident, agents)),
+            rule(f"{ident}:declare", _DECLARE_ANY, "ingress", [ALL]),
+            rule(f"{ident}:read", ["put"], "egress", _may_read(ident, agents)),
+            rule(f"{ident}:egress", _EGRESS_ANY, "egress", [ALL]),
+        ]
+        if ident == names.PLANT:
+            ids.append(
+                rule(f"{ident}:scenario", ["declare_queryable", "reply"], "ingress", _keys("scenario"))
+            )
+        else:
+            ids.append(rule(f"{ident}:ask", ["query"], "ingress", _keys("scenario")))
+        policies.append({"rules": [r for r in ids if any(x["id"] == r for x in rules)], "subjects": [ident]})
+    subjects = [{"id": ident, "cert_common_names": [ident]} for ident in identities]
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
