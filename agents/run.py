@@ -20,6 +20,7 @@ import zenoh
 from agents.controller import AgentController, Decision
 from agents.leadership import Leadership
 from agents.plan_book import PlanBook
+from common import scenario as scn
 from common import wire
 from common.bus import add_bus_arguments
 from common.lifecycle import CpuMeter
@@ -49,6 +50,7 @@ class AgentProcess:
             frozenset(scenario.agents.ids),
             scenario.time.horizon_steps + 1,
             self.ctl.estimator.sensors.observed,
+            ctx.run_nonce,
         )
         self.rejects = wire.RejectCounter(ctx.log)
         self.gate = wire.StepGate()
@@ -81,6 +83,7 @@ class AgentProcess:
         self.failures = 0
         self.cpu = CpuMeter()
         self._last_step = -1
+        self._newest_measured = -1  # a stale one in the queue must not end a wait for plans
         self._start()
 
     def _start(self) -> None:
@@ -132,7 +135,7 @@ class AgentProcess:
             step,
             awaited=lambda s: self._awaited(s, step),
             alive=self.presence.is_alive,
-            give_up=lambda: not self.measurements.empty(),
+            give_up=lambda: self._newest_measured > step,
             timeout_s=wait_s,
         )
         # a plan older than step k-1 (lost or late): flown aged, and counted
@@ -151,21 +154,22 @@ class AgentProcess:
     def _publish(self, step: int, decision: Decision) -> None:
         res = decision.result
         self.link.put(
-            self.pub_plan.put, wire.encode(wire.PlanBroadcast(self.agent, step, decision.plan.states, False))
+            self.pub_plan.put,
+            self.ctx.encode(wire.PlanBroadcast(self.agent, step, decision.plan.states, False)),
         )
         control = wire.Control(self.agent, step, decision.control, res.solve_s, res.iterations, res.success)
-        self.link.put(self.pub_control.put, wire.encode(control))
+        self.link.put(self.pub_control.put, self.ctx.encode(control))
         est = self.ctl.estimate
         t_s = step * self.ctx.scenario.time.dt_s
         report = wire.EstimateReport(self.agent, step, t_s, est.state, est.covariance_diag, est.innovation)
-        self.pub_estimate.put(wire.encode(report))  # for the record only: not on any critical path
+        self.pub_estimate.put(self.ctx.encode(report))  # for the record only: not on any critical path
         if not res.success:
             self.failures += 1
             self.log.warning("step %d: %s", step, res.status)
         self.steps_done += 1
 
     def _broadcast(self, step: int, states: np.ndarray, *, prior: bool) -> None:
-        self.link.put(self.pub_plan.put, wire.encode(wire.PlanBroadcast(self.agent, step, states, prior)))
+        self.link.put(self.pub_plan.put, self.ctx.encode(wire.PlanBroadcast(self.agent, step, states, prior)))
 
     # -- joining, resuming, handover ------------------------------------------------------
     def _announce_prior(self, m: wire.Measurement) -> None:
@@ -173,7 +177,7 @@ class AgentProcess:
         the neighbours fly with until our first solved one arrives."""
         prior = self.ctl.prior_plan(m.step)
         self.link.put(
-            self.pub_plan.put, wire.encode(wire.PlanBroadcast(self.agent, m.step, prior.states, True))
+            self.pub_plan.put, self.ctx.encode(wire.PlanBroadcast(self.agent, m.step, prior.states, True))
         )
         if self._last_step >= 0:
             self.log.info("resuming at step %d after step %d", m.step, self._last_step)
@@ -213,6 +217,7 @@ class AgentProcess:
         msg = wire.receive(sample.payload.to_bytes(), wire.Measurement, self.expect, self.rejects, self.agent)
         if msg is None:
             return
+        self._newest_measured = max(self._newest_measured, msg.step)
         try:
             self.measurements.put_nowait(msg)
         except queue.Full:
@@ -242,9 +247,6 @@ class AgentProcess:
 
 def fly(ctx: ProcessContext, agent: str, fail_steps: frozenset[int] = frozenset()) -> int:
     """The agent's process body: fly until the plant announces the end or a signal."""
-    if agent not in ctx.scenario.agents.ids:
-        ctx.log.error("unknown agent id %r; the scenario has %s", agent, list(ctx.scenario.agents.ids))
-        return 2
     proc = AgentProcess(ctx, agent, fail_steps)
     role = "leader" if proc.ctl.is_leader else "follower"
     ctx.log.info(
@@ -259,6 +261,14 @@ def fly(ctx: ProcessContext, agent: str, fail_steps: frozenset[int] = frozenset(
     return 0
 
 
+def check_agent(agent: str, scenario: scn.Scenario) -> None:
+    """An id the scenario flies, else a ScenarioError naming the known ones."""
+    if agent not in scenario.agents.ids:
+        raise scn.ScenarioError(
+            "agents.ids", f"unknown agent id {agent!r}; the scenario has {list(scenario.agents.ids)}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m agents.run --id X``: fly agent X until the plant announces the end or a
     signal arrives."""
@@ -268,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         lambda a: a.agent,
         lambda ctx, a: fly(ctx, a.agent, a.fail_solves),
         argv,
+        check=lambda a, scenario: check_agent(a.agent, scenario),
     )
 
 

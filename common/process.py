@@ -20,11 +20,12 @@ from typing import Any, TypeVar
 import zenoh
 
 from common import scenario as scn
+from common import wire
 from common.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
 from common.errors import USAGE_EXIT, SetupError
 from common.lifecycle import setup_logging, stop_on_signals
 from common.scenario_cli import overrides_from_args
-from common.scenario_service import fetch_scenario
+from common.scenario_service import fetch_scenario, new_run_nonce
 
 T = TypeVar("T")
 
@@ -69,6 +70,8 @@ def process_main(
     identity: Callable[[argparse.Namespace], str],
     body: Callable[[ProcessContext, argparse.Namespace], int],
     argv: list[str] | None = None,
+    serves: bool = False,
+    check: Callable[[argparse.Namespace, scn.Scenario], None] | None = None,
 ) -> int:
     """A process's ``main``: parse ``argv`` (the flags of add_bus_arguments and
     add_scenario_arguments, and ``--verbose``) and :func:`run_process` ``body`` as process
@@ -85,6 +88,8 @@ def process_main(
             scenario_file=args.scenario,
             overrides=overrides_from_args(args),
             verbose=args.verbose,
+            serves=serves,
+            check=None if check is None else (lambda scenario: check(args, scenario)),
         )
 
     return cli_exit_code(prog, start)
@@ -102,6 +107,12 @@ class ProcessContext:
     scenario: scn.Scenario
     bus: BusConfig
     resources: contextlib.ExitStack
+    run_nonce: str
+    """This flight's identity: every message carries it, one of another flight is rejected."""
+
+    def encode(self, msg: wire.Message) -> bytes:
+        """``msg`` on the wire, bound to this flight."""
+        return wire.encode(msg, run=self.run_nonce)
 
     def hold(self, resource: T) -> T:
         """Keep a Zenoh declaration (or any context manager) until the process ends."""
@@ -131,10 +142,14 @@ def run_process(
     scenario_file: str | None = None,
     overrides: dict[str, Any] | None = None,
     verbose: bool = False,
+    serves: bool = False,
+    check: Callable[[scn.Scenario], None] | None = None,
 ) -> int:
-    """Set up logging and signals, load ``scenario_file`` (or use ``scenario``, or fetch it
-    from the plant), open the session and run ``body``; returns its exit code, or the code
-    of :data:`EXIT_CODES` for bad input."""
+    """Set up logging and signals, load ``scenario_file`` (or use ``scenario``), open the
+    session and run ``body``; returns its exit code, or the code of :data:`EXIT_CODES` for
+    bad input.  The process that ``serves`` the scenario (the plant) makes the flight's
+    nonce; every other fetches it, and the scenario too unless it has one of its own.
+    ``check`` validates the scenario as soon as it is known (a local one before any wait)."""
     log = setup_logging(name, verbose)
     stop = stop_on_signals()
     if bus.tls is None:
@@ -142,11 +157,21 @@ def run_process(
 
     def inner() -> int:
         local = scenario or (scn.load(scenario_file, overrides) if scenario_file else None)
+        if local is not None and check is not None:
+            check(local)  # before waiting on any peer
         keys = Keys(bus.run)
         with contextlib.ExitStack() as resources:
             session = resources.enter_context(open_session(bus))
-            flown = local or fetch_scenario(session, keys, stop)
-            ctx = ProcessContext(name, log, stop, session, keys, flown, bus, resources)
+            if serves:
+                if local is None:
+                    raise ValueError("the serving process needs a scenario")
+                flown, nonce = local, new_run_nonce()
+            else:
+                fetched, nonce = fetch_scenario(session, keys, stop)
+                flown = local or fetched
+                if check is not None:
+                    check(flown)
+            ctx = ProcessContext(name, log, stop, session, keys, flown, bus, resources, nonce)
             return body(ctx)
 
     return guarded(log.error, inner)

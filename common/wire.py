@@ -54,6 +54,8 @@ class Expect:
     """N+1 rows a plan must have (0: any up to MAX_PLAN_ROWS)."""
     observed: tuple[int, ...] = ()
     """The states a measurement must read, in order (empty: any)."""
+    run: str = ""
+    """The flight's nonce every message must carry (empty: not checked)."""
 
 
 # -- field codecs: one per kind of value on the wire -------------------------------------
@@ -433,10 +435,12 @@ class Registry:
         except KeyError:
             raise WireError("wrong_kind", name[:20]) from None
 
-    def encode(self, msg: Any) -> bytes:
-        """Serialise a message (float64 exact)."""
+    def encode(self, msg: Any, run: str = "") -> bytes:
+        """Serialise a message (float64 exact), bound to flight ``run`` when given."""
         kind = self.of(msg)
         body: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": kind.name}
+        if run:
+            body["run"] = run
         for f in kind.fields:
             body.update(f.codec.encode(f.name, getattr(msg, f.name)))
         return msgpack.packb(body, use_bin_type=True)
@@ -450,6 +454,8 @@ class Registry:
         kind = self.of(cls)
         raw = _unpack(payload)
         _expect_kind(raw, kind.name)
+        if expect.run and raw.get("run") != expect.run:
+            raise WireError("wrong_run", str(raw.get("run"))[:20])
         values: dict[str, Any] = {}
         for f in kind.fields:
             values[f.name] = f.codec.decode(raw, f.name)
@@ -556,9 +562,9 @@ KINDS = Registry(
 Message = Measurement | EstimateReport | Truth | Control | PlanBroadcast | Event
 
 
-def encode(msg: Message) -> bytes:
-    """Serialise a message of :data:`KINDS`."""
-    return KINDS.encode(msg)
+def encode(msg: Message, run: str = "") -> bytes:
+    """Serialise a message of :data:`KINDS`, bound to flight ``run`` when given."""
+    return KINDS.encode(msg, run)
 
 
 def decode(payload: bytes, cls: type, expect: Expect, key_agent: str | None = None) -> Message:

@@ -39,14 +39,23 @@ from plant.tables import rmse_table
 class Recorder:
     """What the logger has seen, filled by subscriber threads."""
 
-    def __init__(self, scenario: scn.Scenario, log: logging.Logger, flight: FlightLog | None = None) -> None:
+    def __init__(
+        self,
+        scenario: scn.Scenario,
+        log: logging.Logger,
+        flight: FlightLog | None = None,
+        run_nonce: str = "",
+    ) -> None:
+        """``run_nonce``: the flight whose messages are recorded (others are rejected)."""
         self.scenario = scenario
         self.log = log
         self.flight = flight
         self._steps_per_sync = max(1, round(1.0 / scenario.time.dt_s))  # fsync every simulated second
         self._synced_step = 0
         self.lock = threading.Lock()
-        self.expect = wire.Expect(frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1)
+        self.expect = wire.Expect(
+            frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1, run=run_nonce
+        )
         self.rejects = wire.RejectCounter(log)
         self.gate = wire.StepGate()
         steps = scenario.time.steps
@@ -62,6 +71,7 @@ class Recorder:
         self.handovers: list[dict[str, Any]] = []
         self._leader = scenario.leader
         self._last_truth_step = 0
+        self._claims: set[str] = set()  # live leader tokens
         self.presence: Presence | None = None
         """Who is alive, to check leadership claims against (set by the process)."""
         self.ignored_claims = 0
@@ -101,18 +111,32 @@ class Recorder:
                 self.ended.set()
 
     def on_leader(self, sample: zenoh.Sample, keys: Keys) -> None:
-        """A leader token appeared: mark a handover when the lead changed hands."""
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
+        """A leader token came or went: mark a handover when the lead passed rightfully.
+
+        A claim while the leader's own token is still live is ignored (counted); when that
+        token goes, a claim already made by the leader's successor stands, whichever of the
+        two the logger heard first."""
         name = keys.last_segment(str(sample.key_expr))
+        if name not in self.scenario.agents.ids:
+            return
         alive = self.presence.alive() if self.presence is not None else frozenset()
         with self.lock:
-            if name == self._leader or name not in self.scenario.agents.ids or self.end is not None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._claims.add(name)
+            else:
+                self._claims.discard(name)
+            if self.end is not None or self._leader in self._claims or not self._claims:
+                if sample.kind == zenoh.SampleKind.PUT and name != self._leader:
+                    self.ignored_claims += 1
+                    self.log.warning("ignoring %s's claim to lead: %s leads", name, self._leader)
                 return
-            if not rightful_claim(name, self._leader, self.scenario.succession(), alive):
-                self.ignored_claims += 1
-                self.log.warning("ignoring %s's claim to lead: %s leads", name, self._leader)
+            vacant = alive - {self._leader}
+            rightful = [
+                c for c in self._claims if rightful_claim(c, self._leader, self.scenario.succession(), vacant)
+            ]
+            if not rightful:
                 return
+            name = rightful[0]
             self._leader = name
             step = self._last_truth_step
             record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": name}
@@ -214,7 +238,7 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
     flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
-    rec = Recorder(scenario, log, flight)
+    rec = Recorder(scenario, log, flight, ctx.run_nonce)
     rec.presence = Presence(ctx.session, keys)
     ctx.on_close(rec.presence.undeclare)
     for kind in wire.KINDS:

@@ -82,11 +82,11 @@ class PlantProcess:
         self.realtime = realtime
         self.agents = scenario.agents.ids
         self.rejects = wire.RejectCounter(ctx.log)
-        self.inbox = ControlInbox(wire.Expect(frozenset(self.agents)), self.rejects, keys)
+        self.inbox = ControlInbox(wire.Expect(frozenset(self.agents), run=ctx.run_nonce), self.rejects, keys)
         self.presence = Presence(ctx.session, keys, on_change=self._presence_changed)
         ctx.on_close(self.presence.undeclare)
         # Announce the scenario to any process that asks (agents and logger started without a file).
-        ctx.hold(serve_scenario(ctx.session, keys, scenario))
+        ctx.hold(serve_scenario(ctx.session, keys, scenario, ctx.run_nonce))
         ctx.subscribe(keys.every(wire.Control), self.inbox.on_sample)
         self.pub_measurement = {a: ctx.publisher(keys.of(wire.Measurement, a)) for a in self.agents}
         lk = scenario.links
@@ -119,7 +119,7 @@ class PlantProcess:
         """Fly every step (measure -> collect controls -> integrate), then announce the end;
         returns the number of steps flown."""
         steps, dt = self.ctx.scenario.time.steps, self.ctx.scenario.time.dt_s
-        self.pub_event.put(wire.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
+        self.pub_event.put(self.ctx.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
         self.log.info(
             "start: %d steps of %.3f s, %s", steps, dt, "real time" if self.realtime else "lockstep"
         )
@@ -148,7 +148,7 @@ class PlantProcess:
         measured = self.plant.measure()
         observed = self.plant.sensors.observed
         for a in self.agents:
-            payload = wire.encode(wire.Measurement(a, k, self.plant.t_s, observed, measured[a]))
+            payload = self.ctx.encode(wire.Measurement(a, k, self.plant.t_s, observed, measured[a]))
             self.link.put(self.pub_measurement[a].put, payload)
         published = time.monotonic()
         # the previous step's truth only after the measurements: the agents wait for those
@@ -178,7 +178,7 @@ class PlantProcess:
         self._pending_truth = [
             (
                 a,
-                wire.encode(
+                self.ctx.encode(
                     wire.Truth(a, k + 1, self.plant.t_s, truth[a], self.plant.applied[a], a not in got)
                 ),
             )
@@ -200,7 +200,7 @@ class PlantProcess:
             "bus_overhead_ms": timing_summary(self.overhead_s),
             "measurements_dropped": self.link.dropped,
         }
-        self.pub_event.put(wire.encode(wire.Event("end", k, detail)))
+        self.pub_event.put(self.ctx.encode(wire.Event("end", k, detail)))
         rtf = k * self.ctx.scenario.time.dt_s / max(elapsed_s, 1e-9)
         self.log.info(
             "end after %d steps in %.2f s (%.1fx real time, %s), misses %s",
@@ -233,7 +233,9 @@ def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tu
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m plant.run``: serve the scenario and fly it once every participant is there."""
-    return process_main("plant.run", build_parser(), lambda _a: names.PLANT, _fly_from_args, argv)
+    return process_main(
+        "plant.run", build_parser(), lambda _a: names.PLANT, _fly_from_args, argv, serves=True
+    )
 
 
 def _fly_from_args(ctx: ProcessContext, args: argparse.Namespace) -> int:

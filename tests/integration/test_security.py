@@ -6,13 +6,15 @@ import json
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from common import scenario as scn
-from common.pki import pki_dir
+from common.bus import BusConfig, endpoint, open_session
+from common.pki import Credentials, pki_dir
 from mission.closed_loop import run_closed_loop
 from tests.integration.conftest import observer
 
@@ -105,6 +107,51 @@ def test_an_insider_with_f2s_certificate_cannot_fly_the_others(
     _assert_clean(run, unhurried)
 
 
+def test_a_recording_of_another_flight_replayed_by_an_insider_is_rejected_and_counted(
+    spawn, unhurried: Path
+) -> None:
+    """f2's genuine plans of one flight, put back on this flight's plan/f2 key with f2's own
+    certificate (access control lets them through): they carry the other flight's nonce, so
+    every receiver rejects them as wrong_run, and the flight equals a clean run to 1e-9."""
+    captured: list[bytes] = []
+
+    def capture(mission, port: int, run: str) -> None:
+        enough = threading.Event()
+
+        def keep(sample) -> None:
+            captured.append(sample.payload.to_bytes())
+            if len(captured) >= 30:
+                enough.set()
+
+        with observer(port, run) as (session, ready):
+            sub = session.declare_subscriber(f"formation/{run}/plan/f2", keep)
+            ready()
+            assert enough.wait(60)
+            sub.undeclare()
+
+    spawn("peer", OVERRIDES, during=capture, scenario_file=unhurried)
+
+    def replay(mission, port: int, run: str) -> None:
+        def put_recording() -> None:
+            tls = Credentials.of("f2", pki_dir())
+            bus = BusConfig(mode="peer", connect=(endpoint("127.0.0.1", port),), run=run, tls=tls)
+            with open_session(bus) as session:
+                for payload in captured * 3:
+                    session.put(f"formation/{run}/plan/f2", payload)
+                    time.sleep(0.002)
+
+        _start_under_attack(port, run, then=put_recording)
+
+    run = spawn("peer", OVERRIDES, during=replay, scenario_file=unhurried)
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["rejected_messages"].get("plan:wrong_run", 0) >= len(captured), doc["rejected_messages"]
+    clean = scn.load(unhurried, overrides={"noise.kind": "both", "seed": 3, "time.duration_s": 8.0})
+    reference = run_closed_loop(clean)
+    for agent in clean.agents.ids:
+        np.testing.assert_allclose(run.states(agent), reference.states[agent], rtol=0, atol=1e-9)
+
+
 def test_the_card_commands_without_a_certificate_fail_at_once_with_one_line(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "agents.run", "--id", "leader", "--pki", str(tmp_path / "none")]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
@@ -117,23 +164,9 @@ def test_pki_keys_are_private_and_certificates_name_their_identity(tmp_path: Pat
     from cryptography import x509
     from cryptography.x509.oid import NameOID
 
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mission.cli",
-            "pki",
-            "--out",
-            str(tmp_path / "pki"),
-            "--agents",
-            "4",
-            "--formation",
-            "wedge",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    pki = str(tmp_path / "pki")
+    cmd = [sys.executable, "-m", "mission.cli", "pki", "--out", pki, "--agents", "4", "--formation", "wedge"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     files = {p.name: p for p in (tmp_path / "pki").iterdir()}
     for ident in ("plant", "logger", "router", "observer", "leader", "f1", "f2", "f3"):

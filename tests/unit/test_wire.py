@@ -206,3 +206,13 @@ def test_a_measurement_must_read_the_agents_own_sensors(observed: list, values: 
     with pytest.raises(wire.WireError) as info:
         wire.decode(msgpack.packb({**body, "values": values}), wire.Measurement, expect, "f1")
     assert info.value.reason == reason
+
+
+def test_a_message_of_another_flight_is_rejected_as_wrong_run() -> None:
+    msg = wire.Control("f1", 3, np.array([0.27, 0.0]), 0.001, 2, True)
+    mine = wire.Expect(AGENTS, run="a1b2c3d4e5f60718")
+    assert wire.decode(wire.encode(msg, run="a1b2c3d4e5f60718"), wire.Control, mine, "f1").step == 3
+    for payload in (wire.encode(msg, run="ffffffffffffffff"), wire.encode(msg)):
+        with pytest.raises(wire.WireError) as info:
+            wire.decode(payload, wire.Control, mine, "f1")
+        assert info.value.reason == "wrong_run"
