@@ -173,9 +173,9 @@ def open_session(config: BusConfig) -> zenoh.Session:
         raise BusError(f"cannot open the Zenoh session ({config.mode}): {exc}") from None
 
 
-def _reachable(endpoint: str, timeout_s: float = 2.0) -> bool:
+def _reachable(ep: str, timeout_s: float = 2.0) -> bool:
     """Whether a tcp or tls endpoint accepts TCP connections (other protocols are left to Zenoh)."""
-    proto, _, addr = endpoint.partition("/")
+    proto, _, addr = ep.partition("/")
     if proto not in ("tcp", "tls"):
         return True
     host, _, port = addr.rpartition(":")
@@ -186,11 +186,11 @@ def _reachable(endpoint: str, timeout_s: float = 2.0) -> bool:
         return False
 
 
-def wait_listening(endpoint: str, timeout_s: float) -> bool:
+def wait_listening(ep: str, timeout_s: float) -> bool:
     """Wait until a tcp endpoint accepts connections; False after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if _reachable(endpoint, timeout_s=0.5):
+        if _reachable(ep, timeout_s=0.5):
             return True
         time.sleep(0.02)
     return False

@@ -162,10 +162,13 @@ class Mapping(_Scalar):
     """A free-form msgpack map (an event's details); missing is empty."""
 
     json_type = "object"
-    default = {}  # noqa: RUF012 - read only, never mutated
+    default = {}  # noqa: RUF012 - read only: decode hands out copies
 
     def valid(self, value: Any) -> bool:
         return isinstance(value, dict)
+
+    def decode(self, raw: dict[str, Any], name: str) -> dict[str, Any]:
+        return dict(super().decode(raw, name))  # each message its own map, never the shared default
 
 
 def _named_schema(
