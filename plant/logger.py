@@ -199,13 +199,14 @@ class Recorder:
                 rejected_messages=self.rejects.counts(),
                 extra=extra,
             )
-            if self.handovers:
-                leader_at = [sc.leader] * done
-                for h in self.handovers:
-                    leader_at[h["step"] :] = [h["leader"]] * (done - h["step"])
-                excluded = {a: f[:done] for a, f in self.failsafe.items()}
+            # who led and who flew at each step: a gone agent's pairs are not scored while it is gone
+            leader_at = [sc.leader] * done
+            for h in self.handovers:
+                leader_at[h["step"] :] = [h["leader"]] * (done - h["step"])
+            excluded = {a: f[:done] for a, f in self.failsafe.items()}
+            if done:
                 doc.update(score_with_handovers(sc, states, leader_at, excluded))
-                doc["leader"] = self._leader
+            doc["leader"] = self._leader
             return doc
 
 

@@ -141,8 +141,10 @@ def score_with_handovers(
     """Tracking and formation RMSE when the lead changed hands during the flight.
 
     ``leader_at[k]`` leads over sample k + 1 (states rows 1..K); an agent ``excluded`` at a
-    sample (flown on the failsafe: gone) is left out of it.  Tracking is scored on whoever
-    led; formation on each follower's edges under the geometry of its leader at the time.
+    sample (flown on the failsafe: gone) is left out of it, and so is every pair it is in:
+    a pair is scored only on the steps both agents flew (``pair_steps_scored`` counts them).
+    Tracking is scored on whoever led; formation on each follower's edges under the
+    geometry of its leader at the time.
     """
     steps = len(leader_at)
     t = np.arange(1, steps + 1) * scenario.time.dt_s
@@ -161,8 +163,10 @@ def score_with_handovers(
                 if agent != lead:
                     sq[agent].append(err * err)
     e2 = np.sum(np.square(lead_err), axis=1) if lead_err else np.array([np.nan])
+    every_pair = {e.name for lead in set(leader_at) for e in scenario.formation_geometry(lead).edges}
     return {
         "tracking_rmse_m": float(np.sqrt(np.mean(e2))),
         "formation_rmse_m": {a: float(np.sqrt(np.mean(v))) for a, v in sq.items() if v},
         "pair_distance_rmse_m": {k: float(np.sqrt(np.mean(v))) for k, v in pairs.items()},
+        "pair_steps_scored": {k: len(pairs.get(k, ())) for k in sorted(every_pair)},
     }

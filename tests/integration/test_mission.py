@@ -193,6 +193,10 @@ def test_killed_follower_gets_the_failsafe_and_the_others_fly_on(spawn) -> None:
     assert doc["failsafe_steps"]["leader"] == doc["failsafe_steps"]["f2"] == 0
     assert doc["tracking_rmse_m"] < 1e-4  # the leader never waited on the dead follower
     assert "f1 left" in run.log("plant")
+    # scores say what happened: the dead follower's pairs count only the steps it flew
+    flown = 200 - doc["failsafe_steps"]["f1"]
+    assert doc["pair_steps_scored"] == {"leader-f1": flown, "leader-f2": 200, "f1-f2": flown}
+    assert doc["formation_rmse_m"]["f2"] < 1e-3  # not poisoned by its distance to a hovering wreck
 
 
 def _kill_and_restart_f1(mission, port: int, run: str) -> None:
