@@ -98,8 +98,7 @@ class KalmanFilter:
         a, c = self.A, self.C
         p = self.Q.copy()
         for _ in range(STEADY_STATE_ITERATIONS):
-            s = c @ p @ c.T + self.R
-            k = p @ c.T @ np.linalg.inv(s)
+            k = self.gain(p)
             p_next = a @ (p - k @ c @ p) @ a.T + self.Q
             if np.allclose(p_next, p, rtol=1e-13, atol=1e-18):
                 return 0.5 * (p_next + p_next.T)

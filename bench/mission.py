@@ -14,7 +14,6 @@ from pathlib import Path
 
 from common import scenario as scn
 from common.pki import make_pki
-from mission.cli import identities
 from mission.launcher import run_mission
 
 
@@ -34,7 +33,7 @@ def main() -> None:
         pki = None
         if not args.insecure:
             pki = Path(tmp) / "pki"
-            make_pki(pki, identities(scenario.agents.ids), scenario.agents.ids)
+            make_pki(pki, scenario.agents.ids)
         codes, doc, total = run_mission(
             scenario.agents.ids,
             ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", args.noise),

@@ -83,17 +83,13 @@ def access_control(agents: tuple[str, ...], *, behind_router: bool = False) -> d
     rules: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
 
-    def rule(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> str:
-        if keys:
-            rules.append(
-                {
-                    "id": rule_id,
-                    "messages": messages,
-                    "flows": [flow],
-                    "permission": "allow",
-                    "key_exprs": keys,
-                }
-            )
+    def rule(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> str | None:
+        """Add an allow rule; None (no rule) when there are no keys to allow."""
+        if not keys:
+            return None
+        rules.append(
+            {"id": rule_id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": keys}
+        )
         return rule_id
 
     for ident in identities:
@@ -110,7 +106,7 @@ def access_control(agents: tuple[str, ...], *, behind_router: bool = False) -> d
             )
         else:
             ids.append(rule(f"{ident}:ask", ["query"], "ingress", _keys("scenario")))
-        policies.append({"rules": [r for r in ids if any(x["id"] == r for x in rules)], "subjects": [ident]})
+        policies.append({"rules": [r for r in ids if r is not None], "subjects": [ident]})
     subjects = [{"id": ident, "cert_common_names": [ident]} for ident in identities]
     return {
         "enabled": True,

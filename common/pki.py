@@ -24,6 +24,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from common import names
 from common.errors import SetupError
 
 PKI_ENV = "QUAD_FORMATION_PKI"
@@ -165,12 +166,16 @@ def issue(directory: Path, identity: str, hosts: tuple[str, ...] = ()) -> Creden
     return Credentials.of(identity, directory)
 
 
-def make_pki(
-    directory: Path, identities: tuple[str, ...], agents: tuple[str, ...], hosts: tuple[str, ...] = ()
-) -> list[Credentials]:
+def identities(agents: tuple[str, ...]) -> tuple[str, ...]:
+    """Every process identity of a deployment of ``agents``: one certificate each."""
+    return (names.PLANT, names.LOGGER, names.ROUTER, names.OBSERVER, *agents)
+
+
+def make_pki(directory: Path, agents: tuple[str, ...], hosts: tuple[str, ...] = ()) -> list[Credentials]:
     """A CA in ``directory`` (kept if there is one: adding identities never re-keys the
-    others), a certificate for each identity that has none, and ``deployment.json``: the
-    agent ids (merged with those already there) that access control is generated from."""
+    others), a certificate for each identity of :func:`identities` that has none, and
+    ``deployment.json``: the agent ids (merged with those already there) that access
+    control is generated from."""
     directory.mkdir(parents=True, exist_ok=True)
     os.chmod(directory, 0o700)
     if not (directory / "ca.pem").is_file():
@@ -179,7 +184,7 @@ def make_pki(
     merged = [*known, *(a for a in agents if a not in known)]
     (directory / DEPLOYMENT_FILE).write_text(json.dumps({"agents": merged}, indent=1) + "\n")
     out = []
-    for identity in identities:
+    for identity in identities(agents):
         if (directory / f"{identity}.pem").is_file() and (directory / f"{identity}.key").is_file():
             out.append(Credentials.of(identity, directory))
         else:

@@ -13,8 +13,6 @@ import numpy as np
 from common.model import NX, PROCESS_NOISE_ROWS
 from common.scenario import NoiseSpec
 
-PROCESS_ROWS = PROCESS_NOISE_ROWS
-
 
 @dataclass
 class AgentNoise:
@@ -43,5 +41,6 @@ def process_sequence(rng: np.random.Generator, spec: NoiseSpec, steps: int) -> n
     """``steps`` held process-noise samples at once, (steps, 6); same draws as repeated
     :func:`process_sample` calls."""
     w = np.zeros((steps, NX))
-    w[:, list(PROCESS_ROWS)] = rng.normal(spec.mean, spec.sigma, size=(steps, len(PROCESS_ROWS)))
+    rows = list(PROCESS_NOISE_ROWS)
+    w[:, rows] = rng.normal(spec.mean, spec.sigma, size=(steps, len(rows)))
     return w

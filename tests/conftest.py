@@ -18,10 +18,9 @@ def deployment_pki(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     TLS, as deployed); the environment is restored afterwards."""
     from common.pki import PKI_ENV, make_pki
     from common.scenario_cli import agent_ids
-    from mission.cli import identities
 
     directory = tmp_path_factory.mktemp("pki")
-    make_pki(directory, identities(tuple(agent_ids(20))), tuple(agent_ids(20)))
+    make_pki(directory, tuple(agent_ids(20)))
     before = os.environ.get(PKI_ENV)
     os.environ[PKI_ENV] = str(directory)
     yield directory
