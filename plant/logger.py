@@ -45,6 +45,7 @@ class Recorder:
         log: logging.Logger,
         flight: FlightLog | None = None,
         run_nonce: str = "",
+        presence: Presence | None = None,
     ) -> None:
         """``run_nonce``: the flight whose messages are recorded (others are rejected)."""
         self.scenario = scenario
@@ -72,8 +73,8 @@ class Recorder:
         self._leader = scenario.leader
         self._last_truth_step = 0
         self._claims: set[str] = set()  # live leader tokens
-        self.presence: Presence | None = None
-        """Who is alive, to check leadership claims against (set by the process)."""
+        self.presence = presence
+        """Who is alive, to check leadership claims against."""
         self.ignored_claims = 0
 
     def handler(self, cls: type, keys: Keys):
@@ -239,9 +240,9 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
     flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
-    rec = Recorder(scenario, log, flight, ctx.run_nonce)
-    rec.presence = Presence(ctx.session, keys)
-    ctx.on_close(rec.presence.undeclare)
+    presence = Presence(ctx.session, keys)
+    ctx.on_close(presence.undeclare)
+    rec = Recorder(scenario, log, flight, ctx.run_nonce, presence)
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
