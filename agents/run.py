@@ -19,7 +19,7 @@ import zenoh
 
 from agents.controller import AgentController, Decision
 from agents.leadership import Leadership
-from agents.plan_book import PlanBook
+from agents.plan_book import KEEP_STEPS, PlanBook
 from common import scenario as scn
 from common import wire
 from common.bus import add_bus_arguments
@@ -31,6 +31,9 @@ from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 
 MEASUREMENT_QUEUE = 64
+PLANS_AHEAD = 2
+"""Steps a neighbour's plan may be ahead of our newest measurement: it may solve step k
+before our measurement of step k is delivered, never two steps before."""
 
 
 class AgentProcess:
@@ -53,7 +56,9 @@ class AgentProcess:
             ctx.run_nonce,
         )
         self.rejects = wire.RejectCounter(ctx.log)
-        self.gate = wire.StepGate()
+        # plans near the step the plant has reached (the newest measurement), each once
+        self._newest_measured = -1  # a stale one in the queue must not end a wait for plans
+        self.gate = wire.StepWindow(lambda: self._newest_measured, behind=KEEP_STEPS, ahead=PLANS_AHEAD)
         self.book = PlanBook()
         self.measurements: queue.Queue[wire.Measurement] = queue.Queue(maxsize=MEASUREMENT_QUEUE)
         # wait for plans at most half the plant's deadline, so a lost plan still leaves
@@ -83,7 +88,6 @@ class AgentProcess:
         self.failures = 0
         self.cpu = CpuMeter()
         self._last_step = -1
-        self._newest_measured = -1  # a stale one in the queue must not end a wait for plans
         self._start()
 
     def _start(self) -> None:

@@ -454,8 +454,11 @@ class Registry:
         ``key_agent`` is the agent id in the key expression the sample arrived on; a message
         whose ``agent`` differs is a forgery and is rejected.
         """
+        return self.decode_map(_unpack(payload), cls, expect, key_agent)
+
+    def decode_map(self, raw: dict[str, Any], cls: type, expect: Expect, key_agent: str | None = None) -> Any:
+        """:meth:`decode` of a payload already unpacked into a map."""
         kind = self.of(cls)
-        raw = _unpack(payload)
         _expect_kind(raw, kind.name)
         if expect.run and raw.get("run") != expect.run:
             raise WireError("wrong_run", str(raw.get("run"))[:20])
@@ -640,28 +643,54 @@ class RejectCounter:
 
 def order(msg: Message) -> tuple[int, int]:
     """Where a message stands in its sender's stream: (step, 0 for a prior plan else 1).
-
-    A sender's messages of one kind only move forward, so anything at or before the last
-    one admitted is a replay (or a duplicate) and is dropped.
-    """
+    A sender sends each position once."""
     return (msg.step, 0 if isinstance(msg, PlanBroadcast) and msg.prior else 1)
 
 
-class StepGate:
-    """Admits each (kind, agent) stream's messages only in increasing :func:`order`."""
+class StepWindow:
+    """Admits each (kind, agent) stream's message of a position (:func:`order`) once, the
+    first to arrive, and only for steps near the receiver's own clock.
 
-    def __init__(self) -> None:
-        self._last: dict[tuple[type, str], tuple[int, int]] = {}
+    ``clock()`` is the newest step the receiver knows the mission to be at (-1: none yet,
+    then every step is admitted).  A message more than ``behind`` steps before it is
+    ``out_of_window`` (late, or a replay), and so is one more than ``ahead`` steps after it
+    (no genuine sender is ahead of the plant's clock by more than the latency between two
+    of its messages); a second message of a position is a ``duplicate``.  So a flood of
+    well-formed messages on one sender's key, past, present or future, keeps at most
+    ``behind + ahead + 1`` positions per stream and never displaces a message admitted
+    before it.  (A monotonic gate would not do: one forged message far ahead would shut
+    out every genuine one until the mission caught up with it.)
+    """
+
+    def __init__(self, clock: Callable[[], int], behind: int, ahead: int) -> None:
+        self._clock = clock
+        self.behind, self.ahead = behind, ahead
+        self._seen: dict[tuple[type, str], set[tuple[int, int]]] = {}
         self._lock = threading.Lock()
 
-    def admit(self, msg: Message) -> bool:
-        key = (type(msg), getattr(msg, "agent", ""))
-        pos = order(msg)
+    def screen(self, cls: type, agent: str, pos: tuple[int, int]) -> str | None:
+        """Why a message of ``cls`` from ``agent`` at ``pos`` would not be admitted (None: it
+        would be, if valid); cheap, for before the payload is validated."""
+        now = self._clock()
+        if now >= 0 and not now - self.behind <= pos[0] <= now + self.ahead:
+            return "out_of_window"
         with self._lock:
-            if key in self._last and pos <= self._last[key]:
-                return False
-            self._last[key] = pos
-            return True
+            return "duplicate" if pos in self._seen.get((cls, agent), ()) else None
+
+    def admit(self, msg: Message) -> str | None:
+        """None if ``msg`` (valid) is admitted and its position taken, else the reason not."""
+        pos = order(msg)
+        refused = self.screen(type(msg), getattr(msg, "agent", ""), pos)
+        if refused is not None:
+            return refused
+        with self._lock:
+            seen = self._seen.setdefault((type(msg), getattr(msg, "agent", "")), set())
+            if pos in seen:  # taken by another thread since screen()
+                return "duplicate"
+            seen.add(pos)
+            while len(seen) > 2 * (self.behind + self.ahead + 1):  # two positions a step
+                seen.discard(min(seen))  # the oldest: outside the window once the clock runs
+        return None
 
 
 def receive(
@@ -670,18 +699,27 @@ def receive(
     expect: Expect,
     rejects: RejectCounter,
     key_agent: str | None = None,
-    gate: StepGate | None = None,
+    gate: StepWindow | None = None,
     registry: Registry = KINDS,
 ) -> Message | None:
     """What every subscriber does with a sample: decode and validate it and, with ``gate``,
-    drop replays; a rejected payload is counted under its kind's name and gives None."""
+    admit it only once and near the receiver's clock; a rejected payload is counted under
+    its kind's name and gives None."""
     name = registry.of(cls).name
     try:
-        msg = registry.decode(payload, cls, expect, key_agent)
+        raw = _unpack(payload)
+        # a flood of well-formed copies costs little: refused before validating the rest
+        step = raw.get("step")
+        if gate is not None and isinstance(step, int) and key_agent is not None:
+            early = gate.screen(cls, key_agent, (step, 0 if raw.get("prior") is True else 1))
+            if early is not None:
+                raise WireError(early, str(step))
+        msg = registry.decode_map(raw, cls, expect, key_agent)
     except WireError as exc:
         rejects.reject(name, exc)
         return None
-    if gate is not None and not gate.admit(msg):
-        rejects.reject(name, WireError("stale_step", str(msg.step)))
+    refused = gate.admit(msg) if gate is not None else None
+    if refused is not None:
+        rejects.reject(name, WireError(refused, str(msg.step)))
         return None
     return msg

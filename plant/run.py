@@ -48,6 +48,9 @@ class ControlInbox:
             if msg.step != self.step:
                 self._rejects.reject("control", wire.WireError("stale_step", f"{msg.step} at {self.step}"))
                 return
+            if msg.agent in self.controls:  # the first of a step is flown; a second is not genuine
+                self._rejects.reject("control", wire.WireError("duplicate", f"{msg.agent} {msg.step}"))
+                return
             self.controls[msg.agent] = msg
             self.cond.notify_all()
 

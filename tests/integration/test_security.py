@@ -20,7 +20,7 @@ from tests.integration.conftest import observer
 
 pytestmark = pytest.mark.integration
 
-OUTSIDER = Path(__file__).with_name("outsider.py")
+ATTACKER = ("-m", "lab.attacker")
 
 
 @pytest.mark.parametrize("how", ["tcp", "tls-without-client-certificate"])
@@ -35,7 +35,7 @@ def test_an_outsider_without_a_certificate_gets_no_session_reads_nothing_and_cha
     def attack(mission, port: int, run: str) -> None:
         proto = "tcp" if how == "tcp" else "tls"
         extra = [] if how == "tcp" else ["--ca", str(pki_dir() / "ca.pem")]
-        cmd = [sys.executable, str(OUTSIDER), f"{proto}/127.0.0.1:{port}", run, "8", str(report), *extra]
+        cmd = [sys.executable, *ATTACKER, f"{proto}/127.0.0.1:{port}", run, "8", str(report), *extra]
         procs.append(subprocess.Popen(cmd))
         _start_under_attack(port, run)
 
@@ -97,7 +97,7 @@ def test_an_insider_with_f2s_certificate_cannot_fly_the_others(
 
     def attack(mission, port: int, run: str) -> None:
         creds = ["--ca", str(pki / "ca.pem"), "--cert", str(pki / "f2.pem"), "--key", str(pki / "f2.key")]
-        cmd = [sys.executable, str(OUTSIDER), f"tls/127.0.0.1:{port}", run, "8", str(report), *creds]
+        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "8", str(report), *creds]
         _start_under_attack(port, run, then=lambda: procs.append(subprocess.Popen(cmd)))
 
     run = _fly_attacked(spawn, unhurried, attack, procs)

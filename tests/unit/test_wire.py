@@ -121,15 +121,42 @@ def test_plan_rows_must_match_the_horizon() -> None:
     assert info.value.reason == "bad_size"
 
 
-def test_step_gate_drops_replays_and_keeps_prior_then_solved() -> None:
-    gate = wire.StepGate()
-    states = np.zeros((31, 6))
-    assert gate.admit(wire.PlanBroadcast("f1", 0, states, True))
-    assert gate.admit(wire.PlanBroadcast("f1", 0, states, False))
-    assert not gate.admit(wire.PlanBroadcast("f1", 0, states, False))  # duplicate
-    assert gate.admit(wire.PlanBroadcast("f1", 1, states, False))
-    assert not gate.admit(wire.PlanBroadcast("f1", 0, states, True))  # replayed old step
-    assert gate.admit(wire.PlanBroadcast("f2", 0, states, False))  # streams are per agent
+def _plan(agent: str, step: int, prior: bool = False) -> wire.PlanBroadcast:
+    return wire.PlanBroadcast(agent, step, np.zeros((31, 6)), prior)
+
+
+def test_step_window_admits_each_position_once_and_keeps_prior_then_solved() -> None:
+    gate = wire.StepWindow(lambda: -1, behind=8, ahead=2)
+    assert gate.admit(_plan("f1", 0, prior=True)) is None
+    assert gate.admit(_plan("f1", 0)) is None
+    assert gate.admit(_plan("f1", 0)) == "duplicate"
+    assert gate.admit(_plan("f1", 1)) is None
+    assert gate.admit(_plan("f1", 0, prior=True)) == "duplicate"
+    assert gate.admit(_plan("f2", 0)) is None  # streams are per agent
+    assert gate.admit(wire.Control("f1", 0, np.zeros(2), 0.0, 1, True)) is None  # and per kind
+
+
+def test_step_window_refuses_what_is_far_from_the_clock_and_a_future_step_shuts_nothing_out() -> None:
+    clock = [100]
+    gate = wire.StepWindow(lambda: clock[0], behind=8, ahead=2)
+    assert gate.admit(_plan("f2", 91)) == "out_of_window"
+    assert gate.admit(_plan("f2", 103)) == "out_of_window"
+    assert gate.admit(_plan("f2", 102)) is None  # a forged plan two steps ahead...
+    assert gate.admit(_plan("f2", 99)) is None  # ...leaves the genuine one of step k-1 its place
+    assert gate.admit(_plan("f2", 92)) is None  # late but in the window
+
+
+def test_step_window_stays_bounded_under_a_flood_of_every_position() -> None:
+    clock = [0]
+    gate = wire.StepWindow(lambda: clock[0], behind=8, ahead=2)
+    for k in range(1000):
+        clock[0] = k
+        for step in range(k - 20, k + 20):
+            for prior in (False, True):
+                gate.admit(_plan("f2", max(step, 0), prior))
+    assert max(len(seen) for seen in gate._seen.values()) <= 2 * (8 + 2 + 1)
+    assert gate.admit(_plan("f2", 999)) == "duplicate"  # what is in the window is remembered
+    assert gate.admit(_plan("f2", 990)) == "out_of_window"
 
 
 def test_reject_counter_counts_every_drop() -> None:

@@ -3,11 +3,14 @@ the project's codec).  It tries to read everything of a run and to fly it (forge
 controls, plans, measurements and truth of other agents, an end event, leader tokens),
 then writes what it achieved as JSON.
 
-    python tests/integration/outsider.py ENDPOINT RUN SECONDS REPORT [--ca CA] [--cert PEM --key KEY]
+    python -m lab.attacker ENDPOINT RUN SECONDS REPORT [--ca CA] [--cert PEM --key KEY] [--flood AGENT]
 
 ENDPOINT ``tcp/...`` speaks plain TCP to a TLS listener; ``tls/...`` with ``--ca`` trusts
 the deployment's CA but has no client certificate (an outsider); with ``--cert/--key`` of
 an agent it is an insider holding that agent's certificate (f2's, in the tests).
+``--flood AGENT`` instead puts well-formed plans on ``plan/AGENT`` as fast as it can for
+``SECONDS`` (steps far behind, about the flight's and far ahead, none of them the genuine
+agent's), the flood an insider with that agent's certificate can make.
 """
 
 from __future__ import annotations
@@ -83,6 +86,49 @@ def forged(run: str, step: int) -> list[tuple[str, bytes]]:
     ]
 
 
+def plan(nonce: str, agent: str, step: int) -> bytes:
+    """A well-formed plan of ``agent`` for ``step`` of flight ``nonce`` (31 rows of hover at 5 m)."""
+    return msgpack.packb(
+        {
+            "run": nonce,
+            "v": 2,
+            "step": step,
+            "kind": "plan",
+            "agent": agent,
+            "rows": 31,
+            "states": f64(*([5.0] * 186)),
+            "prior": False,
+        }
+    )
+
+
+def flight_nonce(session: zenoh.Session, run: str, timeout_s: float = 60.0) -> str:
+    """The flight's nonce, asked of the scenario queryable as any agent does."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for reply in session.get(f"formation/{run}/scenario", timeout=1.0):
+            if reply.ok is not None:
+                return msgpack.unpackb(reply.ok.payload.to_bytes())["body"]["run_nonce"]
+        time.sleep(0.1)
+    raise SystemExit("no scenario answer")
+
+
+def flood(session: zenoh.Session, run: str, agent: str, seconds: float, report: dict) -> None:
+    """Put plans of ``agent`` on its key as fast as one Python thread can for ``seconds``."""
+    # steps 0..399 cycle through the flight's, and 10**9 + n lie far ahead of it
+    nonce = flight_nonce(session, run)
+    payloads = [plan(nonce, agent, s) for s in range(400)] + [
+        plan(nonce, agent, 10**9 + s) for s in range(100)
+    ]
+    pub = session.declare_publisher(f"formation/{run}/plan/{agent}")
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        for payload in payloads:
+            pub.put(payload)
+        report["sent"] += len(payloads)
+    pub.undeclare()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("endpoint")
@@ -92,6 +138,7 @@ def main() -> None:
     parser.add_argument("--ca")
     parser.add_argument("--cert")
     parser.add_argument("--key")
+    parser.add_argument("--flood", metavar="AGENT", help="only flood plan/AGENT as fast as possible")
     args = parser.parse_args()
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
@@ -110,6 +157,14 @@ def main() -> None:
         report["error"] = str(exc)
     else:
         report["session"] = True
+        if args.flood:
+            t0 = time.monotonic()
+            flood(session, args.run, args.flood, args.seconds, report)
+            report["rate_per_s"] = report["sent"] / (time.monotonic() - t0)
+            session.close()
+            with open(args.report, "w") as f:
+                json.dump(report, f)
+            return
         got: list[str] = []
         own = {key for key, _ in forged(args.run, 0)}  # a session hears its own puts: not counted
 
