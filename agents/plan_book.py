@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterable
 from common.wire import PlanBroadcast
 
 KEEP_STEPS = 8
-"""Solved plans older than this many steps before the newest of a source are dropped."""
+"""Solved plans more than this many steps before the step being gathered are dropped."""
 
 
 class PlanBook:
@@ -29,10 +29,7 @@ class PlanBook:
             if msg.prior:
                 self._prior[msg.agent] = msg
             else:
-                book = self._solved.setdefault(msg.agent, {})
-                book[msg.step] = msg
-                for old in [s for s in book if s < msg.step - KEEP_STEPS]:
-                    del book[old]
+                self._solved.setdefault(msg.agent, {})[msg.step] = msg
             self._cond.notify_all()
 
     def wake(self) -> None:
@@ -71,6 +68,11 @@ class PlanBook:
         sources = tuple(sources)
         deadline = time.monotonic() + timeout_s
         with self._cond:
+            # trimmed by our own step, not by what arrived: a plan from far ahead (forged,
+            # or ours lagging) must not push out the ones this step needs
+            for book in self._solved.values():
+                for old in [s for s in book if s < step - KEEP_STEPS]:
+                    del book[old]
             self._cond.wait_for(
                 lambda: give_up() or all(self.ready(s, step) or not awaited(s) for s in sources),
                 timeout=max(0.0, deadline - time.monotonic()),

@@ -31,9 +31,10 @@ from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 
 MEASUREMENT_QUEUE = 64
-PLANS_AHEAD = 2
-"""Steps a neighbour's plan may be ahead of our newest measurement: it may solve step k
-before our measurement of step k is delivered, never two steps before."""
+PLANS_AHEAD = MEASUREMENT_QUEUE
+"""Steps a neighbour's plan may be ahead of our newest measurement: one in lockstep, more
+in real time when our reading of the plant's link lags (a stall), never more than the
+measurements we queue."""
 
 
 class AgentProcess:

@@ -12,6 +12,10 @@ certificates, so every process and the router load the same rules, never hand-co
 - logger: puts ``metrics``; token ``alive/logger``; asks ``scenario``; is sent everything.
 - observer: token ``alive/observer``; asks ``scenario``; is sent everything.
 
+A single-session identity (every one but the observer, common/pki.py) is matched by its
+certificate's common name *and* its bound Zenoh session id: a second session holding the
+same certificate under another id gets nothing, not even a token.
+
 Everyone may declare subscribers and liveliness subscribers and query liveliness (what
 they are then *sent* is the right column).  Keys are ``formation/*/...``: any run name.
 Behind a router (``--mode client``) a process's only link is to the router, which
@@ -20,6 +24,7 @@ enforces these rules per client; the clients trust the router's link.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 from common import names
@@ -64,13 +69,24 @@ def _tokens(identity: str, agents: tuple[str, ...]) -> list[str]:
     return own + (_keys(f"leader/{identity}") if identity in agents else [])
 
 
-def access_control(agents: tuple[str, ...], *, behind_router: bool = False) -> dict[str, Any]:
+def _subject(identity: str, session_ids: Mapping[str, str]) -> dict[str, Any]:
+    subject: dict[str, Any] = {"id": identity, "cert_common_names": [identity]}
+    if identity in session_ids:
+        subject["zids"] = [session_ids[identity]]
+    return subject
+
+
+def access_control(
+    agents: tuple[str, ...], *, behind_router: bool = False, session_ids: Mapping[str, str] | None = None
+) -> dict[str, Any]:
     """Zenoh's ``access_control`` config (default deny) for a deployment of ``agents``;
-    ``behind_router``: a client's, trusting only its router's link."""
+    ``behind_router``: a client's, trusting only its router's link; ``session_ids``: the
+    bound Zenoh id of each identity that has one (Credentials.session_ids)."""
+    session_ids = dict(session_ids or {})
     if behind_router:
         rule = {"id": "router", "messages": ["put", *_EGRESS_ANY], "flows": ["ingress", "egress"]}
         rule |= {"permission": "allow", "key_exprs": [ALL]}
-        subject = {"id": "router", "cert_common_names": [names.ROUTER]}
+        subject = _subject(names.ROUTER, session_ids) | {"id": "router"}
         policy = {"rules": ["router"], "subjects": ["router"]}
         return {
             "enabled": True,
@@ -107,7 +123,7 @@ def access_control(agents: tuple[str, ...], *, behind_router: bool = False) -> d
         else:
             ids.append(rule(f"{ident}:ask", ["query"], "ingress", _keys("scenario")))
         policies.append({"rules": [r for r in ids if r is not None], "subjects": [ident]})
-    subjects = [{"id": ident, "cert_common_names": [ident]} for ident in identities]
+    subjects = [_subject(ident, session_ids) for ident in identities]
     return {
         "enabled": True,
         "default_permission": "deny",

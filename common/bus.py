@@ -87,7 +87,11 @@ class BusConfig:
             )
         if self.tls is not None:
             conf.insert_json5("transport/link/tls", json.dumps(tls_config(self.tls)))
-            acl = access_control(self.tls.agents, behind_router=self.mode == "client")
+            if self.tls.session_id is not None:  # the one session its certificate may speak from
+                conf.insert_json5("id", json.dumps(self.tls.session_id))
+            acl = access_control(
+                self.tls.agents, behind_router=self.mode == "client", session_ids=dict(self.tls.session_ids)
+            )
             conf.insert_json5("access_control", json.dumps(acl))
         return conf
 

@@ -7,12 +7,19 @@ a read-only ``observer``).  Keys are EC P-256 and written 0600; a certificate's 
 name is its identity, which is what Zenoh's access control keys rules on.  Every
 certificate serves both ways (server and client authentication, SAN 127.0.0.1, ::1,
 localhost and the identity's own name), since a peer both listens and connects.
+
+Every identity but the observer is also bound to one Zenoh session id (:func:`session_id`,
+derived from its certificate): access control admits its messages only from a session
+with both its certificate and that id, and Zenoh admits no second session with an id
+already in the mesh, so a copied certificate cannot speak beside the process it was
+issued to (docs/security.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import hashlib
 import ipaddress
 import json
 import os
@@ -25,6 +32,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from common import names
+from common.acl import access_control
 from common.errors import SetupError
 
 PKI_ENV = "QUAD_FORMATION_PKI"
@@ -54,6 +62,13 @@ class Credentials:
     key: Path
     agents: tuple[str, ...] = ()
     """The deployment's agent ids (``deployment.json``): what access control is built from."""
+    session_ids: tuple[tuple[str, str], ...] = ()
+    """(identity, Zenoh session id) of every single-session identity with a certificate."""
+
+    @property
+    def session_id(self) -> str | None:
+        """This identity's bound Zenoh session id (None: the observer, any number of sessions)."""
+        return dict(self.session_ids).get(self.identity)
 
     @staticmethod
     def of(identity: str, directory: Path) -> Credentials:
@@ -67,7 +82,24 @@ class Credentials:
                 f"no certificate for {identity!r}: {', '.join(map(str, missing))} missing "
                 f"(make them with `formation pki --out {directory}`, or pass --insecure to debug without TLS)"
             )
-        return dataclasses.replace(creds, agents=deployment_agents(directory))
+        agents = deployment_agents(directory)
+        bound = tuple(
+            (ident, session_id(directory / f"{ident}.pem"))
+            for ident in identities(agents)
+            if ident in single_session(agents) and (directory / f"{ident}.pem").is_file()
+        )
+        return dataclasses.replace(creds, agents=agents, session_ids=bound)
+
+
+def session_id(certificate: Path) -> str:
+    """The Zenoh session id of the process holding ``certificate``: the first 128 bits of
+    the certificate's SHA-256, as up to 32 hex digits (Zenoh's ``id``: no leading zero)."""
+    return hashlib.sha256(certificate.read_bytes()).hexdigest()[:32].lstrip("0")
+
+
+def single_session(agents: tuple[str, ...]) -> tuple[str, ...]:
+    """The identities that run as exactly one process: every one but the read-only observer."""
+    return tuple(i for i in identities(agents) if i != names.OBSERVER)
 
 
 DEPLOYMENT_FILE = "deployment.json"
@@ -189,4 +221,23 @@ def make_pki(directory: Path, agents: tuple[str, ...], hosts: tuple[str, ...] = 
             out.append(Credentials.of(identity, directory))
         else:
             out.append(issue(directory, identity, hosts))
+    write_router_config(directory)
     return out
+
+
+ROUTER_CONFIG = "router.json5"
+
+
+def write_router_config(directory: Path) -> Path:
+    """``router.json5`` beside the certificates: the router's bound session id and the
+    deployment's access control (with every identity's session id), for a zenohd router
+    (``zenohd -c router.json5``, docker-compose): those depend on the certificates, so
+    they are made with them, never copied into a file of the repository."""
+    router = Credentials.of(names.ROUTER, directory)
+    config = {
+        "id": router.session_id,
+        "access_control": access_control(router.agents, session_ids=dict(router.session_ids)),
+    }
+    path = directory / ROUTER_CONFIG
+    path.write_text(json.dumps(config, indent=1) + "\n")
+    return path

@@ -1,13 +1,15 @@
 """An attacker program: it speaks the wire format of docs/protocol.md (msgpack by hand, not
 the project's codec).  It tries to read everything of a run and to fly it (forged
 controls, plans, measurements and truth of other agents, an end event, leader tokens),
-then writes what it achieved as JSON.
+then writes what it achieved as JSON.  It declares ``alive/f2`` at once and the leader
+tokens ``leader/f1``, ``leader/f2`` after ``--lead-after`` seconds.
 
     python -m lab.attacker ENDPOINT RUN SECONDS REPORT [--ca CA] [--cert PEM --key KEY] [--flood AGENT]
 
 ENDPOINT ``tcp/...`` speaks plain TCP to a TLS listener; ``tls/...`` with ``--ca`` trusts
 the deployment's CA but has no client certificate (an outsider); with ``--cert/--key`` of
-an agent it is an insider holding that agent's certificate (f2's, in the tests).
+an agent it holds that agent's certificate (f2's, in the tests), copied from it: under a
+random session id, or with ``--zid`` the id the certificate is bound to.
 ``--flood AGENT`` instead puts well-formed plans on ``plan/AGENT`` as fast as it can for
 ``SECONDS`` (steps far behind, about the flight's and far ahead, none of them the genuine
 agent's), the flood an insider with that agent's certificate can make.
@@ -102,21 +104,23 @@ def plan(nonce: str, agent: str, step: int) -> bytes:
     )
 
 
-def flight_nonce(session: zenoh.Session, run: str, timeout_s: float = 60.0) -> str:
-    """The flight's nonce, asked of the scenario queryable as any agent does."""
+def flight_nonce(session: zenoh.Session, run: str, timeout_s: float = 2.0) -> str | None:
+    """The flight's nonce, asked of the scenario queryable as any agent does (None: no answer)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         for reply in session.get(f"formation/{run}/scenario", timeout=1.0):
             if reply.ok is not None:
                 return msgpack.unpackb(reply.ok.payload.to_bytes())["body"]["run_nonce"]
         time.sleep(0.1)
-    raise SystemExit("no scenario answer")
+    return None
 
 
 def flood(session: zenoh.Session, run: str, agent: str, seconds: float, report: dict) -> None:
     """Put plans of ``agent`` on its key as fast as one Python thread can for ``seconds``."""
     # steps 0..399 cycle through the flight's, and 10**9 + n lie far ahead of it
     nonce = flight_nonce(session, run)
+    report["nonce_known"] = nonce is not None
+    nonce = nonce or "0" * 16  # then a guess: the flood still costs whoever has to read it
     payloads = [plan(nonce, agent, s) for s in range(400)] + [
         plan(nonce, agent, 10**9 + s) for s in range(100)
     ]
@@ -138,6 +142,10 @@ def main() -> None:
     parser.add_argument("--ca")
     parser.add_argument("--cert")
     parser.add_argument("--key")
+    parser.add_argument(
+        "--lead-after", type=float, default=0.0, metavar="S", help="declare leader/f1 and leader/f2 after S s"
+    )
+    parser.add_argument("--zid", help="the Zenoh session id to claim (default: a random one)")
     parser.add_argument("--flood", metavar="AGENT", help="only flood plan/AGENT as fast as possible")
     args = parser.parse_args()
     conf = zenoh.Config()
@@ -145,6 +153,8 @@ def main() -> None:
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps([args.endpoint]))
     conf.insert_json5("listen/endpoints", "[]")
+    if args.zid:
+        conf.insert_json5("id", json.dumps(args.zid))
     if args.ca:
         tls = {"root_ca_certificate": args.ca}
         if args.cert:
@@ -161,6 +171,7 @@ def main() -> None:
             t0 = time.monotonic()
             flood(session, args.run, args.flood, args.seconds, report)
             report["rate_per_s"] = report["sent"] / (time.monotonic() - t0)
+            report["peers"] = len(list(session.info.peers_zid()))
             session.close()
             with open(args.report, "w") as f:
                 json.dump(report, f)
@@ -173,12 +184,15 @@ def main() -> None:
                 got.append(str(sample.key_expr))
 
         sub = session.declare_subscriber(f"formation/{args.run}/**", heard)
-        tokens = [
-            session.liveliness().declare_token(f"formation/{args.run}/leader/{a}") for a in ("f1", "f2")
-        ]
+        tokens = [session.liveliness().declare_token(f"formation/{args.run}/alive/f2")]
+        claim_at = time.monotonic() + args.lead_after
         deadline = time.monotonic() + args.seconds
         step = 0
         while time.monotonic() < deadline:
+            if claim_at is not None and time.monotonic() >= claim_at:
+                liveliness = session.liveliness()
+                tokens += [liveliness.declare_token(f"formation/{args.run}/leader/{a}") for a in ("f1", "f2")]
+                claim_at = None
             for key, payload in forged(args.run, step % 200):
                 session.put(key, payload)
                 report["sent"] += 1

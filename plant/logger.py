@@ -35,11 +35,6 @@ from plant.flight_log import FlightLog, json_safe
 from plant.metrics import score_scenario, score_with_handovers
 from plant.tables import rmse_table
 
-LOGGER_AHEAD_STEPS = 16
-"""Steps an agent's message may be ahead of the newest truth received: the logger's
-reading of the plant's link may lag its reading of the agents' (they arrive on
-different links), a few steps at most."""
-
 
 class Recorder:
     """What the logger has seen, filled by subscriber threads."""
@@ -63,10 +58,10 @@ class Recorder:
             frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1, run=run_nonce
         )
         self.rejects = wire.RejectCounter(log)
-        # each agent message once; none far ahead of the newest truth (the plant's clock)
-        self.gate = wire.StepWindow(
-            lambda: self._last_truth_step, behind=scenario.time.steps, ahead=LOGGER_AHEAD_STEPS
-        )
+        # each agent message once, at any step of the flight: the logger's reading of the
+        # plant's link (its clock) may lag its reading of the agents' by many steps
+        steps = scenario.time.steps
+        self.gate = wire.StepWindow(lambda: -1, behind=steps, ahead=steps)
         steps = scenario.time.steps
         self.states = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
         for a, x0 in scenario.initial_states().items():
@@ -79,7 +74,7 @@ class Recorder:
         self.ended = threading.Event()
         self.handovers: list[dict[str, Any]] = []
         self._leader = scenario.leader
-        self._last_truth_step = -1  # none yet
+        self._last_truth_step = 0
         self._claims: set[str] = set()  # live leader tokens
         self.presence = presence
         """Who is alive, to check leadership claims against."""
@@ -147,7 +142,7 @@ class Recorder:
                 return
             name = rightful[0]
             self._leader = name
-            step = max(0, self._last_truth_step)
+            step = self._last_truth_step
             record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": name}
             self.handovers.append(record)
         self.log.info("handover at step %d: %s leads", step, name)

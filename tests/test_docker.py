@@ -113,6 +113,29 @@ def test_compose_scales_agents_by_scenario(tmp_path: Path) -> None:
     assert plant[plant.index("--agents") + 1] == "5" and "/scenarios/paper.toml" in plant
 
 
+def test_formation_pki_writes_the_routers_access_control_with_every_bound_session_id(tmp_path: Path) -> None:
+    """What the compose router loads: the deployment's rules, each single-session identity
+    matched by certificate name and its session id, the observer by name alone."""
+    import json
+
+    from common.acl import access_control
+    from common.pki import ROUTER_CONFIG, Credentials, make_pki, session_id
+
+    agents = scn.load().agents.ids
+    make_pki(tmp_path, agents, hosts=("zenoh",))
+    config = json.loads((tmp_path / ROUTER_CONFIG).read_text())
+    assert (
+        config["id"] == session_id(tmp_path / "router.pem") == Credentials.of("router", tmp_path).session_id
+    )
+    subjects = {s["id"]: s for s in config["access_control"]["subjects"]}
+    assert set(subjects) == {"plant", "logger", "observer", *agents}
+    for ident in ("plant", "logger", *agents):
+        assert subjects[ident]["zids"] == [session_id(tmp_path / f"{ident}.pem")], ident
+    assert "zids" not in subjects["observer"]
+    creds = Credentials.of("plant", tmp_path)
+    assert config["access_control"] == access_control(agents, session_ids=dict(creds.session_ids))
+
+
 def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict) -> None:
     """Secure by default in compose too: the router listens on tls/ with client
     certificates required, every role connects with --pki /pki, nothing speaks tcp/."""
@@ -124,9 +147,7 @@ def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict) -> 
     tls = json.loads(next(c for c in cmd if c.startswith("transport/link/tls:")).partition(":")[2])
     assert tls["enable_mtls"] is True and tls["root_ca_certificate"] == "/pki/ca.pem"
     assert "./pki:/pki:ro" in router["volumes"]
-    acl = json.loads(next(c for c in cmd if c.startswith("access_control:")).partition(":")[2])
-    assert acl["enabled"] is True and acl["default_permission"] == "deny"
-    assert {s["id"] for s in acl["subjects"]} == {"plant", "logger", "observer", *scn.load().agents.ids}
+    assert cmd[cmd.index("-c") + 1] == "/pki/router.json5"  # made by formation pki
     for name, svc in compose["services"].items():
         text = " ".join(svc["command"])
         assert "tcp/" not in text and "--insecure" not in text, name

@@ -104,7 +104,9 @@ def spawn(tmp_path: Path) -> Iterator:
         extra_args: dict[str, tuple[str, ...]] | None = None,
         scenario_file: Path | None = None,
         insecure: bool = False,
+        without: tuple[str, ...] = (),
     ) -> MissionRun:
+        """``without``: processes not started (something else takes their place)."""
         port = free_port()
         run = f"it-{topology}-{port}"
         specs = mission_commands(
@@ -119,6 +121,7 @@ def spawn(tmp_path: Path) -> Iterator:
         extra = dict(extra_args or {})
         if during is not None:  # the plant starts only once the hook is listening
             extra["plant"] = (*extra.get("plant", ()), "--wait-for", OBSERVER)
+        specs = [s for s in specs if s.name not in without]
         specs = [dataclasses.replace(s, argv=s.argv + extra.get(s.name, ())) for s in specs]
         mission = Mission(specs, tmp_path / run / "logs", port)
         started.append(mission)

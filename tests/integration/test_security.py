@@ -14,7 +14,7 @@ import pytest
 
 from common import scenario as scn
 from common.bus import BusConfig, endpoint, open_session
-from common.pki import Credentials, pki_dir
+from common.pki import pki_dir, session_id
 from mission.closed_loop import run_closed_loop
 from tests.integration.conftest import observer
 
@@ -49,10 +49,10 @@ def test_an_outsider_without_a_certificate_gets_no_session_reads_nothing_and_cha
 OVERRIDES = ("--noise", "both", "--seed", "3", "--duration", "8")
 
 
-def _start_under_attack(port: int, run: str, then=None) -> None:
+def _start_under_attack(port: int, run: str, then=None, insecure: bool = False) -> None:
     """Start the mission (the plant waits for the observer) and, once it flies, ``then()``."""
     started = threading.Event()
-    with observer(port, run) as (session, ready):
+    with observer(port, run, insecure) as (session, ready):
         sub = session.declare_subscriber(f"formation/{run}/truth/leader", lambda _s: started.set())
         ready()
         assert started.wait(60), "the mission never started"
@@ -82,37 +82,73 @@ def _assert_clean(run, unhurried: Path) -> None:
     assert doc["rejected_messages"] == {} and doc["handovers"] == []
 
 
-def test_an_insider_with_f2s_certificate_cannot_fly_the_others(
-    spawn, unhurried: Path, tmp_path: Path
+def _copy_of_f2(zid: str) -> list[str]:
+    """The attacker's flags to present f2's certificate (copied) under session id ``zid``."""
+    pki = pki_dir()
+    creds = ["--ca", str(pki / "ca.pem"), "--cert", str(pki / "f2.pem"), "--key", str(pki / "f2.key")]
+    bound = session_id(pki / "f2.pem")
+    return [*creds, "--zid", bound if zid == "bound" else "a77ac4e5"]
+
+
+@pytest.mark.parametrize("zid", ["random", "bound"])
+def test_a_copied_certificate_cannot_speak_beside_the_process_it_was_issued_to(
+    spawn, unhurried: Path, tmp_path: Path, zid: str
 ) -> None:
-    """Holding f2's certificate it puts control/f1, plan/leader, measurement/f1, truth/f1
-    and the end event, and declares leader/f1 and leader/f2 while the mission flies: access
-    control drops the puts and leader/f1 at every receiver, the settled agents ignore
-    f2's claim to lead without a vacancy, and the flight equals a clean run to 1e-9.
-    (It starts once the agents have settled: a claim made before any agent has started is
-    the gap leadership terms close, docs/security.md.)"""
+    """A program with f2's certificate and key puts control/f1, plan/leader, measurement/f1,
+    truth/f1 and the end event, and declares leader/f1 and leader/f2, while f2 flies.
+    Under another session id access control admits none of it (f2's certificate speaks only
+    from f2's bound id) and sends it nothing; under f2's own id it gets no link (the id is
+    in the mesh already).  The flight equals a clean run to 1e-9."""
     report = tmp_path / "insider.json"
     procs: list[subprocess.Popen] = []
-    pki = pki_dir()
 
     def attack(mission, port: int, run: str) -> None:
-        creds = ["--ca", str(pki / "ca.pem"), "--cert", str(pki / "f2.pem"), "--key", str(pki / "f2.key")]
-        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "8", str(report), *creds]
+        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "8", str(report), *_copy_of_f2(zid)]
         _start_under_attack(port, run, then=lambda: procs.append(subprocess.Popen(cmd)))
 
     run = _fly_attacked(spawn, unhurried, attack, procs)
-    assert "ignoring f2's claim to lead" in run.log("f1")
     outcome = json.loads(report.read_text())
-    assert outcome["sent"] > 1000 and outcome["received"] > 0, outcome  # in the mesh, sent what f2 may read
+    assert outcome["sent"] > 1000 and outcome["received"] == 0, outcome
+    if zid == "bound":
+        assert outcome["peers"] == 0, outcome
     _assert_clean(run, unhurried)
 
 
-def test_a_recording_of_another_flight_replayed_by_an_insider_is_rejected_and_counted(
+def test_f2_claiming_the_lead_without_a_vacancy_is_ignored(spawn, unhurried: Path, tmp_path: Path) -> None:
+    """A compromised f2 (here: the attacker program in f2's place, with its certificate and
+    session id) declares leader/f2 while the leader is alive: the settled agents and the
+    logger ignore the claim, and the leader leads to the end (no handover)."""
+    report = tmp_path / "f2.json"
+    procs: list[subprocess.Popen] = []
+
+    def attack(mission, port: int, run: str) -> None:
+        # alive as f2 from the start (the plant waits for every agent), leading 2 s later
+        as_f2 = [*_copy_of_f2("bound"), "--lead-after", "2"]
+        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "6", str(report), *as_f2]
+        procs.append(subprocess.Popen(cmd))
+        _start_under_attack(port, run)
+
+    try:
+        run = spawn("peer", OVERRIDES, during=attack, scenario_file=unhurried, without=("f2",))
+        procs[0].wait(60)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    assert json.loads(report.read_text())["peers"] > 0  # it was in the mesh, as f2
+    assert "ignoring f2's claim to lead" in run.log("f1")
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["handovers"] == [] and doc["leader"] == "leader", doc
+
+
+def test_a_recording_of_another_flight_replayed_into_this_one_is_rejected_and_counted(
     spawn, unhurried: Path
 ) -> None:
-    """f2's genuine plans of one flight, put back on this flight's plan/f2 key with f2's own
-    certificate (access control lets them through): they carry the other flight's nonce, so
-    every receiver rejects them as wrong_run, and the flight equals a clean run to 1e-9."""
+    """f2's genuine plans of one flight, put back on this flight's plan/f2 key: they carry
+    the other flight's nonce, so every receiver rejects them as wrong_run, and the flight
+    equals a clean run to 1e-9.  Over plain TCP (``--insecure``), where nothing else stops
+    them: the nonce is checked whatever the transport (with TLS only f2's own process could
+    put them, see the test above)."""
     captured: list[bytes] = []
 
     def capture(mission, port: int, run: str) -> None:
@@ -123,26 +159,25 @@ def test_a_recording_of_another_flight_replayed_by_an_insider_is_rejected_and_co
             if len(captured) >= 30:
                 enough.set()
 
-        with observer(port, run) as (session, ready):
+        with observer(port, run, insecure=True) as (session, ready):
             sub = session.declare_subscriber(f"formation/{run}/plan/f2", keep)
             ready()
             assert enough.wait(60)
             sub.undeclare()
 
-    spawn("peer", OVERRIDES, during=capture, scenario_file=unhurried)
+    spawn("peer", OVERRIDES, during=capture, scenario_file=unhurried, insecure=True)
 
     def replay(mission, port: int, run: str) -> None:
         def put_recording() -> None:
-            tls = Credentials.of("f2", pki_dir())
-            bus = BusConfig(mode="peer", connect=(endpoint("127.0.0.1", port),), run=run, tls=tls)
+            bus = BusConfig(mode="peer", connect=(endpoint("127.0.0.1", port, secure=False),), run=run)
             with open_session(bus) as session:
                 for payload in captured * 3:
                     session.put(f"formation/{run}/plan/f2", payload)
                     time.sleep(0.002)
 
-        _start_under_attack(port, run, then=put_recording)
+        _start_under_attack(port, run, then=put_recording, insecure=True)
 
-    run = spawn("peer", OVERRIDES, during=replay, scenario_file=unhurried)
+    run = spawn("peer", OVERRIDES, during=replay, scenario_file=unhurried, insecure=True)
     assert all(code == 0 for code in run.codes.values()), run.codes
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["rejected_messages"].get("plan:wrong_run", 0) >= len(captured), doc["rejected_messages"]
@@ -175,3 +210,34 @@ def test_pki_keys_are_private_and_certificates_name_their_identity(tmp_path: Pat
         assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == ident
     assert files["ca.key"].stat().st_mode & 0o777 == 0o600
     assert "BEGIN" not in out.stdout + out.stderr  # keys are never printed
+
+
+def test_a_flood_from_a_copied_certificate_costs_the_realtime_mission_no_step(spawn, tmp_path: Path) -> None:
+    """f2's copied certificate, under another session id, floods plan/f2 as fast as one
+    Python thread can for the whole real-time flight: access control drops every put in
+    Zenoh, before our code, and no agent misses a deadline or flies the fail-safe."""
+    report = tmp_path / "flood.json"
+    procs: list[subprocess.Popen] = []
+
+    def attack(mission, port: int, run: str) -> None:
+        flood = [*_copy_of_f2("random"), "--flood", "f2"]
+        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "9", str(report), *flood]
+        procs.append(subprocess.Popen(cmd))
+        time.sleep(3)  # flooding before the first step
+        _start_under_attack(port, run)
+
+    try:
+        run = spawn(
+            "peer", ("--duration", "5"), during=attack, extra_args={"plant": ("--realtime",)}, timeout_s=90
+        )
+        procs[0].wait(60)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    outcome = json.loads(report.read_text())
+    assert outcome["sent"] > 100_000 and not outcome["nonce_known"], outcome
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps"] == scn.load(overrides={"time.duration_s": 5.0}).time.steps
+    assert set(doc["failsafe_steps"].values()) == {0} and set(doc["deadline_misses"].values()) == {0}, doc

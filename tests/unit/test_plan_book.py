@@ -45,12 +45,27 @@ def test_a_prior_from_after_the_step_is_not_used() -> None:
     assert book.select("f2", 12).step == 12
 
 
-def test_old_solved_plans_are_trimmed() -> None:
+def _gather_now(book: PlanBook, step: int) -> dict[str, PlanBroadcast]:
+    return book.gather(
+        ("f1",), step, awaited=lambda s: False, alive=lambda s: True, give_up=lambda: True, timeout_s=0.0
+    )
+
+
+def test_solved_plans_older_than_keep_steps_before_the_gathered_step_are_trimmed() -> None:
     book = PlanBook()
     for k in range(30):
         book.add(_plan("f1", k))
-    assert book.select("f1", 30 - KEEP_STEPS - 1) is None  # trimmed: older than KEEP_STEPS
-    assert book.select("f1", 30 - KEEP_STEPS).step == 29 - KEEP_STEPS
+    _gather_now(book, 30)
+    assert book.select("f1", 30 - KEEP_STEPS) is None  # trimmed: older than KEEP_STEPS
+    assert book.select("f1", 30 - KEEP_STEPS + 1).step == 30 - KEEP_STEPS
+
+
+def test_a_plan_from_far_ahead_does_not_push_out_the_one_this_step_needs() -> None:
+    book = PlanBook()
+    book.add(_plan("f1", 9))
+    book.add(_plan("f1", 10**6))  # forged, or we lag behind the mission
+    assert book.ready("f1", 10)
+    assert _gather_now(book, 10)["f1"].step == 9
 
 
 def test_gather_leaves_a_departed_source_out_and_waits_for_the_awaited_one() -> None:
