@@ -120,16 +120,20 @@ def flood(session: zenoh.Session, run: str, agent: str, seconds: float, report: 
     # steps 0..399 cycle through the flight's, and 10**9 + n lie far ahead of it
     nonce = flight_nonce(session, run)
     report["nonce_known"] = nonce is not None
+    report["peers"] = len(list(session.info.peers_zid()))  # as the flood begins
     nonce = nonce or "0" * 16  # then a guess: the flood still costs whoever has to read it
     payloads = [plan(nonce, agent, s) for s in range(400)] + [
         plan(nonce, agent, 10**9 + s) for s in range(100)
     ]
     pub = session.declare_publisher(f"formation/{run}/plan/{agent}")
     deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        for payload in payloads:
-            pub.put(payload)
-        report["sent"] += len(payloads)
+    try:
+        while time.monotonic() < deadline:
+            for payload in payloads:
+                pub.put(payload)
+            report["sent"] += len(payloads)
+    except KeyboardInterrupt:  # stopped with the mission (SIGINT): report what it did
+        pass
     pub.undeclare()
 
 
@@ -145,6 +149,7 @@ def main() -> None:
     parser.add_argument(
         "--lead-after", type=float, default=0.0, metavar="S", help="declare leader/f1 and leader/f2 after S s"
     )
+    parser.add_argument("--after", type=float, default=0.0, metavar="S", help="connect only after S s")
     parser.add_argument("--zid", help="the Zenoh session id to claim (default: a random one)")
     parser.add_argument("--flood", metavar="AGENT", help="only flood plan/AGENT as fast as possible")
     args = parser.parse_args()
@@ -160,6 +165,7 @@ def main() -> None:
         if args.cert:
             tls |= {"connect_certificate": args.cert, "connect_private_key": args.key, "enable_mtls": True}
         conf.insert_json5("transport/link/tls", json.dumps(tls))
+    time.sleep(args.after)
     report: dict = {"session": False, "received": 0, "sent": 0, "peers": 0}
     try:
         session = zenoh.open(conf)
@@ -171,7 +177,6 @@ def main() -> None:
             t0 = time.monotonic()
             flood(session, args.run, args.flood, args.seconds, report)
             report["rate_per_s"] = report["sent"] / (time.monotonic() - t0)
-            report["peers"] = len(list(session.info.peers_zid()))
             session.close()
             with open(args.report, "w") as f:
                 json.dump(report, f)

@@ -15,6 +15,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +31,8 @@ class ProcessSpec:
 
     name: str
     argv: tuple[str, ...]
+    background: bool = False
+    """Not waited for (the router, an attacker): stopped when the rest have ended."""
 
 
 def free_port() -> int:
@@ -74,7 +77,7 @@ def mission_commands(
     specs = []
     if topology == "router":
         router = (python, "-m", "mission.cli", "router", "--listen", hub, *security)
-        specs.append(ProcessSpec(names.ROUTER, router))
+        specs.append(ProcessSpec(names.ROUTER, router, background=True))
     plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *common)
     specs.append(ProcessSpec(names.PLANT, plant + (("--realtime",) if realtime else ())))
     specs.append(ProcessSpec(names.LOGGER, (python, "-m", "plant.logger", *bus, *common, "--out", out)))
@@ -111,7 +114,8 @@ class Mission:
         return self
 
     def wait(self, timeout_s: float, on_tick=None) -> dict[str, int | None]:
-        """Wait until every process but the router has exited; returns the exit codes.
+        """Wait until every process but the background ones (the router) has exited;
+        returns the exit codes.
 
         An agent that dies does not end the mission (the plant flies it on the failsafe and
         the others go on); the plant or the logger failing does, and so does the timeout.
@@ -121,7 +125,8 @@ class Mission:
             codes = {n: p.poll() for n, p in self.procs.items()}
             if any(codes.get(n) not in (None, 0) for n in ("plant", "logger")):
                 break
-            if all(c is not None for n, c in codes.items() if n != names.ROUTER):
+            background = {s.name for s in self.specs if s.background}
+            if all(c is not None for n, c in codes.items() if n not in background):
                 break
             if on_tick:
                 on_tick()
@@ -165,9 +170,12 @@ def run_mission(
     realtime: bool = False,
     timeout_s: float = 600.0,
     pki: str | None = None,
+    alongside: Callable[[int], list[ProcessSpec]] | None = None,
 ) -> tuple[dict[str, int | None], dict, float]:
     """Fly one mission to its end: (exit codes, metrics document, wall time incl. start-up s);
-    over mutual TLS with the certificates in ``pki``, plain TCP without."""
+    over mutual TLS with the certificates in ``pki``, plain TCP without.  ``alongside(port)``:
+    more processes started after the mission's own (an attacker, bench/flood.py; background
+    ones are stopped with the mission)."""
     port = free_port()
     specs = mission_commands(
         agents,
@@ -179,6 +187,8 @@ def run_mission(
         realtime=realtime,
         pki=pki,
     )
+    if alongside is not None:
+        specs += alongside(port)
     t0 = time.monotonic()
     with Mission(specs, out / run / "logs", port) as m:
         m.wait(timeout_s)

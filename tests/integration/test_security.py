@@ -117,7 +117,10 @@ def test_a_copied_certificate_cannot_speak_beside_the_process_it_was_issued_to(
 def test_f2_claiming_the_lead_without_a_vacancy_is_ignored(spawn, unhurried: Path, tmp_path: Path) -> None:
     """A compromised f2 (here: the attacker program in f2's place, with its certificate and
     session id) declares leader/f2 while the leader is alive: the settled agents and the
-    logger ignore the claim, and the leader leads to the end (no handover)."""
+    logger ignore the claim, and the leader leads to the end (no handover).  Its puts of
+    control/f1, plan/leader, measurement/f1, truth/f1 and the end event, and its leader/f1
+    token, are denied by access control: none reaches a receiver (they carry no nonce, so
+    any that did would be counted as wrong_run)."""
     report = tmp_path / "f2.json"
     procs: list[subprocess.Popen] = []
 
@@ -139,6 +142,8 @@ def test_f2_claiming_the_lead_without_a_vacancy_is_ignored(spawn, unhurried: Pat
     assert "ignoring f2's claim to lead" in run.log("f1")
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["handovers"] == [] and doc["leader"] == "leader", doc
+    assert doc["rejected_messages"] == {} and doc["plant_rejected_messages"] == {}, doc
+    assert "rejected none" in run.log("f1") and "rejected none" in run.log("leader")
 
 
 def test_a_recording_of_another_flight_replayed_into_this_one_is_rejected_and_counted(

@@ -1,0 +1,93 @@
+"""What an insider's flood costs the lockstep mission: missions flown clean and with the
+attacker program (lab/attacker.py) holding a copy of f2's certificate and flooding
+``plan/f2`` as fast as it can for the whole flight, alternated, over mutual TLS.
+
+Prints one JSON document: per variant the step medians of each run, their median, and
+the ratio to the clean median.  Run: ``.venv/bin/python -m bench.flood [--runs 3]
+[--topology peer|router] [--duration 40]``.  The attack variants are ``random-id`` (the
+copy under a session id of its own: access control drops every put) and ``bound-id``
+(under f2's own bound id: no link while f2 is in the mesh), both connecting 4 s after the
+mission's processes start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+from common import scenario as scn
+from common.bus import endpoint
+from common.pki import make_pki, session_id
+from mission.launcher import ProcessSpec, run_mission
+
+VARIANTS = ("clean", "random-id", "bound-id")
+
+
+def attacker(pki: Path, variant: str, run: str, seconds: float, report: Path):
+    """The ``alongside`` of run_mission for one attack variant (None: clean)."""
+    if variant == "clean":
+        return None
+    zid = session_id(pki / "f2.pem") if variant == "bound-id" else "a77ac4e5"
+    creds = ["--ca", str(pki / "ca.pem"), "--cert", str(pki / "f2.pem"), "--key", str(pki / "f2.key")]
+
+    def specs(port: int) -> list[ProcessSpec]:
+        argv = (sys.executable, "-m", "lab.attacker", endpoint("127.0.0.1", port), run, str(seconds))
+        # once f2 is in the mesh: a copy under f2's id that came first would be f2 (and f2
+        # locked out), which is the certificate's theft, not a flood beside it
+        flags = (str(report), *creds, "--zid", zid, "--flood", "f2", "--after", "4")
+        return [ProcessSpec("attacker", argv + flags, background=True)]
+
+    return specs
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--runs", type=int, default=3, help="missions per variant (alternated)")
+    parser.add_argument("--topology", choices=("peer", "router"), default="peer")
+    parser.add_argument("--duration", type=float, default=40.0, help="simulated seconds a mission flies")
+    args = parser.parse_args()
+    scenario = scn.load()
+    medians: dict[str, list[float]] = {v: [] for v in VARIANTS}
+    attacks: dict[str, list[dict]] = {v: [] for v in VARIANTS[1:]}
+    with tempfile.TemporaryDirectory() as tmp:
+        pki = Path(tmp) / "pki"
+        make_pki(pki, scenario.agents.ids)
+        for i in range(args.runs):
+            for variant in VARIANTS:
+                run = f"flood-{variant}-{i}"
+                report = Path(tmp) / f"{run}.json"
+                codes, doc, _ = run_mission(
+                    scenario.agents.ids,
+                    ("--scenario", str(scn.DEFAULT_SCENARIO), "--duration", str(args.duration)),
+                    Path(tmp),
+                    run,
+                    topology=args.topology,
+                    pki=str(pki),
+                    alongside=attacker(pki, variant, run, 600.0, report),
+                )
+                if any(code != 0 for name, code in codes.items() if name != "attacker"):
+                    raise SystemExit(f"{run}: a process failed: {codes}")
+                medians[variant].append(doc["step_ms"]["median"])
+                print(f"{run}: step median {doc['step_ms']['median']:.1f} ms", file=sys.stderr)
+                if report.exists():
+                    attacks[variant].append(json.loads(report.read_text()))
+    clean = statistics.median(medians["clean"])
+    out = {
+        "bench": "flood",
+        "topology": args.topology,
+        "duration_s": args.duration,
+        "step_median_ms": {v: {"runs": m, "median": statistics.median(m)} for v, m in medians.items()},
+        "ratio_to_clean": {v: statistics.median(medians[v]) / clean for v in VARIANTS[1:]},
+        "attacker": attacks,
+    }
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
