@@ -1,12 +1,14 @@
-"""Who leads, agreed without a vote.
+"""Who leads, agreed without a vote: terms, a quorum and the succession order
+(common/succession.py has the rule).
 
-The leader holds a liveliness token ``formation/<run>/leader/<id>``.  When the leader
-leaves (its tokens vanish), every agent picks the same successor: the next live agent
-after it in the scenario's succession order.  The successor claims the token; an agent
-that starts late (or comes back) learns the current leader from the token's history and
-joins as a follower.  Once settled, an agent takes a claim only from the leader it knows
-or, when that leader is gone, from its rightful successor: a claim without a vacancy (an
-agent's own certificate lets it declare ``leader/<itself>``) is ignored and counted.
+The leader holds a liveliness token ``formation/<run>/leader/<id>/<term>``.  When the
+leader leaves (its tokens vanish), every agent computes the same next claim: the next
+live agent after it in the scenario's succession order, for the next term, if a quorum
+of agents is alive.  That successor declares its token; the others follow it.  An agent
+that starts late (or comes back) takes the best claim in the tokens' history and joins
+as a follower.  Once settled, it takes only the claims the rule lets stand; a leader
+that sees a better claim than its own (it was cut off while the majority moved on)
+withdraws its token and follows.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import zenoh
 
 from common.bus import Keys
 from common.presence import Presence
-from common.succession import rightful_claim, successor
+from common.succession import Claim, better, next_claim, stands
 
 
 class Leadership:
@@ -41,15 +43,21 @@ class Leadership:
         self._presence = presence
         self._log = log
         self._lock = threading.Lock()
-        self._current = succession[0]
-        self._claimed: set[str] = set()  # leader tokens seen alive
-        self._token = None
+        self._current = Claim(0, succession[0])
+        self._live: set[Claim] = set()  # leader tokens seen alive
+        self._token: zenoh.LivelinessToken | None = None
+        self._mine: Claim | None = None
         self._frozen = False
         self._settled = False
         self.ignored_claims = 0
-        self._sub = session.liveliness().declare_subscriber(keys.all("leader"), self._sample, history=True)
+        self._sub = session.liveliness().declare_subscriber(keys.leaders, self._sample, history=True)
 
     def current(self) -> str:
+        with self._lock:
+            return self._current.agent
+
+    def claim(self) -> Claim:
+        """The claim this agent follows (or holds)."""
         with self._lock:
             return self._current
 
@@ -60,20 +68,26 @@ class Leadership:
         try:
             while time.monotonic() < deadline:
                 with self._lock:
-                    if self._claimed:
+                    if self._live:
                         return
                 time.sleep(0.02)
-            self.claim_if_mine()
+            self._claim_if_mine()
         finally:
             with self._lock:
                 self._settled = True
 
-    def claim_if_mine(self) -> None:
+    def _claim_if_mine(self) -> None:
         with self._lock:
-            mine = self._current == self._me and self._token is None
-        if mine:
-            self._token = self._session.liveliness().declare_token(self._keys.leader(self._me))
-            self._log.info("leading the formation")
+            claim = self._current
+            if claim.agent != self._me or self._mine == claim:
+                return
+            old, self._token, self._mine = self._token, None, claim
+        if old is not None:
+            old.undeclare()
+        token = self._session.liveliness().declare_token(self._keys.leader(claim))
+        with self._lock:
+            self._token = token
+        self._log.info("leading the formation (term %d)", claim.term)
 
     def freeze(self) -> None:
         """The mission is over: agents leaving now are shutting down, not failing."""
@@ -81,46 +95,62 @@ class Leadership:
             self._frozen = True
 
     def departed(self, name: str) -> None:
-        """``name``'s liveliness is gone: if it led, pass the lead on."""
+        """``name``'s liveliness is gone: if it led, pass the lead on (with a quorum)."""
         with self._lock:
-            if name != self._current or self._frozen:
+            if name != self._current.agent or self._frozen:
                 return
-            alive = self._presence.alive() - {name}
-            nxt = successor(self._succession, name, alive | {self._me})
+            alive = (self._presence.alive() | {self._me}) - {name}
+            nxt = next_claim(self._current, self._succession, alive)
             if nxt is None:
+                self._log.warning("leader %s left; no quorum of agents here: nobody takes the lead", name)
                 return
             self._current = nxt
-        self._log.info("leader %s left; %s leads now", name, nxt)
-        self.claim_if_mine()
+        self._log.info("leader %s left; %s leads now (term %d)", name, nxt.agent, nxt.term)
+        self._claim_if_mine()
 
     def _sample(self, sample: zenoh.Sample) -> None:
-        name = self._keys.last_segment(str(sample.key_expr))
-        if name not in self._succession:
+        claim = self._keys.claim_of(str(sample.key_expr))
+        if claim is None or claim.agent not in self._succession:
             return
-        if sample.kind == zenoh.SampleKind.PUT:
+        if sample.kind != zenoh.SampleKind.PUT:
             with self._lock:
-                if self._settled and not self._rightful(name):
-                    self.ignored_claims += 1
-                    ignored = True
-                else:
-                    ignored = False
-                    self._claimed.add(name)
-                    changed = name != self._current
-                    self._current = name
-            if ignored:
-                self._log.warning("ignoring %s's claim to lead: %s leads", name, self._current)
-            elif changed:
-                self._log.info("%s leads the formation", name)
-        else:
-            with self._lock:
-                self._claimed.discard(name)
-            self.departed(name)
-
-    def _rightful(self, claimant: str) -> bool:
-        """A claim by the leader we know, or by its successor once it is gone (lock held)."""
-        return rightful_claim(claimant, self._current, self._succession, self._presence.alive())
+                self._live.discard(claim)
+            self.departed(claim.agent)
+            return
+        with self._lock:
+            self._live.add(claim)
+            if not self._settled:  # joining: the best claim of the history
+                taken = self._current == Claim(0, self._succession[0]) or better(
+                    claim, self._current, self._succession
+                )
+            else:
+                taken = stands(claim, self._current, self._succession, self._presence.alive())
+            changed = taken and claim != self._current
+            if taken:
+                self._current = claim
+            else:
+                self.ignored_claims += 1
+            withdraw = changed and self._mine is not None and self._mine != claim
+            token = self._token if withdraw else None
+            if withdraw:
+                self._token, self._mine = None, None
+        if token is not None:
+            token.undeclare()
+            self._log.warning("withdrawing my claim: %s leads (term %d)", claim.agent, claim.term)
+        if changed:
+            self._log.info("%s leads the formation (term %d)", claim.agent, claim.term)
+        elif not taken:
+            self._log.warning(
+                "ignoring %s's claim to lead (term %d): %s leads (term %d)",
+                claim.agent,
+                claim.term,
+                self._current.agent,
+                self._current.term,
+            )
 
     def close(self) -> None:
         self._sub.undeclare()  # first: our own token's departure is no handover
-        if self._token is not None:
-            self._token.undeclare()
+        with self._lock:
+            token, self._token = self._token, None
+        if token is not None:
+            token.undeclare()

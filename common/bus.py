@@ -23,6 +23,7 @@ import zenoh
 from common.acl import access_control
 from common.errors import SetupError
 from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir
+from common.succession import Claim
 from common.wire import KINDS
 
 DEFAULT_PORT = 7447
@@ -128,9 +129,21 @@ class Keys:
     def alive(self, name: str) -> str:
         return f"{self.prefix}/alive/{name}"
 
-    def leader(self, agent: str) -> str:
-        """The liveliness token the current leader holds."""
-        return f"{self.prefix}/leader/{agent}"
+    def leader(self, claim: Claim) -> str:
+        """The liveliness token of a claim to lead: ``leader/<agent>/<term>``."""
+        return f"{self.prefix}/leader/{claim.agent}/{claim.term}"
+
+    @property
+    def leaders(self) -> str:
+        """Every claim to lead."""
+        return f"{self.prefix}/leader/*/*"
+
+    def claim_of(self, key: str) -> Claim | None:
+        """The claim a ``leader/<agent>/<term>`` token stands for (None: not one)."""
+        agent, _, term = str(key).removeprefix(f"{self.prefix}/leader/").partition("/")
+        if not term.isdigit() or len(term) > 9:
+            return None
+        return Claim(int(term), agent)
 
     def all(self, topic: str) -> str:
         """Every name under ``topic`` (message kinds: use :meth:`every`)."""

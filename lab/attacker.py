@@ -2,7 +2,7 @@
 the project's codec).  It tries to read everything of a run and to fly it (forged
 controls, plans, measurements and truth of other agents, an end event, leader tokens),
 then writes what it achieved as JSON.  It declares ``alive/f2`` at once and the leader
-tokens ``leader/f1``, ``leader/f2`` after ``--lead-after`` seconds.
+tokens ``leader/f1/1``, ``leader/f2/1`` (term 1: the next) after ``--lead-after`` seconds.
 
     python -m lab.attacker ENDPOINT RUN SECONDS REPORT [--ca CA] [--cert PEM --key KEY] [--flood AGENT]
 
@@ -147,7 +147,7 @@ def main() -> None:
     parser.add_argument("--cert")
     parser.add_argument("--key")
     parser.add_argument(
-        "--lead-after", type=float, default=0.0, metavar="S", help="declare leader/f1 and leader/f2 after S s"
+        "--lead-after", type=float, default=0.0, metavar="S", help="claim the lead for f1 and f2 after S s"
     )
     parser.add_argument("--after", type=float, default=0.0, metavar="S", help="connect only after S s")
     parser.add_argument("--zid", help="the Zenoh session id to claim (default: a random one)")
@@ -196,7 +196,9 @@ def main() -> None:
         while time.monotonic() < deadline:
             if claim_at is not None and time.monotonic() >= claim_at:
                 liveliness = session.liveliness()
-                tokens += [liveliness.declare_token(f"formation/{args.run}/leader/{a}") for a in ("f1", "f2")]
+                tokens += [
+                    liveliness.declare_token(f"formation/{args.run}/leader/{a}/1") for a in ("f1", "f2")
+                ]
                 claim_at = None
             for key, payload in forged(args.run, step % 200):
                 session.put(key, payload)

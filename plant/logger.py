@@ -29,7 +29,7 @@ from common.model import NU, NX
 from common.presence import Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
-from common.succession import rightful_claim
+from common.succession import Claim, stands
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
 from plant.flight_log import FlightLog, json_safe
 from plant.metrics import score_scenario, score_with_handovers
@@ -73,9 +73,8 @@ class Recorder:
         self.end: wire.Event | None = None
         self.ended = threading.Event()
         self.handovers: list[dict[str, Any]] = []
-        self._leader = scenario.leader
+        self._leader = Claim(0, scenario.leader)
         self._last_truth_step = 0
-        self._claims: set[str] = set()  # live leader tokens
         self.presence = presence
         """Who is alive, to check leadership claims against."""
         self.ignored_claims = 0
@@ -115,39 +114,40 @@ class Recorder:
                 self.ended.set()
 
     def on_leader(self, sample: zenoh.Sample, keys: Keys) -> None:
-        """A leader token came or went: mark a handover when the lead passed rightfully.
-
-        A claim while the leader's own token is still live is ignored (counted); when that
-        token goes, a claim already made by the leader's successor stands, whichever of the
-        two the logger heard first."""
-        name = keys.last_segment(str(sample.key_expr))
-        if name not in self.scenario.agents.ids:
+        """A claim to lead came: record a handover (with its term) when it stands by the
+        rule of common/succession.py; ignore and count one that does not.  (A claim going
+        is no handover: the successor's claim is.)"""
+        claim = keys.claim_of(str(sample.key_expr))
+        if claim is None or claim.agent not in self.scenario.agents.ids:
+            return
+        if sample.kind != zenoh.SampleKind.PUT:
             return
         alive = self.presence.alive() if self.presence is not None else frozenset()
         with self.lock:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._claims.add(name)
+            if claim == self._leader:
+                return
+            if self.end is not None or not stands(claim, self._leader, self.scenario.succession(), alive):
+                self.ignored_claims += 1
+                ignored = self._leader
             else:
-                self._claims.discard(name)
-            if self.end is not None or self._leader in self._claims or not self._claims:
-                if sample.kind == zenoh.SampleKind.PUT and name != self._leader:
-                    self.ignored_claims += 1
-                    self.log.warning("ignoring %s's claim to lead: %s leads", name, self._leader)
-                return
-            vacant = alive - {self._leader}
-            rightful = [
-                c for c in self._claims if rightful_claim(c, self._leader, self.scenario.succession(), vacant)
-            ]
-            if not rightful:
-                return
-            name = rightful[0]
-            self._leader = name
-            step = self._last_truth_step
-            record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": name}
-            self.handovers.append(record)
-        self.log.info("handover at step %d: %s leads", step, name)
+                ignored = None
+                self._leader = claim
+                step = self._last_truth_step
+                record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": claim.agent}
+                self.handovers.append(record | {"term": claim.term})
+        if ignored is not None:
+            self.log.warning(
+                "ignoring %s's claim to lead (term %d): %s leads (term %d)",
+                claim.agent,
+                claim.term,
+                ignored.agent,
+                ignored.term,
+            )
+            return
+        self.log.info("handover at step %d: %s leads (term %d)", step, claim.agent, claim.term)
         if self.flight is not None:
-            self.flight.write_message(wire.Event("handover", step, {"leader": name}), self.scenario.time.dt_s)
+            event = wire.Event("handover", step, {"leader": claim.agent, "term": claim.term})
+            self.flight.write_message(event, self.scenario.time.dt_s)
 
     def sync_if_due(self) -> None:
         """Flush and fsync the flight log once per simulated second of truth received.
@@ -210,7 +210,7 @@ class Recorder:
             excluded = {a: f[:done] for a, f in self.failsafe.items()}
             if done:
                 doc.update(score_with_handovers(sc, states, leader_at, excluded))
-            doc["leader"] = self._leader
+            doc["leader"] = self._leader.agent
             return doc
 
 
@@ -249,9 +249,7 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
-    ctx.hold(
-        ctx.session.liveliness().declare_subscriber(keys.all("leader"), lambda s: rec.on_leader(s, keys))
-    )
+    ctx.hold(ctx.session.liveliness().declare_subscriber(keys.leaders, lambda s: rec.on_leader(s, keys)))
     pub_metrics = ctx.publisher(keys.metrics)
     ctx.token(keys.alive(names.LOGGER))
     log.info("recording run %s into %s", run, out / run)
