@@ -44,6 +44,9 @@ class Leadership:
         self._log = log
         self._lock = threading.Lock()
         self._current = Claim(0, succession[0])
+        # the last claim seen live and taken: _current may be one computed but not yet seen
+        # (the successor's), which a cut-off agent may compute from a stale view
+        self._confirmed = self._current
         self._live: set[Claim] = set()  # leader tokens seen alive
         self._token: zenoh.LivelinessToken | None = None
         self._mine: Claim | None = None
@@ -95,7 +98,8 @@ class Leadership:
             self._frozen = True
 
     def departed(self, name: str) -> None:
-        """``name``'s liveliness is gone: if it led, pass the lead on (with a quorum)."""
+        """``name``'s liveliness (its ``alive/`` token) is gone: if it led, pass the lead on
+        (with a quorum).  A leader token going is no departure: its holder withdrew it."""
         with self._lock:
             if name != self._current.agent or self._frozen:
                 return
@@ -115,7 +119,6 @@ class Leadership:
         if sample.kind != zenoh.SampleKind.PUT:
             with self._lock:
                 self._live.discard(claim)
-            self.departed(claim.agent)
             return
         with self._lock:
             self._live.add(claim)
@@ -124,10 +127,11 @@ class Leadership:
                     claim, self._current, self._succession
                 )
             else:
-                taken = stands(claim, self._current, self._succession, self._presence.alive())
+                alive = self._presence.alive()
+                taken = claim == self._current or stands(claim, self._confirmed, self._succession, alive)
             changed = taken and claim != self._current
             if taken:
-                self._current = claim
+                self._current = self._confirmed = claim
             else:
                 self.ignored_claims += 1
             withdraw = changed and self._mine is not None and self._mine != claim

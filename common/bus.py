@@ -56,6 +56,9 @@ class BusConfig:
     """Transport lease: how soon a hung peer is declared gone (ms)."""
     tls: Credentials | None = None
     """This process's certificate, key and the CA; None: plain TCP (``--insecure``)."""
+    connect_timeout_s: float = 60.0
+    """A client retries its router (with backoff) this long before it gives up (s); a peer
+    opens at once and keeps retrying its endpoints (the scenario fetch then times out)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -80,6 +83,11 @@ class BusConfig:
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+            # a lossy link or a hub not up yet: retry from 250 ms, doubling to 2 s
+            retry = {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}
+            conf.insert_json5("connect/retry", json.dumps(retry))
+            if self.mode == "client":
+                conf.insert_json5("connect/timeout_ms", json.dumps(int(self.connect_timeout_s * 1000)))
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         elif self.mode == "peer":
@@ -178,15 +186,17 @@ def direct(callback: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
 def open_session(config: BusConfig) -> zenoh.Session:
     """Open a Zenoh session; use it in a ``with`` block so it is always closed.
 
-    A client whose router does not answer raises :class:`BusError` naming the endpoint.
+    A client retries its router for ``connect_timeout_s`` (a lossy link, a router starting
+    late); one that never answers raises :class:`BusError` naming the endpoint.
     """
-    if config.mode == "client":
-        for ep in config.connect:
-            if not _reachable(ep):
-                raise BusError(f"router {ep} is not reachable")
     try:
         return zenoh.open(config.zenoh_config())
     except zenoh.ZError as exc:
+        if config.mode == "client" and not any(_reachable(ep, 0.5) for ep in config.connect):
+            waited = f"{config.connect_timeout_s:g} s"
+            raise BusError(
+                f"router {', '.join(config.connect)} is not reachable (tried for {waited})"
+            ) from None
         raise BusError(f"cannot open the Zenoh session ({config.mode}): {exc}") from None
 
 
@@ -235,6 +245,13 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_default: tuple[
     )
     group.add_argument("--run", default="mission", help="run name: the key prefix formation/<run>/")
     group.add_argument("--lease-ms", type=int, default=1000, help="Zenoh transport lease (ms)")
+    group.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="how long a client retries its router before it gives up (s, default 60)",
+    )
     add_security_arguments(group)
     parser.set_defaults(_listen_default=listen_default)
 
@@ -280,4 +297,5 @@ def bus_config_from_args(args: argparse.Namespace, identity: str) -> BusConfig:
         run=args.run,
         lease_ms=args.lease_ms,
         tls=tls,
+        connect_timeout_s=args.connect_timeout,
     )

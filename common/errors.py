@@ -16,6 +16,11 @@ class PeerTimeout(SetupError, TimeoutError):
     """A process this one needs (the plant serving the scenario) never answered."""
 
 
+class MissionAborted(SetupError):
+    """The mission cannot fly: the plant gave up on its start (someone never joined) or
+    left before the end.  Every process stops with one line."""
+
+
 USAGE_EXIT = 2
 """Bad input (scenario, flags, environment): one line on stderr, no traceback."""
 INTERRUPTED_EXIT = 130

@@ -456,12 +456,17 @@ class Registry:
         """
         return self.decode_map(_unpack(payload), cls, expect, key_agent)
 
-    def decode_map(self, raw: dict[str, Any], cls: type, expect: Expect, key_agent: str | None = None) -> Any:
-        """:meth:`decode` of a payload already unpacked into a map."""
+    def check_header(self, raw: dict[str, Any], cls: type, expect: Expect) -> Kind:
+        """The kind of ``cls``, if ``raw`` is of that kind and of this flight (raises WireError)."""
         kind = self.of(cls)
         _expect_kind(raw, kind.name)
         if expect.run and raw.get("run") != expect.run:
             raise WireError("wrong_run", str(raw.get("run"))[:20])
+        return kind
+
+    def decode_map(self, raw: dict[str, Any], cls: type, expect: Expect, key_agent: str | None = None) -> Any:
+        """:meth:`decode` of a payload already unpacked into a map."""
+        kind = self.check_header(raw, cls, expect)
         values: dict[str, Any] = {}
         for f in kind.fields:
             values[f.name] = f.codec.decode(raw, f.name)
@@ -708,6 +713,7 @@ def receive(
     name = registry.of(cls).name
     try:
         raw = _unpack(payload)
+        registry.check_header(raw, cls, expect)  # another flight's is wrong_run, whatever its step
         # a flood of well-formed copies costs little: refused before validating the rest
         step = raw.get("step")
         if gate is not None and isinstance(step, int) and key_agent is not None:

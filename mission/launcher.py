@@ -92,6 +92,8 @@ class Mission:
     specs: list[ProcessSpec]
     log_dir: Path
     port: int
+    hub_host: str = "127.0.0.1"
+    """Where the hub (router or plant) listens: waited for before the rest start."""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     _files: list = field(default_factory=list)
 
@@ -107,7 +109,7 @@ class Mission:
             )
             # the hub (router or plant) must listen before the rest connect
             # (a TCP accept: TLS listens on TCP too)
-            tcp = endpoint("127.0.0.1", self.port, secure=False)
+            tcp = endpoint(self.hub_host, self.port, secure=False)
             hub_down = spec is self.specs[0] and not wait_listening(tcp, 30)
             if hub_down:
                 raise RuntimeError(f"{spec.name} did not listen on port {self.port}; see its log")

@@ -24,6 +24,7 @@ import zenoh
 from common import names, wire
 from common import scenario as scn
 from common.bus import Keys, add_bus_arguments
+from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.model import NU, NX
 from common.presence import Presence
@@ -72,6 +73,8 @@ class Recorder:
         self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
         self.end: wire.Event | None = None
         self.ended = threading.Event()
+        self.aborted: str | None = None
+        self.plant_gone_at: float | None = None
         self.handovers: list[dict[str, Any]] = []
         self._leader = Claim(0, scenario.leader)
         self._last_truth_step = 0
@@ -112,6 +115,24 @@ class Recorder:
             elif isinstance(msg, wire.Event) and msg.event == "end":
                 self.end = msg
                 self.ended.set()
+            elif isinstance(msg, wire.Event) and msg.event == "abort" and self.end is None:
+                self.abort(f"the plant aborted the mission ({msg.detail.get('reason', 'no reason given')})")
+
+    def abort(self, reason: str) -> None:
+        """The mission will not end (the plant aborted, or left before the end)."""
+        if self.end is None and self.aborted is None:
+            self.aborted = reason
+            self.ended.set()
+
+    def on_presence(self, name: str, arrived: bool) -> None:
+        if name == names.PLANT:  # gone for good only if not back within the start timeout
+            self.plant_gone_at = None if arrived else time.monotonic()
+
+    def abort_if_plant_lost(self) -> None:
+        gone, grace = self.plant_gone_at, self.scenario.runtime.start_timeout_s
+        if gone is not None and time.monotonic() - gone > grace:
+            with self.lock:
+                self.abort(f"the plant left {grace:.0f} s ago and has not come back")
 
     def on_leader(self, sample: zenoh.Sample, keys: Keys) -> None:
         """A claim to lead came: record a handover (with its term) when it stands by the
@@ -243,7 +264,13 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
     flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
-    presence = Presence(ctx.session, keys)
+    rec: Recorder | None = None
+
+    def presence_changed(name: str, arrived: bool) -> None:
+        if rec is not None:  # the history may arrive before the recorder exists
+            rec.on_presence(name, arrived)
+
+    presence = Presence(ctx.session, keys, on_change=presence_changed)
     ctx.on_close(presence.undeclare)
     rec = Recorder(scenario, log, flight, ctx.run_nonce, presence)
     for kind in wire.KINDS:
@@ -257,6 +284,9 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     cpu.start()  # the logger idles until step 0: its CPU is the mission's
     while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
         rec.sync_if_due()
+        rec.abort_if_plant_lost()
+    if rec.aborted is not None:
+        raise MissionAborted(rec.aborted)  # nothing flown: no metrics to write
     if rec.end is not None:
         # truth of the last steps may still be in flight behind the end event
         deadline = time.monotonic() + 2.0

@@ -18,6 +18,7 @@ import zenoh
 
 from common import names, wire
 from common.bus import DEFAULT_ENDPOINT, Keys, add_bus_arguments
+from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.presence import Presence
@@ -112,11 +113,7 @@ class PlantProcess:
         """Wait for every participant before step 0; False on the start timeout or a signal."""
         timeout_s = self.ctx.scenario.runtime.start_timeout_s
         self.log.info("waiting for %s (up to %.0f s)", sorted(needed), timeout_s)
-        if self.presence.wait_for(needed, timeout_s, self.ctx.stop):
-            return True
-        if not self.ctx.stop.is_set():
-            self.log.error("start timeout: %s never joined", sorted(needed - self.presence.alive()))
-        return False
+        return bool(self.presence.wait_for(needed, timeout_s, self.ctx.stop))
 
     def run(self) -> int:
         """Fly every step (measure -> collect controls -> integrate), then announce the end;
@@ -214,6 +211,12 @@ class PlantProcess:
             self.misses,
         )
 
+    def abort(self, reason: str, linger_s: float = 0.3) -> None:
+        """Tell every process the mission will not fly (an ``abort`` event), and give the
+        event ``linger_s`` (s) to leave before the session closes."""
+        self.pub_event.put(self.ctx.encode(wire.Event("abort", 0, {"reason": reason})))
+        time.sleep(linger_s)
+
     def linger_for(self, name: str, timeout_s: float = 30.0) -> None:
         """Keep serving until ``name`` (the logger, writing its files) has left."""
         with self.presence.changed:
@@ -227,7 +230,12 @@ def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tu
     proc = PlantProcess(ctx, realtime)
     needed = set(ctx.scenario.agents.ids) | ({names.LOGGER} if wait_for_logger else set()) | set(wait_for)
     if not proc.wait_for(needed):
-        return 0 if ctx.stop.is_set() else 1
+        if ctx.stop.is_set():
+            return 0
+        missing = sorted(needed - proc.presence.alive())
+        reason = f"start timeout: {', '.join(missing)} never joined"
+        proc.abort(reason)
+        raise MissionAborted(reason)
     proc.run()
     if wait_for_logger:
         proc.linger_for(names.LOGGER)

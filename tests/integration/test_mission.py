@@ -25,6 +25,7 @@ from common.bus import BusConfig, Keys, endpoint, open_session
 from common.pki import Credentials, pki_dir
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.launcher import Mission, free_port, mission_commands
 from tests.integration.conftest import kill_at_step, observer, signal_at_step
 
 pytestmark = pytest.mark.integration
@@ -172,7 +173,9 @@ def _agent(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_unreachable_router_is_one_line_and_exit_2() -> None:
-    bad = _agent("--id", "leader", "--mode", "client", "--connect", "tls/127.0.0.1:9")
+    bad = _agent(
+        "--id", "leader", "--mode", "client", "--connect", "tls/127.0.0.1:9", "--connect-timeout", "2"
+    )
     assert bad.returncode == 2 and "not reachable" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -369,3 +372,33 @@ def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spa
     clock = datetime.datetime.strptime(line.split()[0], "%H:%M:%S.%f").time()
     seen = datetime.datetime.combine(datetime.date.today(), clock).timestamp()
     assert -0.05 < seen - killed < 0.5, seen - killed
+
+
+def test_a_mission_that_cannot_start_stops_every_process_with_one_line(tmp_path: Path) -> None:
+    """f2 never comes (its host cut before the start): the plant gives up after its start
+    timeout and says so to everyone; each process exits 2 by itself, with one line."""
+    quick = tmp_path / "quick-start.toml"
+    text = scn.DEFAULT_SCENARIO.read_text()
+    quick.write_text(text.replace("start_timeout_s = 60.0", "start_timeout_s = 4.0"))
+    port = free_port()
+    specs = mission_commands(
+        ("leader", "f1", "f2"),
+        scenario_args=("--scenario", str(quick)),
+        port=port,
+        run="nostart",
+        out=str(tmp_path),
+        pki=str(pki_dir()),
+    )
+    with Mission([s for s in specs if s.name != "f2"], tmp_path / "logs", port) as mission:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and any(p.poll() is None for p in mission.procs.values()):
+            time.sleep(0.1)
+        codes = {n: p.poll() for n, p in mission.procs.items()}
+    assert codes == {"plant": 2, "logger": 2, "leader": 2, "f1": 2}, codes
+    logs = {n: (tmp_path / "logs" / f"{n}.log").read_text() for n in codes}
+    assert "start timeout: f2 never joined" in logs["plant"].strip().splitlines()[-1]
+    for name in ("logger", "leader", "f1"):
+        last = logs[name].strip().splitlines()[-1]
+        assert "the plant aborted the mission (start timeout: f2 never joined)" in last, (name, last)
+        assert "Traceback" not in logs[name]
+    assert not (tmp_path / "nostart" / "metrics.json").exists()

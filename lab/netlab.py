@@ -1,0 +1,243 @@
+"""The network lab: a mission spread over hosts of its own, on one machine, no privileges.
+
+    python -m lab.netlab [--out DIR] [--cut HOST:AT_S:FOR_S ...] [--forever HOST:AT_S] [-- plant flags]
+
+It re-runs itself inside ``unshare --user --map-root-user --net --mount --pid --fork
+--kill-child``: a private user, network, mount and PID namespace, whose network namespace
+(the "switch") has only a bridge and no route out.  There it makes one network namespace
+per host (``plant``, holding the plant and the logger, and one per agent), each with one
+veth onto the bridge and an address 10.77.0.N/24, and starts each process of the mission
+on its host with the ordinary commands (``python -m agents.run --id leader ...``) over
+mutual TLS.  ``--cut f2:3:2`` takes f2's link down 3 s after the start for 2 s (a
+partition that heals); ``--forever leader:3`` cuts the leader's link for good.  When the
+mission ends (or on any error) every process is stopped and the namespaces go with the
+lab's PID namespace: nothing is left behind.
+
+Safety (the lab's addresses must never be used from the machine's own network namespace,
+where they would follow its default route): the inner lab refuses to start unless it runs
+in a network namespace other than the one it was launched from, whose only interfaces are
+its own, with no route but the bridge's.  Where user namespaces are not allowed it stops
+with one line and exit 2 (``LabUnavailable``; tests skip with that line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from common import scenario as scn
+from common.errors import SetupError
+from common.pki import make_pki
+from mission.launcher import Mission, ProcessSpec, mission_commands
+
+SUBNET = "10.77.0"
+BRIDGE = "lab0"
+UNSHARE = ("unshare", "--user", "--map-root-user", "--net", "--mount", "--pid", "--fork", "--kill-child")
+PORT = 7447
+
+
+class LabUnavailable(SetupError):
+    """This machine does not let us make the lab's namespaces."""
+
+
+@dataclass(frozen=True)
+class Cut:
+    """Host ``host``'s link goes down ``at_s`` (s) after the mission's processes start, for
+    ``for_s`` (s; None: for good)."""
+
+    host: str
+    at_s: float
+    for_s: float | None
+
+    @staticmethod
+    def parse(text: str, forever: bool = False) -> Cut:
+        parts = text.split(":")
+        try:
+            if forever and len(parts) == 2:
+                return Cut(parts[0], float(parts[1]), None)
+            if not forever and len(parts) == 3:
+                return Cut(parts[0], float(parts[1]), float(parts[2]))
+        except ValueError:
+            pass
+        form = "HOST:AT_S" if forever else "HOST:AT_S:FOR_S"
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {form}")
+
+
+def available() -> str | None:
+    """None if the lab can be made here, else the one-line reason it cannot."""
+    try:
+        out = subprocess.run(
+            [*UNSHARE, "ip", "link", "add", "x0", "type", "bridge"], capture_output=True, timeout=10
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"network lab: cannot run unshare/ip ({exc})"
+    if out.returncode != 0:
+        return f"network lab: namespaces are not allowed here ({out.stderr.decode().strip()[:120]})"
+    return None
+
+
+def hosts_of(agents: tuple[str, ...]) -> dict[str, str]:
+    """Host name -> address: the plant's host first (plant and logger), then one per agent."""
+    return {name: f"{SUBNET}.{i + 1}" for i, name in enumerate(("plant", *agents))}
+
+
+def _ip(*args: str, netns: str | None = None) -> None:
+    cmd = ["ip", *(("-n", netns) if netns else ()), *args]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SetupError(f"network lab: `{' '.join(cmd)}` failed: {out.stderr.strip()}")
+
+
+def check_isolated(outer_netns: str) -> None:
+    """Refuse unless this process is in a network namespace of its own (not the one it was
+    launched from) with nothing but loopback and the lab's bridge, and no route out."""
+    here = os.readlink("/proc/self/ns/net")
+    if here == outer_netns:
+        raise SetupError("network lab: refusing to start outside its own network namespace")
+    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
+    names = {line.split(":")[1].strip().split("@")[0] for line in links.splitlines() if ":" in line}
+    if names - {"lo", BRIDGE} - {n for n in names if n.startswith("v-")}:
+        raise SetupError(f"network lab: unexpected interfaces in the lab's namespace: {sorted(names)}")
+    routes = subprocess.run(["ip", "route"], capture_output=True, text=True).stdout.strip()
+    if any(not line.startswith(f"{SUBNET}.0/24") for line in routes.splitlines()):
+        raise SetupError(f"network lab: the lab's namespace has a route out: {routes!r}")
+
+
+def build(hosts: dict[str, str]) -> None:
+    """The bridge and one namespace per host, joined to it (inside the lab)."""
+    subprocess.run(["mount", "-t", "tmpfs", "lab-run", "/run"], check=True)  # a private /run/netns
+    _ip("link", "add", BRIDGE, "type", "bridge")
+    _ip("addr", "add", f"{SUBNET}.254/24", "dev", BRIDGE)  # the lab's own view of its hosts
+    _ip("link", "set", BRIDGE, "up")
+    for name, addr in hosts.items():
+        _ip("netns", "add", name)
+        _ip("link", "add", f"v-{name}", "type", "veth", "peer", "name", "eth0", "netns", name)
+        _ip("link", "set", f"v-{name}", "master", BRIDGE, "up")
+        _ip("addr", "add", f"{addr}/24", "dev", "eth0", netns=name)
+        _ip("link", "set", "eth0", "up", netns=name)
+        _ip("link", "set", "lo", "up", netns=name)
+
+
+def set_link(host: str, up: bool) -> None:
+    """Take a host's link up or down (both directions)."""
+    _ip("link", "set", f"v-{host}", "up" if up else "down")
+
+
+def lab_specs(
+    agents: tuple[str, ...], hosts: dict[str, str], out: Path, pki: Path, extra: tuple[str, ...]
+) -> list[ProcessSpec]:
+    """The mission's commands, each run on its host and listening on the host's address."""
+    specs = mission_commands(
+        agents,
+        scenario_args=extra,
+        host=hosts["plant"],
+        port=PORT,
+        run="lab",
+        out=str(out),
+        pki=str(pki),
+    )
+    placed = []
+    for spec in specs:
+        host = spec.name if spec.name in hosts else "plant"
+        argv = spec.argv
+        if spec.name != "plant":  # a peer's own listener, on its host's address
+            argv = (*argv, "--listen", f"tls/{hosts[host]}:0")
+        placed.append(ProcessSpec(spec.name, ("nsenter", f"--net=/run/netns/{host}", *argv), spec.background))
+    return placed
+
+
+def run_inside(args: argparse.Namespace) -> int:
+    """The lab itself (in its namespaces): build, fly, cut and heal on schedule, tear down."""
+    check_isolated(args.outer_netns)
+    agents = (scn.load(Path(args.scenario)) if args.scenario else scn.load()).agents.ids
+    hosts = hosts_of(agents)
+    build(hosts)
+    check_isolated(args.outer_netns)
+    out = Path(args.out)
+    pki = out / "pki"
+    make_pki(pki, agents, hosts=tuple(hosts.values()))
+    extra = (*(("--scenario", args.scenario) if args.scenario else ()), *args.plant_args)
+    specs = lab_specs(agents, hosts, out, pki, extra)
+    events = sorted(
+        [(c.at_s, c.host, False) for c in args.cuts]
+        + [(c.at_s + c.for_s, c.host, True) for c in args.cuts if c.for_s is not None],
+    )
+    log: list[dict] = []
+    mission = Mission(specs, out / "lab" / "logs", PORT, hub_host=hosts["plant"])
+    with mission:
+        t0 = time.monotonic()
+        while any(mission.procs[n].poll() is None for n in ("plant", "logger")):
+            now = time.monotonic() - t0
+            while events and events[0][0] <= now:
+                _, host, up = events.pop(0)
+                set_link(host, up)
+                log.append({"t_s": round(now, 3), "host": host, "link": "up" if up else "down"})
+                print(f"netlab: {host} link {'up' if up else 'down'} at {now:.2f} s", file=sys.stderr)
+            if now > args.timeout:
+                print("netlab: the mission did not end in time", file=sys.stderr)
+                break
+            time.sleep(0.02)
+        time.sleep(2.0)  # the agents' own ends
+        codes = mission.stop()
+    (out / "lab" / "netlab.json").write_text(
+        json.dumps({"hosts": hosts, "links": log, "codes": codes}, indent=1)
+    )
+    print(json.dumps(codes))
+    return 0 if codes.get("plant") == 0 and codes.get("logger") == 0 else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m lab.netlab", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", default="runs/netlab", help="where the run, its logs and its PKI go")
+    parser.add_argument("--scenario", help="scenario file (default: the paper's)")
+    parser.add_argument(
+        "--cut", dest="cuts", action="append", default=[], type=Cut.parse, metavar="HOST:AT_S:FOR_S"
+    )
+    parser.add_argument(
+        "--forever",
+        dest="forever",
+        action="append",
+        default=[],
+        type=lambda t: Cut.parse(t, True),
+        metavar="HOST:AT_S",
+    )
+    parser.add_argument("--timeout", type=float, default=300.0, help="stop everything after this long (s)")
+    parser.add_argument("--outer-netns", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "plant_args", nargs="*", help="after --: more flags for the plant (--duration 20, --noise none)"
+    )
+    args = parser.parse_args(argv)
+    args.cuts = [*args.cuts, *args.forever]
+    if args.outer_netns is None:  # outside: check, then run this again in the lab's namespaces
+        reason = available()
+        if reason is not None:
+            print(reason, file=sys.stderr)
+            return 2
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        outer = os.readlink("/proc/self/ns/net")
+        inner = [
+            sys.executable,
+            "-m",
+            "lab.netlab",
+            "--outer-netns",
+            outer,
+            *(argv if argv is not None else sys.argv[1:]),
+        ]
+        return subprocess.run([*UNSHARE, *inner]).returncode
+    try:
+        return run_inside(args)
+    except SetupError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""Partitions in the network lab (lab/netlab.py): a host per process, links cut and healed.
+
+Skipped, with the lab's own one-line reason, where namespaces are not allowed."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common import scenario as scn
+from lab.netlab import available
+from mission.closed_loop import closed_loop_metrics, run_closed_loop
+
+pytestmark = [pytest.mark.integration]
+UNAVAILABLE = available()
+needs_lab = pytest.mark.skipif(UNAVAILABLE is not None, reason=UNAVAILABLE or "")
+
+FLIGHT = ("--duration", "60", "--noise", "none")
+
+
+def _lab(out: Path, *cuts: str, scenario: Path | None = None) -> tuple[int, dict, dict]:
+    """Fly the lab mission: (lab exit code, metrics document or {}, the lab's record)."""
+    cmd = [sys.executable, "-m", "lab.netlab", "--out", str(out), "--timeout", "120", *cuts]
+    cmd += ["--scenario", str(scenario)] if scenario else []
+    done = subprocess.run([*cmd, "--", *FLIGHT], capture_output=True, text=True, timeout=240)
+    metrics = out / "lab" / "metrics.json"
+    doc = json.loads(metrics.read_text()) if metrics.exists() else {}
+    record = json.loads((out / "lab" / "netlab.json").read_text())
+    # nothing of the lab outlives it: its processes died with its PID namespace
+    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
+    assert left == [], left
+    return done.returncode, doc, record
+
+
+def _log(out: Path, name: str) -> str:
+    return (out / "lab" / "logs" / f"{name}.log").read_text()
+
+
+@needs_lab
+def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Path) -> None:
+    """f2 cut for 2 s: alone it has no quorum and claims nothing; after the heal it flies
+    on under the same leader (term 0 throughout), and the leader's tracking is that of
+    an uncut flight."""
+    code, doc, record = _lab(tmp_path, "--cut", "f2:5:2")
+    assert code == 0 and set(record["codes"].values()) == {0}, record
+    assert [x["link"] for x in record["links"]] == ["down", "up"]
+    assert doc["handovers"] == [] and doc["leader"] == "leader" and doc["ignored_leader_claims"] == 0
+    assert "no quorum of agents here: nobody takes the lead" in _log(tmp_path, "f2")
+    assert doc["failsafe_steps"]["f2"] > 0 and doc["steps_completed"] == 1200
+    clean = scn.load(overrides={"time.duration_s": 60.0, "noise.kind": "none"})
+    uncut = closed_loop_metrics(clean, run_closed_loop(clean), "uncut")["tracking_rmse_m"]
+    assert doc["tracking_rmse_m"] == pytest.approx(uncut, rel=1e-6)
+
+
+@needs_lab
+def test_a_leader_cut_off_and_healed_steps_down_to_the_majoritys_leader(tmp_path: Path) -> None:
+    """The leader cut for 2 s: f1 and f2 (two of three) pass the lead to f1 for term 1;
+    when the link heals the old leader sees the later term of its successor, withdraws
+    its claim and flies on as a follower: one handover, one leader after it."""
+    code, doc, record = _lab(tmp_path, "--cut", "leader:5:2")
+    assert code == 0 and set(record["codes"].values()) == {0}, record
+    assert [(h["leader"], h["term"]) for h in doc["handovers"]] == [("f1", 1)]
+    assert doc["steps_completed"] == 1200 and doc["leader"] == "f1"
+    assert "withdrawing my claim: f1 leads (term 1)" in _log(tmp_path, "leader")
+    assert "leading the formation (term 1)" in _log(tmp_path, "f1")
+
+
+@needs_lab
+def test_a_leader_cut_for_good_is_replaced_and_the_mission_completes(tmp_path: Path) -> None:
+    code, doc, record = _lab(tmp_path, "--forever", "leader:5")
+    assert code == 0, record
+    assert [(h["leader"], h["term"]) for h in doc["handovers"]] == [("f1", 1)]
+    assert doc["steps_completed"] == 1200 and doc["failsafe_steps"]["f1"] <= 10
+
+
+@needs_lab
+def test_a_host_cut_before_the_start_stops_the_rest_with_one_line(tmp_path: Path) -> None:
+    """f2's link is down from the start: the plant gives up after its start timeout and
+    says so; the logger and the other agents exit 2 by themselves, each with one line."""
+    quick = tmp_path / "quick-start.toml"
+    text = scn.DEFAULT_SCENARIO.read_text()
+    quick.write_text(text.replace("start_timeout_s = 60.0", "start_timeout_s = 4.0"))
+    code, doc, record = _lab(tmp_path / "lab", "--forever", "f2:0", scenario=quick)
+    assert code == 1 and doc == {}
+    stayed = ("plant", "logger", "leader", "f1")
+    assert {n: record["codes"][n] for n in stayed} == dict.fromkeys(stayed, 2), record
+    for name in ("logger", "leader", "f1"):
+        last = _log(tmp_path / "lab", name).strip().splitlines()[-1]
+        assert "the plant aborted the mission (start timeout: f2 never joined)" in last, (name, last)
