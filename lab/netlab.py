@@ -9,7 +9,9 @@ per host (``plant``, holding the plant and the logger, and one per agent), each 
 veth onto the bridge and an address 10.77.0.N/24, and starts each process of the mission
 on its host with the ordinary commands (``python -m agents.run --id leader ...``) over
 mutual TLS.  ``--cut f2:3:2`` takes f2's link down 3 s after the start for 2 s (a
-partition that heals); ``--forever leader:3`` cuts the leader's link for good.  When the
+partition that heals); ``--forever leader:3`` cuts the leader's link for good; ``--link '*:10:0.05'`` gives
+every agent's link 10 ms of delay and 5 % loss each way from the start.  Each host's link
+runs through a userspace emulator (lab/link.py: this kernel has no netem).  When the
 mission ends (or on any error) every process is stopped and the namespaces go with the
 lab's PID namespace: nothing is left behind.
 
@@ -34,12 +36,33 @@ from pathlib import Path
 from common import scenario as scn
 from common.errors import SetupError
 from common.pki import make_pki
+from lab.link import LinkState
 from mission.launcher import Mission, ProcessSpec, mission_commands
 
 SUBNET = "10.77.0"
 BRIDGE = "lab0"
 UNSHARE = ("unshare", "--user", "--map-root-user", "--net", "--mount", "--pid", "--fork", "--kill-child")
 PORT = 7447
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """A host's link from before the start: one-way ``delay_ms`` (ms) each way, ``loss``
+    probability per frame each way; host ``*``: every agent's."""
+
+    host: str
+    delay_ms: float
+    loss: float
+
+    @staticmethod
+    def parse(text: str) -> LinkSpec:
+        parts = text.split(":")
+        try:
+            if len(parts) == 3 and float(parts[1]) >= 0 and 0 <= float(parts[2]) <= 1:
+                return LinkSpec(parts[0], float(parts[1]), float(parts[2]))
+        except ValueError:
+            pass
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:DELAY_MS:LOSS (loss in [0, 1])")
 
 
 class LabUnavailable(SetupError):
@@ -102,31 +125,53 @@ def check_isolated(outer_netns: str) -> None:
         raise SetupError("network lab: refusing to start outside its own network namespace")
     links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
     names = {line.split(":")[1].strip().split("@")[0] for line in links.splitlines() if ":" in line}
-    if names - {"lo", BRIDGE} - {n for n in names if n.startswith("v-")}:
+    if names - {"lo", BRIDGE} - {n for n in names if n[:2] in ("v-", "x-", "y-")}:
         raise SetupError(f"network lab: unexpected interfaces in the lab's namespace: {sorted(names)}")
     routes = subprocess.run(["ip", "route"], capture_output=True, text=True).stdout.strip()
     if any(not line.startswith(f"{SUBNET}.0/24") for line in routes.splitlines()):
         raise SetupError(f"network lab: the lab's namespace has a route out: {routes!r}")
 
 
-def build(hosts: dict[str, str]) -> None:
-    """The bridge and one namespace per host, joined to it (inside the lab)."""
+def build(hosts: dict[str, str], links: Path, initial: dict[str, LinkState]) -> list[subprocess.Popen]:
+    """The bridge and one namespace per host, joined to it through a link emulator
+    (lab/link.py) each: host eth0 = x-H ~ forwarder ~ y-H = v-H on the bridge.  Returns
+    the forwarders (inside the lab)."""
     subprocess.run(["mount", "-t", "tmpfs", "lab-run", "/run"], check=True)  # a private /run/netns
     _ip("link", "add", BRIDGE, "type", "bridge")
     _ip("addr", "add", f"{SUBNET}.254/24", "dev", BRIDGE)  # the lab's own view of its hosts
     _ip("link", "set", BRIDGE, "up")
+    links.mkdir(parents=True, exist_ok=True)
+    forwarders = []
     for name, addr in hosts.items():
         _ip("netns", "add", name)
-        _ip("link", "add", f"v-{name}", "type", "veth", "peer", "name", "eth0", "netns", name)
+        _ip("link", "add", f"x-{name}", "type", "veth", "peer", "name", "eth0", "netns", name)
+        _ip("link", "add", f"y-{name}", "type", "veth", "peer", "name", f"v-{name}")
         _ip("link", "set", f"v-{name}", "master", BRIDGE, "up")
+        for dev in (f"x-{name}", f"y-{name}"):
+            _ip("link", "set", dev, "gso_max_segs", "1", "up")  # loss hits single packets
+        _ip("link", "set", "eth0", "gso_max_segs", "1", netns=name)
         _ip("addr", "add", f"{addr}/24", "dev", "eth0", netns=name)
         _ip("link", "set", "eth0", "up", netns=name)
         _ip("link", "set", "lo", "up", netns=name)
+        initial.get(name, LinkState()).write(links / f"{name}.json")
+        cmd = [
+            sys.executable,
+            "-m",
+            "lab.link",
+            f"x-{name}",
+            f"y-{name}",
+            str(links / f"{name}.json"),
+            str(len(forwarders)),
+        ]
+        forwarders.append(subprocess.Popen(cmd))
+    return forwarders
 
 
-def set_link(host: str, up: bool) -> None:
-    """Take a host's link up or down (both directions)."""
-    _ip("link", "set", f"v-{host}", "up" if up else "down")
+def set_link(links: Path, host: str, up: bool) -> None:
+    """Cut a host's link or heal it (both directions), keeping its delay and loss."""
+    path = links / f"{host}.json"
+    state = LinkState.read(path)
+    LinkState(state.delay_ms, state.loss, up).write(path)
 
 
 def lab_specs(
@@ -157,9 +202,14 @@ def run_inside(args: argparse.Namespace) -> int:
     check_isolated(args.outer_netns)
     agents = (scn.load(Path(args.scenario)) if args.scenario else scn.load()).agents.ids
     hosts = hosts_of(agents)
-    build(hosts)
-    check_isolated(args.outer_netns)
     out = Path(args.out)
+    links = out / "lab" / "links"
+    initial = {}
+    for spec in args.links:
+        for host in agents if spec.host == "*" else (spec.host,):
+            initial[host] = LinkState(spec.delay_ms, spec.loss)
+    forwarders = build(hosts, links, initial)
+    check_isolated(args.outer_netns)
     pki = out / "pki"
     make_pki(pki, agents, hosts=tuple(hosts.values()))
     extra = (*(("--scenario", args.scenario) if args.scenario else ()), *args.plant_args)
@@ -176,7 +226,7 @@ def run_inside(args: argparse.Namespace) -> int:
             now = time.monotonic() - t0
             while events and events[0][0] <= now:
                 _, host, up = events.pop(0)
-                set_link(host, up)
+                set_link(links, host, up)
                 log.append({"t_s": round(now, 3), "host": host, "link": "up" if up else "down"})
                 print(f"netlab: {host} link {'up' if up else 'down'} at {now:.2f} s", file=sys.stderr)
             if now > args.timeout:
@@ -185,6 +235,9 @@ def run_inside(args: argparse.Namespace) -> int:
             time.sleep(0.02)
         time.sleep(2.0)  # the agents' own ends
         codes = mission.stop()
+    for f in forwarders:
+        f.kill()
+        f.wait()
     (out / "lab" / "netlab.json").write_text(
         json.dumps({"hosts": hosts, "links": log, "codes": codes}, indent=1)
     )
@@ -208,6 +261,15 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         type=lambda t: Cut.parse(t, True),
         metavar="HOST:AT_S",
+    )
+    parser.add_argument(
+        "--link",
+        dest="links",
+        action="append",
+        default=[],
+        type=LinkSpec.parse,
+        metavar="HOST:DELAY_MS:LOSS",
+        help="a host's link delay (ms, each way) and loss (each way) from the start; HOST * for every agent",
     )
     parser.add_argument("--timeout", type=float, default=300.0, help="stop everything after this long (s)")
     parser.add_argument("--outer-netns", help=argparse.SUPPRESS)

@@ -91,3 +91,26 @@ def test_a_host_cut_before_the_start_stops_the_rest_with_one_line(tmp_path: Path
     for name in ("logger", "leader", "f1"):
         last = _log(tmp_path / "lab", name).strip().splitlines()[-1]
         assert "the plant aborted the mission (start timeout: f2 never joined)" in last, (name, last)
+
+
+@needs_lab
+def test_five_percent_loss_from_the_start_still_starts_and_completes(tmp_path: Path) -> None:
+    """Every agent's link drops 5 % of frames each way (lab/link.py) from before the start."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "lab.netlab",
+        "--out",
+        str(tmp_path),
+        "--link",
+        "*:0:0.05",
+        "--timeout",
+        "120",
+    ]
+    done = subprocess.run(
+        [*cmd, "--", "--duration", "10", "--noise", "none"], capture_output=True, timeout=240
+    )
+    record = json.loads((tmp_path / "lab" / "netlab.json").read_text())
+    assert done.returncode == 0 and set(record["codes"].values()) == {0}, record
+    doc = json.loads((tmp_path / "lab" / "metrics.json").read_text())
+    assert doc["steps_completed"] == scn.load(overrides={"time.duration_s": 10.0}).time.steps
