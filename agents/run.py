@@ -13,7 +13,6 @@ import argparse
 import queue
 import sys
 import threading
-import time
 
 import numpy as np
 import zenoh
@@ -21,14 +20,14 @@ import zenoh
 from agents.controller import AgentController, Decision
 from agents.leadership import Leadership
 from agents.plan_book import KEEP_STEPS, PlanBook
-from common import names, wire
 from common import scenario as scn
+from common import wire
 from common.bus import add_bus_arguments
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.plan import Plan
-from common.presence import Presence
+from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 
@@ -70,7 +69,7 @@ class AgentProcess:
         self.ended = threading.Event()
         self.aborted: str | None = None
         """Why the mission ended without the plant's end (the plant aborted or left)."""
-        self._plant_gone_at: float | None = None  # a partition heals; a dead plant does not
+        self.watch = PlantWatch(scenario.runtime.start_timeout_s)
         self.presence = Presence(ctx.session, ctx.keys, on_change=self._presence_changed)
         ctx.on_close(self.presence.undeclare)
         self.leadership = Leadership(
@@ -124,7 +123,7 @@ class AgentProcess:
             try:
                 msg = self.measurements.get(timeout=0.1)
             except queue.Empty:
-                self._abort_if_plant_lost()
+                self._abort_if_lost()
                 continue
             if msg.step > self._last_step:
                 return self._freshest(msg)
@@ -218,8 +217,7 @@ class AgentProcess:
 
     # -- callbacks (Zenoh's threads) ------------------------------------------------------
     def _presence_changed(self, name: str, arrived: bool) -> None:
-        if name == names.PLANT:  # gone for good only if not back within the start timeout
-            self._plant_gone_at = None if arrived else time.monotonic()
+        self.watch.changed(name, arrived)
         if name in self.ctl.plan_sources:
             self.log.info("%s %s", name, "joined" if arrived else "left")
         if not arrived:
@@ -249,17 +247,13 @@ class AgentProcess:
         if msg is not None and msg.event == "end":
             self.leadership.freeze()
             self.ended.set()
-        elif msg is not None and msg.event == "abort":
-            self._abort(f"the plant aborted the mission ({msg.detail.get('reason', 'no reason given')})")
+        elif msg is not None:
+            self.watch.event(msg)
+            self._abort_if_lost()
 
-    def _abort_if_plant_lost(self) -> None:
-        gone = self._plant_gone_at
-        grace = self.ctx.scenario.runtime.start_timeout_s
-        if gone is not None and time.monotonic() - gone > grace:
-            self._abort(f"the plant left {grace:.0f} s ago and has not come back")
-
-    def _abort(self, reason: str) -> None:
-        if not self.ended.is_set():
+    def _abort_if_lost(self) -> None:
+        reason = self.watch.lost()
+        if reason is not None and not self.ended.is_set():
             self.aborted = reason
             self.ended.set()
 

@@ -57,8 +57,9 @@ class BusConfig:
     tls: Credentials | None = None
     """This process's certificate, key and the CA; None: plain TCP (``--insecure``)."""
     connect_timeout_s: float = 60.0
-    """A client retries its router (with backoff) this long before it gives up (s); a peer
-    opens at once and keeps retrying its endpoints (the scenario fetch then times out)."""
+    """A client retries its router (from 250 ms, doubling to 2 s) this long before it gives
+    up (s); a peer opens at once and keeps retrying its endpoints with Zenoh's defaults
+    (from 1 s, doubling to 4 s; the scenario fetch then times out)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -83,10 +84,9 @@ class BusConfig:
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-            # a lossy link or a hub not up yet: retry from 250 ms, doubling to 2 s
-            retry = {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}
-            conf.insert_json5("connect/retry", json.dumps(retry))
-            if self.mode == "client":
+            if self.mode == "client":  # a lossy link or a router not up yet: retry, then give up
+                retry = {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}
+                conf.insert_json5("connect/retry", json.dumps(retry))
                 conf.insert_json5("connect/timeout_ms", json.dumps(int(self.connect_timeout_s * 1000)))
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 
 import zenoh
 
+from common import names, wire
 from common.bus import Keys
 
 
@@ -61,3 +63,33 @@ class Presence:
 
     def undeclare(self) -> None:
         self._sub.undeclare()
+
+
+class PlantWatch:
+    """Whether the mission is lost from this process's side: the plant said so (an
+    ``abort`` event), or its liveliness has been gone longer than ``grace_s`` (s; a
+    partition that heals within it is survived, a dead plant is not)."""
+
+    def __init__(self, grace_s: float) -> None:
+        self.grace_s = grace_s
+        self._gone_at: float | None = None
+        self._aborted: str | None = None
+
+    def changed(self, name: str, arrived: bool) -> None:
+        """A presence change (Presence's ``on_change``)."""
+        if name == names.PLANT:
+            self._gone_at = None if arrived else time.monotonic()
+
+    def event(self, msg: wire.Event) -> None:
+        """A mission event: ``abort`` carries the plant's reason."""
+        if msg.event == "abort":
+            self._aborted = f"the plant aborted the mission ({msg.detail.get('reason', 'no reason given')})"
+
+    def lost(self) -> str | None:
+        """Why the mission is lost, or None while it may still fly."""
+        if self._aborted is not None:
+            return self._aborted
+        gone = self._gone_at
+        if gone is not None and time.monotonic() - gone > self.grace_s:
+            return f"the plant left {self.grace_s:.0f} s ago and has not come back"
+        return None

@@ -454,7 +454,8 @@ class Registry:
         ``key_agent`` is the agent id in the key expression the sample arrived on; a message
         whose ``agent`` differs is a forgery and is rejected.
         """
-        return self.decode_map(_unpack(payload), cls, expect, key_agent)
+        raw = _unpack(payload)
+        return self.decode_fields(raw, self.check_header(raw, cls, expect), expect, key_agent)
 
     def check_header(self, raw: dict[str, Any], cls: type, expect: Expect) -> Kind:
         """The kind of ``cls``, if ``raw`` is of that kind and of this flight (raises WireError)."""
@@ -464,9 +465,8 @@ class Registry:
             raise WireError("wrong_run", str(raw.get("run"))[:20])
         return kind
 
-    def decode_map(self, raw: dict[str, Any], cls: type, expect: Expect, key_agent: str | None = None) -> Any:
-        """:meth:`decode` of a payload already unpacked into a map."""
-        kind = self.check_header(raw, cls, expect)
+    def decode_fields(self, raw: dict[str, Any], kind: Kind, expect: Expect, key_agent: str | None) -> Any:
+        """The message of ``kind`` in ``raw``, whose header :meth:`check_header` has passed."""
         values: dict[str, Any] = {}
         for f in kind.fields:
             values[f.name] = f.codec.decode(raw, f.name)
@@ -713,14 +713,14 @@ def receive(
     name = registry.of(cls).name
     try:
         raw = _unpack(payload)
-        registry.check_header(raw, cls, expect)  # another flight's is wrong_run, whatever its step
+        kind = registry.check_header(raw, cls, expect)  # another flight's is wrong_run, whatever its step
         # a flood of well-formed copies costs little: refused before validating the rest
         step = raw.get("step")
         if gate is not None and isinstance(step, int) and key_agent is not None:
             early = gate.screen(cls, key_agent, (step, 0 if raw.get("prior") is True else 1))
             if early is not None:
                 raise WireError(early, str(step))
-        msg = registry.decode_map(raw, cls, expect, key_agent)
+        msg = registry.decode_fields(raw, kind, expect, key_agent)
     except WireError as exc:
         rejects.reject(name, exc)
         return None

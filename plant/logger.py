@@ -27,7 +27,7 @@ from common.bus import Keys, add_bus_arguments
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.model import NU, NX
-from common.presence import Presence
+from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.succession import Claim, stands
@@ -74,7 +74,7 @@ class Recorder:
         self.end: wire.Event | None = None
         self.ended = threading.Event()
         self.aborted: str | None = None
-        self.plant_gone_at: float | None = None
+        self.watch = PlantWatch(scenario.runtime.start_timeout_s)
         self.handovers: list[dict[str, Any]] = []
         self._leader = Claim(0, scenario.leader)
         self._last_truth_step = 0
@@ -115,24 +115,16 @@ class Recorder:
             elif isinstance(msg, wire.Event) and msg.event == "end":
                 self.end = msg
                 self.ended.set()
-            elif isinstance(msg, wire.Event) and msg.event == "abort" and self.end is None:
-                self.abort(f"the plant aborted the mission ({msg.detail.get('reason', 'no reason given')})")
+            elif isinstance(msg, wire.Event):
+                self.watch.event(msg)
+                self.abort_if_lost()
 
-    def abort(self, reason: str) -> None:
-        """The mission will not end (the plant aborted, or left before the end)."""
-        if self.end is None and self.aborted is None:
+    def abort_if_lost(self) -> None:
+        """End the recording if the mission is lost (the plant aborted, or left for good)."""
+        reason = self.watch.lost()
+        if reason is not None and self.end is None and self.aborted is None:
             self.aborted = reason
             self.ended.set()
-
-    def on_presence(self, name: str, arrived: bool) -> None:
-        if name == names.PLANT:  # gone for good only if not back within the start timeout
-            self.plant_gone_at = None if arrived else time.monotonic()
-
-    def abort_if_plant_lost(self) -> None:
-        gone, grace = self.plant_gone_at, self.scenario.runtime.start_timeout_s
-        if gone is not None and time.monotonic() - gone > grace:
-            with self.lock:
-                self.abort(f"the plant left {grace:.0f} s ago and has not come back")
 
     def on_leader(self, sample: zenoh.Sample, keys: Keys) -> None:
         """A claim to lead came: record a handover (with its term) when it stands by the
@@ -268,7 +260,7 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
 
     def presence_changed(name: str, arrived: bool) -> None:
         if rec is not None:  # the history may arrive before the recorder exists
-            rec.on_presence(name, arrived)
+            rec.watch.changed(name, arrived)
 
     presence = Presence(ctx.session, keys, on_change=presence_changed)
     ctx.on_close(presence.undeclare)
@@ -284,7 +276,7 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     cpu.start()  # the logger idles until step 0: its CPU is the mission's
     while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
         rec.sync_if_due()
-        rec.abort_if_plant_lost()
+        rec.abort_if_lost()
     if rec.aborted is not None:
         raise MissionAborted(rec.aborted)  # nothing flown: no metrics to write
     if rec.end is not None:

@@ -82,6 +82,35 @@ def _assert_clean(run, unhurried: Path) -> None:
     assert doc["rejected_messages"] == {} and doc["handovers"] == []
 
 
+def _beside_attacker(
+    spawn,
+    flags: list[str],
+    seconds: float,
+    report: Path,
+    *spawn_args,
+    head_start_s: float = 0.0,
+    **spawn_kwargs,
+):
+    """Fly a mission with the attacker program (``flags``, for ``seconds``) started
+    ``head_start_s`` before the first step; the attacker is killed whatever happens."""
+    procs: list[subprocess.Popen] = []
+
+    def attack(mission, port: int, run: str) -> None:
+        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, str(seconds), str(report), *flags]
+        procs.append(subprocess.Popen(cmd))
+        time.sleep(head_start_s)
+        _start_under_attack(port, run)
+
+    try:
+        run = spawn(*spawn_args, during=attack, **spawn_kwargs)
+        procs[0].wait(60)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    return run
+
+
 def _copy_of_f2(zid: str) -> list[str]:
     """The attacker's flags to present f2's certificate (copied) under session id ``zid``."""
     pki = pki_dir()
@@ -122,22 +151,11 @@ def test_f2_claiming_the_lead_without_a_vacancy_is_ignored(spawn, unhurried: Pat
     token, are denied by access control: none reaches a receiver (they carry no nonce, so
     any that did would be counted as wrong_run)."""
     report = tmp_path / "f2.json"
-    procs: list[subprocess.Popen] = []
-
-    def attack(mission, port: int, run: str) -> None:
-        # alive as f2 from the start (the plant waits for every agent), leading 2 s later
-        as_f2 = [*_copy_of_f2("bound"), "--lead-after", "2"]
-        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "6", str(report), *as_f2]
-        procs.append(subprocess.Popen(cmd))
-        _start_under_attack(port, run)
-
-    try:
-        run = spawn("peer", OVERRIDES, during=attack, scenario_file=unhurried, without=("f2",))
-        procs[0].wait(60)
-    finally:
-        for p in procs:
-            p.kill()
-            p.wait()
+    # alive as f2 from the start (the plant waits for every agent), leading 2 s later
+    as_f2 = [*_copy_of_f2("bound"), "--lead-after", "2"]
+    run = _beside_attacker(
+        spawn, as_f2, 6, report, "peer", OVERRIDES, scenario_file=unhurried, without=("f2",)
+    )
     assert json.loads(report.read_text())["peers"] > 0  # it was in the mesh, as f2
     assert "ignoring f2's claim to lead" in run.log("f1")
     doc = json.loads((run.run_dir / "metrics.json").read_text())
@@ -222,24 +240,18 @@ def test_a_flood_from_a_copied_certificate_costs_the_realtime_mission_no_step(sp
     Python thread can for the whole real-time flight: access control drops every put in
     Zenoh, before our code, and no agent misses a deadline or flies the fail-safe."""
     report = tmp_path / "flood.json"
-    procs: list[subprocess.Popen] = []
-
-    def attack(mission, port: int, run: str) -> None:
-        flood = [*_copy_of_f2("random"), "--flood", "f2"]
-        cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "9", str(report), *flood]
-        procs.append(subprocess.Popen(cmd))
-        time.sleep(3)  # flooding before the first step
-        _start_under_attack(port, run)
-
-    try:
-        run = spawn(
-            "peer", ("--duration", "5"), during=attack, extra_args={"plant": ("--realtime",)}, timeout_s=90
-        )
-        procs[0].wait(60)
-    finally:
-        for p in procs:
-            p.kill()
-            p.wait()
+    flood = [*_copy_of_f2("random"), "--flood", "f2"]
+    run = _beside_attacker(
+        spawn,
+        flood,
+        9,
+        report,
+        "peer",
+        ("--duration", "5"),
+        head_start_s=3.0,  # flooding before step 0
+        extra_args={"plant": ("--realtime",)},
+        timeout_s=90,
+    )
     assert all(code == 0 for code in run.codes.values()), run.codes
     outcome = json.loads(report.read_text())
     assert outcome["sent"] > 100_000 and not outcome["nonce_known"], outcome
