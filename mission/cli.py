@@ -144,7 +144,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         f"noise {scenario.noise.kind}, logs in {run_dir / 'logs'}"
     )
     timeout = scenario.runtime.start_timeout_s + scenario.time.steps * scenario.runtime.step_deadline_s + 60
-    # SIGTERM takes the same path as Ctrl-C, so the children are stopped, never orphaned
+    # SIGTERM takes the same path as Ctrl-C, so the children are stopped, never orphaned;
+    # and Ctrl-C is ours even when we were started with SIGINT ignored (a background job)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     progress = None if args.quiet else Progress(scenario)
     with Mission(specs, run_dir / "logs", port) as mission:
