@@ -13,6 +13,7 @@ import argparse
 import queue
 import sys
 import threading
+import time
 
 import numpy as np
 import zenoh
@@ -100,7 +101,27 @@ class AgentProcess:
         self.leadership.settle()
         self.ctl.set_leader(self.leadership.current())
         self._listen_to_plans(step=-2)  # before step 0: awaited from the start
+        self._wait_for_links()
         self.ctx.token(self.ctx.keys.alive(self.agent))
+
+    def _wait_for_links(self, timeout_s: float = 2.0) -> None:
+        """Before we say we are here (and the plant may start): a direct link to each plan
+        source, so that its first plan, a prior sent once, cannot go out before the mesh
+        has the link that carries it to us (seen once: a follower waited its whole plan
+        wait at step 0 and flew without a neighbour's plan).  Peers with bound session ids
+        only (TLS); through a router every message takes the router's link anyway.  A source
+        not up within ``timeout_s`` (s) is not waited for longer: it may never come."""
+        tls = self.ctx.bus.tls
+        if tls is None or self.ctx.bus.mode != "peer":
+            return
+        bound = dict(tls.session_ids)
+        wanted = {bound[s] for s in self.ctl.plan_sources if s in bound}
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if wanted <= {str(z) for z in self.ctx.session.info.peers_zid()}:
+                return
+            time.sleep(0.01)
+        self.log.info("no direct link to every plan source after %.0f s; going on without", timeout_s)
 
     # -- the scheme -----------------------------------------------------------------------
     def run(self) -> None:
