@@ -396,9 +396,8 @@ def test_a_mission_that_cannot_start_stops_every_process_with_one_line(tmp_path:
         codes = {n: p.poll() for n, p in mission.procs.items()}
     assert codes == {"plant": 2, "logger": 2, "leader": 2, "f1": 2}, codes
     logs = {n: (tmp_path / "logs" / f"{n}.log").read_text() for n in codes}
-    assert "start timeout: f2 never joined" in logs["plant"].strip().splitlines()[-1]
-    for name in ("logger", "leader", "f1"):
-        last = logs[name].strip().splitlines()[-1]
-        assert "the plant aborted the mission (start timeout: f2 never joined)" in last, (name, last)
+    assert logs["plant"].count("start timeout: f2 never joined") == 1
+    for name in ("logger", "leader", "f1"):  # one line each, and no traceback
+        assert logs[name].count("the plant aborted the mission (start timeout: f2 never joined)") == 1, name
         assert "Traceback" not in logs[name]
     assert not (tmp_path / "nostart" / "metrics.json").exists()

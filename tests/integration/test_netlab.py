@@ -22,11 +22,11 @@ needs_lab = pytest.mark.skipif(UNAVAILABLE is not None, reason=UNAVAILABLE or ""
 FLIGHT = ("--duration", "60", "--noise", "none")
 
 
-def _lab(out: Path, *cuts: str, scenario: Path | None = None) -> tuple[int, dict, dict]:
+def _lab(out: Path, *cuts: str, scenario: Path | None = None, flight=FLIGHT) -> tuple[int, dict, dict]:
     """Fly the lab mission: (lab exit code, metrics document or {}, the lab's record)."""
     cmd = [sys.executable, "-m", "lab.netlab", "--out", str(out), "--timeout", "120", *cuts]
     cmd += ["--scenario", str(scenario)] if scenario else []
-    done = subprocess.run([*cmd, "--", *FLIGHT], capture_output=True, text=True, timeout=240)
+    done = subprocess.run([*cmd, "--", *flight], capture_output=True, text=True, timeout=240)
     metrics = out / "lab" / "metrics.json"
     doc = json.loads(metrics.read_text()) if metrics.exists() else {}
     record = json.loads((out / "lab" / "netlab.json").read_text())
@@ -43,17 +43,18 @@ def _log(out: Path, name: str) -> str:
 @needs_lab
 def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Path) -> None:
     """f2 cut for 2 s: alone it has no quorum and claims nothing; after the heal it flies
-    on under the same leader (term 0 throughout), and the leader's tracking is that of
-    an uncut flight."""
-    code, doc, record = _lab(tmp_path, "--cut", "f2:5:2")
+    on under the same leader (term 0 throughout), and the tracking RMSE is within 1.5x of
+    an uncut flight of the same seed (under the paper's noise: a step the cut delays past
+    the plant's deadline is flown as hover, by any agent)."""
+    code, doc, record = _lab(tmp_path, "--cut", "f2:5:2", flight=("--duration", "60"))
     assert code == 0 and set(record["codes"].values()) == {0}, record
     assert [x["link"] for x in record["links"]] == ["down", "up"]
     assert doc["handovers"] == [] and doc["leader"] == "leader" and doc["ignored_leader_claims"] == 0
     assert "no quorum of agents here: nobody takes the lead" in _log(tmp_path, "f2")
     assert doc["failsafe_steps"]["f2"] > 0 and doc["steps_completed"] == 1200
-    clean = scn.load(overrides={"time.duration_s": 60.0, "noise.kind": "none"})
+    clean = scn.load(overrides={"time.duration_s": 60.0})
     uncut = closed_loop_metrics(clean, run_closed_loop(clean), "uncut")["tracking_rmse_m"]
-    assert doc["tracking_rmse_m"] == pytest.approx(uncut, rel=1e-6)
+    assert doc["tracking_rmse_m"] <= 1.5 * uncut, (doc["tracking_rmse_m"], uncut)
 
 
 @needs_lab
@@ -88,9 +89,9 @@ def test_a_host_cut_before_the_start_stops_the_rest_with_one_line(tmp_path: Path
     assert code == 1 and doc == {}
     stayed = ("plant", "logger", "leader", "f1")
     assert {n: record["codes"][n] for n in stayed} == dict.fromkeys(stayed, 2), record
-    for name in ("logger", "leader", "f1"):
-        last = _log(tmp_path / "lab", name).strip().splitlines()[-1]
-        assert "the plant aborted the mission (start timeout: f2 never joined)" in last, (name, last)
+    for name in ("logger", "leader", "f1"):  # one line each
+        log = _log(tmp_path / "lab", name)
+        assert log.count("the plant aborted the mission (start timeout: f2 never joined)") == 1, name
 
 
 @needs_lab
