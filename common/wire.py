@@ -646,10 +646,15 @@ class RejectCounter:
             return dict(self._counts)
 
 
-def order(msg: Message) -> tuple[int, int]:
+def position(step: int, prior: bool) -> tuple[int, int]:
     """Where a message stands in its sender's stream: (step, 0 for a prior plan else 1).
     A sender sends each position once."""
-    return (msg.step, 0 if isinstance(msg, PlanBroadcast) and msg.prior else 1)
+    return (step, 0 if prior else 1)
+
+
+def order(msg: Message) -> tuple[int, int]:
+    """:func:`position` of a message."""
+    return position(msg.step, isinstance(msg, PlanBroadcast) and msg.prior)
 
 
 class StepWindow:
@@ -662,9 +667,10 @@ class StepWindow:
     (no genuine sender is ahead of the plant's clock by more than the latency between two
     of its messages); a second message of a position is a ``duplicate``.  So a flood of
     well-formed messages on one sender's key, past, present or future, keeps at most
-    ``behind + ahead + 1`` positions per stream and never displaces a message admitted
-    before it.  (A monotonic gate would not do: one forged message far ahead would shut
-    out every genuine one until the mission caught up with it.)
+    ``2 (behind + ahead + 1)`` positions per stream (prior and solved of each step) and
+    never displaces a message admitted before it.  (A monotonic gate would not do: one
+    forged message far ahead would shut out every genuine one until the mission caught up
+    with it.)
     """
 
     def __init__(self, clock: Callable[[], int], behind: int, ahead: int) -> None:
@@ -717,7 +723,7 @@ def receive(
         # a flood of well-formed copies costs little: refused before validating the rest
         step = raw.get("step")
         if gate is not None and isinstance(step, int) and key_agent is not None:
-            early = gate.screen(cls, key_agent, (step, 0 if raw.get("prior") is True else 1))
+            early = gate.screen(cls, key_agent, position(step, raw.get("prior") is True))
             if early is not None:
                 raise WireError(early, str(step))
         msg = registry.decode_fields(raw, kind, expect, key_agent)

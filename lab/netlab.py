@@ -19,7 +19,7 @@ Safety (the lab's addresses must never be used from the machine's own network na
 where they would follow its default route): the inner lab refuses to start unless it runs
 in a network namespace other than the one it was launched from, whose only interfaces are
 its own, with no route but the bridge's.  Where user namespaces are not allowed it stops
-with one line and exit 2 (``LabUnavailable``; tests skip with that line).
+with one line and exit 2 (:func:`available` says why; tests skip with that line).
 """
 
 from __future__ import annotations
@@ -63,10 +63,6 @@ class LinkSpec:
         except ValueError:
             pass
         raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:DELAY_MS:LOSS (loss in [0, 1])")
-
-
-class LabUnavailable(SetupError):
-    """This machine does not let us make the lab's namespaces."""
 
 
 @dataclass(frozen=True)

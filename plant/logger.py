@@ -47,8 +47,10 @@ class Recorder:
         flight: FlightLog | None = None,
         run_nonce: str = "",
         presence: Presence | None = None,
+        watch: PlantWatch | None = None,
     ) -> None:
-        """``run_nonce``: the flight whose messages are recorded (others are rejected)."""
+        """``run_nonce``: the flight whose messages are recorded (others are rejected);
+        ``watch``: what tells it the mission is lost (fed by ``presence``)."""
         self.scenario = scenario
         self.log = log
         self.flight = flight
@@ -63,7 +65,6 @@ class Recorder:
         # plant's link (its clock) may lag its reading of the agents' by many steps
         steps = scenario.time.steps
         self.gate = wire.StepWindow(lambda: -1, behind=steps, ahead=steps)
-        steps = scenario.time.steps
         self.states = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
         for a, x0 in scenario.initial_states().items():
             self.states[a][0] = x0
@@ -74,7 +75,7 @@ class Recorder:
         self.end: wire.Event | None = None
         self.ended = threading.Event()
         self.aborted: str | None = None
-        self.watch = PlantWatch(scenario.runtime.start_timeout_s)
+        self.watch = watch or PlantWatch(scenario.runtime.start_timeout_s)
         self.handovers: list[dict[str, Any]] = []
         self._leader = Claim(0, scenario.leader)
         self._last_truth_step = 0
@@ -256,15 +257,10 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
     flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
-    rec: Recorder | None = None
-
-    def presence_changed(name: str, arrived: bool) -> None:
-        if rec is not None:  # the history may arrive before the recorder exists
-            rec.watch.changed(name, arrived)
-
-    presence = Presence(ctx.session, keys, on_change=presence_changed)
+    watch = PlantWatch(scenario.runtime.start_timeout_s)
+    presence = Presence(ctx.session, keys, on_change=watch.changed)
     ctx.on_close(presence.undeclare)
-    rec = Recorder(scenario, log, flight, ctx.run_nonce, presence)
+    rec = Recorder(scenario, log, flight, ctx.run_nonce, presence, watch)
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
