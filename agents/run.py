@@ -21,6 +21,7 @@ import zenoh
 from agents.controller import AgentController, Decision
 from agents.leadership import Leadership
 from agents.plan_book import KEEP_STEPS, PlanBook
+from agents.step_budget import StepBudget
 from common import scenario as scn
 from common import wire
 from common.bus import add_bus_arguments
@@ -63,10 +64,14 @@ class AgentProcess:
         self._newest_measured = -1  # a stale one in the queue must not end a wait for plans
         self.gate = wire.StepWindow(lambda: self._newest_measured, behind=KEEP_STEPS, ahead=PLANS_AHEAD)
         self.book = PlanBook()
-        self.measurements: queue.Queue[wire.Measurement] = queue.Queue(maxsize=MEASUREMENT_QUEUE)
+        self.measurements: queue.Queue[tuple[float, wire.Measurement]] = queue.Queue(
+            maxsize=MEASUREMENT_QUEUE
+        )
         # wait for plans at most half the plant's deadline, so a lost plan still leaves
-        # time to solve and deliver the control before the plant gives up on us
+        # time to solve and deliver the control before the plant gives up on us; in real
+        # time the tick is shorter still, and the budget (the measured round trip) binds
         self.plan_wait_s = 0.5 * scenario.runtime.step_deadline_s
+        self.budget = StepBudget()
         self.ended = threading.Event()
         self.aborted: str | None = None
         """Why the mission ended without the plant's end (the plant aborted or left)."""
@@ -126,37 +131,43 @@ class AgentProcess:
     # -- the scheme -----------------------------------------------------------------------
     def run(self) -> None:
         """measure -> estimate -> gather plans -> decide -> publish, once per step, until the end."""
-        while (m := self._measure()) is not None:
+        while (got := self._measure()) is not None:
+            arrived, m = got
             self.cpu.start()
+            cutoff = self.budget.cutoff(m.step, arrived, m.deadline_s, m.held_s)
             self.ctl.observe(m.step, m.values)
             if m.step != self._last_step + 1 or self._last_step < 0:
                 self._announce_prior(m)
-            plans = self._gather_plans(m.step, self._plan_wait(m.step))
+            wait_s = min(self._plan_wait(m.step), max(0.0, cutoff - time.monotonic()))
+            plans = self._gather_plans(m.step, wait_s)
+            gathered = time.monotonic()
             self._follow_leader(m.step)
             decision = self._decide(m, plans)
             self._publish(m.step, decision)
+            published = time.monotonic()
+            self.budget.published(m.step, published, published - gathered)
             self._last_step = m.step
 
-    def _measure(self) -> wire.Measurement | None:
-        """The next measurement after the last step flown (the freshest of a backlog), or
-        None at the end of the mission or on a signal."""
+    def _measure(self) -> tuple[float, wire.Measurement] | None:
+        """The next measurement after the last step flown (the freshest of a backlog) with
+        when it arrived (monotonic s), or None at the end of the mission or on a signal."""
         while not (self.ctx.stop.is_set() or self.ended.is_set()):
             try:
-                msg = self.measurements.get(timeout=0.1)
+                got = self.measurements.get(timeout=0.1)
             except queue.Empty:
                 self._abort_if_lost()
                 continue
-            if msg.step > self._last_step:
-                return self._freshest(msg)
-            self.rejects.reject("measurement", wire.WireError("stale_step", str(msg.step)))
+            if got[1].step > self._last_step:
+                return self._freshest(got)
+            self.rejects.reject("measurement", wire.WireError("stale_step", str(got[1].step)))
         return None
 
-    def _freshest(self, msg: wire.Measurement) -> wire.Measurement:
+    def _freshest(self, got: tuple[float, wire.Measurement]) -> tuple[float, wire.Measurement]:
         """A backlog after a stall: fly from the freshest localisation."""
         while not self.measurements.empty():
             newer = self.measurements.get_nowait()
-            msg = newer if newer.step > msg.step else msg
-        return msg
+            got = newer if newer[1].step > got[1].step else got
+        return got
 
     def _gather_plans(self, step: int, wait_s: float) -> dict[str, Plan]:
         # Lockstep: the next measurement cannot come before our control, so this waits for
@@ -251,7 +262,7 @@ class AgentProcess:
             return
         self._newest_measured = max(self._newest_measured, msg.step)
         try:
-            self.measurements.put_nowait(msg)
+            self.measurements.put_nowait((time.monotonic(), msg))
         except queue.Full:
             self.rejects.reject("measurement", wire.WireError("queue_full"))
         self.book.wake()  # a newer step has begun: stop waiting for old plans

@@ -3,7 +3,7 @@ against one-way delay and loss on every agent's link.
 
 Prints one JSON document (and with ``--png FILE`` a figure).  Run:
 ``.venv/bin/python -m bench.network [--delays 0,2,10,20] [--losses 0,0.01,0.05]
-[--duration 20] [--png docs/network.png]``.
+[--duration 20] [--lease-ms 1000] [--png docs/network.png]``.
 
 Lockstep runs use generous deadlines (a late plan is waited for, never replaced), so
 their trajectories must equal the loopback flight's: lockstep only costs time.  Real-time
@@ -34,17 +34,20 @@ def unhurried(directory: Path) -> Path:
     return path
 
 
-def fly(out: Path, scenario: Path, delay_ms: float, loss: float, realtime: bool, duration: float) -> dict:
+def fly(
+    out: Path, scenario: Path, delay_ms: float, loss: float, realtime: bool, duration: float, lease_ms: int
+) -> dict:
     """One lab mission; its figures."""
     flags = ["--duration", str(duration), "--noise", "none", *(["--realtime"] if realtime else [])]
     cmd = [sys.executable, "-m", "lab.netlab", "--out", str(out), "--scenario", str(scenario)]
-    cmd += ["--link", f"*:{delay_ms}:{loss}", "--timeout", "600", "--", *flags]
+    cmd += ["--link", f"*:{delay_ms}:{loss}", "--lease-ms", str(lease_ms), "--timeout", "600", "--", *flags]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     doc = json.loads((out / "lab" / "metrics.json").read_text()) if done.returncode == 0 else {}
     return {
         "mode": "realtime" if realtime else "lockstep",
         "delay_ms": delay_ms,
         "loss": loss,
+        "lease_ms": lease_ms,
         "ok": done.returncode == 0,
         "tracking_rmse_m": doc.get("tracking_rmse_m"),
         "formation_rmse_m": doc.get("formation_rmse_m"),
@@ -61,6 +64,12 @@ def main() -> None:
     parser.add_argument("--delays", default="0,2,10,20", help="one-way delays, ms, comma-separated")
     parser.add_argument("--losses", default="0,0.01,0.05", help="loss probabilities, comma-separated")
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds a mission flies")
+    parser.add_argument(
+        "--lease-ms",
+        type=int,
+        default=1000,
+        help="every process's transport lease (ms); raise it over lossy links (docs/deploy.md)",
+    )
     parser.add_argument("--png", help="write the figure here")
     args = parser.parse_args()
     reason = available()
@@ -74,7 +83,7 @@ def main() -> None:
         grid = [(d, 0.0, rt) for rt in (False, True) for d in delays]
         grid += [(0.0, x, rt) for rt in (False, True) for x in losses if x > 0]
         for i, (delay, loss, realtime) in enumerate(grid):
-            row = fly(Path(tmp) / f"run{i}", scenario, delay, loss, realtime, args.duration)
+            row = fly(Path(tmp) / f"run{i}", scenario, delay, loss, realtime, args.duration, args.lease_ms)
             print(json.dumps(row), file=sys.stderr)
             rows.append(row)
     print(json.dumps({"bench": "network", "duration_s": args.duration, "runs": rows}, indent=1))

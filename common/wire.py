@@ -29,7 +29,7 @@ import numpy as np
 
 from common.model import INPUT_NAMES, INPUT_UNITS, NX, STATE_NAMES, STATE_UNITS
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 MAX_PAYLOAD_BYTES = 1 << 20
 MAX_PLAN_ROWS = 10_000
 MAX_STEP = 10**9
@@ -344,6 +344,12 @@ class Measurement(AgentSample):
 
     observed: tuple[int, ...]
     values: np.ndarray  # (len(observed),) in the states' units
+    deadline_s: float
+    """How long, from publishing this, the plant waits for this step's control (s, its clock)."""
+    held_s: float
+    """How long before publishing this the plant had this agent's previous control (s, its
+    clock); negative when it had none.  With the agent's own times it measures the link's
+    round trip (agents.step_budget)."""
 
 
 @dataclass(frozen=True)
@@ -505,6 +511,12 @@ KINDS = Registry(
                 TIME,
                 Field("observed", StateIndices(), "the states read, in the order of values"),
                 Field("values", Readings(), "the readings at t_s, in the observed states' units"),
+                Field("deadline_s", Number(), "how long the plant waits for this step's control (s)"),
+                Field(
+                    "held_s",
+                    Number(),
+                    "since the plant had the previous control (s; < 0: none)",
+                ),
             ),
             "what an agent's sensors read (plant -> agent)",
             check=_readings_match,

@@ -25,6 +25,8 @@ import time
 import msgpack
 import zenoh
 
+from common.wire import SCHEMA_VERSION  # the version only: every message is written by hand
+
 
 def f64(*values: float) -> bytes:
     return struct.pack(f"<{len(values)}d", *values)
@@ -32,7 +34,7 @@ def f64(*values: float) -> bytes:
 
 def forged(run: str, step: int) -> list[tuple[str, bytes]]:
     """Well-formed messages of every kind an agent or the plant sends, for step ``step``."""
-    base = {"v": 2, "step": step}
+    base = {"v": SCHEMA_VERSION, "step": step}
     plan = {
         **base,
         "kind": "plan",
@@ -67,6 +69,8 @@ def forged(run: str, step: int) -> list[tuple[str, bytes]]:
                     "t_s": 0.0,
                     "observed": [0, 2, 4, 5],
                     "values": f64(9, 9, 0, 0),
+                    "deadline_s": 2.0,
+                    "held_s": -1.0,
                 }
             ),
         ),
@@ -93,7 +97,7 @@ def plan(nonce: str, agent: str, step: int) -> bytes:
     return msgpack.packb(
         {
             "run": nonce,
-            "v": 2,
+            "v": SCHEMA_VERSION,
             "step": step,
             "kind": "plan",
             "agent": agent,

@@ -171,9 +171,15 @@ def set_link(links: Path, host: str, up: bool) -> None:
 
 
 def lab_specs(
-    agents: tuple[str, ...], hosts: dict[str, str], out: Path, pki: Path, extra: tuple[str, ...]
+    agents: tuple[str, ...],
+    hosts: dict[str, str],
+    out: Path,
+    pki: Path,
+    extra: tuple[str, ...],
+    lease_ms: int | None = None,
 ) -> list[ProcessSpec]:
-    """The mission's commands, each run on its host and listening on the host's address."""
+    """The mission's commands, each run on its host and listening on the host's address
+    (and with ``--lease-ms`` when given: every process's transport lease)."""
     specs = mission_commands(
         agents,
         scenario_args=extra,
@@ -189,6 +195,8 @@ def lab_specs(
         argv = spec.argv
         if spec.name != "plant":  # a peer's own listener, on its host's address
             argv = (*argv, "--listen", f"tls/{hosts[host]}:0")
+        if lease_ms is not None:
+            argv = (*argv, "--lease-ms", str(lease_ms))
         placed.append(ProcessSpec(spec.name, ("nsenter", f"--net=/run/netns/{host}", *argv), spec.background))
     return placed
 
@@ -209,7 +217,7 @@ def run_inside(args: argparse.Namespace) -> int:
     pki = out / "pki"
     make_pki(pki, agents, hosts=tuple(hosts.values()))
     extra = (*(("--scenario", args.scenario) if args.scenario else ()), *args.plant_args)
-    specs = lab_specs(agents, hosts, out, pki, extra)
+    specs = lab_specs(agents, hosts, out, pki, extra, args.lease_ms)
     events = sorted(
         [(c.at_s, c.host, False) for c in args.cuts]
         + [(c.at_s + c.for_s, c.host, True) for c in args.cuts if c.for_s is not None],
@@ -223,7 +231,15 @@ def run_inside(args: argparse.Namespace) -> int:
             while events and events[0][0] <= now:
                 _, host, up = events.pop(0)
                 set_link(links, host, up)
-                log.append({"t_s": round(now, 3), "host": host, "link": "up" if up else "down"})
+                # wall time too: the processes' logs are stamped with it
+                log.append(
+                    {
+                        "t_s": round(now, 3),
+                        "wall_s": time.time(),
+                        "host": host,
+                        "link": "up" if up else "down",
+                    }
+                )
                 print(f"netlab: {host} link {'up' if up else 'down'} at {now:.2f} s", file=sys.stderr)
             if now > args.timeout:
                 print("netlab: the mission did not end in time", file=sys.stderr)
@@ -268,6 +284,11 @@ def main(argv: list[str] | None = None) -> int:
         help="a host's link delay (ms, each way) and loss (each way) from the start; HOST * for every agent",
     )
     parser.add_argument("--timeout", type=float, default=300.0, help="stop everything after this long (s)")
+    parser.add_argument(
+        "--lease-ms",
+        type=int,
+        help="every process's Zenoh transport lease (ms): how soon a cut host is declared gone",
+    )
     parser.add_argument("--outer-netns", help=argparse.SUPPRESS)
     parser.add_argument(
         "plant_args", nargs="*", help="after --: more flags for the plant (--duration 20, --noise none)"

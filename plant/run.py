@@ -36,6 +36,8 @@ class ControlInbox:
         self.cond = threading.Condition()
         self.step = 0
         self.controls: dict[str, wire.Control] = {}
+        self.arrived: dict[str, float] = {}
+        """Monotonic time (s) each control of the current step arrived."""
         self._expect = expect
         self._rejects = rejects
         self._keys = keys
@@ -53,6 +55,7 @@ class ControlInbox:
                 self._rejects.reject("control", wire.WireError("duplicate", f"{msg.agent} {msg.step}"))
                 return
             self.controls[msg.agent] = msg
+            self.arrived[msg.agent] = time.monotonic()
             self.cond.notify_all()
 
     def wake(self) -> None:
@@ -60,10 +63,13 @@ class ControlInbox:
         with self.cond:
             self.cond.notify_all()
 
-    def begin(self, step: int) -> None:
+    def begin(self, step: int) -> dict[str, float]:
+        """Start collecting ``step``; returns when each control of the step before arrived."""
         with self.cond:
             self.step = step
             self.controls = {}
+            arrived, self.arrived = self.arrived, {}
+            return arrived
 
     def collect(self, presence: Presence, agents: tuple[str, ...], until: float) -> dict[str, wire.Control]:
         """Wait until every live agent's control is in, or the monotonic time ``until``."""
@@ -128,10 +134,12 @@ class PlantProcess:
         cpu.start()
         k = 0
         while k < steps and not self.ctx.stop.is_set():
-            published = self._measure(k)
-            until = (
-                t0 + (k + 1) * dt if self.realtime else published + self.ctx.scenario.runtime.step_deadline_s
-            )
+            if self.realtime and k == 1:
+                # the clock runs from the first step's controls: step 0 is the arming step,
+                # awaited like lockstep (first solves, prior plans), then the tick runs
+                t0 = time.monotonic() - dt
+            until = self._deadline(k, t0)
+            published = self._measure(k, until)
             self._integrate(k, self._collect(k, published, until))
             if self.realtime:
                 time.sleep(max(0.0, t0 + (k + 1) * dt - time.monotonic()))
@@ -142,21 +150,34 @@ class PlantProcess:
         self._announce_end(k, time.monotonic() - t0, cpu)
         return k
 
-    def _measure(self, k: int) -> float:
-        """Publish every agent's measurement of step ``k``; returns when (monotonic s)."""
-        self.inbox.begin(k)
+    def _deadline(self, k: int, t0: float) -> float | None:
+        """When (monotonic s) the plant stops waiting for step ``k``'s controls; None:
+        ``step_deadline_s`` after its measurements are published (lockstep, arming)."""
+        if self.realtime and k > 0:
+            return t0 + (k + 1) * self.ctx.scenario.time.dt_s
+        return None
+
+    def _measure(self, k: int, until: float | None) -> float:
+        """Publish every agent's measurement of step ``k``, each with the time left until
+        ``until`` and how long ago its previous control arrived; returns when (monotonic s)."""
+        arrived = self.inbox.begin(k)
         measured = self.plant.measure()
         observed = self.plant.sensors.observed
+        now = time.monotonic()
+        deadline_s = self.ctx.scenario.runtime.step_deadline_s if until is None else until - now
         for a in self.agents:
-            payload = self.ctx.encode(wire.Measurement(a, k, self.plant.t_s, observed, measured[a]))
-            self.link.put(self.pub_measurement[a].put, payload)
+            held_s = now - arrived[a] if a in arrived else -1.0
+            msg = wire.Measurement(a, k, self.plant.t_s, observed, measured[a], deadline_s, held_s)
+            self.link.put(self.pub_measurement[a].put, self.ctx.encode(msg))
         published = time.monotonic()
         # the previous step's truth only after the measurements: the agents wait for those
         self._publish_truth()
         return published
 
-    def _collect(self, k: int, published: float, until: float) -> dict[str, wire.Control]:
+    def _collect(self, k: int, published: float, until: float | None) -> dict[str, wire.Control]:
         """The controls of step ``k`` from every live agent, or those in by ``until``."""
+        if until is None:
+            until = published + self.ctx.scenario.runtime.step_deadline_s
         got = self.inbox.collect(self.presence, self.agents, until)
         if got and len(got) == len(self.agents):
             # publish -> last control, less the slowest solve: what the bus and glue cost

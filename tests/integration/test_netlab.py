@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -71,11 +72,29 @@ def test_a_leader_cut_off_and_healed_steps_down_to_the_majoritys_leader(tmp_path
 
 
 @needs_lab
-def test_a_leader_cut_for_good_is_replaced_and_the_mission_completes(tmp_path: Path) -> None:
-    code, doc, record = _lab(tmp_path, "--forever", "leader:5")
+def test_a_leader_cut_for_good_is_replaced_within_half_a_second_and_the_mission_completes(
+    tmp_path: Path,
+) -> None:
+    """How soon the cut is seen is the transport lease (docs/deploy.md): with a 300 ms
+    lease f1 leads within 0.5 s of the cut (with the default 1 s, about 1.0 s)."""
+    code, doc, record = _lab(tmp_path, "--forever", "leader:5", "--lease-ms", "300")
     assert code == 0, record
     assert [(h["leader"], h["term"]) for h in doc["handovers"]] == [("f1", 1)]
     assert doc["steps_completed"] == 1200 and doc["failsafe_steps"]["f1"] <= 10
+    (cut,) = [e["wall_s"] for e in record["links"] if e["link"] == "down"]
+    (leads,) = [
+        line for line in _log(tmp_path, "f1").splitlines() if "leading the formation (term 1)" in line
+    ]
+    assert 0.0 < (_seconds_of_day(leads.split()[0]) - _seconds_of_day(cut)) % 86400 < 0.5, (leads, cut)
+
+
+def _seconds_of_day(stamp: str | float) -> float:
+    """A log line's local ``HH:MM:SS.mmm`` or a wall time (s), as seconds since midnight."""
+    if isinstance(stamp, float):
+        t = time.localtime(stamp)
+        return t.tm_hour * 3600 + t.tm_min * 60 + t.tm_sec + stamp % 1
+    hours, minutes, seconds = stamp.split(":")
+    return int(hours) * 3600 + int(minutes) * 60 + float(seconds)
 
 
 @needs_lab

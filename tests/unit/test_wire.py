@@ -25,7 +25,9 @@ def vec(n: int):
 
 messages = st.one_of(
     st.lists(st.integers(0, 5), min_size=1, max_size=6, unique=True).flatmap(
-        lambda obs: st.builds(wire.Measurement, agent, step, finite, st.just(tuple(obs)), vec(len(obs)))
+        lambda obs: st.builds(
+            wire.Measurement, agent, step, finite, st.just(tuple(obs)), vec(len(obs)), finite, finite
+        )
     ),
     st.builds(wire.EstimateReport, agent, step, finite, vec(6), vec(6), vec(4)),
     st.builds(wire.Truth, agent, step, finite, vec(6), vec(2), st.booleans()),
@@ -77,7 +79,14 @@ def _f64(*values: float) -> bytes:
 
 
 def _control(**change) -> bytes:
-    body = {"v": 2, "kind": "control", "agent": "f1", "step": 3, "u": _f64(0.27, 0.0), "solve_s": 0.001}
+    body = {
+        "v": wire.SCHEMA_VERSION,
+        "kind": "control",
+        "agent": "f1",
+        "step": 3,
+        "u": _f64(0.27, 0.0),
+        "solve_s": 0.001,
+    }
     body.update(iterations=2, success=True)
     body.update(change)
     return msgpack.packb(body)
@@ -198,7 +207,9 @@ def test_a_new_kind_is_one_registry_entry(tmp_path) -> None:
     msg = Battery("f1", 7, np.array([3.7, 3.6]), False)
     back = registry.decode(registry.encode(msg), Battery, EXPECT, "f1")
     assert back.step == 7 and back.volts.tobytes() == msg.volts.tobytes() and back.charging is False
-    bad = msgpack.packb({"v": 2, "kind": "battery", "agent": "f1", "step": 7, "volts": _f64(math.nan, 1.0)})
+    bad = msgpack.packb(
+        {"v": wire.SCHEMA_VERSION, "kind": "battery", "agent": "f1", "step": 7, "volts": _f64(math.nan, 1.0)}
+    )
     with pytest.raises(wire.WireError, match="not_finite"):
         registry.decode(bad, Battery, EXPECT, "f1")
     with pytest.raises(wire.WireError, match="sender_mismatch"):
@@ -229,7 +240,8 @@ def test_a_dataclass_and_its_declared_fields_must_agree() -> None:
 )
 def test_a_measurement_must_read_the_agents_own_sensors(observed: list, values: bytes, reason: str) -> None:
     expect = wire.Expect(AGENTS, observed=(0, 2, 4))
-    body = {"v": 2, "kind": "measurement", "agent": "f1", "step": 3, "t_s": 0.15, "observed": observed}
+    body = {"v": wire.SCHEMA_VERSION, "kind": "measurement", "agent": "f1", "step": 3, "t_s": 0.15}
+    body |= {"observed": observed, "deadline_s": 2.0, "held_s": -1.0}
     with pytest.raises(wire.WireError) as info:
         wire.decode(msgpack.packb({**body, "values": values}), wire.Measurement, expect, "f1")
     assert info.value.reason == reason
