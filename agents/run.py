@@ -176,7 +176,7 @@ class AgentProcess:
             self.ctl.plan_sources,
             step,
             awaited=lambda s: self._awaited(s, step),
-            alive=self.presence.is_alive,
+            alive=lambda s: step == 0 or self.presence.is_alive(s),  # as _awaited
             give_up=lambda: self._newest_measured > step,
             timeout_s=wait_s,
         )
@@ -244,7 +244,12 @@ class AgentProcess:
                 self._heard_since[src] = step
 
     def _awaited(self, source: str, step: int) -> bool:
-        """Whether the loop waits for ``source``'s plan at ``step`` (live and heard long enough)."""
+        """Whether the loop waits for ``source``'s plan at ``step`` (live and heard long enough).
+        At step 0 every source is: the plant started only once it saw every agent, though
+        our own link to one may still be coming up (seen over lossy links, where a TLS
+        handshake takes seconds: its prior plan is then waited for, not flown without)."""
+        if step == 0:
+            return True
         return self._heard_since.get(source, step) < step - 1 and self.presence.is_alive(source)
 
     # -- callbacks (Zenoh's threads) ------------------------------------------------------

@@ -170,24 +170,27 @@ def set_link(links: Path, host: str, up: bool) -> None:
     LinkState(state.delay_ms, state.loss, up).write(path)
 
 
-def lab_specs(
+def host_commands(
     agents: tuple[str, ...],
     hosts: dict[str, str],
-    out: Path,
-    pki: Path,
+    out: str,
+    pki: str,
     extra: tuple[str, ...],
     lease_ms: int | None = None,
-) -> list[ProcessSpec]:
-    """The mission's commands, each run on its host and listening on the host's address
-    (and with ``--lease-ms`` when given: every process's transport lease)."""
+    python: str = sys.executable,
+) -> list[tuple[str, ProcessSpec]]:
+    """The mission's commands with the host each runs on, each peer listening on its
+    host's address (and with ``--lease-ms`` when given: every process's transport lease).
+    The same commands on real hosts are docs/compose-hosts.yml (mission.compose)."""
     specs = mission_commands(
         agents,
         scenario_args=extra,
         host=hosts["plant"],
         port=PORT,
         run="lab",
-        out=str(out),
-        pki=str(pki),
+        out=out,
+        python=python,
+        pki=pki,
     )
     placed = []
     for spec in specs:
@@ -197,8 +200,23 @@ def lab_specs(
             argv = (*argv, "--listen", f"tls/{hosts[host]}:0")
         if lease_ms is not None:
             argv = (*argv, "--lease-ms", str(lease_ms))
-        placed.append(ProcessSpec(spec.name, ("nsenter", f"--net=/run/netns/{host}", *argv), spec.background))
+        placed.append((host, ProcessSpec(spec.name, argv, spec.background)))
     return placed
+
+
+def lab_specs(
+    agents: tuple[str, ...],
+    hosts: dict[str, str],
+    out: Path,
+    pki: Path,
+    extra: tuple[str, ...],
+    lease_ms: int | None = None,
+) -> list[ProcessSpec]:
+    """:func:`host_commands`, each started in its host's network namespace."""
+    return [
+        ProcessSpec(spec.name, ("nsenter", f"--net=/run/netns/{host}", *spec.argv), spec.background)
+        for host, spec in host_commands(agents, hosts, str(out), str(pki), extra, lease_ms)
+    ]
 
 
 def run_inside(args: argparse.Namespace) -> int:

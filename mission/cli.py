@@ -31,7 +31,7 @@ from common.process import cli_exit_code
 from common.scenario import TABLE2_SCENARIO, Scenario
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
-from mission.compose import compose_yaml
+from mission.compose import compose_yaml, hosts_compose_yaml
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.paper import paper_experiment
 from mission.progress import Progress
@@ -204,7 +204,10 @@ def cmd_compose(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     flags = list(scenario_flags(args))
     flags[1] = f"/scenarios/{Path(args.scenario).name}"  # the scenarios/ folder is mounted there
-    text = compose_yaml(scenario.agents.ids, tuple(flags) if len(flags) > 2 else (), run=args.run)
+    if args.hosts:
+        text = hosts_compose_yaml(scenario.agents.ids)
+    else:
+        text = compose_yaml(scenario.agents.ids, tuple(flags) if len(flags) > 2 else (), run=args.run)
     if args.output == "-":
         print(text, end="")
     else:
@@ -299,6 +302,11 @@ def build_parser() -> argparse.ArgumentParser:
         "compose", cmd_compose, "docker-compose.yml for the scenario's agents (one service each)", True
     )
     c.add_argument("--run", default="mission", help="run name of the containers")
+    c.add_argument(
+        "--hosts",
+        action="store_true",
+        help="the network lab's topology over many machines, a profile each (docs/deploy.md)",
+    )
     c.add_argument("-o", "--output", default="docker-compose.yml", help="file to write, - for stdout")
 
     r = command("router", cmd_router, "a Zenoh router in this process (stand-in for zenohd)", False)

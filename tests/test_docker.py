@@ -12,6 +12,8 @@ import pytest
 import yaml
 
 from common import scenario as scn
+from lab.netlab import hosts_of, lab_specs
+from mission.compose import hosts_compose_yaml
 from mission.launcher import mission_commands
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -153,3 +155,26 @@ def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict) -> 
         assert "tcp/" not in text and "--insecure" not in text, name
         if name != "zenoh":
             assert svc["command"][svc["command"].index("--pki") + 1] == "/pki", name
+
+
+def test_the_many_hosts_compose_file_runs_the_network_labs_commands() -> None:
+    """docs/compose-hosts.yml is `formation compose --hosts` and each of its services runs,
+    on the machine its profile names, the command the lab starts in that host's namespace."""
+    text = (ROOT / "docs" / "compose-hosts.yml").read_text()
+    agents = scn.load().agents.ids
+    assert text == hosts_compose_yaml(agents)
+    services = yaml.safe_load(text)["services"]
+    hosts = hosts_of(agents)
+    lab = lab_specs(agents, hosts, Path("/runs"), Path("/pki"), ("--scenario", "/scenarios/paper.toml"))
+    assert set(services) == {s.name for s in lab}
+    for spec in lab:
+        nsenter, netns, python, *argv = spec.argv
+        host = netns.removeprefix("--net=/run/netns/")
+        assert nsenter == "nsenter" and python == sys.executable
+        assert services[spec.name]["profiles"] == [host] and services[spec.name]["command"] == [
+            "python",
+            *argv,
+        ]
+        assert services[spec.name]["network_mode"] == "host"
+    listens = {s: c["command"][c["command"].index("--listen") + 1] for s, c in services.items()}
+    assert listens["plant"] == f"tls/{hosts['plant']}:7447" and listens["f1"] == f"tls/{hosts['f1']}:0"
