@@ -12,6 +12,10 @@ from common.wire import PlanBroadcast
 
 KEEP_STEPS = 8
 """Solved plans more than this many steps before the step being gathered are dropped."""
+ASK_EVERY_S = 0.25
+"""How long a plan is waited for before its source is asked for it again (s): in lockstep
+a plan is in within milliseconds, unless the link that carried it was lost (a transport
+torn down and rebuilt does not resend what it held)."""
 
 
 class PlanBook:
@@ -61,21 +65,35 @@ class PlanBook:
         alive: Callable[[str], bool],
         give_up: Callable[[], bool],
         timeout_s: float,
+        ask: Callable[[tuple[str, ...]], None] | None = None,
+        ask_every_s: float = ASK_EVERY_S,
     ) -> dict[str, PlanBroadcast]:
         """Wait until every ``awaited`` source's plan for ``step`` is here, ``give_up()`` holds
         or ``timeout_s`` (s) passes; then each ``alive`` source's :meth:`select` (a departed
-        agent's last plan is a ghost: left out)."""
+        agent's last plan is a ghost: left out).  Every ``ask_every_s`` (s) of waiting,
+        ``ask(missing)`` is called with the sources still missing (to ask them again)."""
         sources = tuple(sources)
         deadline = time.monotonic() + timeout_s
+
+        def missing() -> tuple[str, ...]:
+            return tuple(s for s in sources if awaited(s) and not self.ready(s, step))
+
         with self._cond:
             # trimmed by our own step, not by what arrived: a plan from far ahead (forged,
             # or ours lagging) must not push out the ones this step needs
             for book in self._solved.values():
                 for old in [s for s in book if s < step - KEEP_STEPS]:
                     del book[old]
-            self._cond.wait_for(
-                lambda: give_up() or all(self.ready(s, step) or not awaited(s) for s in sources),
-                timeout=max(0.0, deadline - time.monotonic()),
-            )
-            chosen = {s: self.select(s, step) for s in sources if alive(s)}
-        return {s: m for s, m in chosen.items() if m is not None}
+        while True:
+            with self._cond:
+                left = deadline - time.monotonic()
+                done = self._cond.wait_for(
+                    lambda: give_up() or not missing(),
+                    timeout=max(0.0, min(left, ask_every_s if ask is not None else left)),
+                )
+                lacking = () if done else missing()
+                if done or time.monotonic() >= deadline or not lacking:
+                    chosen = {s: self.select(s, step) for s in sources if alive(s)}
+                    return {s: m for s, m in chosen.items() if m is not None}
+            if ask is not None:
+                ask(lacking)  # outside the lock: the answers are added by another thread

@@ -34,6 +34,8 @@ from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 
 MEASUREMENT_QUEUE = 64
+ASK_TIMEOUT_S = 1.0
+"""How long an answer to a plan asked for again is awaited (s)."""
 PLANS_AHEAD = MEASUREMENT_QUEUE
 """Steps a neighbour's plan may be ahead of our newest measurement: one in lockstep, more
 in real time when our reading of the plant's link lags (a stall), never more than the
@@ -85,6 +87,12 @@ class AgentProcess:
         ctx.subscribe(ctx.keys.of(wire.Measurement, agent), self._on_measurement)
         ctx.subscribe(ctx.keys.event, self._on_event)
         self.pub_plan = ctx.publisher(ctx.keys.of(wire.PlanBroadcast, agent))
+        # what we broadcast, kept to be asked for again: (step, prior) -> payload
+        self._sent: dict[tuple[int, bool], bytes] = {}
+        self._sent_lock = threading.Lock()
+        ctx.hold(ctx.session.declare_queryable(ctx.keys.of(wire.PlanBroadcast, agent), self._on_plan_query))
+        self.plans_asked = 0
+        self.plans_recovered = 0
         self.pub_control = ctx.publisher(ctx.keys.of(wire.Control, agent))
         self.pub_estimate = ctx.publisher(ctx.keys.of(wire.EstimateReport, agent))
         lk = scenario.links
@@ -179,6 +187,7 @@ class AgentProcess:
             alive=lambda s: step == 0 or self.presence.is_alive(s),  # as _awaited
             give_up=lambda: self._newest_measured > step,
             timeout_s=wait_s,
+            ask=lambda missing: self._ask(missing, step),
         )
         # a plan older than step k-1 (lost or late): flown aged, and counted
         self.stale_plans += sum(1 for m in chosen.values() if m.step < step - 1)
@@ -195,10 +204,7 @@ class AgentProcess:
 
     def _publish(self, step: int, decision: Decision) -> None:
         res = decision.result
-        self.link.put(
-            self.pub_plan.put,
-            self.ctx.encode(wire.PlanBroadcast(self.agent, step, decision.plan.states, False)),
-        )
+        self._broadcast(step, decision.plan.states, prior=False)
         control = wire.Control(self.agent, step, decision.control, res.solve_s, res.iterations, res.success)
         self.link.put(self.pub_control.put, self.ctx.encode(control))
         est = self.ctl.estimate
@@ -211,16 +217,19 @@ class AgentProcess:
         self.steps_done += 1
 
     def _broadcast(self, step: int, states: np.ndarray, *, prior: bool) -> None:
-        self.link.put(self.pub_plan.put, self.ctx.encode(wire.PlanBroadcast(self.agent, step, states, prior)))
+        """Publish a plan, and keep it a few steps for a neighbour that asks again."""
+        payload = self.ctx.encode(wire.PlanBroadcast(self.agent, step, states, prior))
+        with self._sent_lock:
+            self._sent[(step, prior)] = payload
+            for old in [k for k in self._sent if k[0] < step - KEEP_STEPS]:
+                del self._sent[old]
+        self.link.put(self.pub_plan.put, payload)
 
     # -- joining, resuming, handover ------------------------------------------------------
     def _announce_prior(self, m: wire.Measurement) -> None:
         """First step or a gap (joining, resuming after a stall): announce the hover plan
         the neighbours fly with until our first solved one arrives."""
-        prior = self.ctl.prior_plan(m.step)
-        self.link.put(
-            self.pub_plan.put, self.ctx.encode(wire.PlanBroadcast(self.agent, m.step, prior.states, True))
-        )
+        self._broadcast(m.step, self.ctl.prior_plan(m.step).states, prior=True)
         if self._last_step >= 0:
             self.log.info("resuming at step %d after step %d", m.step, self._last_step)
         elif m.step > 0:
@@ -272,12 +281,38 @@ class AgentProcess:
             self.rejects.reject("measurement", wire.WireError("queue_full"))
         self.book.wake()  # a newer step has begun: stop waiting for old plans
 
-    def _on_plan(self, sample: zenoh.Sample) -> None:
+    def _on_plan(self, sample: zenoh.Sample) -> bool:
+        """Check a plan and add it to the book; whether it was admitted."""
         key_agent = self.ctx.keys.last_segment(str(sample.key_expr))
         payload = sample.payload.to_bytes()
         msg = wire.receive(payload, wire.PlanBroadcast, self.expect, self.rejects, key_agent, self.gate)
         if msg is not None:
             self.book.add(msg)
+        return msg is not None
+
+    def _ask(self, missing: tuple[str, ...], step: int) -> None:
+        """Ask each source still ``missing`` at ``step`` for its plans again (the answers
+        come to :meth:`_on_plan_reply`, through the same checks as a broadcast one)."""
+        for source in missing:
+            self.plans_asked += 1
+            key = self.ctx.keys.of(wire.PlanBroadcast, source)
+            self.ctx.session.get(f"{key}?step={step}", self._on_plan_reply, timeout=ASK_TIMEOUT_S)
+
+    def _on_plan_query(self, query: zenoh.Query) -> None:
+        """A neighbour asks for what it needs at ``step``: our solved plan of step - 1 and
+        any prior plan of ``step`` (what PlanBook.ready takes)."""
+        try:
+            step = int(query.parameters.get("step") or "")
+        except ValueError:
+            return
+        with self._sent_lock:
+            payloads = [self._sent.get((step - 1, False)), self._sent.get((step, True))]
+        for payload in filter(None, payloads):
+            query.reply(query.key_expr, payload)
+
+    def _on_plan_reply(self, reply: zenoh.Reply) -> None:
+        if reply.ok is not None and self._on_plan(reply.ok):
+            self.plans_recovered += 1
 
     def _on_event(self, sample: zenoh.Sample) -> None:
         msg = wire.receive(sample.payload.to_bytes(), wire.Event, self.expect, self.rejects)
@@ -297,7 +332,9 @@ class AgentProcess:
     def summary(self) -> str:
         return (
             f"{self.steps_done} steps ({self.cpu.summary(self.steps_done)}), {self.failures} solver "
-            f"fallbacks, {self.stale_plans} stale plans, {self.link.dropped} messages lost, "
+            f"fallbacks, {self.stale_plans} stale plans, {self.plans_asked} plans asked for again "
+            f"({self.plans_recovered} recovered), "
+            f"{self.link.dropped} messages lost, "
             f"rejected {self.rejects.counts() or 'none'}"
         )
 

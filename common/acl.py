@@ -8,7 +8,8 @@ certificates, so every process and the router load the same rules, never hand-co
 - plant: puts ``measurement/*``, ``truth/*``, ``event``; serves and answers ``scenario``;
   token ``alive/plant``; is sent ``control/*``.
 - agent X: puts ``plan/X``, ``control/X``, ``estimate/X``; tokens ``alive/X``, ``leader/X/<term>``;
-  asks ``scenario``; is sent ``measurement/X``, ``plan/*``, ``event``.
+  asks ``scenario`` and ``plan/*``; serves and answers ``plan/X``; is sent
+  ``measurement/X``, ``plan/*``, ``event``.
 - logger: puts ``metrics``; token ``alive/logger``; asks ``scenario``; is sent everything.
 - observer: token ``alive/observer``; asks ``scenario``; is sent everything.
 
@@ -121,7 +122,12 @@ def access_control(
                 rule(f"{ident}:scenario", ["declare_queryable", "reply"], "ingress", _keys("scenario"))
             )
         else:
-            ids.append(rule(f"{ident}:ask", ["query"], "ingress", _keys("scenario")))
+            asks = _keys("scenario", *(("plan/*",) if ident in agents else ()))
+            ids.append(rule(f"{ident}:ask", ["query"], "ingress", asks))
+        if ident in agents:  # its own plans, asked for again by a neighbour that lost one
+            ids.append(
+                rule(f"{ident}:plans", ["declare_queryable", "reply"], "ingress", _keys(f"plan/{ident}"))
+            )
         policies.append({"rules": [r for r in ids if r is not None], "subjects": [ident]})
     subjects = [_subject(ident, session_ids) for ident in identities]
     return {

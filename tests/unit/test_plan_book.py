@@ -100,3 +100,47 @@ def test_gather_gives_up_when_told_and_returns_what_it_has() -> None:
         ("leader", "f1"), 3, awaited=lambda s: True, alive=lambda s: True, give_up=lambda: True, timeout_s=5.0
     )
     assert list(got) == ["f1"]
+
+
+def test_a_plan_still_missing_is_asked_for_again_and_the_answer_ends_the_wait() -> None:
+    """The leader's plan of step 4 was lost; every ask_every_s the loop asks for the
+    sources still missing (f1's is here), and the answer, added by another thread, is flown."""
+    book = PlanBook()
+    book.add(_plan("f1", 4))
+    asked: list[tuple[str, ...]] = []
+
+    def ask(missing: tuple[str, ...]) -> None:
+        asked.append(missing)
+        if len(asked) == 2:  # the first answer was lost too
+            threading.Thread(target=book.add, args=(_plan("leader", 4),)).start()
+
+    t0 = time.monotonic()
+    got = book.gather(
+        ("leader", "f1"),
+        5,
+        awaited=lambda s: True,
+        alive=lambda s: True,
+        give_up=lambda: False,
+        timeout_s=10.0,
+        ask=ask,
+        ask_every_s=0.05,
+    )
+    assert asked == [("leader",), ("leader",)]
+    assert got["leader"].step == 4 and got["f1"].step == 4
+    assert time.monotonic() - t0 < 5.0  # ended by the answer, not the timeout
+
+
+def test_without_an_answer_the_wait_still_ends_at_its_timeout() -> None:
+    book = PlanBook()
+    asked: list[tuple[str, ...]] = []
+    got = book.gather(
+        ("leader",),
+        5,
+        awaited=lambda s: True,
+        alive=lambda s: True,
+        give_up=lambda: False,
+        timeout_s=0.3,
+        ask=asked.append,
+        ask_every_s=0.1,
+    )
+    assert got == {} and 2 <= len(asked) <= 3
