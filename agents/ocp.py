@@ -36,6 +36,7 @@ import numpy as np
 
 from agents import cost_terms as terms
 from agents.compiled import CompileError, compiled_nlpsol
+from agents.condensed import CondensedQP
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
 from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
@@ -107,6 +108,10 @@ class AgentOCP:
         self._build(model, cost, shape, solver, dist, compile_missing)
         self._last: dict[str, np.ndarray] | None = None
         self._fallback_age = 0
+        self.fast_failures = 0
+        """Solves the fast method failed and Ipopt took over."""
+        self.record: list[dict[str, np.ndarray]] | None = None
+        """When a list: every solve's arguments are appended (bench/ocp.py --record)."""
 
     # -- construction -------------------------------------------------------------------
     def _build(
@@ -165,13 +170,20 @@ class AgentOCP:
             warm_start=self._warm,
         )
         self.ipopt_options = opts
-        nlp = ca.nlpsol("ocp", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll)}, opts)
+        self.problem_dict = {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll)}
+        """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
+        nlp = ca.nlpsol("ocp", "ipopt", self.problem_dict, opts)
         if solver.compiled:
             try:
                 nlp = compiled_nlpsol(nlp, opts, compile_missing=compile_missing)
             except CompileError as exc:  # the VM gives the same solutions, only no faster
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
         self._call = SolverCall(nlp)
+        self.method = solver.leader_method if shape.leader else solver.follower_method
+        self._fast: SolverCall | CondensedQP | None = None
+        if self.method != "ipopt":
+            fast = fast_solver(self.method, self.problem_dict, solver, NX * (n + 1))
+            self._fast = fast if isinstance(fast, CondensedQP) else SolverCall(fast)
         self._n_dec = dec.numel()
         self._n_dyn = NX * (n + 1)
         self._n_g = self._n_dyn + 2 * self._n_slack
@@ -220,25 +232,35 @@ class AgentOCP:
             raise ValueError(f"neighbour_weights: expected shape {(nb,)}, got {nbw.shape}")
         p = np.concatenate([x0, reference.ravel(), nbr.transpose(1, 0, 2).reshape(-1), w.ravel(), nbw])
         guess = self._initial_guess(x0, reference)
-        start = time.perf_counter()
-        sol = self._call(
-            x0=guess["x"],
-            p=p,
-            lbx=self._lbx,
-            ubx=self._ubx,
-            lbg=self._lbg,
-            ubg=self._ubg,
-            lam_x0=guess["lam_x"],
-            lam_g0=guess["lam_g"],
-        )
-        elapsed = time.perf_counter() - start
-        stats = self._call.stats()
+        args = {
+            "x0": guess["x"],
+            "p": p,
+            "lbx": self._lbx,
+            "ubx": self._ubx,
+            "lbg": self._lbg,
+            "ubg": self._ubg,
+            "lam_x0": guess["lam_x"],
+            "lam_g0": guess["lam_g"],
+        }
+        if self.record is not None:
+            self.record.append({k: v.copy() for k, v in args.items()})
+        return self.solve_problem(args)
+
+    def solve_problem(self, args: dict[str, np.ndarray]) -> SolveResult:
+        """Solve the problem given as the solver's arguments (``x0`` the initial guess,
+        ``p`` the parameters, bounds and multipliers: what :meth:`solve` builds, and
+        :attr:`record` keeps) by this OCP's method, Ipopt when the fast method fails."""
+        sol, stats, elapsed = self._run(self._fast or self._call, args)
         status = str(stats.get("return_status", "unknown"))
+        if self._fast is not None and not _succeeded(stats, sol):
+            self.fast_failures += 1
+            sol, stats, more = self._run(self._call, args)
+            elapsed += more
+            status = f"{self.method} failed ({status}); ipopt: {stats.get('return_status', 'unknown')}"
         iterations = int(stats.get("iter_count", -1))
         z = sol["x"]
-        ok = bool(stats.get("success", False)) and np.all(np.isfinite(z))
-        if not ok:
-            return self._fallback(x0, status, iterations, elapsed)
+        if not _succeeded(stats, sol):
+            return self._fallback(args["p"][:NX], status, iterations, elapsed)
         self._last = {"x": z, "lam_x": sol["lam_x"], "lam_g": sol["lam_g"]}
         self._fallback_age = 0
         states, inputs = self._unpack(z)
@@ -252,6 +274,16 @@ class AgentOCP:
             solve_s=elapsed,
             cost=float(sol["f"][0]),
         )
+
+    @staticmethod
+    def _run(
+        call: SolverCall | CondensedQP, args: dict[str, np.ndarray]
+    ) -> tuple[dict[str, np.ndarray], dict, float]:
+        """The solution, the solver's statistics and the call's wall time (s)."""
+        start = time.perf_counter()
+        sol = call(**args)
+        elapsed = time.perf_counter() - start
+        return sol, call.stats(), elapsed
 
     def fail(self, x0: np.ndarray, reason: str) -> SolveResult:
         """The result of a solve that failed for ``reason`` without calling Ipopt: the same
@@ -329,6 +361,40 @@ class AgentOCP:
             solve_s=elapsed,
             cost=float("nan"),
         )
+
+
+def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
+    return bool(stats.get("success", False)) and bool(np.all(np.isfinite(sol["x"])))
+
+
+def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> ca.Function | CondensedQP:
+    """The fast method's solver of ``problem`` (CasADi x/p/f/g; ``n_dyn`` state variables
+    first), called like Ipopt's nlpsol: "piqp" (a convex QP: CasADi's qpsol), "daqp" (the
+    QP condensed to its inputs, agents/condensed.py) or "sqp" (sqpmethod, its QPs by
+    PIQP).  Tolerances: PIQP's 1e-9 puts the first input within 1e-6 of the bounds of
+    Ipopt at 1e-12 (bench/ocp.py --record)."""
+    piqp = {"piqp": {"eps_abs": 1e-9, "eps_rel": 1e-9}, "error_on_fail": False, "print_time": False}
+    if method == "piqp":
+        return ca.qpsol("ocp_qp", "piqp", problem, piqp)
+    if method == "daqp":
+        return CondensedQP(problem, n_dyn)
+    if method == "sqp":
+        opts = {
+            "qpsol": "piqp",
+            "qpsol_options": piqp,
+            "max_iter": int(solver.max_iter),
+            "tol_pr": float(solver.tol),
+            "tol_du": float(solver.tol),
+            # the distance terms make the exact Hessian indefinite; PIQP needs a convex QP
+            "convexify_strategy": "regularize",
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "error_on_fail": False,
+        }
+        return ca.nlpsol("ocp_sqp", "sqpmethod", problem, opts)
+    raise ValueError(f"unknown solver method {method!r}")
 
 
 def _shift_rows(a: np.ndarray) -> np.ndarray:

@@ -5,6 +5,15 @@ Rows: warm or cold start x noise kind, and warm starts on the compiled code path
 Prints one JSON document to stdout:
 ``{"rows": [{"start", "noise", "agent", "median_ms", "p95_ms", "max_ms", "iterations_median", ...}]}``.
 Run: ``.venv/bin/python -m bench.ocp [--seed N]``.
+
+``--record``: record every agent's problems (the solver's arguments: parameters, initial
+guess, multipliers) from a closed loop per noise kind flown by Ipopt, then solve each
+recorded problem with every method, interleaved, from the same warm start: Ipopt as the
+scenario sets it, the role's fast methods (leader: piqp and daqp, followers: sqp), and a reference
+(Ipopt at tol 1e-12 with ``bound_relax_factor`` 0).  Per agent and method: median / p95
+solve time, failures, and the worst first-input difference from the reference as a
+fraction of the input's bound, so that "equal" is measured, not assumed.
+``.venv/bin/python -m bench.ocp --record [--duration 20] [--noises none,process,localisation]``.
 """
 
 from __future__ import annotations
@@ -12,11 +21,18 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 
+import casadi as ca
 import numpy as np
 
+from agents.condensed import CondensedQP
+from agents.controller import AgentController
+from agents.ocp import AgentOCP, fast_solver
+from agents.solver_call import SolverCall
 from common import scenario as scn
+from common.model import NU, NX
 from mission.closed_loop import run_closed_loop
 
 ROWS = [
@@ -35,7 +51,14 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--seed", type=int, default=2024)
+    parser.add_argument("--record", action="store_true", help="time every method on recorded problems")
+    parser.add_argument("--duration", type=float, default=20.0, help="--record: simulated s per loop")
+    parser.add_argument("--noises", default="none,process,localisation", help="--record: noise kinds")
     args = parser.parse_args()
+    if args.record:
+        rows = [row for kind in args.noises.split(",") for row in record_and_compare(kind, args)]
+        print(json.dumps({"bench": "ocp-record", "seed": args.seed, "rows": rows}, indent=1))
+        return
     out = []
     for row in ROWS:
         overrides = {
@@ -67,6 +90,103 @@ def main() -> None:
     print(
         json.dumps({"bench": "ocp", "machine": platform.machine(), "seed": args.seed, "rows": out}, indent=1)
     )
+
+
+def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
+    """One closed loop of ``noise`` flown by Ipopt, every agent's problems recorded; then
+    each method on each recorded problem, interleaved."""
+    scenario = scn.load(overrides={"noise.kind": noise, "seed": args.seed, "time.duration_s": args.duration})
+    controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids}
+    for c in controllers.values():
+        c.ocp.record = []
+    run_closed_loop(scenario, controllers=controllers)
+    rows = []
+    for agent, c in controllers.items():
+        problems = c.ocp.record or []
+        methods = _methods(c.ocp, scenario.solver)
+        times = {m: [] for m in methods}
+        first = {m: [] for m in methods}
+        failed = dict.fromkeys(methods, 0)
+        for problem in problems:
+            for name, call in methods.items():  # interleaved: the same problem, one after another
+                start = time.perf_counter()
+                sol = call(**problem)
+                times[name].append(time.perf_counter() - start)
+                ok = bool(call.stats().get("success", False)) and np.all(np.isfinite(sol["x"]))
+                failed[name] += not ok
+                first[name].append(_first_input_scaled(sol["x"], c.ocp) if ok else np.full(NU, np.nan))
+        conditioning = _conditioning(c.ocp) if c.is_leader else {}
+        reference = np.asarray(first.pop("reference"))
+        ipopt_median = float(np.median(times["ipopt"]))
+        for name in first:
+            diff = np.abs(np.asarray(first[name]) - reference)
+            ms = np.asarray(times[name]) * 1e3
+            rows.append(
+                {
+                    "noise": noise,
+                    "agent": agent,
+                    "role": "leader" if c.is_leader else "follower",
+                    "method": name,
+                    "problems": len(problems),
+                    "median_ms": float(np.median(ms)),
+                    "p95_ms": float(np.percentile(ms, 95)),
+                    "speedup_vs_ipopt": ipopt_median / float(np.median(times[name])),
+                    "failures": failed[name],
+                    "worst_first_input_of_bound": float(np.nanmax(diff)) if np.isfinite(diff).any() else None,
+                    "first_input_of_bound_p99": float(np.nanpercentile(diff, 99))
+                    if np.isfinite(diff).any()
+                    else None,
+                    "reference_failures": failed["reference"],
+                    **conditioning,
+                }
+            )
+            print(json.dumps(rows[-1]), file=sys.stderr)
+    return rows
+
+
+def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall]:
+    """Ipopt as configured, the role's fast method, and the tight reference, each its own
+    solver of the OCP's problem (so that none warm-starts another)."""
+    fast = ("piqp", "daqp") if ocp.shape.leader else ("sqp",)
+    tight = {
+        k: v for k, v in ocp.ipopt_options["ipopt"].items() if not k.startswith(("warm_start", "mu_init"))
+    }
+    tight |= {"tol": 1e-12, "acceptable_tol": 1e-12, "bound_relax_factor": 0.0, "max_iter": 3000}
+    tight |= {"max_wall_time": 10.0}
+    return {
+        "ipopt": SolverCall(ca.nlpsol("ipopt", "ipopt", ocp.problem_dict, ocp.ipopt_options)),
+        **{
+            m: _callable(fast_solver(m, ocp.problem_dict, spec, NX * (ocp.shape.horizon_steps + 1)))
+            for m in fast
+        },
+        "reference": SolverCall(
+            ca.nlpsol("reference", "ipopt", ocp.problem_dict, {**ocp.ipopt_options, "ipopt": tight})
+        ),
+    }
+
+
+def _conditioning(ocp: AgentOCP) -> dict[str, float]:
+    """Condition numbers of the leader's Hessian: the sparse problem's (over its nonzero
+    eigenvalues: states without a weight have none) and the condensed QP's."""
+    problem = ocp.problem_dict
+    hessian = ca.Function("h", [problem["x"], problem["p"]], [ca.hessian(problem["f"], problem["x"])[0]])
+    sparse = np.linalg.eigvalsh(np.array(hessian(0, 0)))
+    nonzero = np.abs(sparse[np.abs(sparse) > 1e-300])
+    condensed = np.linalg.eigvalsh(CondensedQP(problem, NX * (ocp.shape.horizon_steps + 1)).hessian)
+    return {
+        "hessian_condition_sparse": float(nonzero.max() / nonzero.min()),
+        "hessian_condition_condensed": float(condensed.max() / condensed.min()),
+    }
+
+
+def _callable(solver: ca.Function | CondensedQP) -> SolverCall | CondensedQP:
+    return solver if isinstance(solver, CondensedQP) else SolverCall(solver)
+
+
+def _first_input_scaled(z: np.ndarray, ocp: AgentOCP) -> np.ndarray:
+    """The first input as a fraction of its bound (the decision variables are scaled so)."""
+    start = NX * (ocp.shape.horizon_steps + 1)
+    return z[start : start + NU].copy()
 
 
 if __name__ == "__main__":

@@ -389,10 +389,22 @@ class AgentsSpec:
             raise ScenarioError(f"{path}.leader", f"{self.leader!r} is not among the agents {list(self.ids)}")
 
 
+LEADER_METHODS = ("ipopt", "piqp", "daqp")
+FOLLOWER_METHODS = ("ipopt", "sqp")
+
+
 @dataclass(frozen=True)
 class SolverSpec:
-    """Ipopt settings of every agent's OCP."""
+    """Ipopt settings of every agent's OCP, and the faster method of each role."""
 
+    leader_method: str = "ipopt"
+    """The leader's OCP is a convex QP: "ipopt" (the paper's solver), "piqp" (CasADi's
+    qpsol with the PIQP interior-point QP solver) or "daqp" (the QP condensed to its inputs,
+    solved by the DAQP active-set solver; not with a soft roll bound); Ipopt when the fast
+    one fails, counted."""
+    follower_method: str = "ipopt"
+    """"ipopt", or "sqp" (CasADi's sqpmethod, its QPs by PIQP, warm-started from the
+    shifted plan; Ipopt when it fails, counted)."""
     max_iter: int = 200
     tol: float = 1e-8
     max_wall_time_s: float = 0.5
@@ -404,6 +416,8 @@ class SolverSpec:
     start a few seconds longer per problem shape."""
 
     def validate(self, path: str) -> None:
+        _one_of(f"{path}.leader_method", self.leader_method, LEADER_METHODS)
+        _one_of(f"{path}.follower_method", self.follower_method, FOLLOWER_METHODS)
         if self.max_iter < 1:
             raise ScenarioError(f"{path}.max_iter", f"must be >= 1, got {self.max_iter}")
         _require(path, self, positive=("tol", "max_wall_time_s"))

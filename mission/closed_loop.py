@@ -87,14 +87,18 @@ def run_closed_loop(
     scenario: Scenario,
     warm_start: bool = True,
     on_step: Callable[[int, int, dict[str, Decision]], None] | None = None,
+    controllers: dict[str, AgentController] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for its duration with every agent in this process.
 
-    ``on_step(k, steps, decisions)`` is called after each step with what every agent decided.
+    ``on_step(k, steps, decisions)`` is called after each step with what every agent decided;
+    ``controllers`` (agent -> AgentController of this scenario) are flown instead of new ones
+    (a caller that inspects them: bench/ocp.py records their problems).
     """
     plant = Plant(scenario)
     ids = scenario.agents.ids
-    controllers = {a: AgentController(scenario, a, warm_start=warm_start) for a in ids}
+    if controllers is None:
+        controllers = {a: AgentController(scenario, a, warm_start=warm_start) for a in ids}
     for c in controllers.values():
         c.warm_up()  # as the agent processes do: the first Ipopt call is the slow one
     trace = _Trace(scenario, plant)

@@ -1,0 +1,108 @@
+"""The fast methods of each role (solver.leader_method, solver.follower_method) against a
+tight Ipopt on problems recorded from a closed loop, and their fallback to Ipopt."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from agents.condensed import CondensedQP
+from agents.controller import AgentController
+from agents.solver_call import SolverCall
+from common import scenario as scn
+from common.model import NU, NX
+from mission.closed_loop import run_closed_loop
+
+
+@pytest.fixture(scope="module")
+def recorded() -> tuple[scn.Scenario, dict[str, AgentController]]:
+    """Two seconds of the paper mission under process noise (the bounds are reached), every
+    agent's problems recorded."""
+    scenario = scn.load(overrides={"noise.kind": "process", "seed": 3, "time.duration_s": 2.0})
+    controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids}
+    for c in controllers.values():
+        c.ocp.record = []
+    run_closed_loop(scenario, controllers=controllers)
+    return scenario, controllers
+
+
+def _tight(controller: AgentController) -> SolverCall:
+    ocp = controller.ocp
+    opts = {
+        k: v for k, v in ocp.ipopt_options["ipopt"].items() if not k.startswith(("warm_start", "mu_init"))
+    }
+    opts |= {"tol": 1e-12, "acceptable_tol": 1e-12, "bound_relax_factor": 0.0, "max_iter": 3000}
+    return SolverCall(ca.nlpsol("tight", "ipopt", ocp.problem_dict, {**ocp.ipopt_options, "ipopt": opts}))
+
+
+def _first_input(z: np.ndarray, horizon_steps: int) -> np.ndarray:
+    """The first input as a fraction of its bound (the decision variables are scaled so)."""
+    start = NX * (horizon_steps + 1)
+    return z[start : start + NU]
+
+
+@pytest.mark.parametrize(("method", "within"), [("daqp", 1e-6), ("piqp", 2e-2)])
+def test_the_leaders_qp_methods_give_the_tight_optimum(recorded, method, within) -> None:
+    """DAQP on the condensed QP is within 1e-6 of the bounds of a tight Ipopt on every
+    problem; PIQP at its 1e-9 tolerance only within about 1e-2 (bench/ocp.py --record)."""
+    scenario, controllers = recorded
+    leader = controllers[scenario.leader]
+    fast = AgentController(scn.load(overrides={"solver.leader_method": method}), scenario.leader).ocp
+    assert fast.method == method
+    tight = _tight(leader)
+    n = scenario.time.horizon_steps
+    problems = leader.ocp.record
+    assert len(problems) == 41
+    worst = 0.0
+    for args in problems:
+        expected = _first_input(tight(**args)["x"], n)
+        assert tight.stats()["success"]
+        got = fast.solve_problem(args)
+        assert got.success, got.status
+        worst = max(worst, float(np.max(np.abs(got.control / fast.params.input_bounds - expected))))
+    assert worst < within
+    assert fast.fast_failures == 0
+
+
+def test_the_condensed_qp_is_far_better_conditioned_than_the_sparse_one(recorded) -> None:
+    scenario, controllers = recorded
+    ocp = controllers[scenario.leader].ocp
+    condensed = np.linalg.eigvalsh(
+        CondensedQP(ocp.problem_dict, NX * (scenario.time.horizon_steps + 1)).hessian
+    )
+    assert condensed.min() > 0  # strictly convex in the inputs: one optimum
+    assert condensed.max() / condensed.min() < 1e7
+
+
+def test_the_followers_sqp_gives_the_tight_optimum(recorded) -> None:
+    """Nonconvex, and the SQP stops at tol 1e-8 on its own measure: within 5e-3 of the
+    bounds of the tight optimum on every problem here (1.8e-3 measured; Ipopt at the same
+    tol is within 4e-4; bench/ocp.py --record)."""
+    scenario, controllers = recorded
+    follower = controllers["f1"]
+    fast = AgentController(scn.load(overrides={"solver.follower_method": "sqp"}), "f1").ocp
+    tight = _tight(follower)
+    n = scenario.time.horizon_steps
+    worst = 0.0
+    for args in follower.ocp.record:
+        expected = _first_input(tight(**args)["x"], n)
+        got = fast.solve_problem(args)
+        assert got.success, got.status
+        worst = max(worst, float(np.max(np.abs(got.control / fast.params.input_bounds - expected))))
+    assert worst < 5e-3
+    assert fast.fast_failures == 0
+
+
+def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(recorded) -> None:
+    """One iteration is not enough for the SQP (nor for Ipopt): Ipopt is tried after the
+    SQP, and then the safe control is flown, never an exception."""
+    _, controllers = recorded
+    overrides = {"solver.follower_method": "sqp", "solver.max_iter": 1}
+    fast = AgentController(scn.load(overrides=overrides), "f1").ocp
+    last = controllers["f1"].ocp.record[-1]
+    cold = last | {k: np.zeros_like(last[k]) for k in ("x0", "lam_x0", "lam_g0")}  # far from the optimum
+    got = fast.solve_problem(cold)
+    assert fast.fast_failures == 1
+    assert not got.success and "sqp failed" in got.status and "ipopt" in got.status
+    assert np.all(np.isfinite(got.control))
