@@ -134,6 +134,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         run=run,
         out=str(Path(args.out).resolve()),
         realtime=args.realtime,
+        live_port=args.live_port if args.live else None,
         pki=None if pki is None else str(pki.resolve()),
     )
     run_dir = Path(args.out) / run
@@ -272,6 +273,10 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--out", default="runs", help="output directory; files go to OUT/<run>/")
     u.add_argument("--port", type=int, help="TCP port of the hub on 127.0.0.1 (default: a free one)")
     u.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock at dt")
+    u.add_argument(
+        "--live", action="store_true", help="serve the flight to Foxglove as it flies (ws://127.0.0.1:PORT)"
+    )
+    u.add_argument("--live-port", type=int, default=8765, help="the live view's port (Foxglove's is 8765)")
     u.add_argument("--quiet", action="store_true", help="no progress bar, only the final table")
     u.add_argument("--report", action="store_true", help="make the figures of `formation report` at the end")
     add_security_arguments(u)

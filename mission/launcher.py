@@ -54,6 +54,7 @@ def mission_commands(
     realtime: bool = False,
     python: str = sys.executable,
     pki: str | None = None,
+    live_port: int | None = None,
 ) -> list[ProcessSpec]:
     """The commands of every process, in start order.
 
@@ -61,6 +62,7 @@ def mission_commands(
     and the agents fetch the effective scenario from the plant's queryable.  ``host`` is
     the hub's address (``zenoh`` in docker-compose).  ``pki`` is the certificates'
     directory every process is given (mutual TLS); None runs them ``--insecure``.
+    ``live_port``: the logger serves the flight to Foxglove on that port (``--live``).
     """
     if topology not in TOPOLOGIES:
         raise ValueError(f"topology: must be one of {TOPOLOGIES}, got {topology!r}")
@@ -80,7 +82,10 @@ def mission_commands(
         specs.append(ProcessSpec(names.ROUTER, router, background=True))
     plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *common)
     specs.append(ProcessSpec(names.PLANT, plant + (("--realtime",) if realtime else ())))
-    specs.append(ProcessSpec(names.LOGGER, (python, "-m", "plant.logger", *bus, *common, "--out", out)))
+    live = ("--live", "--live-port", str(live_port)) if live_port is not None else ()
+    specs.append(
+        ProcessSpec(names.LOGGER, (python, "-m", "plant.logger", *bus, *common, "--out", out, *live))
+    )
     specs += [ProcessSpec(a, (python, "-m", "agents.run", "--id", a, *bus, *common)) for a in agents]
     return specs
 

@@ -95,10 +95,31 @@ class FlightLog:
         self._writer.add_metadata(SCENARIO_METADATA, {"toml_dict": json.dumps(scenario)})
         self.sync()
 
-    def _add_channel(self, topic: str, schema_id: int) -> None:
+    def _add_channel(self, topic: str, schema_id: int, message_encoding: str = "json") -> None:
         self._channels[topic] = self._writer.register_channel(
-            topic=topic, message_encoding="json", schema_id=schema_id
+            topic=topic, message_encoding=message_encoding, schema_id=schema_id
         )
+
+    def add_channel(
+        self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes, message_encoding: str
+    ) -> None:
+        """A channel of its own schema (the live view's Foxglove scene and plots)."""
+        with self._lock:
+            if self._closed or topic in self._channels:
+                return
+            schema_id = self._writer.register_schema(
+                name=schema_name, encoding=schema_encoding, data=schema_data
+            )
+            self._add_channel(topic, schema_id, message_encoding)
+
+    def write_bytes(self, topic: str, t_s: float, data: bytes) -> None:
+        """Append an encoded message to a channel made by :meth:`add_channel`."""
+        stamp = max(0, round(t_s * 1e9))
+        with self._lock:
+            if self._closed:
+                return
+            self._sequence += 1
+            self._writer.add_message(self._channels[topic], stamp, data, stamp, self._sequence)
 
     def write_message(self, msg: wire.Message, dt_s: float) -> None:
         """Append a wire message as its kind's JSON record (``dt_s`` stamps kinds without t_s)."""

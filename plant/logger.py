@@ -26,14 +26,16 @@ from common import scenario as scn
 from common.bus import Keys, add_bus_arguments
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
-from common.model import NU, NX
+from common.model import NU, NX, POSITION
 from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.succession import Claim, stands
 from plant.flight_log import FILE_NAME as FLIGHT_LOG
 from plant.flight_log import FlightLog, json_safe
+from plant.live_view import DEFAULT_PORT, LiveView
 from plant.metrics import score_scenario, score_with_handovers
+from plant.scene import TRAIL_STEPS, StepView
 from plant.tables import rmse_table
 
 
@@ -72,6 +74,9 @@ class Recorder:
         self.failsafe = {a: np.zeros(steps, dtype=bool) for a in scenario.agents.ids}
         self.solve_s: dict[str, dict[int, float]] = {a: {} for a in scenario.agents.ids}
         self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
+        self.estimates = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
+        self.plans: dict[str, dict[int, np.ndarray]] = {a: {} for a in scenario.agents.ids}
+        """Solved plans by step, until the scene feed has drawn their step."""
         self.end: wire.Event | None = None
         self.ended = threading.Event()
         self.aborted: str | None = None
@@ -113,12 +118,24 @@ class Recorder:
                     self.solve_s[msg.agent][msg.step] = msg.solve_s
                 if not msg.success:
                     self.fallbacks[msg.agent].add(msg.step)
+            elif isinstance(msg, wire.PlanBroadcast) and not msg.prior and 0 <= msg.step <= steps:
+                self.plans[msg.agent][msg.step] = msg.states
+            elif isinstance(msg, wire.EstimateReport) and 0 <= msg.step <= steps:
+                self.estimates[msg.agent][msg.step] = msg.state
             elif isinstance(msg, wire.Event) and msg.event == "end":
                 self.end = msg
                 self.ended.set()
             elif isinstance(msg, wire.Event):
                 self.watch.event(msg)
                 self.abort_if_lost()
+
+    def leader_at(self, step: int) -> str:
+        """Who led at ``step`` (the last handover at or before it); call under the lock."""
+        leader = self.scenario.leader
+        for h in self.handovers:
+            if h["step"] <= step:
+                leader = h["leader"]
+        return leader
 
     def abort_if_lost(self) -> None:
         """End the recording if the mission is lost (the plant aborted, or left for good)."""
@@ -228,6 +245,62 @@ class Recorder:
             return doc
 
 
+class SceneFeed:
+    """Draws each step of the flight, in order, once the truth of the step after it is in
+    (its plans, controls and solve times are in by then), and every step left at the end."""
+
+    def __init__(self, rec: Recorder, view: LiveView) -> None:
+        self.rec = rec
+        self.view = view
+        self.next_step = 0
+
+    def pump(self, final: bool = False) -> None:
+        steps = self.rec.scenario.time.steps
+        while self.next_step <= steps and (final or self._complete(self.next_step + 1)):
+            view = self._view_of(self.next_step)
+            if view.truth:
+                self.view.publish(view)
+            self.next_step += 1
+
+    def _complete(self, step: int) -> bool:
+        with self.rec.lock:
+            return step <= self.rec.scenario.time.steps and all(
+                not np.isnan(x[step, 0]) for x in self.rec.states.values()
+            )
+
+    def _view_of(self, k: int) -> StepView:
+        rec = self.rec
+        steps = rec.scenario.time.steps
+        with rec.lock:
+            truth = {a: x[k].copy() for a, x in rec.states.items() if not np.isnan(x[k, 0])}
+            interval = k < steps
+            view = StepView(
+                step=k,
+                t_s=k * rec.scenario.time.dt_s,
+                truth=truth,
+                leader=rec.leader_at(k),
+                failsafe=frozenset(a for a in truth if interval and rec.failsafe[a][k]),
+                departed=frozenset(
+                    a for a in truth if rec.presence is not None and not rec.presence.is_alive(a)
+                ),
+                plans={a: p for a in truth if (p := rec.plans[a].pop(k, None)) is not None},
+                trails={a: rec.states[a][max(0, k - TRAIL_STEPS) : k + 1][:, list(POSITION)] for a in truth},
+                estimates={
+                    a: rec.estimates[a][k].copy() for a in truth if not np.isnan(rec.estimates[a][k, 0])
+                },
+                controls={
+                    a: rec.controls[a][k].copy()
+                    for a in truth
+                    if interval and not np.isnan(rec.controls[a][k, 0])
+                },
+                solve_ms={a: rec.solve_s[a][k] * 1e3 for a in truth if k in rec.solve_s[a]},
+            )
+            for book in rec.plans.values():  # anything older can no longer be drawn
+                for old in [s for s in book if s < k]:
+                    del book[old]
+        return view
+
+
 def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(json_safe(doc), indent=2) + "\n", encoding="utf-8")
@@ -247,20 +320,30 @@ def main(argv: list[str] | None = None) -> int:
         "plant.logger",
         build_parser(),
         lambda _a: names.LOGGER,
-        lambda ctx, a: record_run(ctx, Path(a.out)),
+        lambda ctx, a: record_run(ctx, Path(a.out), a.live_port if a.live else None, a.live_host),
         argv,
     )
 
 
-def record_run(ctx: ProcessContext, out: Path) -> int:
-    """The logger's process body: record until the end, then score and write the outputs."""
+def record_run(
+    ctx: ProcessContext, out: Path, live_port: int | None = None, live_host: str = "127.0.0.1"
+) -> int:
+    """The logger's process body: record until the end, then score and write the outputs;
+    with ``live_port``, serve the flight to Foxglove as it flies (plant/live_view.py)."""
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
     flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
+    view = LiveView(scenario, flight, live_port, live_host)
+    ctx.on_close(view.close)
+    if view.port is not None:
+        log.info(
+            "live view on ws://%s:%d (Foxglove: open connection, Foxglove WebSocket)", live_host, view.port
+        )
     watch = PlantWatch(scenario.runtime.start_timeout_s)
     presence = Presence(ctx.session, keys, on_change=watch.changed)
     ctx.on_close(presence.undeclare)
     rec = Recorder(scenario, log, flight, ctx.run_nonce, presence, watch)
+    feed = SceneFeed(rec, view)
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
@@ -271,6 +354,7 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
     cpu = CpuMeter()
     cpu.start()  # the logger idles until step 0: its CPU is the mission's
     while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
+        feed.pump()
         rec.sync_if_due()
         rec.abort_if_lost()
     if rec.aborted is not None:
@@ -280,6 +364,7 @@ def record_run(ctx: ProcessContext, out: Path) -> int:
         deadline = time.monotonic() + 2.0
         while not rec.truth_complete(rec.end.step) and time.monotonic() < deadline:
             time.sleep(0.01)
+    feed.pump(final=True)
     doc = rec.metrics(run)
     write_outputs(out / run, doc, rec)
     pub_metrics.put(wire.encode_document("metrics", doc))
@@ -299,6 +384,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_arguments(parser, file_default=False)
     add_bus_arguments(parser)
     parser.add_argument("--out", default="runs", help="output directory; files go to OUT/<run>/")
+    parser.add_argument("--live", action="store_true", help="serve the flight to Foxglove as it flies")
+    parser.add_argument(
+        "--live-port", type=int, default=DEFAULT_PORT, help="the live view's port (0: any free)"
+    )
+    parser.add_argument(
+        "--live-host", default="127.0.0.1", help="the live view's address (0.0.0.0: every one)"
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
 
