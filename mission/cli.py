@@ -135,6 +135,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         out=str(Path(args.out).resolve()),
         realtime=args.realtime,
         live_port=args.live_port if args.live else None,
+        live_wait_s=args.live_wait_s,
         pki=None if pki is None else str(pki.resolve()),
     )
     run_dir = Path(args.out) / run
@@ -277,6 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--live", action="store_true", help="serve the flight to Foxglove as it flies (ws://127.0.0.1:PORT)"
     )
     u.add_argument("--live-port", type=int, default=8765, help="the live view's port (Foxglove's is 8765)")
+    u.add_argument(
+        "--live-wait-s",
+        type=float,
+        default=0.0,
+        help="with --live: wait this long (s) for Foxglove to connect",
+    )
     u.add_argument("--quiet", action="store_true", help="no progress bar, only the final table")
     u.add_argument("--report", action="store_true", help="make the figures of `formation report` at the end")
     add_security_arguments(u)

@@ -55,6 +55,7 @@ def mission_commands(
     python: str = sys.executable,
     pki: str | None = None,
     live_port: int | None = None,
+    live_wait_s: float = 0.0,
 ) -> list[ProcessSpec]:
     """The commands of every process, in start order.
 
@@ -62,7 +63,8 @@ def mission_commands(
     and the agents fetch the effective scenario from the plant's queryable.  ``host`` is
     the hub's address (``zenoh`` in docker-compose).  ``pki`` is the certificates'
     directory every process is given (mutual TLS); None runs them ``--insecure``.
-    ``live_port``: the logger serves the flight to Foxglove on that port (``--live``).
+    ``live_port``: the logger serves the flight to Foxglove on that port (``--live``),
+    having waited up to ``live_wait_s`` (s) for a viewer.
     """
     if topology not in TOPOLOGIES:
         raise ValueError(f"topology: must be one of {TOPOLOGIES}, got {topology!r}")
@@ -83,6 +85,7 @@ def mission_commands(
     plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *common)
     specs.append(ProcessSpec(names.PLANT, plant + (("--realtime",) if realtime else ())))
     live = ("--live", "--live-port", str(live_port)) if live_port is not None else ()
+    live += ("--live-wait-s", str(live_wait_s)) if live and live_wait_s > 0 else ()
     specs.append(
         ProcessSpec(names.LOGGER, (python, "-m", "plant.logger", *bus, *common, "--out", out, *live))
     )

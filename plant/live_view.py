@@ -10,6 +10,7 @@ simulated time: a lockstep mission faster than real time still plays coherently.
 from __future__ import annotations
 
 import json
+import threading
 from typing import Any
 
 import foxglove
@@ -23,6 +24,23 @@ from plant.scene import SceneBuilder, StepView
 SCENE_TOPIC = "/scene"
 DEFAULT_PORT = 8765
 """Foxglove's conventional WebSocket port."""
+
+
+def plot_topics(agents: tuple[str, ...]) -> list[str]:
+    """Every plot channel of a flight of ``agents`` (plant/scene.py's SceneBuilder.plots)."""
+    per_agent = [f"/plot/{kind}/{a}" for kind in ("control", "solve", "estimate") for a in agents]
+    return ["/plot/tracking", "/plot/pairs", *per_agent]
+
+
+class _SceneWatch(foxglove.ServerListener):
+    """Tells when a viewer subscribes to the scene."""
+
+    def __init__(self, watched: threading.Event) -> None:
+        self._watched = watched
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        if channel.topic == SCENE_TOPIC:
+            self._watched.set()
 
 
 def plot_schema(topic: str) -> dict[str, Any]:
@@ -51,10 +69,18 @@ class LiveView:
             name=scene_schema.name, encoding=scene_schema.encoding, data=scene_schema.data
         )
         self._add(SCENE_TOPIC, self._scene_schema, "protobuf")
+        for topic in plot_topics(scenario.agents.ids):  # all at once: a viewer sees them on connecting
+            self._add(topic, plot_schema(topic), "json")
         self._server = None
+        self.watched = threading.Event()
+        """Set when a viewer subscribes to the scene."""
         if port is not None:
             self._server = foxglove.start_server(
-                name=f"quad-formation {scenario.name}", host=host, port=port, context=self._context
+                name=f"quad-formation {scenario.name}",
+                host=host,
+                port=port,
+                context=self._context,
+                server_listener=_SceneWatch(self.watched),
             )
         self.frames = 0
 
@@ -84,8 +110,6 @@ class LiveView:
         stamp = max(0, round(view.t_s * 1e9))
         self._log(SCENE_TOPIC, self.builder.scene(view).encode(), stamp, view.t_s)
         for topic, record in self.builder.plots(view).items():
-            if topic not in self._channels:
-                self._add(topic, plot_schema(topic), "json")
             self._log(topic, orjson.dumps(record), stamp, view.t_s)
         self.frames += 1
 

@@ -320,21 +320,33 @@ def main(argv: list[str] | None = None) -> int:
         "plant.logger",
         build_parser(),
         lambda _a: names.LOGGER,
-        lambda ctx, a: record_run(ctx, Path(a.out), a.live_port if a.live else None, a.live_host),
+        lambda ctx, a: record_run(
+            ctx, Path(a.out), a.live_port if a.live else None, a.live_host, a.live_wait_s
+        ),
         argv,
     )
 
 
 def record_run(
-    ctx: ProcessContext, out: Path, live_port: int | None = None, live_host: str = "127.0.0.1"
+    ctx: ProcessContext,
+    out: Path,
+    live_port: int | None = None,
+    live_host: str = "127.0.0.1",
+    live_wait_s: float = 0.0,
 ) -> int:
     """The logger's process body: record until the end, then score and write the outputs;
-    with ``live_port``, serve the flight to Foxglove as it flies (plant/live_view.py)."""
+    with ``live_port``, serve the flight to Foxglove as it flies (plant/live_view.py), after
+    waiting up to ``live_wait_s`` (s) for a viewer to subscribe before saying it is here
+    (the plant starts once it is)."""
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
     flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
     view = LiveView(scenario, flight, live_port, live_host)
     ctx.on_close(view.close)
+    if live_wait_s > 0 and view.port is not None:
+        log.info("waiting up to %.0f s for a viewer on ws://%s:%d", live_wait_s, live_host, view.port)
+        if not view.watched.wait(live_wait_s):
+            log.info("no viewer after %.0f s; recording without", live_wait_s)
     if view.port is not None:
         log.info(
             "live view on ws://%s:%d (Foxglove: open connection, Foxglove WebSocket)", live_host, view.port
@@ -390,6 +402,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--live-host", default="127.0.0.1", help="the live view's address (0.0.0.0: every one)"
+    )
+    parser.add_argument(
+        "--live-wait-s",
+        type=float,
+        default=0.0,
+        help="with --live: wait this long (s) for a viewer before the mission may start",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser

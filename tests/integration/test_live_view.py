@@ -1,0 +1,184 @@
+"""The live view (plant/live_view.py): a client speaking Foxglove's WebSocket protocol to a
+live mission sees every agent's pose at every step as the flight log has it, and a
+viewer, one that comes and goes, or none change no figure of the flight."""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+from websockets.sync.client import connect
+
+from common.model import PHI, POSITION
+from mission.launcher import free_port
+
+pytestmark = [pytest.mark.integration]
+FLIGHT = ("--duration", "3")  # the paper's noise: the bodies roll
+SCORES = ("tracking_rmse_m", "formation_rmse_m", "pair_distance_rmse_m", "failsafe_steps", "steps_completed")
+
+
+def protobuf_class(schema_name: str, descriptor_set: bytes) -> type:
+    """The message class of a Foxglove protobuf schema, from its FileDescriptorSet."""
+    pool = descriptor_pool.DescriptorPool()
+    for fd in descriptor_pb2.FileDescriptorSet.FromString(descriptor_set).file:
+        pool.Add(fd)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
+
+
+@dataclass
+class Viewer:
+    """A Foxglove WebSocket client (protocol foxglove.sdk.v1) on its own thread: it
+    subscribes to every channel advertised and keeps what it receives, decoded, by topic.
+    ``flap_s``: it drops the connection after that long and comes back, until the end."""
+
+    port: int
+    flap_s: float | None = None
+    received: dict[str, list[tuple[int, object]]] = field(default_factory=dict)
+    connections: int = 0
+    stop: threading.Event = field(default_factory=threading.Event)
+
+    def start(self) -> threading.Thread:
+        thread = threading.Thread(target=self._run, daemon=True)
+        thread.start()
+        return thread
+
+    def _run(self) -> None:
+        deadline = time.monotonic() + 120
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            try:
+                with connect(
+                    f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=2
+                ) as ws:
+                    self.connections += 1
+                    self._session(ws)
+            except (OSError, TimeoutError, Exception):  # not up yet, or gone at the end
+                time.sleep(0.05)
+            if self.flap_s is None and self.connections:
+                return
+
+    def _session(self, ws) -> None:
+        channels: dict[int, dict] = {}
+        decoders: dict[int, object] = {}
+        until = None if self.flap_s is None else time.monotonic() + self.flap_s
+        while not self.stop.is_set() and (until is None or time.monotonic() < until):
+            try:
+                frame = ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            if isinstance(frame, str):
+                msg = json.loads(frame)
+                if msg["op"] == "advertise":
+                    subs = []
+                    for ch in msg["channels"]:
+                        sub_id = len(channels) + 1
+                        channels[sub_id] = ch
+                        if ch["encoding"] == "protobuf":
+                            decoders[sub_id] = protobuf_class(
+                                ch["schemaName"], base64.b64decode(ch["schema"])
+                            )
+                        subs.append({"id": sub_id, "channelId": ch["id"]})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                continue
+            op, sub_id, log_time = struct.unpack_from("<BIQ", frame)
+            assert op == 1
+            payload = frame[13:]
+            ch = channels[sub_id]
+            decoded = decoders[sub_id].FromString(payload) if sub_id in decoders else json.loads(payload)
+            self.received.setdefault(ch["topic"], []).append((log_time, decoded))
+
+
+def _fly(tmp_path: Path, name: str, viewer: Viewer | None) -> Path:
+    """``formation up`` with the live view (and a viewer) or without; the run's directory."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "mission.cli",
+        "up",
+        "--quiet",
+        "--out",
+        str(tmp_path),
+        "--run",
+        name,
+        *FLIGHT,
+    ]
+    if viewer is not None:
+        cmd += ["--live", "--live-port", str(viewer.port), "--live-wait-s", "60"]
+        thread = viewer.start()
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    if viewer is not None:
+        viewer.stop.set()
+        thread.join(10)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return tmp_path / name
+
+
+def _same_flight(a: Path, b: Path) -> None:
+    ma, mb = (json.loads((r / "metrics.json").read_text()) for r in (a, b))
+    assert {k: ma[k] for k in SCORES} == {k: mb[k] for k in SCORES}
+    with np.load(a / "trajectories.npz") as ta, np.load(b / "trajectories.npz") as tb:
+        assert set(ta) == set(tb)
+        for key in ta:
+            assert np.array_equal(ta[key], tb[key]), key
+
+
+def test_a_live_viewer_sees_every_pose_and_no_viewer_changes_the_flight(tmp_path: Path) -> None:
+    watched = Viewer(free_port())
+    live = _fly(tmp_path, "watched", watched)
+    steps = json.loads((live / "metrics.json").read_text())["steps_completed"]
+    with np.load(live / "trajectories.npz") as truth:
+        states = {k.removeprefix("states_"): truth[k] for k in truth if k.startswith("states_")}
+
+    # every agent's pose at every step, as the flight log's truth (to 1e-9)
+    scenes = watched.received["/scene"]
+    assert [t for t, _ in scenes] == [round(k * 0.05 * 1e9) for k in range(steps + 1)]
+    for k, (_, scene) in enumerate(scenes):
+        bodies = {
+            e.id.removeprefix("quad/"): e.cubes[0].pose for e in scene.entities if e.id.startswith("quad/")
+        }
+        assert set(bodies) == set(states)
+        for agent, pose in bodies.items():
+            y, z = states[agent][k, list(POSITION)]
+            assert (
+                abs(pose.position.y - y) < 1e-9 and abs(pose.position.z - z) < 1e-9 and pose.position.x == 0
+            )
+            assert abs(pose.orientation.x - np.sin(states[agent][k, PHI] / 2)) < 1e-9
+    tracking = watched.received["/plot/tracking"]
+    assert len(tracking) == steps + 1 and all(np.isfinite(r["error_m"]) for _, r in tracking)
+    assert {"/plot/pairs", "/plot/control/f1", "/plot/solve/leader", "/plot/estimate/f2"} <= set(
+        watched.received
+    )
+
+    # the same scene in the file: it validates, and its scene decodes with the Foxglove schema
+    with (live / "flight.mcap").open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        from_file = [
+            (msg.log_time, protobuf_class(schema.name, schema.data).FromString(msg.data))
+            for schema, _, msg in reader.iter_messages(topics=["/scene"])
+        ]
+    assert [(t, m.SerializeToString()) for t, m in from_file] == [
+        (t, m.SerializeToString()) for t, m in scenes
+    ]
+
+    flapping = Viewer(free_port(), flap_s=0.2)
+    _same_flight(live, _fly(tmp_path, "flapping", flapping))
+    assert flapping.connections >= 2
+    _same_flight(live, _fly(tmp_path, "unwatched", None))
+
+    report = subprocess.run(
+        [sys.executable, "-m", "mission.cli", "report", str(live)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert report.returncode == 0, report.stderr[-2000:]
