@@ -2,7 +2,11 @@
 per-step time split into solve and bus overhead, start-up time.
 
 Prints one JSON document.  Run: ``.venv/bin/python -m bench.mission [--topology peer|router]
-[--noise none|process|localisation|both] [--realtime] [--insecure]``.
+[--noise none|process|localisation|both] [--realtime] [--insecure] [--viewer]``.
+
+``--viewer``: the logger serves the live view (``--live``) and a Foxglove WebSocket client
+(``python -m plant.viewer``) watches the whole mission: its wall time against a run
+without is what the view costs.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ def main() -> None:
     parser.add_argument(
         "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"
     )
+    parser.add_argument("--viewer", action="store_true", help="with the live view and a viewer watching")
     args = parser.parse_args()
     scenario = scn.load(overrides={"noise.kind": args.noise})
     with tempfile.TemporaryDirectory() as tmp:
@@ -42,6 +47,7 @@ def main() -> None:
             topology=args.topology,
             realtime=args.realtime,
             pki=None if pki is None else str(pki),
+            live=args.viewer,
         )
     wall = doc["wall_s"]
     print(
@@ -52,6 +58,7 @@ def main() -> None:
                 "noise": args.noise,
                 "realtime": args.realtime,
                 "transport": "tcp (insecure)" if args.insecure else "mutual TLS",
+                "viewer": args.viewer,
                 "exit_codes": codes,
                 "steps": doc["steps"],
                 "mission_wall_s": wall,

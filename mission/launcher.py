@@ -181,12 +181,15 @@ def run_mission(
     timeout_s: float = 600.0,
     pki: str | None = None,
     alongside: Callable[[int], list[ProcessSpec]] | None = None,
+    live: bool = False,
 ) -> tuple[dict[str, int | None], dict, float]:
     """Fly one mission to its end: (exit codes, metrics document, wall time incl. start-up s);
     over mutual TLS with the certificates in ``pki``, plain TCP without.  ``alongside(port)``:
     more processes started after the mission's own (an attacker, bench/flood.py; background
-    ones are stopped with the mission)."""
+    ones are stopped with the mission).  ``live``: the logger serves the live view and a
+    Foxglove client (plant/viewer.py) watches it from before the start."""
     port = free_port()
+    live_port = free_port() if live else None
     specs = mission_commands(
         agents,
         scenario_args=scenario_args,
@@ -196,7 +199,12 @@ def run_mission(
         out=str(out),
         realtime=realtime,
         pki=pki,
+        live_port=live_port,
+        live_wait_s=60.0 if live else 0.0,
     )
+    if live_port is not None:
+        viewer = (sys.executable, "-m", "plant.viewer", "--port", str(live_port))
+        specs.append(ProcessSpec("viewer", viewer, background=True))
     if alongside is not None:
         specs += alongside(port)
     t0 = time.monotonic()

@@ -164,14 +164,16 @@ class SceneBuilder:
     def _pair_errors(self, view: StepView) -> dict[tuple[str, str], float]:
         """Each formation pair under the current leader -> |distance - desired| (m)."""
         geometry = self.scenario.formation_geometry(view.leader)
+        order = {a: i for i, a in enumerate(self.scenario.agents.ids)}
         errors = {}
         for a in view.truth:
             if a == view.leader:
                 continue
             for b, desired in geometry.neighbours(a).items():
-                if b in view.truth and (b, a) not in errors:
+                pair = (a, b) if order[a] < order[b] else (b, a)  # named in the scenario's order
+                if b in view.truth and pair not in errors:
                     d = float(np.linalg.norm(view.truth[a][list(POSITION)] - view.truth[b][list(POSITION)]))
-                    errors[(a, b)] = abs(d - desired)
+                    errors[pair] = abs(d - desired)
         return errors
 
 

@@ -4,98 +4,22 @@ viewer, one that comes and goes, or none change no figure of the flight."""
 
 from __future__ import annotations
 
-import base64
 import json
-import struct
 import subprocess
 import sys
-import threading
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
-from websockets.sync.client import connect
 
 from common.model import PHI, POSITION
 from mission.launcher import free_port
+from plant.viewer import Viewer, protobuf_class
 
 pytestmark = [pytest.mark.integration]
 FLIGHT = ("--duration", "3")  # the paper's noise: the bodies roll
 SCORES = ("tracking_rmse_m", "formation_rmse_m", "pair_distance_rmse_m", "failsafe_steps", "steps_completed")
-
-
-def protobuf_class(schema_name: str, descriptor_set: bytes) -> type:
-    """The message class of a Foxglove protobuf schema, from its FileDescriptorSet."""
-    pool = descriptor_pool.DescriptorPool()
-    for fd in descriptor_pb2.FileDescriptorSet.FromString(descriptor_set).file:
-        pool.Add(fd)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
-
-
-@dataclass
-class Viewer:
-    """A Foxglove WebSocket client (protocol foxglove.sdk.v1) on its own thread: it
-    subscribes to every channel advertised and keeps what it receives, decoded, by topic.
-    ``flap_s``: it drops the connection after that long and comes back, until the end."""
-
-    port: int
-    flap_s: float | None = None
-    received: dict[str, list[tuple[int, object]]] = field(default_factory=dict)
-    connections: int = 0
-    stop: threading.Event = field(default_factory=threading.Event)
-
-    def start(self) -> threading.Thread:
-        thread = threading.Thread(target=self._run, daemon=True)
-        thread.start()
-        return thread
-
-    def _run(self) -> None:
-        deadline = time.monotonic() + 120
-        while not self.stop.is_set() and time.monotonic() < deadline:
-            try:
-                with connect(
-                    f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=2
-                ) as ws:
-                    self.connections += 1
-                    self._session(ws)
-            except (OSError, TimeoutError, Exception):  # not up yet, or gone at the end
-                time.sleep(0.05)
-            if self.flap_s is None and self.connections:
-                return
-
-    def _session(self, ws) -> None:
-        channels: dict[int, dict] = {}
-        decoders: dict[int, object] = {}
-        until = None if self.flap_s is None else time.monotonic() + self.flap_s
-        while not self.stop.is_set() and (until is None or time.monotonic() < until):
-            try:
-                frame = ws.recv(timeout=0.2)
-            except TimeoutError:
-                continue
-            if isinstance(frame, str):
-                msg = json.loads(frame)
-                if msg["op"] == "advertise":
-                    subs = []
-                    for ch in msg["channels"]:
-                        sub_id = len(channels) + 1
-                        channels[sub_id] = ch
-                        if ch["encoding"] == "protobuf":
-                            decoders[sub_id] = protobuf_class(
-                                ch["schemaName"], base64.b64decode(ch["schema"])
-                            )
-                        subs.append({"id": sub_id, "channelId": ch["id"]})
-                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                continue
-            op, sub_id, log_time = struct.unpack_from("<BIQ", frame)
-            assert op == 1
-            payload = frame[13:]
-            ch = channels[sub_id]
-            decoded = decoders[sub_id].FromString(payload) if sub_id in decoders else json.loads(payload)
-            self.received.setdefault(ch["topic"], []).append((log_time, decoded))
 
 
 def _fly(tmp_path: Path, name: str, viewer: Viewer | None) -> Path:
