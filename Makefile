@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 
 ## the paper's mission, every process on this machine
 mission: $(STAMP)
-	$(VENV)/bin/formation up
+	$(VENV)/bin/formation up $(ARGS)
 
 ## the paper's open-loop experiment (Table III) and the single-process closed loop
 paper: $(STAMP)
