@@ -109,6 +109,12 @@ class AgentController:
         return self.role.ocp
 
     @property
+    def fast_failures(self) -> int:
+        """Solves whose fast method (solver.leader_method / follower_method) failed and Ipopt
+        took over, over every role flown."""
+        return sum(r.ocp.fast_failures for r in self._roles.values())
+
+    @property
     def plan_sources(self) -> tuple[str, ...]:
         """Agents whose plans this controller needs: its neighbours and, for a follower, the leader."""
         needed = list(self.neighbours)

@@ -333,8 +333,8 @@ class AgentProcess:
         return (
             f"{self.steps_done} steps ({self.cpu.summary(self.steps_done)}), {self.failures} solver "
             f"fallbacks, {self.stale_plans} stale plans, {self.plans_asked} plans asked for again "
-            f"({self.plans_recovered} recovered), "
-            f"{self.link.dropped} messages lost, "
+            f"({self.plans_recovered} recovered), {self.link.dropped} messages lost, "
+            f"{self.ctl.fast_failures} fast-method solves taken over by Ipopt, "
             f"rejected {self.rejects.counts() or 'none'}"
         )
 
