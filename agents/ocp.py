@@ -367,6 +367,10 @@ def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
     return bool(stats.get("success", False)) and bool(np.all(np.isfinite(sol["x"])))
 
 
+SQP_MAX_ITER = 20
+"""Iterations the follower's SQP may take before Ipopt takes over."""
+
+
 def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> ca.Function | CondensedQP:
     """The fast method's solver of ``problem`` (CasADi x/p/f/g; ``n_dyn`` state variables
     first), called like Ipopt's nlpsol: "piqp" (a convex QP: CasADi's qpsol), "daqp" (the
@@ -382,11 +386,14 @@ def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> c
         opts = {
             "qpsol": "piqp",
             "qpsol_options": piqp,
-            "max_iter": int(solver.max_iter),
+            # a few QPs a step (2 on the paper's problems); a failing SQP gives up early
+            "max_iter": min(int(solver.max_iter), SQP_MAX_ITER),
             "tol_pr": float(solver.tol),
             "tol_du": float(solver.tol),
-            # the distance terms make the exact Hessian indefinite; PIQP needs a convex QP
-            "convexify_strategy": "regularize",
+            # the distance terms make the exact Hessian indefinite; PIQP needs a convex QP.
+            # Clipping its negative eigenvalues works where a uniform regularisation did not
+            # (a wedge follower with 4 neighbours: 1 of 11 problems solved in 200 iterations)
+            "convexify_strategy": "eigen-clip",
             "print_header": False,
             "print_iteration": False,
             "print_status": False,
