@@ -37,12 +37,12 @@ from common import scenario as scn
 from common.errors import SetupError
 from common.pki import make_pki
 from lab.link import LinkState
-from mission.launcher import Mission, ProcessSpec, mission_commands
+from mission.launcher import LAB_PORT, LAB_SUBNET, Mission, ProcessSpec, host_commands, hosts_of
 
-SUBNET = "10.77.0"
+SUBNET = LAB_SUBNET
 BRIDGE = "lab0"
 UNSHARE = ("unshare", "--user", "--map-root-user", "--net", "--mount", "--pid", "--fork", "--kill-child")
-PORT = 7447
+PORT = LAB_PORT
 
 
 @dataclass(frozen=True)
@@ -99,11 +99,6 @@ def available() -> str | None:
     if out.returncode != 0:
         return f"network lab: namespaces are not allowed here ({out.stderr.decode().strip()[:120]})"
     return None
-
-
-def hosts_of(agents: tuple[str, ...]) -> dict[str, str]:
-    """Host name -> address: the plant's host first (plant and logger), then one per agent."""
-    return {name: f"{SUBNET}.{i + 1}" for i, name in enumerate(("plant", *agents))}
 
 
 def _ip(*args: str, netns: str | None = None) -> None:
@@ -168,40 +163,6 @@ def set_link(links: Path, host: str, up: bool) -> None:
     path = links / f"{host}.json"
     state = LinkState.read(path)
     LinkState(state.delay_ms, state.loss, up).write(path)
-
-
-def host_commands(
-    agents: tuple[str, ...],
-    hosts: dict[str, str],
-    out: str,
-    pki: str,
-    extra: tuple[str, ...],
-    lease_ms: int | None = None,
-    python: str = sys.executable,
-) -> list[tuple[str, ProcessSpec]]:
-    """The mission's commands with the host each runs on, each peer listening on its
-    host's address (and with ``--lease-ms`` when given: every process's transport lease).
-    The same commands on real hosts are docs/compose-hosts.yml (mission.compose)."""
-    specs = mission_commands(
-        agents,
-        scenario_args=extra,
-        host=hosts["plant"],
-        port=PORT,
-        run="lab",
-        out=out,
-        python=python,
-        pki=pki,
-    )
-    placed = []
-    for spec in specs:
-        host = spec.name if spec.name in hosts else "plant"
-        argv = spec.argv
-        if spec.name != "plant":  # a peer's own listener, on its host's address
-            argv = (*argv, "--listen", f"tls/{hosts[host]}:0")
-        if lease_ms is not None:
-            argv = (*argv, "--lease-ms", str(lease_ms))
-        placed.append((host, ProcessSpec(spec.name, argv, spec.background)))
-    return placed
 
 
 def lab_specs(

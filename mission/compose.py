@@ -12,8 +12,7 @@ from pathlib import Path
 from common import names
 from common.bus import tls_config
 from common.pki import ROUTER_CONFIG, Credentials
-from lab.netlab import host_commands, hosts_of
-from mission.launcher import mission_commands
+from mission.launcher import host_commands, hosts_of, mission_commands
 
 IMAGE = "quad-formation:0.1.0"
 SCENARIO_IN_CONTAINER = "/scenarios/paper.toml"

@@ -215,3 +215,47 @@ def run_mission(
     metrics = out / run / "metrics.json"
     doc = json.loads(metrics.read_text()) if metrics.exists() else {}
     return codes, doc, total
+
+
+LAB_SUBNET = "10.77.0"
+"""The network lab's addresses (lab/netlab.py), also those of docs/compose-hosts.yml."""
+LAB_PORT = 7447
+
+
+def hosts_of(agents: tuple[str, ...]) -> dict[str, str]:
+    """Host name -> address: the plant's host first (plant and logger), then one per agent."""
+    return {name: f"{LAB_SUBNET}.{i + 1}" for i, name in enumerate(("plant", *agents))}
+
+
+def host_commands(
+    agents: tuple[str, ...],
+    hosts: dict[str, str],
+    out: str,
+    pki: str,
+    extra: tuple[str, ...],
+    lease_ms: int | None = None,
+    python: str = sys.executable,
+) -> list[tuple[str, ProcessSpec]]:
+    """The mission's commands with the host each runs on, each peer listening on its
+    host's address (and with ``--lease-ms`` when given: every process's transport lease).
+    The same commands on real hosts are docs/compose-hosts.yml (mission.compose)."""
+    specs = mission_commands(
+        agents,
+        scenario_args=extra,
+        host=hosts["plant"],
+        port=LAB_PORT,
+        run="lab",
+        out=out,
+        python=python,
+        pki=pki,
+    )
+    placed = []
+    for spec in specs:
+        host = spec.name if spec.name in hosts else "plant"
+        argv = spec.argv
+        if spec.name != "plant":  # a peer's own listener, on its host's address
+            argv = (*argv, "--listen", f"tls/{hosts[host]}:0")
+        if lease_ms is not None:
+            argv = (*argv, "--lease-ms", str(lease_ms))
+        placed.append((host, ProcessSpec(spec.name, argv, spec.background)))
+    return placed

@@ -12,9 +12,9 @@ import pytest
 import yaml
 
 from common import scenario as scn
-from lab.netlab import hosts_of, lab_specs
+from lab.netlab import lab_specs
 from mission.compose import hosts_compose_yaml
-from mission.launcher import mission_commands
+from mission.launcher import hosts_of, mission_commands
 
 ROOT = Path(__file__).resolve().parent.parent
 
