@@ -90,7 +90,7 @@ class AgentProcess:
         # what we broadcast, kept to be asked for again: (step, prior) -> payload
         self._sent: dict[tuple[int, bool], bytes] = {}
         self._sent_lock = threading.Lock()
-        ctx.hold(ctx.session.declare_queryable(ctx.keys.of(wire.PlanBroadcast, agent), self._on_plan_query))
+        ctx.hold(ctx.session.declare_queryable(ctx.keys.plans_held(agent), self._on_plan_query))
         self.plans_asked = 0
         self.plans_recovered = 0
         self.pub_control = ctx.publisher(ctx.keys.of(wire.Control, agent))
@@ -295,7 +295,7 @@ class AgentProcess:
         come to :meth:`_on_plan_reply`, through the same checks as a broadcast one)."""
         for source in missing:
             self.plans_asked += 1
-            key = self.ctx.keys.of(wire.PlanBroadcast, source)
+            key = self.ctx.keys.plans_held(source)
             self.ctx.session.get(f"{key}?step={step}", self._on_plan_reply, timeout=ASK_TIMEOUT_S)
 
     def _on_plan_query(self, query: zenoh.Query) -> None:

@@ -8,7 +8,7 @@ certificates, so every process and the router load the same rules, never hand-co
 - plant: puts ``measurement/*``, ``truth/*``, ``event``; serves and answers ``scenario``;
   token ``alive/plant``; is sent ``control/*``.
 - agent X: puts ``plan/X``, ``control/X``, ``estimate/X``; tokens ``alive/X``, ``leader/X/<term>``;
-  asks ``scenario`` and ``plan/*``; serves and answers ``plan/X``; is sent
+  asks ``scenario`` and ``plans/*``; serves and answers ``plans/X`` (the plans it holds); is sent
   ``measurement/X``, ``plan/*``, ``event``.
 - logger: puts ``metrics``; token ``alive/logger``; asks ``scenario``; is sent everything.
 - observer: token ``alive/observer``; asks ``scenario``; is sent everything.
@@ -122,11 +122,11 @@ def access_control(
                 rule(f"{ident}:scenario", ["declare_queryable", "reply"], "ingress", _keys("scenario"))
             )
         else:
-            asks = _keys("scenario", *(("plan/*",) if ident in agents else ()))
+            asks = _keys("scenario", *(("plans/*",) if ident in agents else ()))
             ids.append(rule(f"{ident}:ask", ["query"], "ingress", asks))
         if ident in agents:  # its own plans, asked for again by a neighbour that lost one
             ids.append(
-                rule(f"{ident}:plans", ["declare_queryable", "reply"], "ingress", _keys(f"plan/{ident}"))
+                rule(f"{ident}:plans", ["declare_queryable", "reply"], "ingress", _keys(f"plans/{ident}"))
             )
         policies.append({"rules": [r for r in ids if r is not None], "subjects": [ident]})
     subjects = [_subject(ident, session_ids) for ident in identities]

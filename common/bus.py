@@ -130,6 +130,12 @@ class Keys:
         """The key an agent's messages of class ``kind`` travel on (``measurement/f1``)."""
         return f"{self.prefix}/{KINDS.of(kind).name}/{agent}"
 
+    def plans_held(self, agent: str) -> str:
+        """Where ``agent`` answers for the plans it still holds (``plans/f1?step=k``): a key
+        of its own, not ``plan/f1``, since a queryable on the key a session publishes on
+        cost every put about 0.4 ms a step (bench/mission.py)."""
+        return f"{self.prefix}/plans/{agent}"
+
     def every(self, kind: type) -> str:
         """Every agent's messages of class ``kind`` (``control/*``)."""
         return self.all(KINDS.of(kind).name)

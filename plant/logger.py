@@ -75,6 +75,8 @@ class Recorder:
         self.solve_s: dict[str, dict[int, float]] = {a: {} for a in scenario.agents.ids}
         self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
         self.estimates = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
+        self.transitions: dict[str, list[tuple[int, bool]]] = {a: [] for a in scenario.agents.ids}
+        """Agent -> (step reached, arrived) at each presence change during the flight."""
         self.plans: dict[str, dict[int, np.ndarray]] = {a: {} for a in scenario.agents.ids}
         """Solved plans by step, until the scene feed has drawn their step."""
         self.end: wire.Event | None = None
@@ -128,6 +130,22 @@ class Recorder:
             elif isinstance(msg, wire.Event):
                 self.watch.event(msg)
                 self.abort_if_lost()
+
+    def on_presence(self, name: str, arrived: bool) -> None:
+        """Presence changed (Zenoh's thread): tell the watch, and note an agent's departures
+        and returns by the step the flight had reached, for the scene to draw."""
+        self.watch.changed(name, arrived)
+        with self.lock:
+            if name in self.transitions and not self.ended.is_set():
+                self.transitions[name].append((self._last_truth_step, arrived))
+
+    def departed_at(self, agent: str, step: int) -> bool:
+        """Whether ``agent`` had left (and not come back) by ``step``; call under the lock."""
+        gone = False
+        for at, arrived in self.transitions[agent]:
+            if at <= step:
+                gone = not arrived
+        return gone
 
     def leader_at(self, step: int) -> str:
         """Who led at ``step`` (the last handover at or before it); call under the lock."""
@@ -280,9 +298,7 @@ class SceneFeed:
                 truth=truth,
                 leader=rec.leader_at(k),
                 failsafe=frozenset(a for a in truth if interval and rec.failsafe[a][k]),
-                departed=frozenset(
-                    a for a in truth if rec.presence is not None and not rec.presence.is_alive(a)
-                ),
+                departed=frozenset(a for a in truth if rec.departed_at(a, k)),
                 plans={a: p for a in truth if (p := rec.plans[a].pop(k, None)) is not None},
                 trails={a: rec.states[a][max(0, k - TRAIL_STEPS) : k + 1][:, list(POSITION)] for a in truth},
                 estimates={
@@ -351,10 +367,9 @@ def record_run(
         log.info(
             "live view on ws://%s:%d (Foxglove: open connection, Foxglove WebSocket)", live_host, view.port
         )
-    watch = PlantWatch(scenario.runtime.start_timeout_s)
-    presence = Presence(ctx.session, keys, on_change=watch.changed)
-    ctx.on_close(presence.undeclare)
-    rec = Recorder(scenario, log, flight, ctx.run_nonce, presence, watch)
+    rec = Recorder(scenario, log, flight, ctx.run_nonce, watch=PlantWatch(scenario.runtime.start_timeout_s))
+    rec.presence = Presence(ctx.session, keys, on_change=rec.on_presence)
+    ctx.on_close(rec.presence.undeclare)
     feed = SceneFeed(rec, view)
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
@@ -366,7 +381,8 @@ def record_run(
     cpu = CpuMeter()
     cpu.start()  # the logger idles until step 0: its CPU is the mission's
     while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
-        feed.pump()
+        if view.port is not None:  # drawn as it flies; else after the end, off the mission's CPU
+            feed.pump()
         rec.sync_if_due()
         rec.abort_if_lost()
     if rec.aborted is not None:

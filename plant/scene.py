@@ -18,11 +18,14 @@ from common.model import PHI, POSITION
 from common.scenario import Scenario
 
 FRAME = "world"
-TRAIL_STEPS = 40
-"""Truth positions behind each quadrotor drawn as its trail."""
+TRAIL_STEPS = 20
+"""Truth positions behind each quadrotor drawn as its trail (1 s of the paper's dt)."""
 BODY_M = (0.05, 0.5, 0.08)
 """The drawn body, x (depth), y (arm span), z (height) in m."""
-REFERENCE_POINTS = 200
+REFERENCE_POINTS = 100
+REFERENCE_EVERY = 20
+"""Steps between two drawings of the whole reference curve (it does not move; a viewer
+that connects late has it within a second of simulated time)."""
 
 RGBA = tuple[float, float, float, float]
 _LEADER: RGBA = (0.95, 0.7, 0.1, 1.0)
@@ -66,9 +69,10 @@ class SceneBuilder:
         self._reference_fn = scenario.reference.trajectory()
 
     def scene(self, view: StepView) -> fm.SceneUpdate:
-        """Every agent's body, label, plan and trail, the formation's edges and the reference."""
+        """Every agent's body, label, plan and trail, the formation's edges, and every
+        REFERENCE_EVERY steps the reference (an entity stays until replaced)."""
         stamp = _timestamp(view.t_s)
-        entities = [self._reference_entity(stamp)]
+        entities = [self._reference_entity(stamp)] if view.step % REFERENCE_EVERY == 0 else []
         for agent, x in view.truth.items():
             entities.append(self._quad(agent, x, view, stamp))
         entities.append(self._edges(view, stamp))

@@ -3,6 +3,7 @@ and the shipped Foxglove layout against the channels the live view makes."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -13,7 +14,7 @@ from foxglove import messages as fm
 
 from common import scenario as scn
 from plant.live_view import SCENE_TOPIC, plot_topics
-from plant.scene import SceneBuilder, StepView
+from plant.scene import REFERENCE_EVERY, SceneBuilder, StepView
 from plant.viewer import protobuf_class
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,7 +41,10 @@ def paper() -> scn.Scenario:
 def test_each_body_is_at_its_truth_tilted_by_its_roll(paper: scn.Scenario) -> None:
     view = _view(paper)
     poses = {e.id: e for e in _decoded(SceneBuilder(paper).scene(view)).entities}
-    assert {"reference", "formation", "quad/leader", "quad/f1", "quad/f2"} == set(poses)
+    assert {"formation", "quad/leader", "quad/f1", "quad/f2"} == set(poses)
+    # the reference curve is drawn at step 0 and every REFERENCE_EVERY steps (it stays)
+    first = _decoded(SceneBuilder(paper).scene(dataclasses.replace(view, step=REFERENCE_EVERY)))
+    assert "reference" in {e.id for e in first.entities}
     f1 = poses["quad/f1"].cubes[0].pose
     assert (f1.position.x, f1.position.y, f1.position.z) == (0.0, view.truth["f1"][0], view.truth["f1"][2])
     assert f1.orientation.x == pytest.approx(math.sin(0.15), abs=1e-15)
