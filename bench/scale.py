@@ -1,11 +1,14 @@
 """How the scheme scales with the number of agents: distributed over Zenoh (one OS process
 per agent, lockstep) against the centralised baseline (one joint OCP, one process).
 
-For N = 3, 5, 10, 20 in a wedge: time per step (median, p95), real-time factor, per-agent
+For N = 3, 5, 10, 20, 30 in a wedge: time per step (median, p95), real-time factor, per-agent
 solve time, bus overhead, CPU per step of each process (from their logs), leader and
 formation RMSE; plus "sequential" rows, the same agents' solves one after another in one
 process, which show each agent's own solve time without N processes sharing the cores
-(their sum over the core count is the distributed scheme's floor on this machine).
+(their sum over the core count is the distributed scheme's floor on this machine, and
+their per-step maximum a deployment's critical solve, one computer per vehicle: the
+"deployment" block prints that plus the bus's share of a step against the centralised
+joint solve, and the N from which the distributed scheme wins).
 Prints one JSON document and draws ``docs/scale.png``.
 Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
 """
@@ -93,13 +96,16 @@ def sequential(n: int, duration: float) -> dict:
     result = run_closed_loop(sc)
     wall = time.perf_counter() - t0
     doc = closed_loop_metrics(sc, result, run=f"seq-n{n}")
-    per_step = np.sum([result.solve_s[a] for a in sc.agents.ids], axis=0) * 1e3
+    solves = np.array([result.solve_s[a] for a in sc.agents.ids]) * 1e3  # (N, steps) ms
+    per_step = solves.sum(axis=0)
+    slowest = solves.max(axis=0)  # a deployment's critical solve: each agent on its own core
     follower_medians = [doc["solve_ms"][f]["median"] for f in sc.followers]
     return {
         "n": n,
         "mode": "sequential",
         "exit_ok": not any(result.failures.values()),
         "step_ms": {"median": float(np.median(per_step)), "p95": float(np.percentile(per_step, 95))},
+        "slowest_solve_ms": {"median": float(np.median(slowest)), "p95": float(np.percentile(slowest, 95))},
         "real_time_factor": duration / wall,
         "solve_ms_median_per_agent": float(np.median(follower_medians)),
         "solve_ms_median_leader": doc["solve_ms"][sc.leader]["median"],
@@ -125,6 +131,35 @@ def centralised(n: int, duration: float) -> dict:
         "solve_ms_median_per_agent": solve["median"],
         "tracking_rmse_m": doc["tracking_rmse_m"],
         "formation_rmse_max_m": max(doc["formation_rmse_m"].values()),
+    }
+
+
+def critical_path(rows: list[dict]) -> dict:
+    """The per-step critical path a deployment has, one computer per vehicle: the slowest
+    agent's own solve (the sequential rows: each solve timed alone) plus the bus's share of
+    a step as measured at the smallest N flown distributed (its processes had the cores
+    to themselves, nearly); against the centralised joint solve on one core.  A ratio
+    below 1: the distributed scheme is faster per step."""
+    distributed_rows = sorted((r for r in rows if r["mode"] == "distributed"), key=lambda r: r["n"])
+    if not distributed_rows:
+        return {}
+    bus_ms = distributed_rows[0]["bus_overhead_ms"]["median"]
+    by_n = {}
+    for seq in (r for r in rows if r["mode"] == "sequential"):
+        central = next(c for c in rows if c["mode"] == "centralised" and c["n"] == seq["n"])
+        path_ms = seq["slowest_solve_ms"]["median"] + bus_ms
+        by_n[seq["n"]] = {
+            "slowest_solve_ms": seq["slowest_solve_ms"]["median"],
+            "bus_ms": bus_ms,
+            "critical_path_ms": path_ms,
+            "centralised_ms": central["step_ms"]["median"],
+            "distributed_over_centralised": path_ms / central["step_ms"]["median"],
+        }
+    wins = [n for n, v in sorted(by_n.items()) if v["distributed_over_centralised"] < 1]
+    return {
+        "note": f"bus share measured at N = {distributed_rows[0]['n']}",
+        "by_n": by_n,
+        "distributed_wins_from_n": wins[0] if wins else None,
     }
 
 
@@ -165,7 +200,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--duration", type=float, default=10.0, help="mission length (s)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20, 30])
     parser.add_argument("--plot", default="docs/scale.png")
     parser.add_argument(
         "--repeat", type=int, default=1, help="distributed runs per N (the row is the median one)"
@@ -185,13 +220,18 @@ def main() -> None:
         for r in rows
         if r["mode"] == "distributed"
     }
+    deployment = critical_path(rows)
     plot(rows, Path(args.plot))
     doc = {
         "bench": "scale",
         "duration_s": args.duration,
         "cores": CORES,
         "rows": rows,
-        "centralised_over_distributed_step": ratio,
+        "everything_on_this_machine": {
+            "note": f"all N + 2 processes sharing {CORES} cores: centralised step / distributed step",
+            "centralised_over_distributed_step": ratio,
+        },
+        "deployment": deployment,
     }
     print(
         json.dumps(
