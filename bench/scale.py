@@ -8,7 +8,9 @@ process, which show each agent's own solve time without N processes sharing the 
 (their sum over the core count is the distributed scheme's floor on this machine, and
 their per-step maximum a deployment's critical solve, one computer per vehicle: the
 "deployment" block prints that plus the bus's share of a step against the centralised
-joint solve, and the N from which the distributed scheme wins).
+joint solve, and the N from which the distributed scheme wins).  ``--leader-method`` /
+``--follower-method`` choose the sequential rows' solvers (the distributed processes and
+the centralised baseline fly Ipopt).
 Prints one JSON document and draws ``docs/scale.png``.
 Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
 """
@@ -34,13 +36,16 @@ from mission.launcher import run_mission
 CORES = os.cpu_count() or 1
 
 
-def _scenario(n: int, duration: float) -> scn.Scenario:
+def _scenario(n: int, duration: float, methods: dict[str, str] | None = None) -> scn.Scenario:
+    """The wedge of ``n`` (the triangle for 3); ``methods``: solver overrides
+    (``solver.leader_method`` ...), Ipopt without."""
     return scn.load(
         overrides={
             "agents.ids": agent_ids(n),
             "formation.kind": "wedge" if n > 3 else "triangle",
             "noise.kind": "none",
             "time.duration_s": duration,
+            **(methods or {}),
         }
     )
 
@@ -88,10 +93,11 @@ def repeated(n: int, duration: float, tmp: Path, times: int) -> dict:
     return row
 
 
-def sequential(n: int, duration: float) -> dict:
+def sequential(n: int, duration: float, methods: dict[str, str] | None = None) -> dict:
     """The distributed scheme's solves one after the other in one process (``formation
-    sim``): each agent's own solve time without N processes time-sharing the cores."""
-    sc = _scenario(n, duration)
+    sim``): each agent's own solve time without N processes time-sharing the cores, by
+    ``methods`` (the scenario's solver overrides; Ipopt without)."""
+    sc = _scenario(n, duration, methods)
     t0 = time.perf_counter()
     result = run_closed_loop(sc)
     wall = time.perf_counter() - t0
@@ -103,6 +109,7 @@ def sequential(n: int, duration: float) -> dict:
     return {
         "n": n,
         "mode": "sequential",
+        "methods": methods or {"solver.leader_method": "ipopt", "solver.follower_method": "ipopt"},
         "exit_ok": not any(result.failures.values()),
         "step_ms": {"median": float(np.median(per_step)), "p95": float(np.percentile(per_step, 95))},
         "slowest_solve_ms": {"median": float(np.median(slowest)), "p95": float(np.percentile(slowest, 95))},
@@ -206,14 +213,18 @@ def main() -> None:
         "--repeat", type=int, default=1, help="distributed runs per N (the row is the median one)"
     )
     parser.add_argument("--no-sequential", action="store_true", help="skip the one-process solve-time rows")
+    parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS)
+    parser.add_argument("--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS)
     args = parser.parse_args()
+    # the solves a deployment would fly (the sequential rows); the processes fly Ipopt
+    methods = {"solver.leader_method": args.leader_method, "solver.follower_method": args.follower_method}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             rows.append(repeated(n, args.duration, Path(tmp), args.repeat))
             rows.append(centralised(n, args.duration))
             if not args.no_sequential:
-                rows.append(sequential(n, args.duration))
+                rows.append(sequential(n, args.duration, methods))
     ratio = {
         r["n"]: next(c["step_ms"]["median"] for c in rows if c["mode"] == "centralised" and c["n"] == r["n"])
         / r["step_ms"]["median"]
