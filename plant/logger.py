@@ -48,11 +48,10 @@ class Recorder:
         log: logging.Logger,
         flight: FlightLog | None = None,
         run_nonce: str = "",
-        presence: Presence | None = None,
         watch: PlantWatch | None = None,
     ) -> None:
         """``run_nonce``: the flight whose messages are recorded (others are rejected);
-        ``watch``: what tells it the mission is lost (fed by ``presence``)."""
+        ``watch``: what tells it the mission is lost (fed by :meth:`on_presence`)."""
         self.scenario = scenario
         self.log = log
         self.flight = flight
@@ -86,8 +85,9 @@ class Recorder:
         self.handovers: list[dict[str, Any]] = []
         self._leader = Claim(0, scenario.leader)
         self._last_truth_step = 0
-        self.presence = presence
-        """Who is alive, to check leadership claims against."""
+        self.presence: Presence | None = None
+        """Who is alive, to check leadership claims against: the Presence that calls
+        :meth:`on_presence`, made once this recorder exists."""
         self.ignored_claims = 0
 
     def handler(self, cls: type, keys: Keys):
@@ -367,7 +367,7 @@ def record_run(
         log.info(
             "live view on ws://%s:%d (Foxglove: open connection, Foxglove WebSocket)", live_host, view.port
         )
-    rec = Recorder(scenario, log, flight, ctx.run_nonce, watch=PlantWatch(scenario.runtime.start_timeout_s))
+    rec = Recorder(scenario, log, flight, ctx.run_nonce, PlantWatch(scenario.runtime.start_timeout_s))
     rec.presence = Presence(ctx.session, keys, on_change=rec.on_presence)
     ctx.on_close(rec.presence.undeclare)
     feed = SceneFeed(rec, view)
