@@ -4,7 +4,8 @@ It connects to a live mission's view (``formation up --live``), subscribes to ev
 advertised, decodes each message (protobuf with the advertised schema, JSON otherwise) and
 keeps them by topic; on exit it prints how many it got per topic.  The tests and
 ``bench/mission.py --viewer`` use it as the viewer Foxglove would be, and ``--flap-s``
-makes it drop the connection and come back, to show a viewer changes nothing.
+makes it drop the connection and come back, ``--stall`` subscribe and never read again,
+to show a viewer changes nothing.
 """
 
 from __future__ import annotations
@@ -49,6 +50,8 @@ class Viewer:
     """Topic -> (log time in ns, decoded message), in arrival order."""
     for_s: float = 120.0
     """Gives up (or stops coming back) after this long (s)."""
+    stall: bool = False
+    """Subscribe, then never read again (a viewer that hangs)."""
     connections: int = 0
     stop: threading.Event = field(default_factory=threading.Event)
 
@@ -91,6 +94,9 @@ class Viewer:
                             )
                         subs.append({"id": sub_id, "channelId": ch["id"]})
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    if self.stall:
+                        self.stop.wait(self.for_s)
+                        return
                 continue
             op, sub_id, log_time = struct.unpack_from("<BIQ", frame)
             if op != MESSAGE_DATA or sub_id not in channels:
@@ -106,8 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--port", type=int, default=8765, help="the live view's port on 127.0.0.1")
     parser.add_argument("--flap-s", type=float, help="drop the connection after this long, and come back")
     parser.add_argument("--for-s", type=float, default=600.0, help="stop after this long (s)")
+    parser.add_argument("--stall", action="store_true", help="subscribe, then never read (a hung viewer)")
     args = parser.parse_args(argv)
-    viewer = Viewer(args.port, flap_s=args.flap_s, for_s=args.for_s)
+    viewer = Viewer(args.port, flap_s=args.flap_s, for_s=args.for_s, stall=args.stall)
     signal.signal(signal.SIGTERM, lambda *_: viewer.stop.set())
     signal.signal(signal.SIGINT, lambda *_: viewer.stop.set())
     thread = viewer.start()

@@ -1,6 +1,6 @@
 """The live view (plant/live_view.py): a client speaking Foxglove's WebSocket protocol to a
 live mission sees every agent's pose at every step as the flight log has it, and a
-viewer, one that comes and goes, or none change no figure of the flight."""
+viewer, one that comes and goes, one that hangs, or none change no figure of the flight."""
 
 from __future__ import annotations
 
@@ -22,25 +22,16 @@ FLIGHT = ("--duration", "3")  # the paper's noise: the bodies roll
 SCORES = ("tracking_rmse_m", "formation_rmse_m", "pair_distance_rmse_m", "failsafe_steps", "steps_completed")
 
 
-def _fly(tmp_path: Path, name: str, viewer: Viewer | None) -> Path:
-    """``formation up`` with the live view (and a viewer) or without; the run's directory."""
-    cmd = [
-        sys.executable,
-        "-m",
-        "mission.cli",
-        "up",
-        "--quiet",
-        "--out",
-        str(tmp_path),
-        "--run",
-        name,
-        *FLIGHT,
-    ]
-    if viewer is not None:
-        cmd += ["--live", "--live-port", str(viewer.port), "--live-wait-s", "60"]
-        thread = viewer.start()
+def _fly(tmp_path: Path, name: str, *viewers: Viewer) -> Path:
+    """``formation up`` with the live view and ``viewers`` on its port, or without; the
+    run's directory."""
+    cmd = [sys.executable, "-m", "mission.cli", "up", "--quiet", "--out", str(tmp_path), "--run", name]
+    cmd += FLIGHT
+    if viewers:
+        cmd += ["--live", "--live-port", str(viewers[0].port), "--live-wait-s", "60"]
+    threads = [v.start() for v in viewers]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
-    if viewer is not None:
+    for viewer, thread in zip(viewers, threads, strict=True):
         viewer.stop.set()
         thread.join(10)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -94,10 +85,12 @@ def test_a_live_viewer_sees_every_pose_and_no_viewer_changes_the_flight(tmp_path
         (t, m.SerializeToString()) for t, m in scenes
     ]
 
-    flapping = Viewer(free_port(), flap_s=0.2)
-    _same_flight(live, _fly(tmp_path, "flapping", flapping))
-    assert flapping.connections >= 2
-    _same_flight(live, _fly(tmp_path, "unwatched", None))
+    # one viewer that drops and comes back every 0.2 s, one that subscribed and hung
+    port = free_port()
+    flapping, stalled = Viewer(port, flap_s=0.2), Viewer(port, stall=True)
+    _same_flight(live, _fly(tmp_path, "flapping", flapping, stalled))
+    assert flapping.connections >= 2 and stalled.connections == 1
+    _same_flight(live, _fly(tmp_path, "unwatched"))
 
     report = subprocess.run(
         [sys.executable, "-m", "mission.cli", "report", str(live)],
