@@ -81,6 +81,9 @@ class BusConfig:
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         conf.insert_json5("scouting/gossip/enabled", "true")
+        # every peer passes on what it knows of the others, so a peer back from a partition
+        # hears of each one again from every neighbour, not only from the one it heard first
+        conf.insert_json5("scouting/gossip/multihop", "true")
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
