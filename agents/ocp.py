@@ -180,10 +180,11 @@ class AgentOCP:
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
         self._call = SolverCall(nlp)
         self.method = solver.leader_method if shape.leader else solver.follower_method
-        self._fast: SolverCall | CondensedQP | None = None
-        if self.method != "ipopt":
-            fast = fast_solver(self.method, self.problem_dict, solver, NX * (n + 1))
-            self._fast = fast if isinstance(fast, CondensedQP) else SolverCall(fast)
+        self._fast = (
+            None
+            if self.method == "ipopt"
+            else fast_solver(self.method, self.problem_dict, solver, NX * (n + 1))
+        )
         self._n_dec = dec.numel()
         self._n_dyn = NX * (n + 1)
         self._n_g = self._n_dyn + 2 * self._n_slack
@@ -285,6 +286,25 @@ class AgentOCP:
         elapsed = time.perf_counter() - start
         return sol, call.stats(), elapsed
 
+    def tight_reference(self) -> SolverCall:
+        """Ipopt on this problem at tol 1e-12 with ``bound_relax_factor`` 0 and a cold start:
+        the optimum the fast methods are measured against (bench/ocp.py --record, tests)."""
+        opts = {
+            k: v
+            for k, v in self.ipopt_options["ipopt"].items()
+            if not k.startswith(("warm_start", "mu_init"))
+        }
+        opts |= {"tol": 1e-12, "acceptable_tol": 1e-12, "bound_relax_factor": 0.0, "max_iter": 3000}
+        opts |= {"max_wall_time": 10.0}
+        return SolverCall(
+            ca.nlpsol("reference", "ipopt", self.problem_dict, {**self.ipopt_options, "ipopt": opts})
+        )
+
+    def first_input_scaled(self, z: np.ndarray) -> np.ndarray:
+        """The first input of a solution ``z`` as a fraction of its bound (the decision
+        variables are scaled so), (2,)."""
+        return z[self._n_dyn : self._n_dyn + NU].copy()
+
     def fail(self, x0: np.ndarray, reason: str) -> SolveResult:
         """The result of a solve that failed for ``reason`` without calling Ipopt: the same
         safe control as a real failure (fault injection, and callers that must skip a solve)."""
@@ -371,7 +391,7 @@ SQP_MAX_ITER = 20
 """Iterations the follower's SQP may take before Ipopt takes over."""
 
 
-def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> ca.Function | CondensedQP:
+def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> SolverCall | CondensedQP:
     """The fast method's solver of ``problem`` (CasADi x/p/f/g; ``n_dyn`` state variables
     first), called like Ipopt's nlpsol: "piqp" (a convex QP: CasADi's qpsol), "daqp" (the
     QP condensed to its inputs, agents/condensed.py) or "sqp" (sqpmethod, its QPs by
@@ -379,7 +399,7 @@ def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> c
     Ipopt at 1e-12 (bench/ocp.py --record)."""
     piqp = {"piqp": {"eps_abs": 1e-9, "eps_rel": 1e-9}, "error_on_fail": False, "print_time": False}
     if method == "piqp":
-        return ca.qpsol("ocp_qp", "piqp", problem, piqp)
+        return SolverCall(ca.qpsol("ocp_qp", "piqp", problem, piqp))
     if method == "daqp":
         return CondensedQP(problem, n_dyn)
     if method == "sqp":
@@ -400,7 +420,7 @@ def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> c
             "print_time": False,
             "error_on_fail": False,
         }
-        return ca.nlpsol("ocp_sqp", "sqpmethod", problem, opts)
+        return SolverCall(ca.nlpsol("ocp_sqp", "sqpmethod", problem, opts))
     raise ValueError(f"unknown solver method {method!r}")
 
 

@@ -114,7 +114,7 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
                 times[name].append(time.perf_counter() - start)
                 ok = bool(call.stats().get("success", False)) and np.all(np.isfinite(sol["x"]))
                 failed[name] += not ok
-                first[name].append(_first_input_scaled(sol["x"], c.ocp) if ok else np.full(NU, np.nan))
+                first[name].append(c.ocp.first_input_scaled(sol["x"]) if ok else np.full(NU, np.nan))
         conditioning = _conditioning(c.ocp) if c.is_leader else {}
         reference = np.asarray(first.pop("reference"))
         ipopt_median = float(np.median(times["ipopt"]))
@@ -144,24 +144,15 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
     return rows
 
 
-def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall]:
+def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall | CondensedQP]:
     """Ipopt as configured, the role's fast method, and the tight reference, each its own
     solver of the OCP's problem (so that none warm-starts another)."""
     fast = ("piqp", "daqp") if ocp.shape.leader else ("sqp",)
-    tight = {
-        k: v for k, v in ocp.ipopt_options["ipopt"].items() if not k.startswith(("warm_start", "mu_init"))
-    }
-    tight |= {"tol": 1e-12, "acceptable_tol": 1e-12, "bound_relax_factor": 0.0, "max_iter": 3000}
-    tight |= {"max_wall_time": 10.0}
+    n_dyn = NX * (ocp.shape.horizon_steps + 1)
     return {
         "ipopt": SolverCall(ca.nlpsol("ipopt", "ipopt", ocp.problem_dict, ocp.ipopt_options)),
-        **{
-            m: _callable(fast_solver(m, ocp.problem_dict, spec, NX * (ocp.shape.horizon_steps + 1)))
-            for m in fast
-        },
-        "reference": SolverCall(
-            ca.nlpsol("reference", "ipopt", ocp.problem_dict, {**ocp.ipopt_options, "ipopt": tight})
-        ),
+        **{m: fast_solver(m, ocp.problem_dict, spec, n_dyn) for m in fast},
+        "reference": ocp.tight_reference(),
     }
 
 
@@ -177,16 +168,6 @@ def _conditioning(ocp: AgentOCP) -> dict[str, float]:
         "hessian_condition_sparse": float(nonzero.max() / nonzero.min()),
         "hessian_condition_condensed": float(condensed.max() / condensed.min()),
     }
-
-
-def _callable(solver: ca.Function | CondensedQP) -> SolverCall | CondensedQP:
-    return solver if isinstance(solver, CondensedQP) else SolverCall(solver)
-
-
-def _first_input_scaled(z: np.ndarray, ocp: AgentOCP) -> np.ndarray:
-    """The first input as a fraction of its bound (the decision variables are scaled so)."""
-    start = NX * (ocp.shape.horizon_steps + 1)
-    return z[start : start + NU].copy()
 
 
 if __name__ == "__main__":

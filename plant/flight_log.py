@@ -113,7 +113,7 @@ class FlightLog:
             self._add_channel(topic, schema_id, message_encoding)
 
     def write_bytes(self, topic: str, t_s: float, data: bytes) -> None:
-        """Append an encoded message to a channel made by :meth:`add_channel`."""
+        """Append an encoded message to a channel at simulated time ``t_s`` (s)."""
         stamp = max(0, round(t_s * 1e9))
         with self._lock:
             if self._closed:
@@ -131,15 +131,7 @@ class FlightLog:
         orjson, not json: a plan's 186 floats cost ~10x less to write, and the logger writes
         ten plans a step at N = 10.  Floats keep their shortest round-trip repr.
         """
-        data = orjson.dumps(body, option=orjson.OPT_SERIALIZE_NUMPY)
-        stamp = max(0, round(t_s * 1e9))
-        with self._lock:
-            if self._closed:
-                return
-            self._sequence += 1
-            self._writer.add_message(
-                self._channels[topic_name(kind, agent)], stamp, data, stamp, self._sequence
-            )
+        self.write_bytes(topic_name(kind, agent), t_s, orjson.dumps(body, option=orjson.OPT_SERIALIZE_NUMPY))
 
     def sync(self) -> None:
         """Finish the chunk in progress and fsync: everything so far survives a SIGKILL."""

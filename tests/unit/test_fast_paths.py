@@ -3,15 +3,13 @@ tight Ipopt on problems recorded from a closed loop, and their fallback to Ipopt
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 import pytest
 
 from agents.condensed import CondensedQP
 from agents.controller import AgentController
-from agents.solver_call import SolverCall
 from common import scenario as scn
-from common.model import NU, NX
+from common.model import NX
 from mission.closed_loop import run_closed_loop
 
 
@@ -27,21 +25,6 @@ def recorded() -> tuple[scn.Scenario, dict[str, AgentController]]:
     return scenario, controllers
 
 
-def _tight(controller: AgentController) -> SolverCall:
-    ocp = controller.ocp
-    opts = {
-        k: v for k, v in ocp.ipopt_options["ipopt"].items() if not k.startswith(("warm_start", "mu_init"))
-    }
-    opts |= {"tol": 1e-12, "acceptable_tol": 1e-12, "bound_relax_factor": 0.0, "max_iter": 3000}
-    return SolverCall(ca.nlpsol("tight", "ipopt", ocp.problem_dict, {**ocp.ipopt_options, "ipopt": opts}))
-
-
-def _first_input(z: np.ndarray, horizon_steps: int) -> np.ndarray:
-    """The first input as a fraction of its bound (the decision variables are scaled so)."""
-    start = NX * (horizon_steps + 1)
-    return z[start : start + NU]
-
-
 @pytest.mark.parametrize(("method", "within"), [("daqp", 1e-6), ("piqp", 2e-2)])
 def test_the_leaders_qp_methods_give_the_tight_optimum(recorded, method, within) -> None:
     """DAQP on the condensed QP is within 1e-6 of the bounds of a tight Ipopt on every
@@ -50,13 +33,12 @@ def test_the_leaders_qp_methods_give_the_tight_optimum(recorded, method, within)
     leader = controllers[scenario.leader]
     fast = AgentController(scn.load(overrides={"solver.leader_method": method}), scenario.leader).ocp
     assert fast.method == method
-    tight = _tight(leader)
-    n = scenario.time.horizon_steps
+    tight = leader.ocp.tight_reference()
     problems = leader.ocp.record
     assert len(problems) == 41
     worst = 0.0
     for args in problems:
-        expected = _first_input(tight(**args)["x"], n)
+        expected = fast.first_input_scaled(tight(**args)["x"])
         assert tight.stats()["success"]
         got = fast.solve_problem(args)
         assert got.success, got.status
@@ -79,14 +61,13 @@ def test_the_followers_sqp_gives_the_tight_optimum(recorded) -> None:
     """Nonconvex, and the SQP stops at tol 1e-8 on its own measure: within 5e-3 of the
     bounds of the tight optimum on every problem here (1.8e-3 measured; Ipopt at the same
     tol is within 4e-4; bench/ocp.py --record)."""
-    scenario, controllers = recorded
+    _, controllers = recorded
     follower = controllers["f1"]
     fast = AgentController(scn.load(overrides={"solver.follower_method": "sqp"}), "f1").ocp
-    tight = _tight(follower)
-    n = scenario.time.horizon_steps
+    tight = follower.ocp.tight_reference()
     worst = 0.0
     for args in follower.ocp.record:
-        expected = _first_input(tight(**args)["x"], n)
+        expected = fast.first_input_scaled(tight(**args)["x"])
         got = fast.solve_problem(args)
         assert got.success, got.status
         worst = max(worst, float(np.max(np.abs(got.control / fast.params.input_bounds - expected))))
