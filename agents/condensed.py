@@ -1,16 +1,17 @@
-"""The leader's OCP condensed to a box-constrained QP in its inputs alone, for a dense QP solver.
+"""The agents' OCPs condensed to their inputs alone, for dense QP solvers.
 
 The dynamics are linear equalities, ``Ax X + Av V + b(p) = 0`` with ``Ax`` invertible (the
 identity on the initial state, then one step after another), so the states are an affine
-function of the scaled inputs V and the parameters: ``X = Mv V + Mp p + m0``.  Put into the
-cost, that leaves a QP in the 2N inputs with box bounds only, whose Hessian is constant
-and far better conditioned than the sparse problem's (bench/ocp.py --record prints both
-condition numbers).  DAQP, a dual active-set solver, solves it warm in about a tenth
-of Ipopt's time.
+function of the scaled inputs V and the parameters: ``X = Mv V + Mp p + m0``
+(:class:`Condensing`).  Put into the cost, that leaves a problem in the 2N inputs with box
+bounds only, whose Hessian is far better conditioned than the sparse problem's
+(bench/ocp.py --record prints both condition numbers).
 
-:class:`CondensedQP` is called like the sparse problem's Ipopt (``x0, p, lbx, ubx, ...`` of
-the full decision vector) and answers with the full solution, so the OCP and its warm
-start do not know the difference.
+:class:`CondensedQP` solves the leader's QP so with DAQP, a dual active-set solver, in
+about a tenth of Ipopt's time.  It is called like the sparse problem's Ipopt (``x0, p,
+lbx, ubx, ...`` of the full decision vector) and answers with the full solution, so the
+OCP and its warm start do not know the difference.  agents/gauss_newton.py does the same
+for the followers' nonconvex problems.
 """
 
 from __future__ import annotations
@@ -21,32 +22,72 @@ import numpy as np
 from agents.solver_call import SolverCall
 
 
+class Condensing:
+    """The states of a problem whose only constraints are its ``n_dyn`` linear dynamics
+    rows (``n_dyn`` state variables first in its decision vector) as an affine function of
+    the rest (the scaled inputs) and the parameters."""
+
+    def __init__(self, problem: dict, n_dyn: int) -> None:
+        x, p, g = problem["x"], problem["p"], problem["g"]
+        if g.numel() != n_dyn:
+            raise ValueError("a condensed problem takes dynamics only (no soft roll bound)")
+        self.states, self.inputs, self.p = x[:n_dyn], x[n_dyn:], p
+        ax = constant(ca.jacobian(g, self.states), x, p)
+        av = constant(ca.jacobian(g, self.inputs), x, p)
+        bp = constant(ca.jacobian(g, p), x, p)
+        b0 = constant(g, x, p).ravel()
+        inv = np.linalg.inv(ax)
+        self.mv = -inv @ av
+        """d(states) / d(inputs), constant, (n_dyn, 2N)."""
+        self._mp, self._m0 = -inv @ bp, -inv @ b0
+        self._affine = ca.DM(self.mv) @ self.inputs + ca.DM(self._mp) @ p + ca.DM(self._m0)
+        self.n_dyn = n_dyn
+        self.n_g = g.numel()
+
+    def substitute(self, expr: ca.SX) -> ca.SX:
+        """``expr`` of the full decision vector as an expression of the inputs and parameters."""
+        return ca.substitute(expr, self.states, self._affine)
+
+    def affine_offset(self, p: np.ndarray) -> np.ndarray:
+        """The states at zero inputs under parameters ``p``, (n_dyn,)."""
+        return self._mp @ p + self._m0
+
+    def solution(
+        self,
+        inputs: np.ndarray,
+        p: np.ndarray,
+        lam_inputs: np.ndarray,
+        f: np.ndarray,
+        offset: np.ndarray | None = None,
+    ) -> dict:
+        """The full problem's solution (as nlpsol answers) from the condensed one's
+        (``offset``: :meth:`affine_offset` of ``p``, when already at hand)."""
+        n = self.n_dyn
+        states = self.mv @ inputs + (self.affine_offset(p) if offset is None else offset)
+        return {
+            "x": np.concatenate([states, inputs]),
+            "f": np.atleast_1d(f),
+            "g": np.zeros(self.n_g),
+            "lam_x": np.concatenate([np.zeros(n), lam_inputs]),
+            "lam_g": np.zeros(self.n_g),
+        }
+
+
 class CondensedQP:
     """A box QP in the inputs of a problem whose only constraints are its ``n_dyn`` linear
     dynamics rows; ``n_dyn`` state variables come first in its decision vector."""
 
     def __init__(self, problem: dict, n_dyn: int, plugin: str = "daqp") -> None:
-        x, p, f, g = problem["x"], problem["p"], problem["f"], problem["g"]
-        if g.numel() != n_dyn:
-            raise ValueError("a condensed QP takes dynamics only (no soft roll bound): use piqp")
-        states, inputs = x[:n_dyn], x[n_dyn:]
-        ax = _constant(ca.jacobian(g, states), x, p)
-        av = _constant(ca.jacobian(g, inputs), x, p)
-        bp = _constant(ca.jacobian(g, p), x, p)
-        b0 = _constant(g, x, p).ravel()
-        inv = np.linalg.inv(ax)
-        self._mv, self._mp, self._m0 = -inv @ av, -inv @ bp, -inv @ b0
-        affine = ca.DM(self._mv) @ inputs + ca.DM(self._mp) @ p + ca.DM(self._m0)
-        condensed = {"x": inputs, "p": p, "f": ca.substitute(f, states, affine)}
-        self.hessian = _constant(ca.hessian(condensed["f"], inputs)[0], x, p)
+        self._cond = Condensing(problem, n_dyn)
+        inputs, p = self._cond.inputs, self._cond.p
+        condensed = {"x": inputs, "p": p, "f": self._cond.substitute(problem["f"])}
+        self.hessian = constant(ca.hessian(condensed["f"], inputs)[0], problem["x"], p)
         """The condensed QP's Hessian (constant), (2N, 2N)."""
         self._call = SolverCall(ca.qpsol("ocp_condensed", plugin, condensed, {"error_on_fail": False}))
-        self._n_dyn = n_dyn
-        self._n_g = g.numel()
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve from the full problem's arguments; the full solution (states from the inputs)."""
-        n = self._n_dyn
+        n = self._cond.n_dyn
         p = np.ravel(args["p"])
         sol = self._call(
             x0=np.ravel(args["x0"])[n:],
@@ -55,22 +96,13 @@ class CondensedQP:
             ubx=np.ravel(args["ubx"])[n:],
             lam_x0=np.ravel(args["lam_x0"])[n:],  # the active set of the shifted plan
         )
-        inputs = sol["x"]
-        states = self._mv @ inputs + self._mp @ p + self._m0
-        lam_x = np.concatenate([np.zeros(n), sol["lam_x"]])
-        return {
-            "x": np.concatenate([states, inputs]),
-            "f": sol["f"],
-            "g": np.zeros(self._n_g),
-            "lam_x": lam_x,
-            "lam_g": np.zeros(self._n_g),
-        }
+        return self._cond.solution(sol["x"], p, sol["lam_x"], sol["f"])
 
     def stats(self) -> dict:
         return self._call.stats()
 
 
-def _constant(expr: ca.SX, *symbols: ca.SX) -> np.ndarray:
+def constant(expr: ca.SX, *symbols: ca.SX) -> np.ndarray:
     """An expression that does not depend on ``symbols``, as numbers (evaluated at zero)."""
     fn = ca.Function("constant", list(symbols), [expr])
     return np.array(ca.DM(fn(*[ca.DM.zeros(s.numel()) for s in symbols])))

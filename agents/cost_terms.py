@@ -36,9 +36,21 @@ def slot(pos: ca.SX, slot_pos: ca.SX, weight: float, dt_s: float) -> ca.SX:
 def distance(pos: ca.SX, other: ca.SX, d_m: float | ca.SX, weight: float | ca.SX, dt_s: float) -> ca.SX:
     """A follower's dt w sum_k (d - ||Gamma_k - Gamma_j,k||)^2 to one neighbour j (w = beta,
     times 0 for a neighbour whose plan is unknown)."""
+    return dt_s * weight * ca.sumsqr(_distance_error(pos, other, d_m))
+
+
+def distance_residuals(
+    pos: ca.SX, other: ca.SX, d_m: float | ca.SX, weight: float | ca.SX, dt_s: float
+) -> ca.SX:
+    """The residuals (K,) whose sum of squares is :func:`distance` (``weight`` >= 0): what a
+    Gauss-Newton method linearises (agents/gauss_newton.py)."""
+    return ca.sqrt(dt_s * weight) * _distance_error(pos, other, d_m).T
+
+
+def _distance_error(pos: ca.SX, other: ca.SX, d_m: float | ca.SX) -> ca.SX:
+    """d - ||Gamma_k - Gamma_j,k|| per step, (1, K) in m."""
     rel = pos - other
-    dist = ca.sqrt(ca.sum1(rel * rel) + DIST_EPS_M2)
-    return dt_s * weight * ca.sumsqr(d_m - dist)
+    return d_m - ca.sqrt(ca.sum1(rel * rel) + DIST_EPS_M2)
 
 
 def attitude(roll: ca.SX, attitude_diag: tuple[float, ...], dt_s: float) -> ca.SX:

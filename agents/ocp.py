@@ -37,6 +37,7 @@ import numpy as np
 from agents import cost_terms as terms
 from agents.compiled import CompileError, compiled_nlpsol
 from agents.condensed import CondensedQP
+from agents.gauss_newton import GaussNewtonQP
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
 from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
@@ -142,13 +143,19 @@ class AgentOCP:
         j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
         pos = x[list(POSITION), 1:]
         pos_ref = ref[list(POSITION), 1:]
+        residuals = []  # the distance terms as least squares, for the Gauss-Newton method
         if shape.leader:
             j += terms.tracking(pos, pos_ref, cost.q_diag, dt)
+            j_quadratic = j
         else:
             j += terms.slot(pos, pos_ref, cost.slot_weight, dt)
+            j_quadratic = j
             for i in range(nb):
-                j += terms.distance(pos, nbr[2 * i : 2 * i + 2, 1:], dist[i], cost.beta * nbw[i], dt)
+                other, weight = nbr[2 * i : 2 * i + 2, 1:], cost.beta * nbw[i]
+                j += terms.distance(pos, other, dist[i], weight, dt)
+                residuals.append(terms.distance_residuals(pos, other, dist[i], weight, dt))
         j += terms.terminal(x[:, n], ref[:, n], cost.p_diag)
+        j_quadratic += terms.terminal(x[:, n], ref[:, n], cost.p_diag)
         # the soft roll bound |phi| <= roll_bound + s, s >= 0 penalised (attitude-bound scenario)
         self._n_slack = n if cost.roll_bound_rad > 0 else 0
         s = ca.SX.sym("s", self._n_slack)
@@ -172,6 +179,8 @@ class AgentOCP:
         self.ipopt_options = opts
         self.problem_dict = {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll)}
         """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
+        self.least_squares = {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
+        """``f`` split as ``quadratic + sumsqr(residuals)`` (without a soft roll bound's slack)."""
         nlp = ca.nlpsol("ocp", "ipopt", self.problem_dict, opts)
         if solver.compiled:
             try:
@@ -183,7 +192,7 @@ class AgentOCP:
         self._fast = (
             None
             if self.method == "ipopt"
-            else fast_solver(self.method, self.problem_dict, solver, NX * (n + 1))
+            else fast_solver(self.method, self.problem_dict, solver, NX * (n + 1), self.least_squares)
         )
         self._n_dec = dec.numel()
         self._n_dyn = NX * (n + 1)
@@ -278,7 +287,7 @@ class AgentOCP:
 
     @staticmethod
     def _run(
-        call: SolverCall | CondensedQP, args: dict[str, np.ndarray]
+        call: SolverCall | CondensedQP | GaussNewtonQP, args: dict[str, np.ndarray]
     ) -> tuple[dict[str, np.ndarray], dict, float]:
         """The solution, the solver's statistics and the call's wall time (s)."""
         start = time.perf_counter()
@@ -388,20 +397,29 @@ def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
 
 
 SQP_MAX_ITER = 20
-"""Iterations the follower's SQP may take before Ipopt takes over."""
+"""Iterations the follower's SQP (or Gauss-Newton) may take before Ipopt takes over."""
+GN_TOL = 1e-4
+"""Gauss-Newton stops once its last step moves no input by more than this fraction of its bound."""
 
 
-def fast_solver(method: str, problem: dict, solver: SolverSpec, n_dyn: int) -> SolverCall | CondensedQP:
+def fast_solver(
+    method: str, problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None = None
+) -> SolverCall | CondensedQP | GaussNewtonQP:
     """The fast method's solver of ``problem`` (CasADi x/p/f/g; ``n_dyn`` state variables
     first), called like Ipopt's nlpsol: "piqp" (a convex QP: CasADi's qpsol), "daqp" (the
-    QP condensed to its inputs, agents/condensed.py) or "sqp" (sqpmethod, its QPs by
-    PIQP).  Tolerances: PIQP's 1e-9 puts the first input within 1e-6 of the bounds of
-    Ipopt at 1e-12 (bench/ocp.py --record)."""
+    QP condensed to its inputs, agents/condensed.py), "gn" (Gauss-Newton on the condensed
+    problem, ``least_squares`` its split cost: agents/gauss_newton.py) or "sqp"
+    (sqpmethod, its QPs by PIQP).  Tolerances: PIQP's 1e-9 puts the first input within
+    1e-6 of the bounds of Ipopt at 1e-12 (bench/ocp.py --record)."""
     piqp = {"piqp": {"eps_abs": 1e-9, "eps_rel": 1e-9}, "error_on_fail": False, "print_time": False}
     if method == "piqp":
         return SolverCall(ca.qpsol("ocp_qp", "piqp", problem, piqp))
     if method == "daqp":
         return CondensedQP(problem, n_dyn)
+    if method == "gn":
+        if least_squares is None:
+            raise ValueError("the gn method needs the cost split into least squares")
+        return GaussNewtonQP(problem, least_squares, n_dyn, min(int(solver.max_iter), SQP_MAX_ITER), GN_TOL)
     if method == "sqp":
         opts = {
             "qpsol": "piqp",

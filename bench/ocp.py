@@ -9,7 +9,7 @@ Run: ``.venv/bin/python -m bench.ocp [--seed N]``.
 ``--record``: record every agent's problems (the solver's arguments: parameters, initial
 guess, multipliers) from a closed loop per noise kind flown by Ipopt, then solve each
 recorded problem with every method, interleaved, from the same warm start: Ipopt as the
-scenario sets it, the role's fast methods (leader: piqp and daqp, followers: sqp), and a reference
+scenario sets it, the role's fast methods (leader: piqp and daqp, followers: sqp and gn), and a reference
 (Ipopt at tol 1e-12 with ``bound_relax_factor`` 0).  Per agent and method: median / p95
 solve time, failures, and the worst first-input difference from the reference as a
 fraction of the input's bound, so that "equal" is measured, not assumed.
@@ -29,6 +29,7 @@ import numpy as np
 
 from agents.condensed import CondensedQP
 from agents.controller import AgentController
+from agents.gauss_newton import GaussNewtonQP
 from agents.ocp import AgentOCP, fast_solver
 from agents.solver_call import SolverCall
 from common import scenario as scn
@@ -144,14 +145,14 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
     return rows
 
 
-def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall | CondensedQP]:
+def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall | CondensedQP | GaussNewtonQP]:
     """Ipopt as configured, the role's fast method, and the tight reference, each its own
     solver of the OCP's problem (so that none warm-starts another)."""
-    fast = ("piqp", "daqp") if ocp.shape.leader else ("sqp",)
+    fast = ("piqp", "daqp") if ocp.shape.leader else ("sqp", "gn")
     n_dyn = NX * (ocp.shape.horizon_steps + 1)
     return {
         "ipopt": SolverCall(ca.nlpsol("ipopt", "ipopt", ocp.problem_dict, ocp.ipopt_options)),
-        **{m: fast_solver(m, ocp.problem_dict, spec, n_dyn) for m in fast},
+        **{m: fast_solver(m, ocp.problem_dict, spec, n_dyn, ocp.least_squares) for m in fast},
         "reference": ocp.tight_reference(),
     }
 

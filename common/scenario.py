@@ -390,7 +390,7 @@ class AgentsSpec:
 
 
 LEADER_METHODS = ("ipopt", "piqp", "daqp")
-FOLLOWER_METHODS = ("ipopt", "sqp")
+FOLLOWER_METHODS = ("ipopt", "sqp", "gn")
 
 
 @dataclass(frozen=True)
@@ -403,8 +403,9 @@ class SolverSpec:
     solved by the DAQP active-set solver; not with a soft roll bound); Ipopt when the fast
     one fails, counted."""
     follower_method: str = "ipopt"
-    """"ipopt", or "sqp" (CasADi's sqpmethod, its QPs by PIQP, warm-started from the
-    shifted plan; Ipopt when it fails, counted)."""
+    """"ipopt", "gn" (Gauss-Newton SQP on the problem condensed to its inputs, each QP by
+    DAQP; not with a soft roll bound) or "sqp" (CasADi's sqpmethod, its QPs by PIQP), both
+    warm-started from the shifted plan; Ipopt when the fast one fails, counted."""
     max_iter: int = 200
     tol: float = 1e-8
     max_wall_time_s: float = 0.5
@@ -584,7 +585,21 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
         scenario = dataclasses.replace(scenario, agents=dataclasses.replace(scenario.agents, leader=leader))
     scenario.formation_geometry()  # the agents must fit the formation
     _check_estimator(scenario)
+    _check_condensed_methods(scenario)
     return scenario
+
+
+def _check_condensed_methods(scenario: Scenario) -> None:
+    """The condensed methods take the dynamics as their only constraints (agents/condensed.py)."""
+    if scenario.cost.roll_bound_rad <= 0:
+        return
+    for role, method, instead in (("leader", "daqp", "piqp"), ("follower", "gn", "sqp")):
+        if getattr(scenario.solver, f"{role}_method") == method:
+            raise ScenarioError(
+                f"solver.{role}_method",
+                f"{method!r} condenses the OCP to its inputs and cannot keep the soft roll bound "
+                f"(cost.roll_bound_rad = {scenario.cost.roll_bound_rad}): use {instead!r} or 'ipopt'",
+            )
 
 
 def _check_estimator(scenario: Scenario) -> None:

@@ -3,11 +3,13 @@ tight Ipopt on problems recorded from a closed loop, and their fallback to Ipopt
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from agents.condensed import CondensedQP
 from agents.controller import AgentController
+from agents.gauss_newton import box_qp_optimal
 from common import scenario as scn
 from common.model import NX
 from mission.closed_loop import run_closed_loop
@@ -87,3 +89,54 @@ def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(recorded) -> Non
     assert fast.fast_failures == 1
     assert not got.success and "sqp failed" in got.status and "ipopt" in got.status
     assert np.all(np.isfinite(got.control))
+
+
+def test_the_followers_cost_splits_into_a_quadratic_and_least_squares(recorded) -> None:
+    """What the Gauss-Newton method linearises adds up to the cost Ipopt minimises."""
+    _, controllers = recorded
+    ocp = controllers["f1"].ocp
+    problem, split = ocp.problem_dict, ocp.least_squares
+    total = ca.Function("f", [problem["x"], problem["p"]], [problem["f"]])
+    parts = ca.Function(
+        "q", [problem["x"], problem["p"]], [split["quadratic"] + ca.sumsqr(split["residuals"])]
+    )
+    assert split["residuals"].numel() == 2 * 30  # two neighbours, one residual a step each
+    for args in ocp.record[::10]:
+        f = float(total(args["x0"], args["p"]))
+        assert float(parts(args["x0"], args["p"])) == pytest.approx(f, rel=1e-12, abs=1e-300)
+
+
+def test_the_followers_gauss_newton_gives_the_tight_optimum(recorded) -> None:
+    """Within 1e-3 of the bounds of the tight optimum on every problem (3.3e-4 measured:
+    it stops once its next step is predicted below 1e-4; Ipopt at the scenario's tol is
+    itself within 4.4e-4, bench/ocp.py --record), in at most 4 QPs, never handing over."""
+    _, controllers = recorded
+    for agent in ("f1", "f2"):
+        follower = controllers[agent]
+        fast = AgentController(scn.load(overrides={"solver.follower_method": "gn"}), agent).ocp
+        assert fast.method == "gn"
+        tight = follower.ocp.tight_reference()
+        worst = 0.0
+        for args in follower.ocp.record:
+            expected = fast.first_input_scaled(tight(**args)["x"])
+            got = fast.solve_problem(args)
+            assert got.success, got.status
+            assert got.iterations <= 4
+            worst = max(worst, float(np.max(np.abs(got.control / fast.params.input_bounds - expected))))
+        assert worst < 1e-3
+        assert fast.fast_failures == 0
+
+
+def test_every_box_qp_answer_is_checked_before_it_is_flown() -> None:
+    """A QP answer that is not stationary (what a failed active-set solve returns) is refused."""
+    h = np.array([[2.0, 0.0], [0.0, 4.0]])
+    g = np.array([-2.0, 8.0])
+    assert box_qp_optimal(h, g, np.array([1.0, -1.0]), np.array([0.0, -4.0]))  # x2 at its lower bound -1
+    assert not box_qp_optimal(h, g, np.array([1.0, -1.0]), np.zeros(2))
+    assert not box_qp_optimal(h, g, np.array([np.nan, -1.0]), np.array([0.0, -4.0]))
+
+
+def test_a_condensed_method_with_a_soft_roll_bound_is_a_scenario_error() -> None:
+    for key, method in (("solver.follower_method", "gn"), ("solver.leader_method", "daqp")):
+        with pytest.raises(scn.ScenarioError, match=key.replace(".", r"\.")):
+            scn.load(overrides={key: method, "cost.roll_bound_rad": 0.3})

@@ -1,0 +1,215 @@
+"""A follower's OCP by Gauss-Newton SQP on its condensed problem.
+
+The follower's cost is a convex quadratic in its scaled inputs V (control effort, roll,
+slot and terminal terms, through the condensed dynamics of agents/condensed.py) plus the
+distance terms, a sum of squares of residuals ``r`` of its planned positions
+(agents/cost_terms.py).  Gauss-Newton replaces the residuals' curvature by ``2 J'J``, so
+every subproblem is a strictly convex box QP in the 2N inputs::
+
+    min_d  1/2 d' (Hq + 2 J'J) d + (Hq V + c(p) + 2 J' r)' d    s.t.  lb - V <= d <= ub - V
+
+warm-started from the shifted plan (inputs and active bounds), with a backtracking line
+search on the true cost.  A fixed point is a stationary point of the true problem (the
+QP's linear term is the true gradient), so the method converges to the optimum Ipopt
+finds, not to an approximation of it; the residuals are small there, so the linear rate
+is fast (a step about 1/200 of the one before, on the paper's problems).
+
+Structure, not a general solver, is what makes it fast: each residual depends on one
+planned position, so ``J`` is a sparse row per residual times the constant map from the
+inputs to the positions; each box QP is solved by DAQP (through CasADi), a dual active-set
+solver warm-started from the last QP's active set.  The rate being linear, the QP that
+would only confirm convergence is not solved once the next step is predicted below
+tolerance: most solves take two QPs (bench/ocp.py --record).
+
+:class:`GaussNewtonQP` is called like the sparse problem's Ipopt and answers with the full
+solution and Ipopt-like statistics (``success``, ``iter_count``, ``return_status``).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from agents.condensed import Condensing, constant
+from agents.solver_call import SolverCall
+
+ARMIJO = 1e-4
+"""Sufficient decrease of the line search (of the step's predicted decrease)."""
+MIN_STEP = 1.0 / 64
+"""The smallest step fraction the line search tries before it gives up (a failed solve)."""
+RESOLUTION = 1e-10
+"""A predicted decrease below this fraction of the cost is under the cost's rounding."""
+KKT_TOL = 1e-8
+"""Tolerance of the check of each QP's answer (stationarity, relative to its gradient)."""
+
+
+class GaussNewtonQP:
+    """Gauss-Newton SQP on a problem ``f = quadratic + sumsqr(residuals)`` whose only
+    constraints are its ``n_dyn`` linear dynamics rows.
+
+    ``least_squares``: ``{"quadratic": expr, "residuals": expr}`` of the problem's ``x`` and
+    ``p`` (the residuals of its states alone), adding up to its ``f``; ``tol`` bounds the
+    next step of the scaled inputs (a fraction of each input's bound), as the last one
+    predicts it; at most ``max_iter`` QPs a solve.
+    """
+
+    def __init__(self, problem: dict, least_squares: dict, n_dyn: int, max_iter: int, tol: float) -> None:
+        cond = self._cond = Condensing(problem, n_dyn)
+        v, p, states = cond.inputs, cond.p, cond.states
+        quadratic = cond.substitute(least_squares["quadratic"])
+        residuals = least_squares["residuals"]
+        if ca.depends_on(residuals, v):
+            raise ValueError("the residuals must be of the states and parameters alone")
+        self.hessian_quadratic = constant(ca.hessian(quadratic, v)[0], problem["x"], p)
+        """The quadratic part's Hessian (constant, positive definite), (2N, 2N)."""
+        zero = ca.DM.zeros(v.numel())
+        linear = ca.substitute(ca.gradient(quadratic, v), v, zero)
+        offset = ca.substitute(quadratic, v, zero)
+        self._linear = SolverCall(ca.Function("gn_linear", [p], [linear, offset], ["p"], ["c", "offset"]))
+        # only the states a residual reads (the planned positions) are formed each iteration
+        _, cols = ca.jacobian(residuals, states).sparsity().get_triplet()
+        used = np.unique(np.asarray(cols, dtype=int))
+        read = ca.vertcat(*[states[int(i)] for i in used])
+        jac = ca.jacobian(residuals, read)
+        self._residuals = SolverCall(
+            ca.Function("gn_residuals", [read, p], [residuals, jac], ["x", "p"], ["r", "j"])
+        )
+        self._only_residuals = SolverCall(ca.Function("gn_r", [read, p], [residuals], ["x", "p"], ["r"]))
+        rows, cols = jac.sparsity().get_triplet()
+        self._jac_row, self._jac_col = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
+        self._used = used
+        self._positions_map = cond.mv[used]  # d(states read) / dV, constant
+        self._n_res = residuals.numel()
+        self._n_used = used.size
+        n = v.numel()
+        qp = ca.conic(
+            "gn_qp", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity(0, n)}, {"error_on_fail": False}
+        )
+        self._daqp = SolverCall(qp)
+        self._max_iter = int(max_iter)
+        self._tol = float(tol)
+        self._stats: dict = {}
+
+    def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
+        """Solve from the full problem's arguments; the full solution (states from the inputs)."""
+        n = self._cond.n_dyn
+        p = np.ravel(args["p"])
+        lb, ub = np.ravel(args["lbx"])[n:], np.ravel(args["ubx"])[n:]
+        v = np.clip(np.ravel(args["x0"])[n:], lb, ub)
+        lam = np.ravel(args["lam_x0"])[n:].copy()
+        linear = self._linear(p=p)
+        c, offset = linear["c"], float(linear["offset"][0])
+        hq = self.hessian_quadratic
+        offset_states = self._cond.affine_offset(p)
+        fixed = offset_states[self._used]
+        r, jac = self._evaluate(v, fixed, p)
+        cost = _cost(hq, c, offset, v, r)
+        status, iterations = "Maximum_Iterations_Exceeded", 0
+        previous: float | None = None  # the size of the last step (fraction of the bounds)
+        while iterations < self._max_iter:
+            iterations += 1
+            gradient = hq @ v + c + 2.0 * (jac.T @ r)
+            solved = self._qp(hq + 2.0 * (jac.T @ jac), gradient, lb - v, ub - v, lam)
+            if solved is None:
+                status = "QP_Failed"
+                break
+            d, lam = solved
+            decrease = -float(gradient @ d)
+            # converged: the step is below tolerance, or its predicted decrease below what
+            # the cost (a sum of terms that cancel) can resolve
+            if float(np.max(np.abs(d), initial=0.0)) <= self._tol or decrease <= RESOLUTION * abs(cost):
+                v = np.clip(v + d, lb, ub)
+                r, _ = self._evaluate(v, fixed, p, jacobian=False)
+                cost = _cost(hq, c, offset, v, r)
+                status = "Solve_Succeeded"
+                break
+            found = self._line_search(v, d, decrease, cost, (c, offset), fixed, p)
+            if found is None:
+                status = "Line_Search_Failed"
+                break
+            v, r, jac, cost, step = found
+            size = step * float(np.max(np.abs(d)))
+            # the rate is linear: once the next step is predicted below tolerance, the
+            # QP that would only confirm it is not solved
+            if (
+                step == 1.0
+                and previous is not None
+                and size * size / previous <= self._tol
+                and size < previous
+            ):
+                status = "Solve_Succeeded"
+                break
+            previous = size
+        self._stats = {
+            "success": status == "Solve_Succeeded",
+            "iter_count": iterations,
+            "return_status": status,
+        }
+        return self._cond.solution(v, p, lam, np.array([cost]), offset_states)
+
+    def stats(self) -> dict:
+        return self._stats
+
+    def _evaluate(
+        self, v: np.ndarray, fixed: np.ndarray, p: np.ndarray, jacobian: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The residuals (m,) at inputs ``v`` and, with ``jacobian``, their Jacobian (m, 2N);
+        ``fixed``: the states read at zero inputs."""
+        states = self._positions_map @ v + fixed
+        if not jacobian:
+            return self._only_residuals(x=states, p=p)["r"], None
+        out = self._residuals(x=states, p=p)
+        sparse = np.zeros((self._n_res, self._n_used))
+        sparse[self._jac_row, self._jac_col] = out["j"]
+        return out["r"], sparse @ self._positions_map
+
+    def _qp(
+        self, h: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, lam: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The box QP's step and bound multipliers (CasADi's sign: negative at a lower
+        bound) by DAQP, warm-started from the active set of ``lam``; None when what it
+        answers is not the QP's optimum (checked here: cheaper than its statistics)."""
+        sol = self._daqp(h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam)
+        d, lam = sol["x"], sol["lam_x"]
+        if not box_qp_optimal(h, g, d, lam):
+            return None
+        return d, lam
+
+    def _line_search(
+        self,
+        v: np.ndarray,
+        d: np.ndarray,
+        decrease: float,
+        cost: float,
+        linear: tuple[np.ndarray, float],
+        fixed: np.ndarray,
+        p: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float] | None:
+        """The first of 1, 1/2, 1/4 ... along ``d`` that decreases the cost enough (the QP's
+        bounds keep every step inside the box): the new inputs, their residuals, Jacobian
+        and cost, and the step; None when none does."""
+        c, offset = linear
+        step = 1.0
+        while step >= MIN_STEP:
+            trial = v + step * d
+            # the full step is taken nearly always: its Jacobian is formed with its residuals
+            r, jac = self._evaluate(trial, fixed, p, jacobian=step == 1.0)
+            trial_cost = _cost(self.hessian_quadratic, c, offset, trial, r)
+            if trial_cost <= cost - ARMIJO * step * decrease:
+                if jac is None:
+                    r, jac = self._evaluate(trial, fixed, p)
+                return trial, r, jac, trial_cost, step
+            step *= 0.5
+        return None
+
+
+def box_qp_optimal(h: np.ndarray, g: np.ndarray, d: np.ndarray, lam: np.ndarray) -> bool:
+    """Whether ``d`` with bound multipliers ``lam`` is stationary for the box QP, to a
+    tolerance relative to its gradient (what a failed active-set solve is not)."""
+    worst = float(np.max(np.abs(h @ d + g + lam)))
+    return worst <= KKT_TOL * (1.0 + float(np.max(np.abs(g))))  # False for NaN too
+
+
+def _cost(hq: np.ndarray, c: np.ndarray, offset: float, v: np.ndarray, r: np.ndarray) -> float:
+    """The true cost at inputs ``v`` with residuals ``r``."""
+    return float(0.5 * v @ hq @ v + c @ v + offset + r @ r)
