@@ -140,3 +140,26 @@ def test_a_condensed_method_with_a_soft_roll_bound_is_a_scenario_error() -> None
     for key, method in (("solver.follower_method", "gn"), ("solver.leader_method", "daqp")):
         with pytest.raises(scn.ScenarioError, match=key.replace(".", r"\.")):
             scn.load(overrides={key: method, "cost.roll_bound_rad": 0.3})
+
+
+def test_a_wedge_flown_by_the_fast_methods_is_ipopts_flight() -> None:
+    """Five agents in a wedge (followers with up to four neighbours, where a first SQP
+    failed every problem) under process noise: the same states as Ipopt's loop to 1e-4 m,
+    every fast solve its own (none handed to Ipopt)."""
+    overrides = {
+        "agents.ids": ["leader", "f1", "f2", "f3", "f4"],
+        "formation.kind": "wedge",
+        "noise.kind": "process",
+        "time.duration_s": 1.5,
+    }
+    scenario = scn.load(overrides=overrides)
+    fast_scenario = scn.load(
+        overrides=overrides | {"solver.leader_method": "daqp", "solver.follower_method": "gn"}
+    )
+    controllers = {a: AgentController(fast_scenario, a) for a in fast_scenario.agents.ids}
+    fast = run_closed_loop(fast_scenario, controllers=controllers)
+    reference = run_closed_loop(scenario)
+    assert sum(c.fast_failures for c in controllers.values()) == 0
+    assert sum(fast.failures.values()) == 0
+    for agent in scenario.agents.ids:
+        assert np.max(np.abs(fast.states[agent] - reference.states[agent])) < 1e-4
