@@ -2,7 +2,13 @@
 per-step time split into solve and bus overhead, start-up time.
 
 Prints one JSON document.  Run: ``.venv/bin/python -m bench.mission [--topology peer|router]
-[--noise none|process|localisation|both] [--realtime] [--insecure] [--viewer]``.
+[--noise none|process|localisation|both] [--realtime] [--insecure] [--viewer]
+[--leader-method daqp] [--follower-method gn]``.
+
+``cpu_ms_per_step``: each process's CPU (all its threads) over the steps it flew, from its
+log; the logger's in flight only, not its writing of the files after the end.  On this
+2-core machine the step is about their sum over two (docs/results.md, "Where a mission's
+CPU goes").
 
 ``--viewer``: the logger serves the live view (``--live``) and a Foxglove WebSocket client
 (``python -m plant.viewer``) watches the whole mission: its wall time against a run
@@ -17,6 +23,7 @@ import tempfile
 from pathlib import Path
 
 from common import scenario as scn
+from common.lifecycle import CpuMeter
 from common.pki import make_pki
 from mission.launcher import run_mission
 
@@ -32,8 +39,11 @@ def main() -> None:
         "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"
     )
     parser.add_argument("--viewer", action="store_true", help="with the live view and a viewer watching")
+    parser.add_argument("--leader-method", choices=scn.LEADER_METHODS, default="ipopt")
+    parser.add_argument("--follower-method", choices=scn.FOLLOWER_METHODS, default="ipopt")
     args = parser.parse_args()
     scenario = scn.load(overrides={"noise.kind": args.noise})
+    methods = ("--leader-method", args.leader_method, "--follower-method", args.follower_method)
     with tempfile.TemporaryDirectory() as tmp:
         pki = None
         if not args.insecure:
@@ -41,7 +51,7 @@ def main() -> None:
             make_pki(pki, scenario.agents.ids)
         codes, doc, total = run_mission(
             scenario.agents.ids,
-            ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", args.noise),
+            ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", args.noise, *methods),
             Path(tmp),
             "bench",
             topology=args.topology,
@@ -49,6 +59,8 @@ def main() -> None:
             pki=None if pki is None else str(pki),
             live=args.viewer,
         )
+        logs = (Path(tmp) / "bench" / "logs").glob("*.log")
+        cpu = {p.stem: CpuMeter.ms_per_step(p.read_text()) for p in logs}
     wall = doc["wall_s"]
     print(
         json.dumps(
@@ -59,6 +71,7 @@ def main() -> None:
                 "realtime": args.realtime,
                 "transport": "tcp (insecure)" if args.insecure else "mutual TLS",
                 "viewer": args.viewer,
+                "methods": {"leader": args.leader_method, "follower": args.follower_method},
                 "exit_codes": codes,
                 "steps": doc["steps"],
                 "mission_wall_s": wall,
@@ -67,6 +80,8 @@ def main() -> None:
                 "step_ms": doc["step_ms"],
                 "bus_overhead_ms": doc["bus_overhead_ms"],
                 "solve_ms": doc["solve_ms"],
+                "cpu_ms_per_step": cpu,
+                "cpu_ms_per_step_all": sum(v for v in cpu.values() if v is not None),
                 "deadline_misses": doc["deadline_misses"],
                 "tracking_rmse_m": doc["tracking_rmse_m"],
                 "formation_rmse_m": doc["formation_rmse_m"],

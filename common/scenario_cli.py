@@ -29,6 +29,13 @@ OVERRIDES: tuple[tuple[str, type, str, str], ...] = (
     ("--plant", str, "plant.model", "override plant.model: the linear model or the nonlinear quadrotor"),
     ("--sensors", str, "sensors.set", "override sensors.set: what the plant publishes to each agent"),
     ("--estimator", str, "estimator.kind", "override estimator.kind (none needs --sensors full_state)"),
+    ("--leader-method", str, "solver.leader_method", "override solver.leader_method (daqp: the fast QP)"),
+    (
+        "--follower-method",
+        str,
+        "solver.follower_method",
+        "override solver.follower_method (gn: the fast one)",
+    ),
 )
 
 
@@ -50,6 +57,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
         "--plant": scn.PLANT_MODELS,
         "--sensors": scn.SENSOR_SETS,
         "--estimator": scn.ESTIMATOR_KINDS,
+        "--leader-method": scn.LEADER_METHODS,
+        "--follower-method": scn.FOLLOWER_METHODS,
     }
     for flag, kind, _field, text in OVERRIDES:
         if kind is bool:  # a switch that only ever turns the field on; unset leaves the file's value

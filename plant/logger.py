@@ -387,6 +387,8 @@ def record_run(
         rec.abort_if_lost()
     if rec.aborted is not None:
         raise MissionAborted(rec.aborted)  # nothing flown: no metrics to write
+    steps = rec.end.step if rec.end else 0
+    in_flight, flown_s = cpu.summary(steps), time.process_time()  # the mission's share, before the files
     if rec.end is not None:
         # truth of the last steps may still be in flight behind the end event
         deadline = time.monotonic() + 2.0
@@ -399,7 +401,12 @@ def record_run(
     if rec.end is not None:
         flight.write("metrics", None, rec.end.step * scenario.time.dt_s, json_safe(doc))
     print(rmse_table(doc, title=f"run {run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
-    log.info("wrote %s (%s)", out / run / "metrics.json", cpu.summary(rec.end.step if rec.end else 0))
+    log.info(
+        "wrote %s (in flight %s; %.2f s of CPU after it for the scene and files)",
+        out / run / "metrics.json",
+        in_flight,
+        time.process_time() - flown_s,
+    )
     return 0 if rec.end is not None else 1
 
 
