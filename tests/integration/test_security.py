@@ -238,7 +238,10 @@ def test_pki_keys_are_private_and_certificates_name_their_identity(tmp_path: Pat
 def test_a_flood_from_a_copied_certificate_costs_the_realtime_mission_no_step(spawn, tmp_path: Path) -> None:
     """f2's copied certificate, under another session id, floods plan/f2 as fast as one
     Python thread can for the whole real-time flight: access control drops every put in
-    Zenoh, before our code, and no agent misses a deadline or flies the fail-safe."""
+    Zenoh, before our code, and no agent misses a deadline or flies the fail-safe.  The
+    flood takes one of the two cores; the fast solvers leave the mission's processes the
+    margin the other core gives (with Ipopt, a stall of the machine once cost every agent
+    two ticks)."""
     report = tmp_path / "flood.json"
     flood = [*_copy_of_f2("random"), "--flood", "f2"]
     run = _beside_attacker(
@@ -247,7 +250,7 @@ def test_a_flood_from_a_copied_certificate_costs_the_realtime_mission_no_step(sp
         9,
         report,
         "peer",
-        ("--duration", "5"),
+        ("--duration", "5", "--leader-method", "daqp", "--follower-method", "gn"),
         head_start_s=3.0,  # flooding before step 0
         extra_args={"plant": ("--realtime",)},
         timeout_s=90,

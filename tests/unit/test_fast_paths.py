@@ -77,17 +77,18 @@ def test_the_followers_sqp_gives_the_tight_optimum(recorded) -> None:
     assert fast.fast_failures == 0
 
 
-def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(recorded) -> None:
-    """One iteration is not enough for the SQP (nor for Ipopt): Ipopt is tried after the
-    SQP, and then the safe control is flown, never an exception."""
+@pytest.mark.parametrize("method", ["sqp", "gn"])
+def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(recorded, method) -> None:
+    """One iteration is not enough for the fast method (nor for Ipopt) from a cold start:
+    Ipopt is tried after it, and then the safe control is flown, never an exception."""
     _, controllers = recorded
-    overrides = {"solver.follower_method": "sqp", "solver.max_iter": 1}
+    overrides = {"solver.follower_method": method, "solver.max_iter": 1}
     fast = AgentController(scn.load(overrides=overrides), "f1").ocp
     last = controllers["f1"].ocp.record[-1]
     cold = last | {k: np.zeros_like(last[k]) for k in ("x0", "lam_x0", "lam_g0")}  # far from the optimum
     got = fast.solve_problem(cold)
     assert fast.fast_failures == 1
-    assert not got.success and "sqp failed" in got.status and "ipopt" in got.status
+    assert not got.success and f"{method} failed" in got.status and "ipopt" in got.status
     assert np.all(np.isfinite(got.control))
 
 

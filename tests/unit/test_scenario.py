@@ -113,3 +113,21 @@ def test_not_toml_is_named(tmp_path: Path) -> None:
     bad.write_text("[time\n")
     with pytest.raises(scn.ScenarioError, match="not valid TOML"):
         scn.load(bad)
+
+
+def test_the_method_flags_override_the_file_and_are_handed_on_to_every_process() -> None:
+    """``formation up --leader-method daqp --follower-method gn``: the launcher passes the
+    flags to each process it starts, and each loads the same solver choice."""
+    import argparse
+
+    from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
+
+    parser = argparse.ArgumentParser()
+    add_scenario_arguments(parser)
+    args = parser.parse_args(["--leader-method", "daqp", "--follower-method", "gn"])
+    solver = scenario_from_args(args).solver
+    assert (solver.leader_method, solver.follower_method) == ("daqp", "gn")
+    again = parser.parse_args(list(scenario_flags(args)))
+    assert scenario_from_args(again).solver == solver
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--follower-method", "fatrop"])  # not one of the methods
