@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import subprocess
 import sys
@@ -12,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common import scenario as scn
+from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
 
 
 def test_paper_file_holds_tables_i_and_ii(paper: scn.Scenario) -> None:
@@ -118,10 +120,6 @@ def test_not_toml_is_named(tmp_path: Path) -> None:
 def test_the_method_flags_override_the_file_and_are_handed_on_to_every_process() -> None:
     """``formation up --leader-method daqp --follower-method gn``: the launcher passes the
     flags to each process it starts, and each loads the same solver choice."""
-    import argparse
-
-    from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
-
     parser = argparse.ArgumentParser()
     add_scenario_arguments(parser)
     args = parser.parse_args(["--leader-method", "daqp", "--follower-method", "gn"])
