@@ -59,24 +59,6 @@ def test_the_condensed_qp_is_far_better_conditioned_than_the_sparse_one(recorded
     assert condensed.max() / condensed.min() < 1e7
 
 
-def test_the_followers_sqp_gives_the_tight_optimum(recorded) -> None:
-    """Nonconvex, and the SQP stops at tol 1e-8 on its own measure: within 5e-3 of the
-    bounds of the tight optimum on every problem here (1.8e-3 measured; Ipopt at the same
-    tol is within 4e-4; bench/ocp.py --record)."""
-    _, controllers = recorded
-    follower = controllers["f1"]
-    fast = AgentController(scn.load(overrides={"solver.follower_method": "sqp"}), "f1").ocp
-    tight = follower.ocp.tight_reference()
-    worst = 0.0
-    for args in follower.ocp.record:
-        expected = fast.first_input_scaled(tight(**args)["x"])
-        got = fast.solve_problem(args)
-        assert got.success, got.status
-        worst = max(worst, float(np.max(np.abs(got.control / fast.params.input_bounds - expected))))
-    assert worst < 5e-3
-    assert fast.fast_failures == 0
-
-
 @pytest.mark.parametrize("method", ["sqp", "gn"])
 def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(recorded, method) -> None:
     """One iteration is not enough for the fast method (nor for Ipopt) from a cold start:
@@ -107,24 +89,27 @@ def test_the_followers_cost_splits_into_a_quadratic_and_least_squares(recorded) 
         assert float(parts(args["x0"], args["p"])) == pytest.approx(f, rel=1e-12, abs=1e-300)
 
 
-def test_the_followers_gauss_newton_gives_the_tight_optimum(recorded) -> None:
-    """Within 1e-3 of the bounds of the tight optimum on every problem (3.3e-4 measured:
-    it stops once its next step is predicted below 1e-4; Ipopt at the scenario's tol is
-    itself within 4.4e-4, bench/ocp.py --record), in at most 4 QPs, never handing over."""
+@pytest.mark.parametrize(("method", "within", "most_iterations"), [("sqp", 5e-3, 20), ("gn", 1e-3, 4)])
+def test_the_followers_fast_methods_give_the_tight_optimum(recorded, method, within, most_iterations) -> None:
+    """Nonconvex: each method stops on its own measure.  The SQP (tol 1e-8 on its own
+    measure) within 5e-3 of the bounds of the tight optimum on every problem (1.8e-3
+    measured); Gauss-Newton, which stops once its next step is predicted below 1e-4,
+    within 1e-3 (3.3e-4 measured) in at most 4 QPs.  Ipopt at the scenario's tol is itself
+    within 4.4e-4 (bench/ocp.py --record).  Neither hands a solve to Ipopt."""
     _, controllers = recorded
     for agent in ("f1", "f2"):
         follower = controllers[agent]
-        fast = AgentController(scn.load(overrides={"solver.follower_method": "gn"}), agent).ocp
-        assert fast.method == "gn"
+        fast = AgentController(scn.load(overrides={"solver.follower_method": method}), agent).ocp
+        assert fast.method == method
         tight = follower.ocp.tight_reference()
         worst = 0.0
         for args in follower.ocp.record:
             expected = fast.first_input_scaled(tight(**args)["x"])
             got = fast.solve_problem(args)
             assert got.success, got.status
-            assert got.iterations <= 4
+            assert got.iterations <= most_iterations
             worst = max(worst, float(np.max(np.abs(got.control / fast.params.input_bounds - expected))))
-        assert worst < 1e-3
+        assert worst < within
         assert fast.fast_failures == 0
 
 
