@@ -9,8 +9,9 @@ process, which show each agent's own solve time without N processes sharing the 
 their per-step maximum a deployment's critical solve, one computer per vehicle: the
 "deployment" block prints that plus the bus's share of a step against the centralised
 joint solve, and the N from which the distributed scheme wins).  ``--leader-method`` /
-``--follower-method`` choose the sequential rows' solvers (the distributed processes and
-the centralised baseline fly Ipopt).
+``--follower-method`` choose the solvers of the distributed processes and of the
+sequential rows alike, so the bus share is measured with the solves it is added to (the
+centralised baseline keeps its joint Ipopt).
 Prints one JSON document and draws ``docs/scale.png``.
 Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
 """
@@ -50,10 +51,14 @@ def _scenario(n: int, duration: float, methods: dict[str, str] | None = None) ->
     )
 
 
-def distributed(n: int, duration: float, tmp: Path) -> dict:
-    sc = _scenario(n, duration)
+def distributed(n: int, duration: float, tmp: Path, methods: dict[str, str] | None = None) -> dict:
+    """One distributed mission of ``n`` agents, every process flying ``methods``."""
+    methods = methods or {"solver.leader_method": "ipopt", "solver.follower_method": "ipopt"}
+    sc = _scenario(n, duration, methods)
     flags = ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", "none", "--agents", str(n))
     flags += ("--formation", sc.formation.kind, "--duration", str(duration))
+    flags += ("--leader-method", methods["solver.leader_method"])
+    flags += ("--follower-method", methods["solver.follower_method"])
     codes, doc, total = run_mission(sc.agents.ids, flags, tmp, f"n{n}")
     solve_medians = [v["median"] for v in doc["solve_ms"].values() if v]
     cpu = {p.stem: CpuMeter.ms_per_step(p.read_text()) for p in (tmp / f"n{n}" / "logs").glob("*.log")}
@@ -61,6 +66,7 @@ def distributed(n: int, duration: float, tmp: Path) -> dict:
     return {
         "n": n,
         "mode": "distributed",
+        "methods": methods,
         "exit_ok": all(c == 0 for c in codes.values()),
         "step_ms": doc["step_ms"],
         "real_time_factor": duration / doc["wall_s"],
@@ -78,14 +84,14 @@ def distributed(n: int, duration: float, tmp: Path) -> dict:
     }
 
 
-def repeated(n: int, duration: float, tmp: Path, times: int) -> dict:
+def repeated(n: int, duration: float, tmp: Path, times: int, methods: dict[str, str] | None = None) -> dict:
     """The distributed run ``times`` times: the row of the median real-time factor, with
     every run's factor and CPU per step beside it (the machine drifts between runs)."""
     runs = []
     for i in range(times):
         sub = tmp / f"r{i}"
         sub.mkdir(parents=True, exist_ok=True)
-        runs.append(distributed(n, duration, sub))
+        runs.append(distributed(n, duration, sub, methods))
     runs.sort(key=lambda r: r["real_time_factor"])
     row = dict(runs[len(runs) // 2])
     row["real_time_factor_runs"] = [r["real_time_factor"] for r in runs]
@@ -216,12 +222,12 @@ def main() -> None:
     parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS)
     parser.add_argument("--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS)
     args = parser.parse_args()
-    # the solves a deployment would fly (the sequential rows); the processes fly Ipopt
+    # the solves a deployment would fly: the processes' and the sequential rows'
     methods = {"solver.leader_method": args.leader_method, "solver.follower_method": args.follower_method}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
-            rows.append(repeated(n, args.duration, Path(tmp), args.repeat))
+            rows.append(repeated(n, args.duration, Path(tmp), args.repeat, methods))
             rows.append(centralised(n, args.duration))
             if not args.no_sequential:
                 rows.append(sequential(n, args.duration, methods))
