@@ -143,19 +143,19 @@ class AgentOCP:
         j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
         pos = x[list(POSITION), 1:]
         pos_ref = ref[list(POSITION), 1:]
-        residuals = []  # the distance terms as least squares, for the Gauss-Newton method
         if shape.leader:
             j += terms.tracking(pos, pos_ref, cost.q_diag, dt)
-            j_quadratic = j
         else:
             j += terms.slot(pos, pos_ref, cost.slot_weight, dt)
-            j_quadratic = j
-            for i in range(nb):
-                other, weight = nbr[2 * i : 2 * i + 2, 1:], cost.beta * nbw[i]
-                j += terms.distance(pos, other, dist[i], weight, dt)
-                residuals.append(terms.distance_residuals(pos, other, dist[i], weight, dt))
-        j += terms.terminal(x[:, n], ref[:, n], cost.p_diag)
-        j_quadratic += terms.terminal(x[:, n], ref[:, n], cost.p_diag)
+        j_quadratic = j
+        residuals = []  # the distance terms (a follower's) as least squares, for Gauss-Newton
+        for i in range(nb):
+            other, weight = nbr[2 * i : 2 * i + 2, 1:], cost.beta * nbw[i]
+            j += terms.distance(pos, other, dist[i], weight, dt)
+            residuals.append(terms.distance_residuals(pos, other, dist[i], weight, dt))
+        terminal = terms.terminal(x[:, n], ref[:, n], cost.p_diag)
+        j += terminal
+        j_quadratic += terminal
         # the soft roll bound |phi| <= roll_bound + s, s >= 0 penalised (attitude-bound scenario)
         self._n_slack = n if cost.roll_bound_rad > 0 else 0
         s = ca.SX.sym("s", self._n_slack)
