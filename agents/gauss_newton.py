@@ -145,6 +145,7 @@ class GaussNewtonQP:
             "iter_count": iterations,
             "return_status": status,
         }
+        v = np.clip(v, lb, ub)  # a QP's step may overshoot a bound by its tolerance
         return self._cond.solution(v, p, lam, np.array([cost]), offset_states)
 
     def stats(self) -> dict:
