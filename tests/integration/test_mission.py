@@ -22,6 +22,7 @@ import zenoh
 from common import names, wire
 from common import scenario as scn
 from common.bus import BusConfig, Keys, endpoint, open_session
+from common.lifecycle import CpuMeter
 from common.pki import Credentials, pki_dir
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
@@ -63,6 +64,12 @@ def test_lockstep_mission_equals_single_process(
         assert doc["formation_rmse_m"][f] == pytest.approx(v, rel=1e-9)
     assert doc["steps"] == 200 and doc["deadline_misses"] == {"leader": 0, "f1": 0, "f2": 0}
     assert set(doc["solve_ms"]) == {"leader", "f1", "f2"} and doc["solve_ms"]["f1"]["median"] > 0
+    # every process says what it cost a step (bench/mission.py reads it); the logger's is its
+    # flight's, its files written after the end are logged apart
+    logs = {p.stem: p.read_text() for p in (run.run_dir / "logs").glob("*.log")}
+    for name in ("plant", "logger", *scenario.agents.ids):
+        assert (CpuMeter.ms_per_step(logs[name]) or 0.0) > 0.0, name
+    assert "in flight cpu" in logs["logger"] and "after it for the scene and files" in logs["logger"]
 
 
 def _f64(values: list[float]) -> bytes:
