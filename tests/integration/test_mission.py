@@ -386,7 +386,9 @@ def test_a_mission_that_cannot_start_stops_every_process_with_one_line(tmp_path:
     timeout and says so to everyone; each process exits 2 by itself, with one line."""
     quick = tmp_path / "quick-start.toml"
     text = scn.DEFAULT_SCENARIO.read_text()
-    quick.write_text(text.replace("start_timeout_s = 60.0", "start_timeout_s = 4.0"))
+    # long enough for every process that can come to be up on a busy machine (seen once
+    # at 4 s: f1, still starting, was named with f2), short enough to keep the test quick
+    quick.write_text(text.replace("start_timeout_s = 60.0", "start_timeout_s = 10.0"))
     port = free_port()
     specs = mission_commands(
         ("leader", "f1", "f2"),

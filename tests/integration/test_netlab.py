@@ -103,7 +103,9 @@ def test_a_host_cut_before_the_start_stops_the_rest_with_one_line(tmp_path: Path
     says so; the logger and the other agents exit 2 by themselves, each with one line."""
     quick = tmp_path / "quick-start.toml"
     text = scn.DEFAULT_SCENARIO.read_text()
-    quick.write_text(text.replace("start_timeout_s = 60.0", "start_timeout_s = 4.0"))
+    # long enough for every process that can come to be up on a busy machine (seen once
+    # at 4 s: f1, still starting, was named with f2), short enough to keep the test quick
+    quick.write_text(text.replace("start_timeout_s = 60.0", "start_timeout_s = 10.0"))
     code, doc, record = _lab(tmp_path / "lab", "--forever", "f2:0", scenario=quick)
     assert code == 1 and doc == {}
     stayed = ("plant", "logger", "leader", "f1")
