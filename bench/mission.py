@@ -59,8 +59,7 @@ def main() -> None:
             pki=None if pki is None else str(pki),
             live=args.viewer,
         )
-        logs = (Path(tmp) / "bench" / "logs").glob("*.log")
-        cpu = {p.stem: CpuMeter.ms_per_step(p.read_text()) for p in logs}
+        cpu = CpuMeter.per_process(Path(tmp) / "bench" / "logs")
     wall = doc["wall_s"]
     print(
         json.dumps(

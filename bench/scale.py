@@ -61,7 +61,7 @@ def distributed(n: int, duration: float, tmp: Path, methods: dict[str, str] | No
     flags += ("--follower-method", methods["solver.follower_method"])
     codes, doc, total = run_mission(sc.agents.ids, flags, tmp, f"n{n}")
     solve_medians = [v["median"] for v in doc["solve_ms"].values() if v]
-    cpu = {p.stem: CpuMeter.ms_per_step(p.read_text()) for p in (tmp / f"n{n}" / "logs").glob("*.log")}
+    cpu = CpuMeter.per_process(tmp / f"n{n}" / "logs")
     agents_cpu = [cpu[a] for a in sc.agents.ids if cpu.get(a) is not None]
     return {
         "n": n,

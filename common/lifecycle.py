@@ -8,6 +8,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 import zenoh
 
@@ -47,6 +48,12 @@ class CpuMeter:
             return "cpu n/a"
         used = time.process_time() - self._start_s
         return f"cpu {used:.2f} s, {used / steps * 1e3:.2f} ms a step"
+
+    @staticmethod
+    def per_process(logs: Path) -> dict[str, float | None]:
+        """Each process's ``ms a step`` from the ``<name>.log`` files in ``logs`` (None where
+        a log has no figure)."""
+        return {p.stem: CpuMeter.ms_per_step(p.read_text(errors="replace")) for p in logs.glob("*.log")}
 
     @staticmethod
     def ms_per_step(log_text: str) -> float | None:

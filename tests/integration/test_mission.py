@@ -66,10 +66,10 @@ def test_lockstep_mission_equals_single_process(
     assert set(doc["solve_ms"]) == {"leader", "f1", "f2"} and doc["solve_ms"]["f1"]["median"] > 0
     # every process says what it cost a step (bench/mission.py reads it); the logger's is its
     # flight's, its files written after the end are logged apart
-    logs = {p.stem: p.read_text() for p in (run.run_dir / "logs").glob("*.log")}
+    cpu = CpuMeter.per_process(run.run_dir / "logs")
     for name in ("plant", "logger", *scenario.agents.ids):
-        assert (CpuMeter.ms_per_step(logs[name]) or 0.0) > 0.0, name
-    assert "in flight cpu" in logs["logger"] and "after it for the scene and files" in logs["logger"]
+        assert (cpu[name] or 0.0) > 0.0, name
+    assert "in flight cpu" in run.log("logger") and "after it for the scene and files" in run.log("logger")
 
 
 def _f64(values: list[float]) -> bytes:
