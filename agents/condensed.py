@@ -39,8 +39,13 @@ class Condensing:
         inv = np.linalg.inv(ax)
         self.mv = -inv @ av
         """d(states) / d(inputs), constant, (n_dyn, 2N)."""
-        self._mp, self._m0 = -inv @ bp, -inv @ b0
-        self._affine = ca.DM(self.mv) @ self.inputs + ca.DM(self._mp) @ p + ca.DM(self._m0)
+        mp = -inv @ bp
+        # the states depend on a few of the parameters (the agent's OCP: the initial state
+        # and the disturbance, not the reference or the neighbours' plans): only their
+        # columns are read in the loop, a third of the matrix
+        self._p_read = np.flatnonzero(np.any(mp != 0.0, axis=0))
+        self._mp, self._m0 = np.ascontiguousarray(mp[:, self._p_read]), -inv @ b0
+        self._affine = ca.DM(self.mv) @ self.inputs + ca.DM(mp) @ p + ca.DM(self._m0)
         self.n_dyn = n_dyn
         self.n_g = g.numel()
 
@@ -50,7 +55,7 @@ class Condensing:
 
     def affine_offset(self, p: np.ndarray) -> np.ndarray:
         """The states at zero inputs under parameters ``p``, (n_dyn,)."""
-        return self._mp @ p + self._m0
+        return self._mp @ p[self._p_read] + self._m0
 
     def solution(
         self,
