@@ -74,7 +74,6 @@ class GaussNewtonQP:
         self._residuals = SolverCall(
             ca.Function("gn_residuals", [read, p], [residuals, jac], ["x", "p"], ["r", "j"])
         )
-        self._only_residuals = SolverCall(ca.Function("gn_r", [read, p], [residuals], ["x", "p"], ["r"]))
         rows, cols = jac.sparsity().get_triplet()
         self._jac_row, self._jac_col = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
         self._used = used
@@ -102,12 +101,13 @@ class GaussNewtonQP:
         hq = self.hessian_quadratic
         offset_states = self._cond.affine_offset(p)
         fixed = offset_states[self._used]
-        r, jac = self._evaluate(v, fixed, p)
+        r, raw = self._evaluate(v, fixed, p)
         cost = _cost(hq, c, offset, v, r)
         status, iterations = "Maximum_Iterations_Exceeded", 0
         previous: float | None = None  # the size of the last step (fraction of the bounds)
         while iterations < self._max_iter:
             iterations += 1
+            jac = self._jacobian(raw)
             gradient = hq @ v + c + 2.0 * (jac.T @ r)
             solved = self._qp(hq + 2.0 * (jac.T @ jac), gradient, lb - v, ub - v, lam)
             if solved is None:
@@ -115,11 +115,12 @@ class GaussNewtonQP:
                 break
             d, lam = solved
             decrease = -float(gradient @ d)
+            qp_size = float(np.max(np.abs(d), initial=0.0))
             # converged: the step is below tolerance, or its predicted decrease below what
             # the cost (a sum of terms that cancel) can resolve
-            if float(np.max(np.abs(d), initial=0.0)) <= self._tol or decrease <= RESOLUTION * abs(cost):
+            if qp_size <= self._tol or decrease <= RESOLUTION * abs(cost):
                 v = np.clip(v + d, lb, ub)
-                r, _ = self._evaluate(v, fixed, p, jacobian=False)
+                r, _ = self._evaluate(v, fixed, p)
                 cost = _cost(hq, c, offset, v, r)
                 status = "Solve_Succeeded"
                 break
@@ -127,8 +128,8 @@ class GaussNewtonQP:
             if found is None:
                 status = "Line_Search_Failed"
                 break
-            v, r, jac, cost, step = found
-            size = step * float(np.max(np.abs(d)))
+            v, r, raw, cost, step = found
+            size = step * qp_size
             # the rate is linear: once the next step is predicted below tolerance, the
             # QP that would only confirm it is not solved
             if (
@@ -151,18 +152,18 @@ class GaussNewtonQP:
     def stats(self) -> dict:
         return self._stats
 
-    def _evaluate(
-        self, v: np.ndarray, fixed: np.ndarray, p: np.ndarray, jacobian: bool = True
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """The residuals (m,) at inputs ``v`` and, with ``jacobian``, their Jacobian (m, 2N);
-        ``fixed``: the states read at zero inputs."""
-        states = self._positions_map @ v + fixed
-        if not jacobian:
-            return self._only_residuals(x=states, p=p)["r"], None
-        out = self._residuals(x=states, p=p)
+    def _evaluate(self, v: np.ndarray, fixed: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The residuals (m,) at inputs ``v`` and their Jacobian's nonzeros (by
+        :meth:`_jacobian`, formed only when a QP needs it); ``fixed``: the states read at
+        zero inputs."""
+        out = self._residuals(x=self._positions_map @ v + fixed, p=p)
+        return out["r"], out["j"]
+
+    def _jacobian(self, nonzeros: np.ndarray) -> np.ndarray:
+        """The residuals' Jacobian in the inputs (m, 2N) from its nonzeros in the states read."""
         sparse = np.zeros((self._n_res, self._n_used))
-        sparse[self._jac_row, self._jac_col] = out["j"]
-        return out["r"], sparse @ self._positions_map
+        sparse[self._jac_row, self._jac_col] = nonzeros
+        return sparse @ self._positions_map
 
     def _qp(
         self, h: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, lam: np.ndarray
@@ -188,18 +189,15 @@ class GaussNewtonQP:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float] | None:
         """The first of 1, 1/2, 1/4 ... along ``d`` that decreases the cost enough (the QP's
         bounds keep every step inside the box): the new inputs, their residuals, Jacobian
-        and cost, and the step; None when none does."""
+        nonzeros and cost, and the step; None when none does."""
         c, offset = linear
         step = 1.0
         while step >= MIN_STEP:
             trial = v + step * d
-            # the full step is taken nearly always: its Jacobian is formed with its residuals
-            r, jac = self._evaluate(trial, fixed, p, jacobian=step == 1.0)
+            r, raw = self._evaluate(trial, fixed, p)
             trial_cost = _cost(self.hessian_quadratic, c, offset, trial, r)
             if trial_cost <= cost - ARMIJO * step * decrease:
-                if jac is None:
-                    r, jac = self._evaluate(trial, fixed, p)
-                return trial, r, jac, trial_cost, step
+                return trial, r, raw, trial_cost, step
             step *= 0.5
         return None
 
