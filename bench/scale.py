@@ -10,10 +10,13 @@ their per-step maximum a deployment's critical solve, one computer per vehicle: 
 "deployment" block prints that plus the bus's share of a step against the centralised
 joint solve, and the N from which the distributed scheme wins).  ``--leader-method`` /
 ``--follower-method`` choose the solvers of the distributed processes and of the
-sequential rows alike, so the bus share is measured with the solves it is added to (the
-centralised baseline keeps its joint Ipopt).
+sequential rows alike (the centralised baseline keeps its joint Ipopt).  The deployment
+block adds to the slowest own solve the plan exchange over the bus, measured between two
+processes that each have a core (bench/exchange.py, at the mission's dt); beside it,
+labelled, the bus overhead of the smallest distributed mission, where every process
+shares this machine's two cores.
 Prints one JSON document and draws ``docs/scale.png``.
-Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20]``.
+Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20] [--exchange-rounds 400]``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.exchange import measure
 from common import scenario as scn
 from common.lifecycle import CpuMeter
 from common.scenario_cli import agent_ids
@@ -147,32 +151,46 @@ def centralised(n: int, duration: float) -> dict:
     }
 
 
-def critical_path(rows: list[dict]) -> dict:
+def critical_path(rows: list[dict], exchange: dict | None = None) -> dict:
     """The per-step critical path a deployment has, one computer per vehicle: the slowest
-    agent's own solve (the sequential rows: each solve timed alone) plus the bus's share of
-    a step as measured at the smallest N flown distributed (its processes had the cores
-    to themselves, nearly); against the centralised joint solve on one core.  A ratio
-    below 1: the distributed scheme is faster per step."""
+    agent's own solve (the sequential rows: each solve timed alone) plus the plan exchange
+    over the bus, one way, measured between two processes with a core each
+    (bench/exchange.py, ``exchange``); against the centralised joint solve on one core.  A
+    ratio below 1: the distributed scheme is faster per step.  Beside it, labelled, the
+    same with the bus overhead of the smallest distributed mission instead (measurements
+    out to the last control in, less the slowest solve, every process on this machine's
+    cores): an upper bound that counts the cores' sharing as bus."""
     distributed_rows = sorted((r for r in rows if r["mode"] == "distributed"), key=lambda r: r["n"])
-    if not distributed_rows:
-        return {}
-    bus_ms = distributed_rows[0]["bus_overhead_ms"]["median"]
+    shared_ms = distributed_rows[0]["bus_overhead_ms"]["median"] if distributed_rows else None
+    exchange_ms = exchange["one_way_ms"]["median"] if exchange else None
     by_n = {}
     for seq in (r for r in rows if r["mode"] == "sequential"):
         central = next(c for c in rows if c["mode"] == "centralised" and c["n"] == seq["n"])
-        path_ms = seq["slowest_solve_ms"]["median"] + bus_ms
-        by_n[seq["n"]] = {
-            "slowest_solve_ms": seq["slowest_solve_ms"]["median"],
-            "bus_ms": bus_ms,
-            "critical_path_ms": path_ms,
-            "centralised_ms": central["step_ms"]["median"],
-            "distributed_over_centralised": path_ms / central["step_ms"]["median"],
-        }
-    wins = [n for n, v in sorted(by_n.items()) if v["distributed_over_centralised"] < 1]
+        solve_ms, central_ms = seq["slowest_solve_ms"]["median"], central["step_ms"]["median"]
+        row = {"slowest_solve_ms": solve_ms, "centralised_ms": central_ms}
+        if exchange_ms is not None:
+            row |= {
+                "plan_exchange_ms": exchange_ms,
+                "critical_path_ms": solve_ms + exchange_ms,
+                "distributed_over_centralised": (solve_ms + exchange_ms) / central_ms,
+            }
+        if shared_ms is not None:
+            row |= {
+                "shared_cores_bus_ms": shared_ms,
+                "shared_cores_over_centralised": (solve_ms + shared_ms) / central_ms,
+            }
+        by_n[seq["n"]] = row
+
+    def wins(key: str) -> int | None:
+        return next((n for n, v in sorted(by_n.items()) if v.get(key, 1.0) < 1.0), None)
+
     return {
-        "note": f"bus share measured at N = {distributed_rows[0]['n']}",
+        "note": "plan exchange: bench/exchange.py, two processes with a core each, one way; "
+        + (f"shared-cores bus: the N = {distributed_rows[0]['n']} mission" if distributed_rows else ""),
+        "exchange": exchange,
         "by_n": by_n,
-        "distributed_wins_from_n": wins[0] if wins else None,
+        "distributed_wins_from_n": wins("distributed_over_centralised"),
+        "shared_cores_wins_from_n": wins("shared_cores_over_centralised"),
     }
 
 
@@ -221,6 +239,9 @@ def main() -> None:
     parser.add_argument("--no-sequential", action="store_true", help="skip the one-process solve-time rows")
     parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS)
     parser.add_argument("--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS)
+    parser.add_argument(
+        "--exchange-rounds", type=int, default=400, help="plan exchanges timed (bench/exchange.py); 0: none"
+    )
     args = parser.parse_args()
     # the solves a deployment would fly: the processes' and the sequential rows'
     methods = {"solver.leader_method": args.leader_method, "solver.follower_method": args.follower_method}
@@ -237,7 +258,10 @@ def main() -> None:
         for r in rows
         if r["mode"] == "distributed"
     }
-    deployment = critical_path(rows)
+    # at the mission's dt, as a deployment exchanges plans: each one starts from idle
+    dt_ms = scn.load().time.dt_s * 1e3
+    exchange = measure(args.exchange_rounds, dt_ms) if args.exchange_rounds > 0 else None
+    deployment = critical_path(rows, exchange)
     plot(rows, Path(args.plot))
     doc = {
         "bench": "scale",
