@@ -263,6 +263,12 @@ class Recorder:
             return doc
 
 
+SCENE_LAG_STEPS = 1200
+"""Without a live view the scene is drawn after the flight, off the mission's CPU, but no
+more than this many steps behind it (60 s at the paper's dt): a long flight draws it as it
+flies from then on, a step a step, so that the plans kept for it stay bounded."""
+
+
 class SceneFeed:
     """Draws each step of the flight, in order, once the truth of the step after it is in
     (its plans, controls and solve times are in by then), and every step left at the end."""
@@ -272,9 +278,11 @@ class SceneFeed:
         self.view = view
         self.next_step = 0
 
-    def pump(self, final: bool = False) -> None:
+    def pump(self, final: bool = False, lag: int = 0) -> None:
+        """Draw every step ready to draw, all of them when ``final``, else only those
+        ``lag`` steps behind the last complete one."""
         steps = self.rec.scenario.time.steps
-        while self.next_step <= steps and (final or self._complete(self.next_step + 1)):
+        while self.next_step <= steps and (final or self._complete(self.next_step + 1 + lag)):
             view = self._view_of(self.next_step)
             if view.truth:
                 self.view.publish(view)
@@ -381,8 +389,8 @@ def record_run(
     cpu = CpuMeter()
     cpu.start()  # the logger idles until step 0: its CPU is the mission's
     while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
-        if view.port is not None:  # drawn as it flies; else after the end, off the mission's CPU
-            feed.pump()
+        # drawn as it flies for a viewer; else after the end, off the mission's CPU
+        feed.pump(lag=0 if view.port is not None else SCENE_LAG_STEPS)
         rec.sync_if_due()
         rec.abort_if_lost()
     if rec.aborted is not None:
