@@ -62,6 +62,8 @@ class Recorder:
             frozenset(scenario.agents.ids), scenario.time.horizon_steps + 1, run=run_nonce
         )
         self.rejects = wire.RejectCounter(log)
+        self.received = 0
+        """Messages recorded so far (the end waits for them to stop coming)."""
         # each agent message once, at any step of the flight: the logger's reading of the
         # plant's link (its clock) may lag its reading of the agents' by many steps
         steps = scenario.time.steps
@@ -109,6 +111,7 @@ class Recorder:
     def _store(self, msg: wire.Message) -> None:
         steps = self.scenario.time.steps
         with self.lock:
+            self.received += 1
             if isinstance(msg, wire.Truth):
                 self._last_truth_step = max(self._last_truth_step, msg.step)
             if isinstance(msg, wire.Truth) and 1 <= msg.step <= steps:
@@ -218,6 +221,19 @@ class Recorder:
     def truth_complete(self, steps: int) -> bool:
         with self.lock:
             return all(not np.isnan(s[1 : steps + 1]).any() for s in self.states.values())
+
+    def drain(self, steps: int, quiet_s: float = 0.05, timeout_s: float = 2.0) -> None:
+        """After the end event: wait until the truth of the ``steps`` flown is in and no
+        message has come for ``quiet_s`` (s), at most ``timeout_s``.  Each sender's link is
+        read on a thread of its own, so an agent's last plans and controls may come in well
+        after the plant's end event when the logger has fallen behind (a shared machine)."""
+        deadline = time.monotonic() + timeout_s
+        seen = -1
+        while time.monotonic() < deadline:
+            if self.received == seen and self.truth_complete(steps):
+                return
+            seen = self.received
+            time.sleep(quiet_s)
 
     def metrics(self, run: str) -> dict[str, Any]:
         sc = self.scenario
@@ -398,10 +414,7 @@ def record_run(
     steps = rec.end.step if rec.end else 0
     in_flight, flown_s = cpu.summary(steps), time.process_time()  # the mission's share, before the files
     if rec.end is not None:
-        # truth of the last steps may still be in flight behind the end event
-        deadline = time.monotonic() + 2.0
-        while not rec.truth_complete(rec.end.step) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        rec.drain(rec.end.step)  # the last steps' messages may still be in flight behind the end
     feed.pump(final=True)
     doc = rec.metrics(run)
     write_outputs(out / run, doc, rec)
