@@ -3,15 +3,15 @@ CPU a step split into its Python main thread, its other Python threads, Zenoh's 
 threads (``rx-*``: TLS, the link, and our subscriber callbacks, which run on them), its
 writing threads (``tx-*``) and Zenoh's others (``net-*``, ``acc-*``, ``app-*``).
 
-It flies one lockstep mission over mutual TLS (a fresh PKI) and reads every thread's CPU
-time from ``/proc`` twice in flight, ``--warmup`` s after the start and ``--window`` s
-later; the steps flown in between come from the plant's step rate (its end line: steps
-over wall time, lockstep keeps it steady).  The mission must outlast both: at several
-times real time a long ``--duration`` is needed (the default 200 s of flight takes about
-25 s here with the fast paths).
+It flies one lockstep mission over mutual TLS (a fresh PKI; ``--insecure``: plain TCP)
+and reads every thread's CPU time from ``/proc`` twice in flight, ``--warmup`` s after
+the start and ``--window`` s later; the steps flown in between come from the plant's step
+rate (its end line: steps over wall time, lockstep keeps it steady).  The mission must
+outlast both: at several times real time a long ``--duration`` is needed (the default
+200 s of flight takes about 25 s here with the fast paths).
 
 Prints one JSON document.  Run: ``.venv/bin/python -m bench.threads [--agents 3]
-[--duration 200] [--leader-method daqp --follower-method gn]``.
+[--duration 200] [--leader-method daqp --follower-method gn] [--insecure]``.
 """
 
 from __future__ import annotations
@@ -113,20 +113,22 @@ def step_rate(logs: Path) -> float:
     return int(match[1]) / float(match[2])
 
 
-def measure(n: int, duration: float, warmup_s: float, window_s: float, methods: tuple[str, ...]) -> dict:
+def measure(
+    n: int, duration: float, warmup_s: float, window_s: float, methods: tuple[str, ...], secure: bool = True
+) -> dict:
     sc = scn.load(overrides={"agents.ids": agent_ids(n), "formation.kind": "triangle" if n == 3 else "wedge"})
     flags = ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", "none", "--agents", str(n))
     flags += ("--formation", sc.formation.kind, "--duration", str(duration), *methods)
     run = f"threads-{os.getpid()}"
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        make_pki(out / "pki", sc.agents.ids)
+        pki = str(out / "pki") if secure else None
+        if pki is not None:
+            make_pki(out / "pki", sc.agents.ids)
         result: dict = {}
 
         def fly() -> None:
-            result["codes"], result["doc"], _ = run_mission(
-                sc.agents.ids, flags, out, run, pki=str(out / "pki")
-            )
+            result["codes"], result["doc"], _ = run_mission(sc.agents.ids, flags, out, run, pki=pki)
 
         flight = threading.Thread(target=fly)
         flight.start()
@@ -149,6 +151,7 @@ def measure(n: int, duration: float, warmup_s: float, window_s: float, methods: 
         "bench": "threads",
         "agents": n,
         "methods": list(methods),
+        "transport": "mutual TLS" if secure else "plain TCP",
         "exit_codes": result["codes"],
         "steps_in_window": steps,
         "mission_wall_s": ended,
@@ -168,11 +171,15 @@ def main() -> None:
     parser.add_argument("--window", type=float, default=8.0, help="wall s between the readings")
     parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS)
     parser.add_argument("--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS)
+    parser.add_argument(
+        "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"
+    )
     args = parser.parse_args()
     if args.agents < 2 or args.warmup <= 0 or args.window <= 0:
         parser.error("--agents must be at least 2, --warmup and --window positive")
     methods = ("--leader-method", args.leader_method, "--follower-method", args.follower_method)
-    print(json.dumps(measure(args.agents, args.duration, args.warmup, args.window, methods), indent=1))
+    doc = measure(args.agents, args.duration, args.warmup, args.window, methods, secure=not args.insecure)
+    print(json.dumps(doc, indent=1))
 
 
 if __name__ == "__main__":
