@@ -85,23 +85,34 @@ class CondensedQP:
     def __init__(self, problem: dict, n_dyn: int, plugin: str = "daqp") -> None:
         self._cond = Condensing(problem, n_dyn)
         inputs, p = self._cond.inputs, self._cond.p
-        condensed = {"x": inputs, "p": p, "f": self._cond.substitute(problem["f"])}
-        self.hessian = constant(ca.hessian(condensed["f"], inputs)[0], problem["x"], p)
+        f = self._cond.substitute(problem["f"])
+        self.hessian = constant(ca.hessian(f, inputs)[0], problem["x"], p)
         """The condensed QP's Hessian (constant), (2N, 2N)."""
-        self._call = SolverCall(ca.qpsol("ocp_condensed", plugin, condensed, {"error_on_fail": False}))
+        # the linear term and the cost at zero inputs, of the parameters: the QP solver is
+        # handed numbers, and its constant Hessian only once (qpsol would evaluate both
+        # from the expression every call: a fifth of the solve)
+        zero = ca.DM.zeros(inputs.numel())
+        linear = ca.substitute(ca.gradient(f, inputs), inputs, zero)
+        offset = ca.substitute(f, inputs, zero)
+        self._linear = SolverCall(ca.Function("qp_linear", [p], [linear, offset], ["p"], ["g", "f0"]))
+        n = inputs.numel()
+        sparsity = {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity(0, n)}
+        self._call = SolverCall(ca.conic("ocp_condensed", plugin, sparsity, {"error_on_fail": False}))
+        self._call(h=self.hessian)  # kept by the bound buffer for every later call
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve from the full problem's arguments; the full solution (states from the inputs)."""
         n = self._cond.n_dyn
         p = np.ravel(args["p"])
+        linear = self._linear(p=p)
         sol = self._call(
+            g=linear["g"],
             x0=np.ravel(args["x0"])[n:],
-            p=p,
             lbx=np.ravel(args["lbx"])[n:],
             ubx=np.ravel(args["ubx"])[n:],
             lam_x0=np.ravel(args["lam_x0"])[n:],  # the active set of the shifted plan
         )
-        return self._cond.solution(sol["x"], p, sol["lam_x"], sol["f"])
+        return self._cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
 
     def stats(self) -> dict:
         return self._call.stats()
