@@ -40,15 +40,12 @@ AGENTS = ("leader", "f1", "f2")
 ROWS = 31  # the paper's horizon, N + 1 rows
 RUN = "exchange"
 LOG = logging.getLogger("bench.exchange")
+EXPECT = wire.Expect(agents=frozenset(AGENTS), plan_rows=ROWS, run=RUN)
 
 
 def _plan(agent: str, step: int) -> wire.PlanBroadcast:
     states = np.linspace(0.0, 1.0, ROWS * 6).reshape(ROWS, 6) + step
     return wire.PlanBroadcast(agent, step, states, False)
-
-
-def _expect() -> wire.Expect:
-    return wire.Expect(agents=frozenset(AGENTS), plan_rows=ROWS, run=RUN)
 
 
 def _bus(pki: Path, identity: str, *, listen: str = "", connect: str = "") -> BusConfig:
@@ -69,7 +66,7 @@ def echo(pki: Path, port: int, seconds: float) -> None:
     ready = threading.Condition()
 
     def on_plan(sample) -> None:
-        msg = wire.receive(sample.payload.to_bytes(), wire.PlanBroadcast, _expect(), rejects, "leader")
+        msg = wire.receive(sample.payload.to_bytes(), wire.PlanBroadcast, EXPECT, rejects, "leader")
         if msg is not None:
             with ready:
                 arrived.append(msg)
@@ -94,7 +91,7 @@ def ping(pki: Path, port: int, rounds: int, period_s: float, child: subprocess.P
     answered = threading.Condition()
 
     def on_plan(sample) -> None:
-        msg = wire.receive(sample.payload.to_bytes(), wire.PlanBroadcast, _expect(), rejects, "f1")
+        msg = wire.receive(sample.payload.to_bytes(), wire.PlanBroadcast, EXPECT, rejects, "f1")
         if msg is not None:
             with answered:
                 got[msg.step] = time.perf_counter()
@@ -147,9 +144,7 @@ def decode_ms() -> float:
     """One plan's decode and validation, alone (ms)."""
     payload, rejects = wire.encode(_plan("f1", 3), RUN), wire.RejectCounter(LOG)
     n = 2000
-    total = timeit.timeit(
-        lambda: wire.receive(payload, wire.PlanBroadcast, _expect(), rejects, "f1"), number=n
-    )
+    total = timeit.timeit(lambda: wire.receive(payload, wire.PlanBroadcast, EXPECT, rejects, "f1"), number=n)
     return total / n * 1e3
 
 
