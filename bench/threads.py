@@ -165,12 +165,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--agents", type=int, default=3)
+    parser.add_argument("--agents", type=int, default=3, help="leader, f1 .. f(N-1): a triangle, or a wedge")
     parser.add_argument("--duration", type=float, default=200.0, help="simulated flight (s)")
     parser.add_argument("--warmup", type=float, default=6.0, help="wall s before the first reading")
     parser.add_argument("--window", type=float, default=8.0, help="wall s between the readings")
-    parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS)
-    parser.add_argument("--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS)
+    parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS, help="the leader's solver")
+    parser.add_argument(
+        "--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS, help="the followers' solver"
+    )
     parser.add_argument(
         "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"
     )
