@@ -169,7 +169,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=200.0, help="simulated flight (s)")
     parser.add_argument("--warmup", type=float, default=6.0, help="wall s before the first reading")
     parser.add_argument("--window", type=float, default=8.0, help="wall s between the readings")
-    parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS, help="the leader's solver")
+    parser.add_argument(
+        "--leader-method", default="ipopt", choices=scn.LEADER_METHODS, help="the leader's solver"
+    )
     parser.add_argument(
         "--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS, help="the followers' solver"
     )
