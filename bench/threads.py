@@ -138,6 +138,8 @@ def measure(
         time.sleep(window_s)
         second = {name: threads_of(pid) for name, pid in pids.items()}
         flight.join()
+        if "doc" not in result:
+            raise SystemExit("bench.threads: the mission did not fly (see the error above)")
         rate = step_rate(out / run / "logs")
         ended = result["doc"].get("wall_s", 0.0)
     if not pids or any(not t for t in second.values()):
