@@ -46,12 +46,23 @@ def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Pat
     """f2 cut for 2 s: alone it has no quorum and claims nothing; after the heal it flies
     on under the same leader (term 0 throughout), and the tracking RMSE is within 1.5x of
     an uncut flight of the same seed (under the paper's noise: a step the cut delays past
-    the plant's deadline is flown as hover, by any agent)."""
+    the plant's deadline is flown as hover, by any agent).  When f2 hears of the leader's
+    going is Zenoh's: mostly while cut, after f1's (no quorum), once in CI only after the
+    heal, when f1 was back (f1 next, never itself, until the leader's return a moment
+    later)."""
     code, doc, record = _lab(tmp_path, "--cut", "f2:5:2", flight=("--duration", "60"))
     assert code == 0 and set(record["codes"].values()) == {0}, record
     assert [x["link"] for x in record["links"]] == ["down", "up"]
     assert doc["handovers"] == [] and doc["leader"] == "leader" and doc["ignored_leader_claims"] == 0
-    assert "no quorum of agents here: nobody takes the lead" in _log(tmp_path, "f2")
+    f2 = _log(tmp_path, "f2")
+    assert "leading the formation" not in f2 and "f1 left" in f2, f2  # cut off, it never claimed
+    f1_here = True
+    for line in f2.splitlines():
+        if "f1 left" in line or "f1 joined" in line:
+            f1_here = "joined" in line
+        elif "leader leader left" in line:
+            expected = "f1 leads now" if f1_here else "no quorum of agents here: nobody takes the lead"
+            assert expected in line, f2
     assert doc["failsafe_steps"]["f2"] > 0 and doc["steps_completed"] == 1200
     clean = scn.load(overrides={"time.duration_s": 60.0})
     uncut = closed_loop_metrics(clean, run_closed_loop(clean), "uncut")["tracking_rmse_m"]
