@@ -244,11 +244,11 @@ def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_and_the_re
     Python thread can for the whole real-time flight: access control drops every put in
     Zenoh, before our code (they are well-formed plans under a guessed nonce: the logger,
     which reads every plan, would count any that reached it as wrong_run), and the mission
-    keeps real time.  The flood takes one of the two cores; the
-    fast solvers leave the mission's processes the margin the other core gives.  "Keeps real
-    time" allows what a stall of the whole machine costs, a tick missed by every agent at
-    once (seen once in CI, with the fast solvers; with Ipopt, two ticks): the flood reaching
-    our code would cost far more, and show in the reject counts."""
+    keeps real time.  The flood takes one of the two cores; the fast solvers leave the
+    mission's processes the margin the other core gives.  "Keeps real time" allows what a
+    stall of the whole machine costs, a tick missed by every agent at once (seen once in
+    CI, with the fast solvers; with Ipopt, two ticks): the flood reaching our code would
+    cost far more, and show in the reject counts."""
     report = tmp_path / "flood.json"
     flood = [*_copy_of_f2("random"), "--flood", "f2"]
     run = _beside_attacker(
