@@ -35,6 +35,7 @@ from common import wire
 from common.bus import BusConfig, Keys, direct, endpoint, open_session
 from common.pki import Credentials, make_pki
 from mission.launcher import free_port
+from plant.metrics import timing_summary
 
 AGENTS = ("leader", "f1", "f2")
 ROWS = 31  # the paper's horizon, N + 1 rows
@@ -111,12 +112,12 @@ def ping(pki: Path, port: int, rounds: int, period_s: float, child: subprocess.P
                     rtt.append(got[k] - start)
                 else:
                     lost += 1
-    ms = np.asarray(rtt) * 1e3
+    rtt_s = np.asarray(rtt)
     return {
         "rounds": rounds,
         "lost": lost,
-        "round_trip_ms": _summary(ms),
-        "one_way_ms": _summary(ms / 2.0),
+        "round_trip_ms": timing_summary(rtt_s),
+        "one_way_ms": timing_summary(rtt_s / 2.0),
         "rejected": rejects.counts(),
     }
 
@@ -132,12 +133,6 @@ def _wait_for_echo(
             if answered.wait_for(lambda: 0 in got, timeout=0.2):
                 return
     raise SystemExit(f"bench.exchange: f1's process never answered (exit code {child.poll()})")
-
-
-def _summary(ms: np.ndarray) -> dict[str, float | None]:
-    if ms.size == 0:
-        return {"median": None, "p95": None, "max": None}
-    return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)), "max": float(ms.max())}
 
 
 def decode_ms() -> float:

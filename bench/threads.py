@@ -5,8 +5,8 @@ writing threads (``tx-*``) and Zenoh's others (``net-*``, ``acc-*``, ``app-*``).
 
 It flies one lockstep mission over mutual TLS (a fresh PKI; ``--insecure``: plain TCP)
 and reads every thread's CPU time from ``/proc`` twice in flight, ``--warmup`` s after
-the start and ``--window`` s later; the steps flown in between come from the plant's step
-rate (its end line: steps over wall time, lockstep keeps it steady).  The mission must
+the start and ``--window`` s later; the steps flown in between come from the mission's
+step rate (its steps over its wall time: lockstep keeps it steady).  The mission must
 outlast both: at several times real time a long ``--duration`` is needed (the default
 200 s of flight takes about 25 s here with the fast paths).
 
@@ -104,15 +104,6 @@ def by_kind(before: dict[int, ThreadTime], after: dict[int, ThreadTime]) -> dict
     return spent
 
 
-def step_rate(logs: Path) -> float:
-    """Steps a second of wall time, from the plant's end line."""
-    text = (logs / "plant.log").read_text()
-    match = re.search(r"end after (\d+) steps in ([0-9.]+) s", text)
-    if match is None:
-        raise SystemExit("bench.threads: the plant never logged its end (see its log)")
-    return int(match[1]) / float(match[2])
-
-
 def measure(
     n: int, duration: float, warmup_s: float, window_s: float, methods: tuple[str, ...], secure: bool = True
 ) -> dict:
@@ -138,10 +129,10 @@ def measure(
         time.sleep(window_s)
         second = {name: threads_of(pid) for name, pid in pids.items()}
         flight.join()
-        if "doc" not in result:
-            raise SystemExit("bench.threads: the mission did not fly (see the error above)")
-        rate = step_rate(out / run / "logs")
-        ended = result["doc"].get("wall_s", 0.0)
+        if "doc" not in result or not result["doc"].get("wall_s"):
+            raise SystemExit("bench.threads: the mission did not fly to its end (see the error above)")
+        ended = result["doc"]["wall_s"]
+        rate = result["doc"]["steps"] / ended
     if not pids or any(not t for t in second.values()):
         raise SystemExit("bench.threads: the mission ended inside the window; give a longer --duration")
     steps = rate * window_s
