@@ -6,6 +6,7 @@ COPY pyproject.toml README.md Makefile ./
 COPY common ./common
 COPY agents ./agents
 COPY plant ./plant
+COPY recorder ./recorder
 COPY mission ./mission
 COPY scenarios ./scenarios
 # the README's install step: `make venv` (a venv with the project installed editable)

@@ -24,7 +24,7 @@ services:
 
   logger:
     <<: *role
-    command: ["python", "-m", "plant.logger", "--mode", "client", "--connect", "tls/zenoh:7447", "--pki", "/pki", "--run", "mission", "--out", "/runs"]
+    command: ["python", "-m", "recorder.logger", "--mode", "client", "--connect", "tls/zenoh:7447", "--pki", "/pki", "--run", "mission", "--out", "/runs"]
 
   leader:
     <<: *role

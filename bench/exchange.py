@@ -34,8 +34,8 @@ import numpy as np
 from common import wire
 from common.bus import BusConfig, Keys, direct, endpoint, open_session
 from common.pki import Credentials, make_pki
+from common.timing import timing_summary
 from mission.launcher import free_port
-from plant.metrics import timing_summary
 
 AGENTS = ("leader", "f1", "f2")
 ROWS = 31  # the paper's horizon, N + 1 rows

@@ -11,7 +11,7 @@ log; the logger's in flight only, not its writing of the files after the end.  O
 CPU goes").
 
 ``--viewer``: the logger serves the live view (``--live``) and a Foxglove WebSocket client
-(``python -m plant.viewer``) watches the whole mission: its wall time against a run
+(``python -m recorder.viewer``) watches the whole mission: its wall time against a run
 without is what the view costs.
 """
 

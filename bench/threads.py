@@ -90,7 +90,7 @@ def mission_processes(run: str) -> dict[str, int]:
             found[args[args.index("--id") + 1]] = int(entry)
         elif "plant.run" in args:
             found["plant"] = int(entry)
-        elif "plant.logger" in args:
+        elif "recorder.logger" in args:
             found["logger"] = int(entry)
     return found
 

@@ -24,7 +24,7 @@ services:
   logger:
     <<: *role
     profiles: [plant]
-    command: ["python", "-m", "plant.logger", "--connect", "tls/10.77.0.1:7447", "--pki", "/pki", "--run", "lab", "--out", "/runs", "--listen", "tls/10.77.0.1:0"]
+    command: ["python", "-m", "recorder.logger", "--connect", "tls/10.77.0.1:7447", "--pki", "/pki", "--run", "lab", "--out", "/runs", "--listen", "tls/10.77.0.1:0"]
 
   leader:
     <<: *role

@@ -37,7 +37,7 @@ from mission.paper import paper_experiment
 from mission.progress import Progress
 from mission.progress import subscribe as subscribe_progress
 from mission.report import make_report
-from plant.tables import paper_table, rmse_table
+from recorder.tables import paper_table, rmse_table
 
 
 def _write_json(path: str, doc: dict[str, Any]) -> None:

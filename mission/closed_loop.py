@@ -20,8 +20,8 @@ from agents.estimator import build_estimator
 from common.model import NU, NX
 from common.plan import Plan
 from common.scenario import Scenario
-from plant.metrics import score_scenario
 from plant.sim import Plant
+from recorder.metrics import score_scenario
 
 
 @dataclass

@@ -87,7 +87,7 @@ def mission_commands(
     live = ("--live", "--live-port", str(live_port)) if live_port is not None else ()
     live += ("--live-wait-s", str(live_wait_s)) if live and live_wait_s > 0 else ()
     specs.append(
-        ProcessSpec(names.LOGGER, (python, "-m", "plant.logger", *bus, *common, "--out", out, *live))
+        ProcessSpec(names.LOGGER, (python, "-m", "recorder.logger", *bus, *common, "--out", out, *live))
     )
     specs += [ProcessSpec(a, (python, "-m", "agents.run", "--id", a, *bus, *common)) for a in agents]
     return specs
@@ -187,7 +187,7 @@ def run_mission(
     over mutual TLS with the certificates in ``pki``, plain TCP without.  ``alongside(port)``:
     more processes started after the mission's own (an attacker, bench/flood.py; background
     ones are stopped with the mission).  ``live``: the logger serves the live view and a
-    Foxglove client (plant/viewer.py) watches it from before the start."""
+    Foxglove client (recorder/viewer.py) watches it from before the start."""
     port = free_port()
     live_port = free_port() if live else None
     specs = mission_commands(
@@ -203,7 +203,7 @@ def run_mission(
         live_wait_s=60.0 if live else 0.0,
     )
     if live_port is not None:
-        viewer = (sys.executable, "-m", "plant.viewer", "--port", str(live_port))
+        viewer = (sys.executable, "-m", "recorder.viewer", "--port", str(live_port))
         specs.append(ProcessSpec("viewer", viewer, background=True))
     if alongside is not None:
         specs += alongside(port)

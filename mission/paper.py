@@ -26,8 +26,8 @@ import numpy as np
 from agents.ocp import AgentOCP, OcpShape, SolveResult
 from common.model import POSITION, continuous_model, discretise, rollout
 from common.scenario import Scenario
-from plant.metrics import score_scenario
 from plant.noise import noise_streams, process_sequence
+from recorder.metrics import score_scenario
 
 PAPER_TABLE_III = {
     "nominal": {"leader": 1.18e-7, "f1": 1.34e-12, "f2": 2.6e-9},

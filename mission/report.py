@@ -20,8 +20,8 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 
 from common import scenario as scn
 from common.model import INPUT_NAMES, POSITION, STATE_NAMES, STATE_UNITS, U1, U2
-from plant import metrics
-from plant.flight_log import FILE_NAME, SCENARIO_METADATA, read_log
+from recorder import metrics
+from recorder.flight_log import FILE_NAME, SCENARIO_METADATA, read_log
 
 COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
 

@@ -25,7 +25,7 @@ from common.presence import Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.scenario_service import serve_scenario
-from plant.metrics import timing_summary
+from common.timing import timing_summary
 from plant.sim import Plant
 
 

@@ -79,7 +79,7 @@ def test_dockerfile_installs_like_the_readme() -> None:
     assert re.search(r"^RUN make venv$", text, re.M)
     readme = (ROOT / "README.md").read_text()
     assert "make mission" in readme and "make test" in readme
-    for pkg in ("common", "agents", "plant", "mission", "scenarios"):
+    for pkg in ("common", "agents", "plant", "recorder", "mission", "scenarios"):
         assert f"COPY {pkg} ./{pkg}" in text
 
 

@@ -13,8 +13,8 @@ from PIL import Image
 
 from common import scenario as scn
 from mission.report import make_report
-from plant.flight_log import read_log
-from plant.metrics import score_scenario
+from recorder.flight_log import read_log
+from recorder.metrics import score_scenario
 from tests.integration.conftest import kill_at_step
 
 pytestmark = pytest.mark.integration

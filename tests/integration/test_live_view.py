@@ -1,4 +1,4 @@
-"""The live view (plant/live_view.py): a client speaking Foxglove's WebSocket protocol to a
+"""The live view (recorder/live_view.py): a client speaking Foxglove's WebSocket protocol to a
 live mission sees every agent's pose at every step as the flight log has it, and a
 viewer, one that comes and goes, one that hangs, or none change no figure of the flight."""
 
@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 
 from common.model import PHI, POSITION
 from mission.launcher import free_port
-from plant.viewer import Viewer, protobuf_class
+from recorder.viewer import Viewer, protobuf_class
 
 pytestmark = [pytest.mark.integration]
 FLIGHT = ("--duration", "3")  # the paper's noise: the bodies roll

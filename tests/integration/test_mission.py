@@ -325,7 +325,7 @@ def test_mission_completes_over_lossy_late_links(spawn) -> None:
     ("argv", "needle"),
     [
         (("-m", "plant.run", "--scenario", "{bad}"), "vehicle.mass_kg"),
-        (("-m", "plant.logger", "--scenario", "{bad}"), "vehicle.mass_kg"),
+        (("-m", "recorder.logger", "--scenario", "{bad}"), "vehicle.mass_kg"),
         (("-m", "agents.run", "--id", "leader", "--scenario", "{bad}"), "vehicle.mass_kg"),
         (("-m", "mission.cli", "up", "--scenario", "{bad}"), "vehicle.mass_kg"),
         (("-m", "mission.cli", "up", "--drop", "2"), "links.drop_probability"),
@@ -334,7 +334,7 @@ def test_mission_completes_over_lossy_late_links(spawn) -> None:
         (("-m", "plant.run", "--connect", "nonsense"), "must look like tls/HOST:PORT"),
         (("-m", "plant.run", "--connect", "tcp/127.0.0.1:7447"), "this process speaks tls"),
         (("-m", "agents.run", "--id", "f1", "--pki", "{empty}"), "no certificate for 'f1'"),
-        (("-m", "plant.logger", "--pki", "{empty}"), "no certificate for 'logger'"),
+        (("-m", "recorder.logger", "--pki", "{empty}"), "no certificate for 'logger'"),
     ],
 )
 def test_bad_files_and_flags_are_one_line_and_exit_2(tmp_path, argv: tuple, needle: str) -> None:

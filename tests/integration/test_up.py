@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from plant.flight_log import read_log
+from recorder.flight_log import read_log
 
 pytestmark = pytest.mark.integration
 

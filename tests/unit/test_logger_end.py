@@ -1,4 +1,4 @@
-"""The logger's end of a flight (plant/logger.py): without a viewer the scene is drawn
+"""The logger's end of a flight (recorder/logger.py): without a viewer the scene is drawn
 after the flight, but never more than its lag behind, so the plans it keeps for it stay
 bounded; at the end it waits for the messages still coming in behind the end event."""
 
@@ -12,7 +12,7 @@ import numpy as np
 
 from common import scenario as scn
 from common import wire
-from plant.logger import Recorder, SceneFeed
+from recorder.logger import Recorder, SceneFeed
 
 
 class Drawn:

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from common.formation import triangle
-from plant.metrics import formation_rmse, pair_distance_rmse, timing_summary, tracking_rmse
+from common.timing import timing_summary
+from recorder.metrics import formation_rmse, pair_distance_rmse, tracking_rmse
 
 
 def test_tracking_rmse_of_a_constant_offset() -> None:

@@ -1,4 +1,4 @@
-"""The swarm as a Foxglove scene (plant/scene.py): poses, marks, edges and the plot records,
+"""The swarm as a Foxglove scene (recorder/scene.py): poses, marks, edges and the plot records,
 and the shipped Foxglove layout against the channels the live view makes."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import pytest
 from foxglove import messages as fm
 
 from common import scenario as scn
-from plant.live_view import SCENE_TOPIC, plot_topics
-from plant.scene import REFERENCE_EVERY, SceneBuilder, StepView
-from plant.viewer import protobuf_class
+from recorder.live_view import SCENE_TOPIC, plot_topics
+from recorder.scene import REFERENCE_EVERY, SceneBuilder, StepView
+from recorder.viewer import protobuf_class
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -183,7 +183,7 @@ def test_a_new_kind_is_one_registry_entry(tmp_path) -> None:
     flight-log channel and schema, with no other code touched."""
     from dataclasses import dataclass
 
-    from plant.flight_log import FlightLog, read_log, schemas
+    from recorder.flight_log import FlightLog, read_log, schemas
 
     @dataclass(frozen=True)
     class Battery:

@@ -1,4 +1,4 @@
-"""The flight as Foxglove sees it: the scene and plot channels of plant/scene.py, live over
+"""The flight as Foxglove sees it: the scene and plot channels of recorder/scene.py, live over
 Foxglove's WebSocket protocol (``--live``) and in the flight log, the same bytes in both.
 
 The logger's loop calls :meth:`LiveView.publish` once per step, in step order, off Zenoh's
@@ -18,8 +18,8 @@ import orjson
 from foxglove import messages as fm
 
 from common.scenario import Scenario
-from plant.flight_log import FlightLog
-from plant.scene import SceneBuilder, StepView
+from recorder.flight_log import FlightLog
+from recorder.scene import SceneBuilder, StepView
 
 SCENE_TOPIC = "/scene"
 DEFAULT_PORT = 8765
@@ -27,7 +27,7 @@ DEFAULT_PORT = 8765
 
 
 def plot_topics(agents: tuple[str, ...]) -> list[str]:
-    """Every plot channel of a flight of ``agents`` (plant/scene.py's SceneBuilder.plots)."""
+    """Every plot channel of a flight of ``agents`` (recorder/scene.py's SceneBuilder.plots)."""
     per_agent = [f"/plot/{kind}/{a}" for kind in ("control", "solve", "estimate") for a in agents]
     return ["/plot/tracking", "/plot/pairs", *per_agent]
 

@@ -1,4 +1,4 @@
-"""A Foxglove WebSocket client (protocol ``foxglove.sdk.v1``): ``python -m plant.viewer``.
+"""A Foxglove WebSocket client (protocol ``foxglove.sdk.v1``): ``python -m recorder.viewer``.
 
 It connects to a live mission's view (``formation up --live``), subscribes to every channel
 advertised, decodes each message (protobuf with the advertised schema, JSON otherwise) and
@@ -108,7 +108,7 @@ class Viewer:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m plant.viewer", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m recorder.viewer", description=__doc__.splitlines()[0])
     parser.add_argument("--port", type=int, default=8765, help="the live view's port on 127.0.0.1")
     parser.add_argument("--flap-s", type=float, help="drop the connection after this long, and come back")
     parser.add_argument("--for-s", type=float, default=600.0, help="stop after this long (s)")

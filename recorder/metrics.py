@@ -15,6 +15,7 @@ import numpy as np
 from common.formation import Formation
 from common.model import POSITION
 from common.scenario import Scenario
+from common.timing import timing_summary
 
 
 def tracking_rmse(leader_positions: np.ndarray, reference_positions: np.ndarray) -> float:
@@ -47,18 +48,6 @@ def formation_rmse(
         stacked = np.concatenate(mine) if mine else np.zeros(1)
         out[f] = float(np.sqrt(np.mean(stacked * stacked)))
     return out
-
-
-def timing_summary(samples_s: list[float] | np.ndarray) -> dict[str, float]:
-    """Median, p95 and max of durations given in s, reported in ms."""
-    a = np.asarray(samples_s, dtype=float) * 1e3
-    if a.size == 0:
-        return {}
-    return {
-        "median": float(np.median(a)),
-        "p95": float(np.percentile(a, 95)),
-        "max": float(np.max(a)),
-    }
 
 
 def metrics_document(

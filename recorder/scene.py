@@ -1,7 +1,7 @@
 """What a viewer sees of one step: the swarm as a Foxglove 3D scene and its plot channels.
 
 Pure: a step's truth, plans, estimates and solve times in, Foxglove's well-known messages
-and JSON plot records out (plant/live_view.py sends them to a live WebSocket and to the
+and JSON plot records out (recorder/live_view.py sends them to a live WebSocket and to the
 flight log, the same bytes to both).  The paper's YZ-plane is the scene's y-z plane
 (x = 0, z up); a quadrotor is a flat box tilted by its roll phi about x.
 """

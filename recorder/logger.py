@@ -1,4 +1,4 @@
-"""The logger as its own OS process: ``python -m plant.logger``.
+"""The logger as its own OS process: ``python -m recorder.logger``.
 
 Subscribes to everything of a run, writes every valid message to ``<out>/<run>/flight.mcap``
 as it arrives (fsynced every simulated second), scores ground truth online and, when the
@@ -31,12 +31,12 @@ from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.succession import Claim, stands
-from plant.flight_log import FILE_NAME as FLIGHT_LOG
-from plant.flight_log import FlightLog, json_safe
-from plant.live_view import DEFAULT_PORT, LiveView
-from plant.metrics import score_scenario, score_with_handovers
-from plant.scene import TRAIL_STEPS, StepView
-from plant.tables import rmse_table
+from recorder.flight_log import FILE_NAME as FLIGHT_LOG
+from recorder.flight_log import FlightLog, json_safe
+from recorder.live_view import DEFAULT_PORT, LiveView
+from recorder.metrics import score_scenario, score_with_handovers
+from recorder.scene import TRAIL_STEPS, StepView
+from recorder.tables import rmse_table
 
 
 class Recorder:
@@ -354,10 +354,10 @@ def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m plant.logger``: record the run until the plant announces the end; write
+    """``python -m recorder.logger``: record the run until the plant announces the end; write
     and print the metrics."""
     return process_main(
-        "plant.logger",
+        "recorder.logger",
         build_parser(),
         lambda _a: names.LOGGER,
         lambda ctx, a: record_run(
@@ -375,7 +375,7 @@ def record_run(
     live_wait_s: float = 0.0,
 ) -> int:
     """The logger's process body: record until the end, then score and write the outputs;
-    with ``live_port``, serve the flight to Foxglove as it flies (plant/live_view.py), after
+    with ``live_port``, serve the flight to Foxglove as it flies (recorder/live_view.py), after
     waiting up to ``live_wait_s`` (s) for a viewer to subscribe before saying it is here
     (the plant starts once it is)."""
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
@@ -433,7 +433,7 @@ def record_run(
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m plant.logger",
+        prog="python -m recorder.logger",
         description="The logger: records a run, scores it on ground truth, writes metrics.json.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
