@@ -3,8 +3,8 @@
 The dynamics are linear equalities, ``Ax X + Av V + b(p) = 0`` with ``Ax`` invertible (the
 identity on the initial state, then one step after another), so the states are an affine
 function of the scaled inputs V and the parameters: ``X = Mv V + Mp p + m0``
-(:class:`Condensing`).  Put into the cost, that leaves a problem in the 2N inputs with box
-bounds only, whose Hessian is far better conditioned than the sparse problem's
+(:class:`Condensing`).  Put into the cost, that leaves a problem in the 2N inputs (and
+any slacks) with box bounds, whose Hessian is far better conditioned than the sparse problem's
 (bench/ocp.py --record prints both condition numbers).
 
 :class:`CondensedQP` solves the leader's QP so with DAQP, a dual active-set solver, in
@@ -12,6 +12,11 @@ about a tenth of Ipopt's time.  It is called like the sparse problem's Ipopt (``
 lbx, ubx, ...`` of the full decision vector) and answers with the full solution, so the
 OCP and its warm start do not know the difference.  agents/gauss_newton.py does the same
 for the followers' nonconvex problems.
+
+Constraint rows after the dynamics must be linear in the decision variables (their
+coefficients may depend on the parameters: the separating half-planes of
+agents/separation.py, the soft roll bound): condensed, they are ``lba <= A(p) V <= uba``,
+general rows of the same QP.
 """
 
 from __future__ import annotations
@@ -23,14 +28,16 @@ from agents.solver_call import SolverCall
 
 
 class Condensing:
-    """The states of a problem whose only constraints are its ``n_dyn`` linear dynamics
+    """The states of a problem whose first ``n_dyn`` constraints are its linear dynamics
     rows (``n_dyn`` state variables first in its decision vector) as an affine function of
-    the rest (the scaled inputs) and the parameters."""
+    the rest (the scaled inputs, any slacks) and the parameters; the rows after them
+    (linear in the decision variables) as ``A(p) V + a0(p)`` (:meth:`rows`)."""
 
     def __init__(self, problem: dict, n_dyn: int) -> None:
-        x, p, g = problem["x"], problem["p"], problem["g"]
-        if g.numel() != n_dyn:
-            raise ValueError("a condensed problem takes dynamics only (no soft roll bound)")
+        x, p, g_all = problem["x"], problem["p"], problem["g"]
+        g, extra = g_all[:n_dyn], g_all[n_dyn:]
+        if ca.depends_on(ca.jacobian(extra, x), x):
+            raise ValueError("a condensed problem takes constraints linear in its decision variables only")
         self.states, self.inputs, self.p = x[:n_dyn], x[n_dyn:], p
         ax = constant(ca.jacobian(g, self.states), x, p)
         av = constant(ca.jacobian(g, self.inputs), x, p)
@@ -47,11 +54,31 @@ class Condensing:
         self._mp, self._m0 = np.ascontiguousarray(mp[:, self._p_read]), -inv @ b0
         self._affine = ca.DM(self.mv) @ self.inputs + ca.DM(mp) @ p + ca.DM(self._m0)
         self.n_dyn = n_dyn
-        self.n_g = g.numel()
+        self.n_g = g_all.numel()
+        self.n_rows = extra.numel()
+        """Constraint rows after the dynamics."""
+        rows = self.substitute(extra)
+        zero = ca.DM.zeros(self.inputs.numel())
+        self._rows = SolverCall(
+            ca.Function(
+                "condensed_rows",
+                [p],
+                [ca.densify(ca.jacobian(rows, self.inputs)), ca.substitute(rows, self.inputs, zero)],
+                ["p"],
+                ["a", "a0"],
+            )
+        )
 
     def substitute(self, expr: ca.SX) -> ca.SX:
         """``expr`` of the full decision vector as an expression of the inputs and parameters."""
         return ca.substitute(expr, self.states, self._affine)
+
+    def rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rows after the dynamics as ``(A, a0)`` with ``g = A V + a0`` under parameters
+        ``p``: (n_rows, n_inputs) and (n_rows,)."""
+        out = self._rows(p=p)
+        # CasADi's nonzeros of a dense matrix are column-major
+        return np.reshape(out["a"], (self.n_rows, -1), order="F"), np.ravel(out["a0"])
 
     def affine_offset(self, p: np.ndarray) -> np.ndarray:
         """The states at zero inputs under parameters ``p``, (n_dyn,)."""
@@ -64,23 +91,31 @@ class Condensing:
         lam_inputs: np.ndarray,
         f: np.ndarray,
         offset: np.ndarray | None = None,
+        lam_rows: np.ndarray | None = None,
+        rows: np.ndarray | None = None,
     ) -> dict:
         """The full problem's solution (as nlpsol answers) from the condensed one's
-        (``offset``: :meth:`affine_offset` of ``p``, when already at hand)."""
+        (``offset``: :meth:`affine_offset` of ``p``, when already at hand; ``rows`` the
+        values and ``lam_rows`` the multipliers of the rows after the dynamics)."""
         n = self.n_dyn
         states = self.mv @ inputs + (self.affine_offset(p) if offset is None else offset)
+        g, lam_g = np.zeros(self.n_g), np.zeros(self.n_g)
+        if self.n_rows:
+            g[n:] = rows if rows is not None else 0.0
+            lam_g[n:] = lam_rows if lam_rows is not None else 0.0
         return {
             "x": np.concatenate([states, inputs]),
             "f": np.atleast_1d(f),
-            "g": np.zeros(self.n_g),
+            "g": g,
             "lam_x": np.concatenate([np.zeros(n), lam_inputs]),
-            "lam_g": np.zeros(self.n_g),
+            "lam_g": lam_g,
         }
 
 
 class CondensedQP:
-    """A box QP in the inputs of a problem whose only constraints are its ``n_dyn`` linear
-    dynamics rows; ``n_dyn`` state variables come first in its decision vector."""
+    """A QP in the inputs of a problem whose first ``n_dyn`` constraints are its linear
+    dynamics rows (``n_dyn`` state variables first in its decision vector): box bounds, and
+    the rows after the dynamics as general rows."""
 
     def __init__(self, problem: dict, n_dyn: int, plugin: str = "daqp") -> None:
         self._cond = Condensing(problem, n_dyn)
@@ -96,23 +131,38 @@ class CondensedQP:
         offset = ca.substitute(f, inputs, zero)
         self._linear = SolverCall(ca.Function("qp_linear", [p], [linear, offset], ["p"], ["g", "f0"]))
         n = inputs.numel()
-        sparsity = {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity(0, n)}
+        sparsity = {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(self._cond.n_rows, n)}
         self._call = SolverCall(ca.conic("ocp_condensed", plugin, sparsity, {"error_on_fail": False}))
         self._call(h=self.hessian)  # kept by the bound buffer for every later call
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve from the full problem's arguments; the full solution (states from the inputs)."""
-        n = self._cond.n_dyn
+        cond = self._cond
+        n = cond.n_dyn
         p = np.ravel(args["p"])
         linear = self._linear(p=p)
+        qp = {
+            "g": linear["g"],
+            "x0": np.ravel(args["x0"])[n:],
+            "lbx": np.ravel(args["lbx"])[n:],
+            "ubx": np.ravel(args["ubx"])[n:],
+            "lam_x0": np.ravel(args["lam_x0"])[n:],  # the active set of the shifted plan
+        }
+        if not cond.n_rows:
+            sol = self._call(**qp)
+            return cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
+        a, a0 = cond.rows(p)
         sol = self._call(
-            g=linear["g"],
-            x0=np.ravel(args["x0"])[n:],
-            lbx=np.ravel(args["lbx"])[n:],
-            ubx=np.ravel(args["ubx"])[n:],
-            lam_x0=np.ravel(args["lam_x0"])[n:],  # the active set of the shifted plan
+            **qp,
+            a=a.ravel(order="F"),
+            lba=np.ravel(args["lbg"])[n:] - a0,
+            uba=np.ravel(args["ubg"])[n:] - a0,
+            lam_a0=np.ravel(args["lam_g0"])[n:],
         )
-        return self._cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
+        v = np.ravel(sol["x"])
+        return cond.solution(
+            v, p, sol["lam_x"], sol["cost"] + linear["f0"], lam_rows=sol["lam_a"], rows=a @ v + a0
+        )
 
     def stats(self) -> dict:
         return self._call.stats()

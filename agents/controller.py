@@ -2,7 +2,8 @@
 
 Per step: :meth:`AgentController.observe` its sensors' reading (the estimator turns it into
 a state estimate, fed with the control it applied), then :meth:`AgentController.step` its
-OCP from that estimate and its neighbours' broadcast plans.  It never sees ground truth.
+OCP from that estimate and its neighbours' broadcast plans, kept clear of every other
+agent's plan (agents/separation.py).  It never sees ground truth.
 The same class runs inside ``formation sim`` and inside ``python -m agents.run``, which is
 what makes the distributed run reproduce the single-process one bit for bit.
 """
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents import separation
 from agents.estimator import Estimate, build_estimator
 from agents.ocp import AgentOCP, OcpShape, SolveResult
 from common.model import POSITION, continuous_model, discretise, hover_rollout
@@ -62,17 +64,24 @@ class AgentController:
         self._reference = scenario.reference.trajectory()
         self._warm = warm_start
         self._roles: dict[str, Role] = {}
+        self._others = (
+            tuple(a for a in scenario.agents.ids if a != agent_id) if scenario.safety.enabled else ()
+        )
         self.role = self._role_under(scenario.leader)
         self.estimator = build_estimator(scenario, scenario.initial_states()[agent_id])
         self.estimate: Estimate | None = None
         self._applied: np.ndarray | None = None
         self._observed_step: int | None = None
+        self._last_plans: dict[str, Plan] = {}
+        """The latest plan seen of every other agent (a silent one is still avoided) and our own."""
+        self.last_separation: separation.HalfPlanes | None = None
+        """The half-planes of the last solve (None without separation)."""
 
     def _role_under(self, leader: str) -> Role:
         if leader not in self._roles:
             geometry = self.scenario.formation_geometry(leader)
             neighbours = {} if leader == self.agent else geometry.neighbours(self.agent)
-            shape = OcpShape(self.horizon_steps, len(neighbours), leader == self.agent)
+            shape = OcpShape(self.horizon_steps, len(neighbours), leader == self.agent, len(self._others))
             ocp = AgentOCP(
                 self.model,
                 self.params,
@@ -82,6 +91,7 @@ class AgentController:
                 tuple(neighbours.values()),
                 warm_start=self._warm,
                 compile_missing=not self._roles,  # the first role only: never compile in flight
+                safety=self.scenario.safety,
             )
             self._roles[leader] = Role(leader, neighbours, geometry.offset(self.agent), ocp)
         return self._roles[leader]
@@ -116,10 +126,12 @@ class AgentController:
 
     @property
     def plan_sources(self) -> tuple[str, ...]:
-        """Agents whose plans this controller needs: its neighbours and, for a follower, the leader."""
+        """Agents whose plans this controller needs: its neighbours, for a follower the
+        leader, and with separation every other agent."""
         needed = list(self.neighbours)
         if not self.is_leader and self.leader not in needed:
             needed.append(self.leader)
+        needed += [a for a in self._others if a not in needed]
         return tuple(needed)
 
     def warm_up(self) -> None:
@@ -133,6 +145,8 @@ class AgentController:
         plans = {s: prior_plan(s, 0, x0[s], self.model, self.horizon_steps) for s in self.plan_sources}
         self._solve(0, x0[self.agent], plans)
         self.ocp.reset()
+        self._last_plans.clear()
+        self.last_separation = None
 
     def observe(self, step: int, reading: np.ndarray) -> Estimate:
         """Estimate the state at ``step`` from the sensors' ``reading`` (m,) and the control
@@ -156,9 +170,14 @@ class AgentController:
         result = self.ocp.fail(self.state, reason)
         return self._decided(step, result)
 
+    @property
+    def position_sigma_m(self) -> float:
+        """One standard deviation of this agent's own position estimate (m), sent with its plans."""
+        return 0.0 if self.estimate is None else separation.position_sigma(self.estimate.covariance_diag)
+
     def prior_plan(self, step: int) -> Plan:
         """The plan announced before the first solve (own estimate propagated under hover)."""
-        return prior_plan(self.agent, step, self.state, self.model, self.horizon_steps)
+        return prior_plan(self.agent, step, self.state, self.model, self.horizon_steps, self.position_sigma_m)
 
     def step(self, step: int, plans: dict[str, Plan]) -> Decision:
         """Solve step ``step`` from the last estimate and the latest ``plans`` of the sources.
@@ -171,7 +190,9 @@ class AgentController:
 
     def _decided(self, step: int, result: SolveResult) -> Decision:
         self._applied = result.control
-        return Decision(control=result.control, plan=Plan(self.agent, step, result.states), result=result)
+        plan = Plan(self.agent, step, result.states, self.position_sigma_m)
+        self._last_plans[self.agent] = plan
+        return Decision(control=result.control, plan=plan, result=result)
 
     def _solve(
         self, step: int, x: np.ndarray, plans: dict[str, Plan], disturbance: np.ndarray | None = None
@@ -179,9 +200,10 @@ class AgentController:
         """The OCP of the current role from state ``x`` (6,), planning with the estimated
         ``disturbance`` (6,) held over the horizon when the estimator has one."""
         w = None if disturbance is None else np.tile(disturbance, (self.horizon_steps, 1))
+        sep = self._half_planes(step, x, plans)
         if self.is_leader:
             t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
-            return self.ocp.solve(x, self._reference.state(t), disturbance=w)
+            return self.ocp.solve(x, self._reference.state(t), disturbance=w, separation=sep)
         leader_plan = plans.get(self.leader)
         if leader_plan is not None:
             reference = aged(leader_plan, step, self.model).copy()
@@ -194,4 +216,49 @@ class AgentController:
             if plan is not None:
                 nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
         weights = np.array([p is not None for p in known], dtype=float)
-        return self.ocp.solve(x, reference, nbr, disturbance=w, neighbour_weights=weights)
+        return self.ocp.solve(x, reference, nbr, disturbance=w, neighbour_weights=weights, separation=sep)
+
+    def _half_planes(self, step: int, x: np.ndarray, plans: dict[str, Plan]) -> separation.HalfPlanes | None:
+        """The separating half-planes against every other agent's latest plan (a silent
+        agent's last one, aged, its uncertainty grown), linearised about our own last plan
+        (before the first solve: our state under hover); None without separation."""
+        if not self._others:
+            return None
+        for a in self._others:
+            if a in plans:
+                self._last_plans[a] = plans[a]
+        mine = self._last_plans.get(self.agent)
+        own = (
+            aged(mine, step, self.model)
+            if mine is not None and mine.step <= step
+            else hover_rollout(self.model, x, self.horizon_steps)
+        )
+        rows = slice(1, self.horizon_steps + 1)
+        others = np.zeros((len(self._others), self.horizon_steps, 2))
+        sigma = np.zeros(len(self._others))
+        known = np.zeros(len(self._others), dtype=bool)
+        for i, a in enumerate(self._others):
+            plan = self._last_plans.get(a)
+            if plan is None or plan.step > step:
+                continue
+            known[i] = True
+            others[i] = aged(plan, step, self.model)[rows][:, list(POSITION)]
+            sigma[i] = separation.aged_sigma(
+                plan.position_sigma_m, step - plan.step - 1, self.dt_s, self.scenario.safety
+            )
+        safety = self.scenario.safety
+        sep = separation.half_planes(
+            own[rows][:, list(POSITION)],
+            others,
+            sigma,
+            self.position_sigma_m,
+            safety,
+            safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas,
+        )
+        if not known.all():  # an agent never heard of: nothing to keep clear of
+            sep = separation.HalfPlanes(
+                np.where(known[:, None, None], sep.normals, 0.0),
+                np.where(known[:, None], sep.bounds, separation.INACTIVE_BOUND_M),
+            )
+        self.last_separation = sep
+        return sep

@@ -21,6 +21,11 @@ solver warm-started from the last QP's active set.  The rate being linear, the Q
 would only confirm convergence is not solved once the next step is predicted below
 tolerance: most solves take two QPs (bench/ocp.py --record).
 
+Constraint rows after the dynamics (linear in the inputs once condensed: the separating
+half-planes, agents/separation.py) join each QP as general rows ``lba <= A (V + d) <= uba``;
+the line search then measures the exact L1 merit ``cost + mu * violation`` (mu above the
+rows' multipliers), so a start that violates them is led back, and a feasible one stays.
+
 :class:`GaussNewtonQP` is called like the sparse problem's Ipopt and answers with the full
 solution and Ipopt-like statistics (``success``, ``iter_count``, ``return_status``).
 """
@@ -41,6 +46,8 @@ RESOLUTION = 1e-10
 """A predicted decrease below this fraction of the cost is under the cost's rounding."""
 KKT_TOL = 1e-8
 """Tolerance of the check of each QP's answer (stationarity, relative to its gradient)."""
+MERIT_MIN = 1.0
+"""The least weight of the rows' violation in the merit (cost units per unit of the rows)."""
 
 
 class GaussNewtonQP:
@@ -82,7 +89,10 @@ class GaussNewtonQP:
         self._n_used = used.size
         n = v.numel()
         qp = ca.conic(
-            "gn_qp", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity(0, n)}, {"error_on_fail": False}
+            "gn_qp",
+            "daqp",
+            {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(cond.n_rows, n)},
+            {"error_on_fail": False},
         )
         self._daqp = SolverCall(qp)
         self._max_iter = int(max_iter)
@@ -96,6 +106,7 @@ class GaussNewtonQP:
         lb, ub = np.ravel(args["lbx"])[n:], np.ravel(args["ubx"])[n:]
         v = np.clip(np.ravel(args["x0"])[n:], lb, ub)
         lam = np.ravel(args["lam_x0"])[n:].copy()
+        rows = self._rows(args, p)
         linear = self._linear(p=p)
         c, offset = linear["c"], float(linear["offset"][0])
         hq = self.hessian_quadratic
@@ -109,12 +120,15 @@ class GaussNewtonQP:
             iterations += 1
             jac = self._jacobian(raw)
             gradient = hq @ v + c + 2.0 * (jac.T @ r)
-            solved = self._qp(hq + 2.0 * (jac.T @ jac), gradient, lb - v, ub - v, lam)
+            solved = self._qp(hq + 2.0 * (jac.T @ jac), gradient, lb - v, ub - v, lam, rows, v)
             if solved is None:
                 status = "QP_Failed"
                 break
             d, lam = solved
-            decrease = -float(gradient @ d)
+            if rows is not None:
+                rows.weigh()
+            # the merit's predicted decrease: the cost's, and the violation the step removes
+            decrease = -float(gradient @ d) + (rows.merit(v) if rows is not None else 0.0)
             qp_size = float(np.max(np.abs(d), initial=0.0))
             # converged: the step is below tolerance, or its predicted decrease below what
             # the cost (a sum of terms that cancel) can resolve
@@ -124,7 +138,7 @@ class GaussNewtonQP:
                 cost = _cost(hq, c, offset, v, r)
                 status = "Solve_Succeeded"
                 break
-            found = self._line_search(v, d, decrease, cost, (c, offset), fixed, p)
+            found = self._line_search(v, d, decrease, cost, (c, offset), fixed, p, rows)
             if found is None:
                 status = "Line_Search_Failed"
                 break
@@ -147,7 +161,21 @@ class GaussNewtonQP:
             "return_status": status,
         }
         v = np.clip(v, lb, ub)  # a QP's step may overshoot a bound by its tolerance
-        return self._cond.solution(v, p, lam, np.array([cost]), offset_states)
+        if rows is None:
+            return self._cond.solution(v, p, lam, np.array([cost]), offset_states)
+        return self._cond.solution(
+            v, p, lam, np.array([cost]), offset_states, lam_rows=rows.lam, rows=rows.a @ v + rows.a0
+        )
+
+    def _rows(self, args: dict[str, np.ndarray], p: np.ndarray) -> _Rows | None:
+        """The rows after the dynamics under ``p`` (None when the problem has none)."""
+        cond = self._cond
+        if not cond.n_rows:
+            return None
+        n = cond.n_dyn
+        a, a0 = cond.rows(p)
+        lam = np.ravel(args["lam_g0"])[n:].copy()
+        return _Rows(a, a0, np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:], lam)
 
     def stats(self) -> dict:
         return self._stats
@@ -166,15 +194,42 @@ class GaussNewtonQP:
         return sparse @ self._positions_map
 
     def _qp(
-        self, h: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, lam: np.ndarray
+        self,
+        h: np.ndarray,
+        g: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        lam: np.ndarray,
+        rows: _Rows | None = None,
+        v: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The box QP's step and bound multipliers (CasADi's sign: negative at a lower
-        bound) by DAQP, warm-started from the active set of ``lam``; None when what it
-        answers is not the QP's optimum (checked here: cheaper than its statistics)."""
-        sol = self._daqp(h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam)
-        d, lam = sol["x"], sol["lam_x"]
-        if not box_qp_optimal(h, g, d, lam):
+        """The QP's step and bound multipliers (CasADi's sign: negative at a lower bound) by
+        DAQP, warm-started from the active set of ``lam`` (and of the ``rows``' multipliers,
+        which it updates, the rows taken at inputs ``v``); None when what it answers is not
+        the QP's optimum (checked here: cheaper than its statistics)."""
+        if rows is None:
+            sol = self._daqp(h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam)
+            d, lam = sol["x"], sol["lam_x"]
+            if not box_qp_optimal(h, g, d, lam):
+                return None
+            return d, lam
+        at = rows.a @ v + rows.a0
+        sol = self._daqp(
+            h=h,
+            g=g,
+            lbx=lower,
+            ubx=upper,
+            x0=np.zeros_like(g),
+            lam_x0=lam,
+            a=rows.a.ravel(order="F"),
+            lba=rows.lower - at,
+            uba=rows.upper - at,
+            lam_a0=rows.lam,
+        )
+        d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
+        if not box_qp_optimal(h, g + rows.a.T @ lam_a, d, lam):
             return None
+        rows.lam = lam_a
         return d, lam
 
     def _line_search(
@@ -186,20 +241,41 @@ class GaussNewtonQP:
         linear: tuple[np.ndarray, float],
         fixed: np.ndarray,
         p: np.ndarray,
+        rows: _Rows | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float] | None:
-        """The first of 1, 1/2, 1/4 ... along ``d`` that decreases the cost enough (the QP's
-        bounds keep every step inside the box): the new inputs, their residuals, Jacobian
-        nonzeros and cost, and the step; None when none does."""
+        """The first of 1, 1/2, 1/4 ... along ``d`` that decreases the cost (with ``rows``,
+        the merit) enough (the QP's bounds keep every step inside the box): the new inputs,
+        their residuals, Jacobian nonzeros and cost, and the step; None when none does."""
         c, offset = linear
+        merit = cost + (rows.merit(v) if rows is not None else 0.0)
         step = 1.0
         while step >= MIN_STEP:
             trial = v + step * d
             r, raw = self._evaluate(trial, fixed, p)
             trial_cost = _cost(self.hessian_quadratic, c, offset, trial, r)
-            if trial_cost <= cost - ARMIJO * step * decrease:
+            trial_merit = trial_cost + (rows.merit(trial) if rows is not None else 0.0)
+            if trial_merit <= merit - ARMIJO * step * decrease:
                 return trial, r, raw, trial_cost, step
             step *= 0.5
         return None
+
+
+class _Rows:
+    """The general rows of one solve, ``lower <= A V + a0 <= upper``, their multipliers and
+    the weight of their violation in the line search's merit."""
+
+    def __init__(self, a: np.ndarray, a0: np.ndarray, lower: np.ndarray, upper: np.ndarray, lam: np.ndarray):
+        self.a, self.a0, self.lower, self.upper, self.lam = a, a0, lower, upper, lam
+        self.weight = MERIT_MIN
+
+    def weigh(self) -> None:
+        """Keep the violation's weight above the rows' multipliers (the L1 merit is exact so)."""
+        self.weight = max(self.weight, 2.0 * float(np.max(np.abs(self.lam), initial=0.0)))
+
+    def merit(self, v: np.ndarray) -> float:
+        """The weighted violation of the rows at inputs ``v``."""
+        g = self.a @ v + self.a0
+        return self.weight * float(np.sum(np.maximum(self.lower - g, 0.0) + np.maximum(g - self.upper, 0.0)))
 
 
 def box_qp_optimal(h: np.ndarray, g: np.ndarray, d: np.ndarray, lam: np.ndarray) -> bool:

@@ -12,7 +12,10 @@ torque bound is about 2e-6 N m).  Parameters, written per solve and never rebuil
 - ``nbr`` (n, N+1, 2): the neighbours' predicted positions (m), followers only;
 - ``w`` (N, 6): a disturbance preview (zero in closed loop; the paper's w when the noise
   is known to the plan);
-- ``nbw`` (n,): 1 per neighbour whose plan is known, 0 to leave a missing one out.
+- ``nbw`` (n,): 1 per neighbour whose plan is known, 0 to leave a missing one out;
+- ``sepn`` (M, N, 2) and ``sepb`` (M, N): the separating half-planes against the M other
+  agents' plans (agents/separation.py), ``sepn[j, k] . Gamma_k + s_j >= sepb[j, k]`` with
+  one slack ``s_j >= 0`` per other agent (a decision variable, penalised exactly).
 
 Cost (running terms integrated with dt, as the paper's integral)::
 
@@ -21,6 +24,7 @@ Cost (running terms integrated with dt, as the paper's integral)::
              + beta sum_j (d_j - ||Gamma_k - Gamma_j,k||)^2             (follower)
              + s ||Gamma_k - slot_k||^2 ]                              (follower, s >= 0)
     + (x_N - ref_N)' P (x_N - ref_N)
+    + w_sep sum_j (s_j + s_j^2)                                        (separation slack)
 
 with the hover input u_h = (m g, 0).  The choices behind it are in docs/architecture.md.
 """
@@ -39,9 +43,11 @@ from agents.compiled import CompileError, compiled_nlpsol
 from agents.condensed import CondensedQP
 from agents.gauss_newton import GaussNewtonQP
 from agents.ipopt_options import ipopt_options
+from agents.separation import HalfPlanes
+from agents.separation import none as no_half_planes
 from agents.solver_call import SolverCall
 from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
-from common.scenario import CostSpec, SolverSpec
+from common.scenario import CostSpec, SafetySpec, SolverSpec
 
 
 @dataclass(frozen=True)
@@ -71,10 +77,14 @@ class OcpShape:
     horizon_steps: int
     n_neighbours: int
     leader: bool
+    n_others: int = 0
+    """Other agents kept clear of by separating half-planes (0: no separation rows)."""
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 1:
             raise ValueError(f"horizon_steps: must be >= 1, got {self.horizon_steps}")
+        if self.n_others < 0:
+            raise ValueError(f"n_others: must be >= 0, got {self.n_others}")
         if self.n_neighbours < 0 or (self.leader and self.n_neighbours):
             raise ValueError("n_neighbours: the leader has none; a follower has >= 0")
 
@@ -92,8 +102,10 @@ class AgentOCP:
         neighbour_distances_m: tuple[float, ...] = (),
         warm_start: bool = True,
         compile_missing: bool = True,
+        safety: SafetySpec | None = None,
     ) -> None:
-        """``compile_missing``: with ``solver.compiled``, compile a problem not yet in the cache
+        """``safety``: the separation's penalty (needed when ``shape.n_others`` > 0).
+        ``compile_missing``: with ``solver.compiled``, compile a problem not yet in the cache
         (seconds); False uses the VM for it instead (an OCP built in flight, at a handover)."""
         if len(neighbour_distances_m) != shape.n_neighbours:
             raise ValueError(
@@ -105,6 +117,9 @@ class AgentOCP:
         self._warm = warm_start
         self._scale = params.input_bounds
         self._hover = params.hover_input
+        if shape.n_others and safety is None:
+            raise ValueError("n_others > 0 needs the safety spec (its penalty)")
+        self._safety = safety
         dist = np.asarray(neighbour_distances_m, dtype=float)
         self._build(model, cost, shape, solver, dist, compile_missing)
         self._last: dict[str, np.ndarray] | None = None
@@ -124,7 +139,7 @@ class AgentOCP:
         dist: np.ndarray,
         compile_missing: bool,
     ) -> None:
-        n, nb = shape.horizon_steps, shape.n_neighbours
+        n, nb, no = shape.horizon_steps, shape.n_neighbours, shape.n_others
         x = ca.SX.sym("x", NX, n + 1)
         v = ca.SX.sym("v", NU, n)  # inputs scaled by their bounds
         x0 = ca.SX.sym("x0", NX)
@@ -164,9 +179,20 @@ class AgentOCP:
             j += terms.slack(s, cost.roll_slack_weight, dt)
             phi = x[ATTITUDE[0], 1:].T
             g_roll = [ca.vertcat(phi[k] - s[k], -phi[k] - s[k]) for k in range(n)]
+        # separation: one row per other agent and horizon step, linear in the positions
+        sepn = ca.SX.sym("sepn", 2, no * n)  # column j n + k: the normal of row (j, k + 1)
+        sepb = ca.SX.sym("sepb", no * n)
+        s_sep = ca.SX.sym("s_sep", no)
+        g_sep = []
+        if no:
+            j += terms.slack(s_sep, self._safety.penalty, 1.0)
+            for i in range(no):
+                cols = slice(i * n, (i + 1) * n)
+                g_sep.append((ca.sum1(sepn[:, cols] * pos) + s_sep[i] - sepb[cols].T).T)
+        self._n_sep = no
 
-        dec = ca.veccat(x, v, s)
-        par = ca.veccat(x0, ref, nbr, w, nbw)
+        dec = ca.veccat(x, v, s, s_sep)
+        par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb)
         quadratic = shape.leader
         opts = ipopt_options(
             max_iter=solver.max_iter,
@@ -177,10 +203,13 @@ class AgentOCP:
             warm_start=self._warm,
         )
         self.ipopt_options = opts
-        self.problem_dict = {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll)}
+        self.problem_dict = {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll, *g_sep)}
         """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
+        if no:
+            j_quadratic += terms.slack(s_sep, self._safety.penalty, 1.0)
         self.least_squares = {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
-        """``f`` split as ``quadratic + sumsqr(residuals)`` (without a soft roll bound's slack)."""
+        """``f`` split as ``quadratic + sumsqr(residuals)`` (without a soft roll bound's slack,
+        with the separation's)."""
         nlp = ca.nlpsol("ocp", "ipopt", self.problem_dict, opts)
         if solver.compiled:
             try:
@@ -196,7 +225,7 @@ class AgentOCP:
         )
         self._n_dec = dec.numel()
         self._n_dyn = NX * (n + 1)
-        self._n_g = self._n_dyn + 2 * self._n_slack
+        self._n_g = self._n_dyn + 2 * self._n_slack + no * n
         self._n_par = par.numel()
         lower = np.zeros(NU)
         lower[0] = 0.0  # rotors cannot pull: thrust >= 0 N
@@ -204,10 +233,19 @@ class AgentOCP:
         lbv = np.tile(lower, n)
         ubv = np.ones(NU * n)
         inf = np.full(NX * (n + 1), np.inf)
-        self._lbx = np.concatenate([-inf, lbv, np.zeros(self._n_slack)])
-        self._ubx = np.concatenate([inf, ubv, np.full(self._n_slack, np.inf)])
-        self._lbg = np.concatenate([np.zeros(self._n_dyn), np.full(2 * self._n_slack, -np.inf)])
-        self._ubg = np.concatenate([np.zeros(self._n_dyn), np.full(2 * self._n_slack, cost.roll_bound_rad)])
+        n_soft = self._n_slack + no
+        self._lbx = np.concatenate([-inf, lbv, np.zeros(n_soft)])
+        self._ubx = np.concatenate([inf, ubv, np.full(n_soft, np.inf)])
+        self._lbg = np.concatenate(
+            [np.zeros(self._n_dyn), np.full(2 * self._n_slack, -np.inf), np.zeros(no * n)]
+        )
+        self._ubg = np.concatenate(
+            [
+                np.zeros(self._n_dyn),
+                np.full(2 * self._n_slack, cost.roll_bound_rad),
+                np.full(no * n, np.inf),
+            ]
+        )
 
     # -- solving ------------------------------------------------------------------------
     def solve(
@@ -217,12 +255,14 @@ class AgentOCP:
         neighbours: np.ndarray | None = None,
         disturbance: np.ndarray | None = None,
         neighbour_weights: np.ndarray | None = None,
+        separation: HalfPlanes | None = None,
     ) -> SolveResult:
         """Solve from state ``x0`` (6,) against ``reference`` (N+1, 6).
 
         ``neighbours`` (n, N+1, 2) are the neighbours' predicted positions (m), and
         ``neighbour_weights`` (n,) scale their distance terms (0 for an unknown neighbour);
-        ``disturbance`` (N, 6) a known w.  Never raises on a solver failure: the result then
+        ``disturbance`` (N, 6) a known w; ``separation`` the half-planes against the other
+        agents (M, N) (None: none posed).  Never raises on a solver failure: the result then
         carries the safe control (shifted previous plan, else hover) and ``success=False``.
         """
         n, nb = self.shape.horizon_steps, self.shape.n_neighbours
@@ -240,7 +280,21 @@ class AgentOCP:
         nbw = np.ones(nb) if neighbour_weights is None else np.asarray(neighbour_weights, dtype=float)
         if nbw.shape != (nb,):
             raise ValueError(f"neighbour_weights: expected shape {(nb,)}, got {nbw.shape}")
-        p = np.concatenate([x0, reference.ravel(), nbr.transpose(1, 0, 2).reshape(-1), w.ravel(), nbw])
+        no = self.shape.n_others
+        sep = no_half_planes(no, n) if separation is None else separation
+        if sep.bounds.shape != (no, n):
+            raise ValueError(f"separation: expected {(no, n)} rows, got {sep.bounds.shape}")
+        p = np.concatenate(
+            [
+                x0,
+                reference.ravel(),
+                nbr.transpose(1, 0, 2).reshape(-1),
+                w.ravel(),
+                nbw,
+                sep.normals.reshape(-1),
+                sep.bounds.ravel(),
+            ]
+        )
         guess = self._initial_guess(x0, reference)
         args = {
             "x0": guess["x"],
@@ -331,7 +385,7 @@ class AgentOCP:
         return states, inputs
 
     def _pack(self, states: np.ndarray, inputs: np.ndarray, slack: np.ndarray | None = None) -> np.ndarray:
-        slack = np.zeros(self._n_slack) if slack is None else slack
+        slack = np.zeros(self._n_slack + self._n_sep) if slack is None else slack
         return np.concatenate([states.ravel(), (inputs / self._scale).ravel(), slack])
 
     def _initial_guess(self, x0: np.ndarray, reference: np.ndarray) -> dict[str, np.ndarray]:
@@ -345,26 +399,31 @@ class AgentOCP:
                 "lam_x": np.zeros(self._n_dec),
                 "lam_g": np.zeros(self._n_g),
             }
+        ns, no = self._n_slack, self._n_sep
         states, inputs = self._unpack(self._last["x"])
         states = _shift_rows(states)
         states[-1] = self._model.Ad @ states[-2] + self._model.Bd @ inputs[-1] + self._model.cd
         states[0] = x0
         inputs = _shift_rows(inputs)
         nxs, nus = self._n_dyn, self._n_dyn + NU * n
-        slack = _shift_rows(self._last["x"][nus:]) if self._n_slack else None
+        last = self._last["x"]
+        slack = np.concatenate([_shift_rows(last[nus : nus + ns]) if ns else last[nus:nus], last[nus + ns :]])
         lam_x = self._last["lam_x"]
         lam_x = np.concatenate(
             [
                 _shift_rows(lam_x[:nxs].reshape(n + 1, NX)).ravel(),
                 _shift_rows(lam_x[nxs:nus].reshape(n, NU)).ravel(),
-                _shift_rows(lam_x[nus:]) if self._n_slack else np.zeros(0),
+                _shift_rows(lam_x[nus : nus + ns]) if ns else np.zeros(0),
+                lam_x[nus + ns :],
             ]
         )
         lam_g = self._last["lam_g"]
+        roll_end = nxs + 2 * ns
         lam_g = np.concatenate(
             [
                 _shift_rows(lam_g[:nxs].reshape(n + 1, NX)).ravel(),
-                _shift_rows(lam_g[nxs:].reshape(n, 2)).ravel() if self._n_slack else np.zeros(0),
+                _shift_rows(lam_g[nxs:roll_end].reshape(n, 2)).ravel() if ns else np.zeros(0),
+                _shift_rows(lam_g[roll_end:].reshape(no, n).T).T.ravel() if no else np.zeros(0),
             ]
         )
         return {"x": self._pack(states, inputs, slack), "lam_x": lam_x, "lam_g": lam_g}

@@ -191,7 +191,7 @@ class AgentProcess:
         )
         # a plan older than step k-1 (lost or late): flown aged, and counted
         self.stale_plans += sum(1 for m in chosen.values() if m.step < step - 1)
-        return {s: Plan(m.agent, m.step, m.states) for s, m in chosen.items()}
+        return {s: Plan(m.agent, m.step, m.states, m.position_sigma_m) for s, m in chosen.items()}
 
     def _decide(self, m: wire.Measurement, plans: dict[str, Plan]) -> Decision:
         if m.step in self.fail_steps:
@@ -204,7 +204,7 @@ class AgentProcess:
 
     def _publish(self, step: int, decision: Decision) -> None:
         res = decision.result
-        self._broadcast(step, decision.plan.states, prior=False)
+        self._broadcast(step, decision.plan.states, prior=False, sigma_m=decision.plan.position_sigma_m)
         control = wire.Control(self.agent, step, decision.control, res.solve_s, res.iterations, res.success)
         self.link.put(self.pub_control.put, self.ctx.encode(control))
         est = self.ctl.estimate
@@ -216,9 +216,10 @@ class AgentProcess:
             self.log.warning("step %d: %s", step, res.status)
         self.steps_done += 1
 
-    def _broadcast(self, step: int, states: np.ndarray, *, prior: bool) -> None:
-        """Publish a plan, and keep it a few steps for a neighbour that asks again."""
-        payload = self.ctx.encode(wire.PlanBroadcast(self.agent, step, states, prior))
+    def _broadcast(self, step: int, states: np.ndarray, *, prior: bool, sigma_m: float = 0.0) -> None:
+        """Publish a plan (with our position's standard deviation ``sigma_m``, m), and keep it
+        a few steps for a neighbour that asks again."""
+        payload = self.ctx.encode(wire.PlanBroadcast(self.agent, step, states, prior, sigma_m))
         with self._sent_lock:
             self._sent[(step, prior)] = payload
             for old in [k for k in self._sent if k[0] < step - KEEP_STEPS]:
@@ -229,7 +230,8 @@ class AgentProcess:
     def _announce_prior(self, m: wire.Measurement) -> None:
         """First step or a gap (joining, resuming after a stall): announce the hover plan
         the neighbours fly with until our first solved one arrives."""
-        self._broadcast(m.step, self.ctl.prior_plan(m.step).states, prior=True)
+        prior = self.ctl.prior_plan(m.step)
+        self._broadcast(m.step, prior.states, prior=True, sigma_m=prior.position_sigma_m)
         if self._last_step >= 0:
             self.log.info("resuming at step %d after step %d", m.step, self._last_step)
         elif m.step > 0:

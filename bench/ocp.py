@@ -148,7 +148,8 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
 def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall | CondensedQP | GaussNewtonQP]:
     """Ipopt as configured, the role's fast method, and the tight reference, each its own
     solver of the OCP's problem (so that none warm-starts another)."""
-    fast = ("piqp", "daqp") if ocp.shape.leader else ("sqp", "gn")
+    # sqp cannot keep the separation rows (common/scenario.py refuses it with them)
+    fast = ("piqp", "daqp") if ocp.shape.leader else ("gn",) if ocp.shape.n_others else ("sqp", "gn")
     n_dyn = NX * (ocp.shape.horizon_steps + 1)
     return {
         "ipopt": SolverCall(ca.nlpsol("ipopt", "ipopt", ocp.problem_dict, ocp.ipopt_options)),

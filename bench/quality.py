@@ -4,7 +4,8 @@ median and range over seeds, never by one seed.
 Each configuration (scenario x noise kind x estimator x plant model) flies ``formation
 sim`` for seeds 0-9 (``--seeds``) and reports, as median [min, max] over the seeds: the
 leader's tracking RMSE, each pair's distance RMSE, the estimation error (RMS of the
-agents' estimated position against the truth), and per configuration the largest |roll|,
+agents' estimated position against the truth), the least separation of any two agents
+(truth), and per configuration the largest |roll|,
 the runaways (a seed whose tracking or any pair RMSE is over 0.5 m), solver failures,
 solve-time median / p95 and Ipopt iterations.  Estimator ``none`` flies the paper's raw
 full-state reading (``sensors.set = "full_state"``): the only set it can fly.
@@ -68,6 +69,7 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
         "seed": seed,
         "tracking_rmse_m": doc["tracking_rmse_m"],
         "pair_distance_rmse_m": doc["pair_distance_rmse_m"],
+        "min_separation_m": doc["min_separation_m"],
         "estimation_rmse_m": float(np.sqrt(np.mean(np.sum(pos_err**2, axis=1)))),
         "max_abs_roll_rad": float(max(np.abs(s[:, PHI]).max() for s in result.states.values())),
         "solver_failures": int(sum(result.failures.values())),
@@ -98,6 +100,7 @@ def summarise(config: dict[str, str], runs: list[dict[str, Any]]) -> dict[str, A
         "tracking_rmse_m": band([r["tracking_rmse_m"] for r in runs]),
         "pair_distance_rmse_m": {p: band([r["pair_distance_rmse_m"][p] for r in runs]) for p in pairs},
         "estimation_rmse_m": band([r["estimation_rmse_m"] for r in runs]),
+        "min_separation_m": band([r["min_separation_m"] for r in runs]),
         "max_abs_roll_rad": float(max(r["max_abs_roll_rad"] for r in runs)),
         "runaway_seeds": runaway,
         "solver_failures": int(sum(r["solver_failures"] for r in runs)),

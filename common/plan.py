@@ -17,15 +17,26 @@ class Plan:
     step: int
     states: np.ndarray
     """(N+1, 6) in SI units (see common.model.STATE_NAMES)."""
+    position_sigma_m: float = 0.0
+    """The sender's position uncertainty at row 0, one standard deviation (m): its filter's
+    (agents/separation.py tightens the separation by it)."""
 
     def positions(self) -> np.ndarray:
         """Predicted Gamma = (y, z), (N+1, 2) in m."""
         return self.states[:, list(POSITION)]
 
 
-def prior_plan(agent: str, step: int, x: np.ndarray, model: DiscreteModel, horizon_steps: int) -> Plan:
+def prior_plan(
+    agent: str,
+    step: int,
+    x: np.ndarray,
+    model: DiscreteModel,
+    horizon_steps: int,
+    position_sigma_m: float = 0.0,
+) -> Plan:
     """The plan an agent announces before its first solve: its state propagated under hover."""
-    return Plan(agent=agent, step=step, states=hover_rollout(model, np.asarray(x, float), horizon_steps))
+    states = hover_rollout(model, np.asarray(x, float), horizon_steps)
+    return Plan(agent=agent, step=step, states=states, position_sigma_m=position_sigma_m)
 
 
 def aged(plan: Plan, step: int, model: DiscreteModel) -> np.ndarray:

@@ -455,6 +455,51 @@ class LinksSpec:
 
 
 @dataclass(frozen=True)
+class SafetySpec:
+    """Separation between agents (agents/separation.py, docs/architecture.md "Separation")."""
+
+    separation_m: float = 0.3
+    """Least centre-to-centre distance every agent keeps from every other (m); 0 turns the
+    separation constraint off (and with it the other agents' plans an agent needs)."""
+    confidence_sigmas: float = 2.0
+    """The constraint is tightened by this many standard deviations of the two agents'
+    combined position uncertainty along the separating normal (their filters' covariances,
+    each broadcast with its plan): a chance constraint."""
+    leader_confidence_sigmas: float = 0.0
+    """The leader's own tightening (standard deviations): the leader has right of way, the
+    followers yield by ``confidence_sigmas``, and the leader keeps only this much margin
+    beyond ``separation_m`` (a swarm whose leader yields as much as its followers drifts
+    off the reference: docs/results.md "Separation")."""
+    activation_m: float = 0.5
+    """A horizon step's half-plane is posed only where the predicted distance comes within
+    this much of the tightened separation (m); farther ones are left out (on demand)."""
+    penalty: float = 100.0
+    """Weight of the exact penalty on the separation's slack s >= 0: w (s + s^2), per other
+    agent (1/m, 1/m^2); large enough that a feasible problem's optimum keeps the constraint."""
+    silent_growth_m_s: float = 0.2
+    """A plan's position uncertainty grows by this much per second of its age (m/s): an
+    agent that broadcasts nothing is still avoided, ever more widely."""
+
+    def validate(self, path: str) -> None:
+        _require(
+            path,
+            self,
+            positive=("penalty",),
+            non_negative=(
+                "separation_m",
+                "confidence_sigmas",
+                "leader_confidence_sigmas",
+                "activation_m",
+                "silent_growth_m_s",
+            ),
+        )
+
+    @property
+    def enabled(self) -> bool:
+        return self.separation_m > 0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One mission.  ``agents.leader`` is always a concrete id once loaded."""
 
@@ -473,6 +518,7 @@ class Scenario:
     sensors: SensorsSpec = field(default_factory=SensorsSpec)
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
     plant: PlantSpec = field(default_factory=PlantSpec)
+    safety: SafetySpec = field(default_factory=SafetySpec)
 
     def sensor_model(self) -> SensorModel:
         """Every agent's sensors under this scenario's noise."""
@@ -586,7 +632,19 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
     scenario.formation_geometry()  # the agents must fit the formation
     _check_estimator(scenario)
     _check_condensed_methods(scenario)
+    _check_separation_methods(scenario)
     return scenario
+
+
+def _check_separation_methods(scenario: Scenario) -> None:
+    """CasADi's sqpmethod stalls on the separation's soft rows (Search_Direction_Becomes_Too_Small
+    on recorded problems), so it flies only without them."""
+    if scenario.safety.enabled and scenario.solver.follower_method == "sqp":
+        raise ScenarioError(
+            "solver.follower_method",
+            "'sqp' cannot keep the separation constraint (safety.separation_m = "
+            f"{scenario.safety.separation_m}): use 'gn' or 'ipopt', or set safety.separation_m = 0",
+        )
 
 
 def _check_condensed_methods(scenario: Scenario) -> None:

@@ -147,6 +147,16 @@ class Number(_Scalar):
 
 
 @dataclass(frozen=True)
+class Sigma(Number):
+    """A finite float64 >= 0 (a standard deviation); a missing one is 0."""
+
+    default = 0.0
+
+    def valid(self, value: Any) -> bool:
+        return super().valid(value) and value >= 0
+
+
+@dataclass(frozen=True)
 class Flag(_Scalar):
     """A boolean."""
 
@@ -387,6 +397,8 @@ class PlanBroadcast(AgentStep):
 
     states: np.ndarray  # (N+1, 6)
     prior: bool
+    position_sigma_m: float = 0.0
+    """The sender's position uncertainty (one standard deviation, m) at row 0."""
 
 
 @dataclass(frozen=True)
@@ -568,6 +580,11 @@ KINDS = Registry(
                 STEP,
                 Field("states", Rows(STATE_NAMES, STATE_UNITS), "predicted states, row 0 at t_s"),
                 Field("prior", Flag(), "hover plan announced before the first solve"),
+                Field(
+                    "position_sigma_m",
+                    Sigma(),
+                    "the sender's position standard deviation at row 0 (m; missing: 0)",
+                ),
             ),
             "an agent's predicted states (agent -> neighbours)",
             check=_plan_rows,

@@ -4,6 +4,8 @@
 - Follower formation RMSE: sqrt(mean over k and over the follower's neighbours j of
   (||Gamma_f(t_k) - Gamma_j(t_k)|| - d_fj)^2).
 - Pair distance RMSE: the same, for each edge of the distance graph.
+- Separation: the least centre-to-centre distance of every pair of agents (not only the
+  graph's edges) over the scored samples, and the least of them all.
 """
 
 from __future__ import annotations
@@ -50,6 +52,19 @@ def formation_rmse(
     return out
 
 
+def pair_min_separation(positions: dict[str, np.ndarray]) -> dict[str, float]:
+    """Per unordered pair ``"a-b"`` (a before b in ``positions``' order), the least distance
+    between their positions (K, 2) over the samples (m)."""
+    ids = list(positions)
+    out = {}
+    for i, a in enumerate(ids):
+        for b in ids[i + 1 :]:
+            d = np.linalg.norm(np.asarray(positions[a]) - np.asarray(positions[b]), axis=-1)
+            d = d[np.isfinite(d)]  # a sample whose truth never arrived is not scored
+            out[f"{a}-{b}"] = float(np.min(d)) if d.size else float("nan")
+    return out
+
+
 def metrics_document(
     *,
     scenario_name: str,
@@ -79,6 +94,7 @@ def metrics_document(
         "tracking_rmse_m": tracking_rmse(positions[leader], reference_positions),
         "formation_rmse_m": formation_rmse(positions, formation, followers),
         "pair_distance_rmse_m": pair_distance_rmse(positions, formation),
+        **separation_figures(positions),
         "solve_ms": {a: timing_summary(s) for a, s in solve_s.items()},
         "deadline_misses": dict(deadline_misses),
         "rejected_messages": dict(rejected_messages),
@@ -86,6 +102,15 @@ def metrics_document(
     if extra:
         doc.update(extra)
     return doc
+
+
+def separation_figures(positions: dict[str, np.ndarray]) -> dict[str, Any]:
+    """``min_separation_m`` (the least over every pair) and ``pair_min_separation_m``."""
+    pairs = pair_min_separation(positions)
+    return {
+        "min_separation_m": float(np.nanmin(list(pairs.values()))) if pairs else float("nan"),
+        "pair_min_separation_m": pairs,
+    }
 
 
 def score_scenario(

@@ -26,6 +26,10 @@ def rmse_table(doc: dict[str, Any], title: str | None = None) -> str:
         )
     pairs = ", ".join(f"{k} {_fmt(v)}" for k, v in doc["pair_distance_rmse_m"].items())
     lines.append(f"pair distance RMSE [m]: {pairs}")
+    closest = doc.get("pair_min_separation_m") or {}
+    if closest:
+        pair = min(closest, key=lambda k: closest[k])
+        lines.append(f"min separation [m]: {_fmt(doc['min_separation_m'])} ({pair})")
     rejected = sum(doc.get("rejected_messages", {}).values())
     lines.append(f"steps {doc['steps']}, dt {doc['dt_s']} s, rejected messages {rejected}")
     return "\n".join(lines)

@@ -15,16 +15,33 @@ from common.model import NX
 from mission.closed_loop import run_closed_loop
 
 
-@pytest.fixture(scope="module")
-def recorded() -> tuple[scn.Scenario, dict[str, AgentController]]:
+def _record(overrides: dict) -> tuple[scn.Scenario, dict[str, AgentController]]:
     """Two seconds of the paper mission under process noise (the bounds are reached), every
     agent's problems recorded."""
-    scenario = scn.load(overrides={"noise.kind": "process", "seed": 3, "time.duration_s": 2.0})
+    scenario = scn.load(overrides={"noise.kind": "process", "seed": 3, "time.duration_s": 2.0, **overrides})
     controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids}
     for c in controllers.values():
         c.ocp.record = []
     run_closed_loop(scenario, controllers=controllers)
     return scenario, controllers
+
+
+@pytest.fixture(scope="module")
+def recorded() -> tuple[scn.Scenario, dict[str, AgentController]]:
+    return _record({})
+
+
+@pytest.fixture(scope="module")
+def recorded_without_separation() -> tuple[scn.Scenario, dict[str, AgentController]]:
+    """For sqp, which flies only without the separation rows (common/scenario.py)."""
+    return _record({"safety.separation_m": 0.0})
+
+
+def _recorded_for(method: str, request: pytest.FixtureRequest) -> tuple[scn.Scenario, dict, dict]:
+    """The recorded flight a follower method is tested on, and the overrides it flies with."""
+    if method == "sqp":
+        return (*request.getfixturevalue("recorded_without_separation"), {"safety.separation_m": 0.0})
+    return (*request.getfixturevalue("recorded"), {})
 
 
 @pytest.mark.parametrize(("method", "within"), [("daqp", 1e-6), ("piqp", 2e-2)])
@@ -60,11 +77,11 @@ def test_the_condensed_qp_is_far_better_conditioned_than_the_sparse_one(recorded
 
 
 @pytest.mark.parametrize("method", ["sqp", "gn"])
-def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(recorded, method) -> None:
+def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(request, method) -> None:
     """One iteration is not enough for the fast method (nor for Ipopt) from a cold start:
     Ipopt is tried after it, and then the safe control is flown, never an exception."""
-    _, controllers = recorded
-    overrides = {"solver.follower_method": method, "solver.max_iter": 1}
+    _, controllers, flown = _recorded_for(method, request)
+    overrides = {"solver.follower_method": method, "solver.max_iter": 1, **flown}
     fast = AgentController(scn.load(overrides=overrides), "f1").ocp
     last = controllers["f1"].ocp.record[-1]
     cold = last | {k: np.zeros_like(last[k]) for k in ("x0", "lam_x0", "lam_g0")}  # far from the optimum
@@ -90,16 +107,16 @@ def test_the_followers_cost_splits_into_a_quadratic_and_least_squares(recorded) 
 
 
 @pytest.mark.parametrize(("method", "within", "most_iterations"), [("sqp", 5e-3, 20), ("gn", 1e-3, 4)])
-def test_the_followers_fast_methods_give_the_tight_optimum(recorded, method, within, most_iterations) -> None:
+def test_the_followers_fast_methods_give_the_tight_optimum(request, method, within, most_iterations) -> None:
     """Nonconvex: each method stops on its own measure.  The SQP (tol 1e-8 on its own
     measure) within 5e-3 of the bounds of the tight optimum on every problem (1.8e-3
     measured); Gauss-Newton, which stops once its next step is predicted below 1e-4,
     within 1e-3 (3.3e-4 measured) in at most 4 QPs.  Ipopt at the scenario's tol is itself
     within 4.4e-4 (bench/ocp.py --record).  Neither hands a solve to Ipopt."""
-    _, controllers = recorded
+    _, controllers, flown = _recorded_for(method, request)
     for agent in ("f1", "f2"):
         follower = controllers[agent]
-        fast = AgentController(scn.load(overrides={"solver.follower_method": method}), agent).ocp
+        fast = AgentController(scn.load(overrides={"solver.follower_method": method, **flown}), agent).ocp
         assert fast.method == method
         tight = follower.ocp.tight_reference()
         worst = 0.0

@@ -1,0 +1,107 @@
+"""Separation from the other agents: a half-plane per horizon step and per other agent.
+
+Each agent keeps ``safety.separation_m`` from every other agent's *predicted* position (its
+broadcast plan, aged as the formation terms age it).  The constraint ``||p_k - q_k|| >= r``
+is not convex; linearised about the agent's own previous plan ``o_k`` it becomes the
+separating half-plane (the linear safe corridor of Park et al., the on-demand avoidance of
+Luis and Schoellig)::
+
+    n_k . p_k >= n_k . q_k + r_k,      n_k = (o_k - q_k) / ||o_k - q_k||
+
+which is linear in the planned position, so the QP paths stay QPs.  Because the half-plane
+through ``q_k + r_k n_k`` is tangent to the disc of radius ``r_k`` about ``q_k``, every
+position it admits keeps at least ``r_k`` from ``q_k`` (conservative, never optimistic).
+
+``r_k`` is the separation tightened by ``confidence_sigmas`` standard deviations of the
+two agents' combined position uncertainty (each filter's covariance; the other's travels
+with its plan, and grows with the plan's age): a chance constraint on Gaussian errors.  A
+step whose predicted distance is farther than ``r_k + activation_m`` is not posed (its
+row becomes ``0 . p >= -1``, always met), so distant agents cost nothing.
+
+The rows are soft in the OCP: one slack per other agent, ``s_j >= 0``, added to each of
+its rows and penalised ``w (s + s^2)`` (an exact penalty), so a problem is never
+infeasible.  This module is the pure numerics; agents/ocp.py poses the rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.scenario import SafetySpec
+
+INACTIVE_BOUND_M = -1.0
+"""The bound of a row not posed: ``0 . p + s >= -1`` holds at s = 0 for every p."""
+COINCIDENT_M = 1e-6
+"""Below this linearisation distance (m) the normal is taken along +z (any unit vector is
+a valid separating direction; +z is deterministic)."""
+
+
+@dataclass(frozen=True)
+class HalfPlanes:
+    """The separation rows of one solve: ``normals[j, k] . p_k + s_j >= bounds[j, k]``."""
+
+    normals: np.ndarray
+    """(M, N, 2) unit normals (y, z), or zeros for a row not posed."""
+    bounds: np.ndarray
+    """(M, N) right-hand sides (m)."""
+
+    @property
+    def active_rows(self) -> int:
+        """How many rows are posed (not left out as far away)."""
+        return int(np.count_nonzero(np.any(self.normals != 0.0, axis=-1)))
+
+
+def none(others: int, steps: int) -> HalfPlanes:
+    """Every row left out: ``others`` agents over ``steps`` horizon steps."""
+    return HalfPlanes(np.zeros((others, steps, 2)), np.full((others, steps), INACTIVE_BOUND_M))
+
+
+def half_planes(
+    own: np.ndarray,
+    others: np.ndarray,
+    other_sigma_m: np.ndarray,
+    own_sigma_m: float,
+    safety: SafetySpec,
+    confidence_sigmas: float | None = None,
+) -> HalfPlanes:
+    """The half-planes keeping ``own`` plan's positions clear of the ``others``'.
+
+    ``own`` (N, 2): the linearisation point, the agent's own previous plan (m) at the
+    horizon steps 1..N; ``others`` (M, N, 2): the other agents' predicted positions at the
+    same steps (m); ``other_sigma_m`` (M,): each one's position standard deviation (m);
+    ``own_sigma_m``: the agent's own (m); ``confidence_sigmas`` the tightening (default
+    ``safety.confidence_sigmas``; the leader's is ``safety.leader_confidence_sigmas``).
+    """
+    own = np.asarray(own, dtype=float)
+    others = np.asarray(others, dtype=float)
+    m, n = others.shape[:2]
+    if own.shape != (n, 2) or others.shape != (m, n, 2):
+        raise ValueError(f"own {own.shape} and others {others.shape}: expected (N, 2) and (M, N, 2)")
+    sigma = np.sqrt(own_sigma_m**2 + np.asarray(other_sigma_m, dtype=float) ** 2)  # (M,)
+    c = safety.confidence_sigmas if confidence_sigmas is None else confidence_sigmas
+    radius = safety.separation_m + c * sigma[:, None]  # (M, 1)
+    rel = own[None] - others  # (M, N, 2)
+    dist = np.linalg.norm(rel, axis=-1)  # (M, N)
+    up = np.broadcast_to(np.array([0.0, 1.0]), rel.shape)
+    normals = np.where(dist[..., None] > COINCIDENT_M, rel / np.maximum(dist, COINCIDENT_M)[..., None], up)
+    bounds = np.sum(normals * others, axis=-1) + radius
+    posed = dist <= radius + safety.activation_m
+    return HalfPlanes(
+        normals=np.where(posed[..., None], normals, 0.0),
+        bounds=np.where(posed, bounds, INACTIVE_BOUND_M),
+    )
+
+
+def position_sigma(covariance_diag: np.ndarray) -> float:
+    """One standard deviation of a position estimate (m) from a state covariance diagonal
+    (6,): the larger of y's and z's, so the disc covers the ellipse's long axis."""
+    c = np.asarray(covariance_diag, dtype=float)
+    return float(np.sqrt(max(c[0], c[2], 0.0)))
+
+
+def aged_sigma(sigma_m: float, age_steps: int, dt_s: float, safety: SafetySpec) -> float:
+    """A plan's position uncertainty once it is ``age_steps`` old (m): silent agents are
+    avoided ever more widely."""
+    return float(sigma_m + safety.silent_growth_m_s * max(age_steps, 0) * dt_s)

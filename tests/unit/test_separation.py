@@ -1,0 +1,108 @@
+"""Separation: the half-planes' geometry, the rows in every solve method, the metric."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from agents import separation
+from agents.controller import AgentController
+from common import scenario as scn
+from common.model import POSITION
+from recorder.metrics import pair_min_separation, separation_figures
+
+SAFETY = scn.SafetySpec(separation_m=0.3, confidence_sigmas=2.0, activation_m=0.5)
+
+
+def test_every_position_a_half_plane_admits_keeps_the_tightened_radius() -> None:
+    rng = np.random.default_rng(0)
+    own = rng.uniform(-1, 1, (30, 2))
+    others = own[None] + rng.normal(0, 0.3, (2, 30, 2))
+    sigma_other, sigma_own = np.array([0.05, 0.0]), 0.04
+    hp = separation.half_planes(own, others, sigma_other, sigma_own, SAFETY)
+    radius = 0.3 + 2.0 * np.sqrt(sigma_own**2 + sigma_other**2)
+    posed = np.any(hp.normals != 0, axis=-1)
+    np.testing.assert_allclose(np.linalg.norm(hp.normals[posed], axis=-1), 1.0)
+    # a posed row: every p with n.p >= b is at least r from q (the half-plane is tangent)
+    for j, k in zip(*np.nonzero(posed), strict=True):
+        n, q = hp.normals[j, k], others[j, k]
+        p = q + radius[j] * n + 5.0 * rng.normal(size=2)
+        if n @ p >= hp.bounds[j, k]:
+            assert np.linalg.norm(p - q) >= radius[j] - 1e-12
+        assert np.linalg.norm(q + radius[j] * n - q) == pytest.approx(radius[j])
+    # a row is posed exactly where the linearisation point comes within r + activation
+    dist = np.linalg.norm(own[None] - others, axis=-1)
+    np.testing.assert_array_equal(posed, dist <= radius[:, None] + 0.5)
+    assert np.all(hp.bounds[~posed] == separation.INACTIVE_BOUND_M)
+
+
+def test_coincident_points_separate_along_z_and_sigma_grows_with_age() -> None:
+    hp = separation.half_planes(np.zeros((1, 2)), np.zeros((1, 1, 2)), np.zeros(1), 0.0, SAFETY)
+    np.testing.assert_array_equal(hp.normals[0, 0], [0.0, 1.0])
+    assert hp.bounds[0, 0] == pytest.approx(0.3)
+    assert separation.aged_sigma(0.05, 10, 0.05, SAFETY) == pytest.approx(0.05 + 0.2 * 0.5)
+    assert separation.aged_sigma(0.05, -1, 0.05, SAFETY) == 0.05
+    assert separation.position_sigma(np.array([0.01, 9, 0.04, 9, 9, 9])) == pytest.approx(0.2)
+
+
+def test_min_separation_is_over_every_pair_and_skips_missing_truth() -> None:
+    pos = {
+        "a": np.array([[0.0, 0.0], [0.0, 0.0]]),
+        "b": np.array([[3.0, 4.0], [0.0, 1.0]]),
+        "c": np.array([[np.nan, np.nan], [0.0, -0.25]]),
+    }
+    assert pair_min_separation(pos) == {"a-b": 1.0, "a-c": 0.25, "b-c": 1.25}
+    assert separation_figures(pos)["min_separation_m"] == 0.25
+
+
+def _blocked_problem(method: str, agent: str):
+    """``agent``'s OCP (its role's ``method``) at step 0 with another agent parked 0.1 m off
+    the course its reference leads it along (posed as that agent's plan): the OCP, its
+    solve arguments and the half-planes."""
+    sc = scn.load(overrides={"noise.kind": "none"})
+    role = "leader_method" if agent == sc.leader else "follower_method"
+    sc = dataclasses.replace(sc, solver=dataclasses.replace(sc.solver, **{role: method}))
+    ctl = AgentController(sc, agent)
+    n = sc.time.horizon_steps
+    x0 = sc.initial_states()
+    lead = sc.leader
+    t = np.arange(n + 1) * sc.time.dt_s
+    reference = sc.reference.trajectory().state(t)
+    if agent != lead:
+        reference[:, list(POSITION)] += ctl.role.offset
+    own = reference[1:, list(POSITION)]
+    parked = np.tile(own[n // 2] + [0.0, 0.1], (1, n, 1))
+    hp = separation.half_planes(
+        own, np.repeat(parked, ctl.ocp.shape.n_others, axis=0), np.zeros(2), 0.0, SAFETY
+    )
+    nbr = (
+        np.stack([np.tile(x0[j][list(POSITION)], (n + 1, 1)) for j in ctl.neighbours])
+        if ctl.neighbours
+        else None
+    )
+    return ctl.ocp, x0[agent], reference, nbr, hp, parked[0]
+
+
+@pytest.mark.parametrize(
+    ("agent", "method"), [("leader", "ipopt"), ("leader", "daqp"), ("f1", "ipopt"), ("f1", "gn")]
+)
+def test_every_method_keeps_the_separation_and_gives_ipopts_optimum(agent: str, method: str) -> None:
+    ocp, x0, reference, nbr, hp, parked = _blocked_problem(method, agent)
+    assert ocp.method == method and hp.active_rows > 0
+    got = ocp.solve(x0, reference, nbr, separation=hp)
+    assert got.success, got.status
+    assert ocp.fast_failures == 0
+    planned = got.states[1:, list(POSITION)]
+    posed = np.any(hp.normals[0] != 0, axis=-1)
+    # the plan keeps the separation wherever it is posed (the slack is not used: feasible)
+    assert np.min(np.linalg.norm(planned[posed] - parked[posed], axis=-1)) >= 0.3 - 1e-6
+    free_ocp, *_ = _blocked_problem(method, agent)
+    free = free_ocp.solve(x0, reference, nbr)
+    assert np.min(np.linalg.norm(free.states[1:, list(POSITION)] - parked, axis=-1)) < 0.3  # it binds
+    if method != "ipopt":
+        ref_ocp, *_ = _blocked_problem("ipopt", agent)
+        expected = ref_ocp.solve(x0, reference, nbr, separation=hp)
+        scale = ocp.params.input_bounds
+        assert np.max(np.abs((got.inputs - expected.inputs) / scale)) < 1e-4
