@@ -76,6 +76,15 @@ class AgentController:
         """The latest plan seen of every other agent (a silent one is still avoided) and our own."""
         self.last_separation: separation.HalfPlanes | None = None
         """The half-planes of the last solve (None without separation)."""
+        self._relative: dict[str, np.ndarray] = {}
+        self.watch = self._new_watch()
+        """The check of every other agent's broadcast position against the relative sensor."""
+        self.new_suspects: list[str] = []
+        """The agents that became suspect at the last step (for the process to report)."""
+
+    def _new_watch(self) -> separation.NeighbourWatch:
+        others = tuple(a for a in self.scenario.agents.ids if a != self.agent)
+        return separation.NeighbourWatch(others, self.scenario.safety, self.scenario.relative_sensor())
 
     def _role_under(self, leader: str) -> Role:
         if leader not in self._roles:
@@ -147,10 +156,16 @@ class AgentController:
         self.ocp.reset()
         self._last_plans.clear()
         self.last_separation = None
+        self.watch = self._new_watch()
 
-    def observe(self, step: int, reading: np.ndarray) -> Estimate:
+    def observe(
+        self, step: int, reading: np.ndarray, relative: dict[str, np.ndarray] | None = None
+    ) -> Estimate:
         """Estimate the state at ``step`` from the sensors' ``reading`` (m,) and the control
-        applied since the last step observed (hover over any steps missed in between)."""
+        applied since the last step observed (hover over any steps missed in between);
+        ``relative`` holds the relative sensor's (range m, bearing rad) to each other agent
+        it reads at ``step`` (checked against their plans when the step is solved)."""
+        self._relative = dict(relative or {})
         if self._observed_step is None and step > 0:
             self.estimator.restart(reading)  # joining in flight: no prior but the reading
         gap = 1 if self._observed_step is None else step - self._observed_step
@@ -212,53 +227,80 @@ class AgentController:
             reference = hover_rollout(self.model, x, self.horizon_steps)
         known = [plans.get(n) for n in self.neighbours]
         nbr = np.zeros((len(known), self.horizon_steps + 1, 2))
-        for i, plan in enumerate(known):
-            if plan is not None:
+        suspects = self.watch.suspects
+        for i, (name, plan) in enumerate(zip(self.neighbours, known, strict=True)):
+            held = self.watch.sensed(name, step, self.dt_s) if name in suspects else None
+            if held is not None:  # a suspect's plan is not believed: where it was sensed
+                nbr[i] = held[0]
+            elif plan is not None:
                 nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
         weights = np.array([p is not None for p in known], dtype=float)
         return self.ocp.solve(x, reference, nbr, disturbance=w, neighbour_weights=weights, separation=sep)
 
     def _half_planes(self, step: int, x: np.ndarray, plans: dict[str, Plan]) -> separation.HalfPlanes | None:
-        """The separating half-planes against every other agent's latest plan (a silent
-        agent's last one, aged, its uncertainty grown), linearised about our own last plan
-        (before the first solve: our state under hover); None without separation."""
-        if not self._others:
-            return None
+        """The separating half-planes against every other agent (None without separation):
+        its latest plan (a silent agent's last one, aged, its uncertainty grown), shifted by
+        the relative sensor's filtered correction; a suspect at its sensed position.  They
+        are linearised about our own last plan (before the first solve: our state under
+        hover).  Checks this step's relative readings first (:attr:`watch`)."""
         for a in self._others:
             if a in plans:
                 self._last_plans[a] = plans[a]
+        if not self._others:
+            return None
+        safety, rows, pos = self.scenario.safety, slice(1, self.horizon_steps + 1), list(POSITION)
+        own_sigma = self.position_sigma_m
+        predicted = {
+            a: aged(p, step, self.model)
+            for a, p in self._last_plans.items()
+            if a in self._others and p.step <= step
+        }
+        stale = {a: self._aged_sigma(self._last_plans[a], step) for a in predicted}
+        self.new_suspects = self.watch.update(
+            step,
+            x[pos],
+            own_sigma,
+            {a: (q[0, pos], stale[a]) for a, q in predicted.items()},
+            self._relative,
+        )
+        self._relative = {}
+        suspects = self.watch.suspects
+        others = np.zeros((len(self._others), self.horizon_steps, 2))
+        sigma = np.zeros(len(self._others))
+        known = np.zeros(len(self._others), dtype=bool)
+        for i, a in enumerate(self._others):
+            held = self.watch.sensed(a, step, self.dt_s) if a in suspects else None
+            correction = self.watch.offset(a)
+            if held is not None:
+                others[i], sigma[i] = held[0], held[1]
+            elif a in predicted and correction is not None:
+                # the relative reading measures the two estimates' error: our own cancels
+                others[i] = predicted[a][rows][:, pos] + correction[0]
+                sigma[i] = np.hypot(correction[1], stale[a] - self._last_plans[a].position_sigma_m)
+            elif a in predicted:
+                others[i] = predicted[a][rows][:, pos]
+                sigma[i] = np.hypot(own_sigma, stale[a])
+            else:
+                continue  # never heard of, never sensed: nothing to keep clear of
+            known[i] = True
         mine = self._last_plans.get(self.agent)
         own = (
             aged(mine, step, self.model)
             if mine is not None and mine.step <= step
             else hover_rollout(self.model, x, self.horizon_steps)
         )
-        rows = slice(1, self.horizon_steps + 1)
-        others = np.zeros((len(self._others), self.horizon_steps, 2))
-        sigma = np.zeros(len(self._others))
-        known = np.zeros(len(self._others), dtype=bool)
-        for i, a in enumerate(self._others):
-            plan = self._last_plans.get(a)
-            if plan is None or plan.step > step:
-                continue
-            known[i] = True
-            others[i] = aged(plan, step, self.model)[rows][:, list(POSITION)]
-            sigma[i] = separation.aged_sigma(
-                plan.position_sigma_m, step - plan.step - 1, self.dt_s, self.scenario.safety
-            )
-        safety = self.scenario.safety
-        sep = separation.half_planes(
-            own[rows][:, list(POSITION)],
-            others,
-            sigma,
-            self.position_sigma_m,
-            safety,
-            safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas,
-        )
-        if not known.all():  # an agent never heard of: nothing to keep clear of
+        confidence = safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas
+        sep = separation.half_planes(own[rows][:, pos], others, sigma, 0.0, safety, confidence)
+        if not known.all():
             sep = separation.HalfPlanes(
                 np.where(known[:, None, None], sep.normals, 0.0),
                 np.where(known[:, None], sep.bounds, separation.INACTIVE_BOUND_M),
             )
         self.last_separation = sep
         return sep
+
+    def _aged_sigma(self, plan: Plan, step: int) -> float:
+        """``plan``'s position sigma grown with how much older than step k-1 it is (m)."""
+        return separation.aged_sigma(
+            plan.position_sigma_m, step - plan.step - 1, self.dt_s, self.scenario.safety
+        )

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.scenario import SafetySpec
+from common.sensors import RelativeSensor
 
 INACTIVE_BOUND_M = -1.0
 """The bound of a row not posed: ``0 . p + s >= -1`` holds at s = 0 for every p."""
@@ -105,3 +106,97 @@ def aged_sigma(sigma_m: float, age_steps: int, dt_s: float, safety: SafetySpec) 
     """A plan's position uncertainty once it is ``age_steps`` old (m): silent agents are
     avoided ever more widely."""
     return float(sigma_m + safety.silent_growth_m_s * max(age_steps, 0) * dt_s)
+
+
+@dataclass
+class _Watched:
+    """What the relative sensor has told one agent about one other."""
+
+    offset: np.ndarray | None = None
+    """Filtered (sensed - broadcast) position at row 0 (m), (2,)."""
+    failures: int = 0
+    """Consecutive readings that failed the gate."""
+    suspect_since: int | None = None
+    sensed: np.ndarray | None = None
+    """The last sensed position (m), (2,), and its step and one-axis sigma (m)."""
+    sensed_step: int = -1
+    sensed_sigma_m: float = 0.0
+
+
+class NeighbourWatch:
+    """Checks each other agent's broadcast position against the relative sensor.
+
+    Per reading: the sensed position ``s`` (own estimate plus range and bearing) against the
+    broadcast one ``q`` (its plan's row 0 for this step): ``nu = s - q`` with covariance
+    ``(sigma_rel^2 + sigma_own^2 + sigma_other^2) I``; a chi-square (2 dof) above the
+    ``gate_probability`` quantile fails.  ``suspect_after`` consecutive failures make the
+    other suspect for the rest of the flight.  An honest other's plan is shifted by the
+    filtered ``nu`` (the two estimates' error, which the plans alone cannot see); a suspect is
+    held at its sensed position instead.
+    """
+
+    def __init__(self, others: tuple[str, ...], safety: SafetySpec, sensor: RelativeSensor) -> None:
+        self.safety = safety
+        self.sensor = sensor
+        self.gate = -2.0 * np.log(1.0 - safety.gate_probability)  # chi-square, 2 dof
+        self._watched = {a: _Watched() for a in others}
+        self.failed_checks = dict.fromkeys(others, 0)
+        """Every failed check per other agent over the flight."""
+
+    @property
+    def suspects(self) -> dict[str, int]:
+        """Suspect agents and the step each became one."""
+        return {a: w.suspect_since for a, w in self._watched.items() if w.suspect_since is not None}
+
+    def update(
+        self,
+        step: int,
+        own: np.ndarray,
+        own_sigma_m: float,
+        broadcast: dict[str, tuple[np.ndarray, float]],
+        readings: dict[str, np.ndarray],
+    ) -> list[str]:
+        """Check this step's ``readings`` (other -> (range, bearing)) from our estimated
+        position ``own`` (2,) against each other's ``broadcast`` (other -> (position (2,),
+        sigma m)); the agents that became suspect at this step."""
+        newly = []
+        for other, reading in readings.items():
+            w = self._watched.get(other)
+            if w is None:
+                continue
+            sensed = self.sensor.position(own, reading)
+            w.sensed, w.sensed_step = sensed, step
+            w.sensed_sigma_m = self.sensor.position_sigma(float(reading[0]))
+            if other not in broadcast:
+                continue
+            q, sigma = broadcast[other]
+            nu = sensed - q
+            variance = w.sensed_sigma_m**2 + own_sigma_m**2 + sigma**2
+            if float(nu @ nu) > self.gate * max(variance, 1e-12):
+                w.failures += 1
+                self.failed_checks[other] += 1
+            else:
+                w.failures = 0
+            if w.suspect_since is None and w.failures >= self.safety.suspect_after:
+                w.suspect_since = step
+                newly.append(other)
+            gain = self.safety.relative_gain
+            w.offset = nu.copy() if w.offset is None else w.offset + gain * (nu - w.offset)
+        return newly
+
+    def offset(self, other: str) -> tuple[np.ndarray, float] | None:
+        """The filtered correction of ``other``'s plan (m, (2,)) and its one-axis sigma (m),
+        or None without a reading yet."""
+        w = self._watched.get(other)
+        if w is None or w.offset is None:
+            return None
+        gain = self.safety.relative_gain
+        return w.offset, w.sensed_sigma_m * float(np.sqrt(gain / (2.0 - gain)))
+
+    def sensed(self, other: str, step: int, dt_s: float) -> tuple[np.ndarray, float] | None:
+        """Where ``other`` was last sensed (m, (2,)) and its sigma grown with the reading's
+        age (m), or None when never sensed."""
+        w = self._watched.get(other)
+        if w is None or w.sensed is None:
+            return None
+        return w.sensed, aged_sigma(w.sensed_sigma_m, step - w.sensed_step, dt_s, self.safety)

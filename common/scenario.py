@@ -20,7 +20,7 @@ from common.formation import Formation
 from common.formation import build as build_formation
 from common.model import DPHI, NX, PHI, POSITION, STATE_NAMES, QuadrotorParams, Y, Z
 from common.reference import SineReference
-from common.sensors import Sensor, SensorModel
+from common.sensors import RelativeSensor, Sensor, SensorModel
 
 NOISE_KINDS = ("none", "process", "localisation", "both")
 SENSOR_SETS = ("fix_imu", "full_state", "custom")
@@ -237,11 +237,23 @@ class SensorsSpec:
     """fix_imu's IMU noise on roll (rad) and roll rate (rad/s)."""
     devices: tuple[SensorSpec, ...] = ()
     """The sensors of a ``custom`` set."""
+    relative_range_m: float = 5.0
+    """A UWB-class relative sensor: the range and bearing to every other agent within this
+    distance (m); 0: none.  Its readings check each neighbour's broadcast plan and correct
+    the separation's prediction of it (agents/separation.py)."""
+    relative_sigma: tuple[float, ...] = (0.05, 0.05)
+    """The relative sensor's noise on range (m) and bearing (rad), on when the noise kind
+    includes localisation."""
 
     def validate(self, path: str) -> None:
         _one_of(f"{path}.set", self.set, SENSOR_SETS)
         if len(self.imu_sigma) != 2 or any(s < 0 for s in self.imu_sigma):
             raise ScenarioError(f"{path}.imu_sigma", f"needs 2 entries >= 0, got {list(self.imu_sigma)}")
+        if len(self.relative_sigma) != 2 or any(s < 0 for s in self.relative_sigma):
+            raise ScenarioError(
+                f"{path}.relative_sigma", f"needs 2 entries >= 0, got {list(self.relative_sigma)}"
+            )
+        _non_negative(f"{path}.relative_range_m", self.relative_range_m)
         if self.set == "custom" and not self.devices:
             raise ScenarioError(f"{path}.devices", "a custom sensor set needs at least one device")
         seen: set[str] = set()
@@ -461,11 +473,11 @@ class SafetySpec:
     separation_m: float = 0.3
     """Least centre-to-centre distance every agent keeps from every other (m); 0 turns the
     separation constraint off (and with it the other agents' plans an agent needs)."""
-    confidence_sigmas: float = 2.0
+    confidence_sigmas: float = 4.0
     """The constraint is tightened by this many standard deviations of the two agents'
     combined position uncertainty along the separating normal (their filters' covariances,
     each broadcast with its plan): a chance constraint."""
-    leader_confidence_sigmas: float = 0.0
+    leader_confidence_sigmas: float = 2.0
     """The leader's own tightening (standard deviations): the leader has right of way, the
     followers yield by ``confidence_sigmas``, and the leader keeps only this much margin
     beyond ``separation_m`` (a swarm whose leader yields as much as its followers drifts
@@ -476,15 +488,30 @@ class SafetySpec:
     penalty: float = 100.0
     """Weight of the exact penalty on the separation's slack s >= 0: w (s + s^2), per other
     agent (1/m, 1/m^2); large enough that a feasible problem's optimum keeps the constraint."""
+    gate_probability: float = 0.9999
+    """A neighbour's broadcast position fails the check when its chi-square (2 dof) against
+    the relative sensor's reading exceeds this quantile."""
+    suspect_after: int = 5
+    """Consecutive failed checks that make a neighbour suspect (then held at its sensed
+    position, not its plan, for the separation and the formation terms)."""
+    relative_gain: float = 0.3
+    """Weight of each new reading in the filtered offset between a neighbour's plan and
+    where the relative sensor sees it (0-1]."""
     silent_growth_m_s: float = 0.2
     """A plan's position uncertainty grows by this much per second of its age (m/s): an
     agent that broadcasts nothing is still avoided, ever more widely."""
 
     def validate(self, path: str) -> None:
+        if not 0.5 < self.gate_probability < 1.0:
+            raise ScenarioError(
+                f"{path}.gate_probability", f"must be in (0.5, 1), got {self.gate_probability!r}"
+            )
+        if self.relative_gain > 1.0:
+            raise ScenarioError(f"{path}.relative_gain", f"must be in (0, 1], got {self.relative_gain!r}")
         _require(
             path,
             self,
-            positive=("penalty",),
+            positive=("penalty", "suspect_after", "relative_gain"),
             non_negative=(
                 "separation_m",
                 "confidence_sigmas",
@@ -523,6 +550,11 @@ class Scenario:
     def sensor_model(self) -> SensorModel:
         """Every agent's sensors under this scenario's noise."""
         return self.sensors.model(self.noise)
+
+    def relative_sensor(self) -> RelativeSensor:
+        """Every agent's range-and-bearing sensor to the others under this scenario's noise."""
+        sigma = tuple(self.sensors.relative_sigma)
+        return RelativeSensor(self.sensors.relative_range_m, (sigma[0], sigma[1]), self.noise.localisation)
 
     @property
     def leader(self) -> str:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +38,27 @@ OVERRIDES: tuple[tuple[str, type, str, str], ...] = (
         "solver.follower_method",
         "override solver.follower_method (gn: the fast one)",
     ),
+    (
+        "--separation",
+        float,
+        "safety.separation_m",
+        "override safety.separation_m: the least distance kept between agents (m; 0: no constraint)",
+    ),
 )
+
+
+def setting(text: str) -> tuple[str, Any]:
+    """``--set KEY=VALUE``: a dotted scenario key and a TOML value (``solver.tol=1e-9``,
+    ``noise.kind="both"``, ``cost.q_diag=[2, 2]``; a bare word is taken as a string)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip(), tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        if value.strip().replace("_", "").replace("-", "").isalnum():
+            return key.strip(), value.strip()
+        raise argparse.ArgumentTypeError(f"{key.strip()}: not a TOML value: {value!r}") from None
 
 
 def _dest(flag: str) -> str:
@@ -66,6 +88,15 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
             continue
         extra = {"choices": choices[flag]} if flag in choices else {}
         group.add_argument(flag, type=kind, help=text, **extra)
+    group.add_argument(
+        "--set",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="settings",
+        help="set any scenario key (dotted, a TOML value), e.g. --set safety.confidence_sigmas=3; repeatable",
+    )
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -73,7 +104,9 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     wanted = {field: getattr(args, _dest(flag)) for flag, _k, field, _h in OVERRIDES}
     if wanted["agents.ids"] is not None:
         wanted["agents.ids"] = agent_ids(wanted["agents.ids"])
-    return {k: v for k, v in wanted.items() if v is not None}
+    out = {k: v for k, v in wanted.items() if v is not None}
+    out.update(dict(getattr(args, "settings", None) or []))  # --set is the last word
+    return out
 
 
 def scenario_flags(args: argparse.Namespace) -> tuple[str, ...]:
@@ -85,7 +118,20 @@ def scenario_flags(args: argparse.Namespace) -> tuple[str, ...]:
             out.append(flag)
         elif value is not None:
             out += [flag, str(value)]
+    for key, value in getattr(args, "settings", None) or []:
+        out += ["--set", f"{key}={_toml(value)}"]
     return tuple(out)
+
+
+def _toml(value: Any) -> str:
+    """A value as TOML writes it (what :func:`setting` reads back)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)  # JSON's escapes are TOML's basic string's
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return repr(value)
 
 
 def scenario_from_args(args: argparse.Namespace) -> scn.Scenario:

@@ -80,3 +80,38 @@ class SensorModel:
             return clean
         sigma = self.sigma
         return clean + np.where(sigma > 0, self.mean + sigma * z, 0.0)
+
+
+@dataclass(frozen=True)
+class RelativeSensor:
+    """Range and bearing to every other agent within ``range_m`` (a UWB-class ranging radio
+    with an antenna array): ``(range m, bearing rad)``, the bearing the angle of (dy, dz)
+    from the reader to the other, atan2(dz, dy)."""
+
+    range_m: float
+    sigma: tuple[float, float]
+    """Noise on range (m) and bearing (rad)."""
+    noisy: bool
+
+    def read(self, own: np.ndarray, other: np.ndarray, standard_normal: np.ndarray) -> np.ndarray | None:
+        """The reading (2,) of the true positions ``own`` and ``other`` (2,) given two
+        standard-normal draws, or None when out of range."""
+        rel = np.asarray(other, dtype=float) - np.asarray(own, dtype=float)
+        rng = float(np.hypot(rel[0], rel[1]))
+        if self.range_m <= 0 or rng > self.range_m:
+            return None
+        reading = np.array([rng, np.arctan2(rel[1], rel[0])])
+        if self.noisy:
+            reading += np.asarray(self.sigma) * np.asarray(standard_normal, dtype=float)[:2]
+        reading[0] = max(reading[0], 0.0)
+        return reading
+
+    @staticmethod
+    def position(own: np.ndarray, reading: np.ndarray) -> np.ndarray:
+        """Where a reading puts the other agent (2,), from the reader's position ``own`` (m)."""
+        return np.asarray(own, dtype=float) + reading[0] * np.array([np.cos(reading[1]), np.sin(reading[1])])
+
+    def position_sigma(self, range_m: float) -> float:
+        """One standard deviation of :meth:`position` per axis at ``range_m`` (m): the range's
+        noise and the bearing's across it, the larger of the two."""
+        return float(max(self.sigma[0], range_m * self.sigma[1]))

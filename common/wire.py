@@ -283,7 +283,38 @@ class Readings:
         return {"type": "array", "items": {"type": "number"}, "description": description}
 
 
-Codec = Text | Integer | Number | Flag | Vector | Rows | Mapping | StateIndices | Readings
+@dataclass(frozen=True)
+class RelativeReadings:
+    """A map from another agent's id to a (range m, bearing rad) reading of it, each as 16
+    bytes of float64; missing is empty, at most 256 entries, ranges >= 0."""
+
+    MAX_ENTRIES = 256
+
+    def encode(self, name: str, value: dict[str, np.ndarray]) -> dict[str, Any]:
+        return {name: {k: _floats(v) for k, v in value.items()}}
+
+    def decode(self, raw: dict[str, Any], name: str) -> dict[str, np.ndarray]:
+        value = raw.get(name, {})
+        if not isinstance(value, dict) or len(value) > self.MAX_ENTRIES:
+            raise WireError("bad_field", name)
+        out = {}
+        for key, reading in value.items():
+            if not isinstance(key, str) or not 0 < len(key) <= MAX_TEXT:
+                raise WireError("bad_field", name)
+            out[key] = _array_from(reading, name, 2)
+            if out[key][0] < 0:
+                raise WireError("bad_field", name)
+        return out
+
+    def record(self, value: dict[str, np.ndarray]) -> Any:
+        return {k: {"range_m": float(v[0]), "bearing_rad": float(v[1])} for k, v in value.items()}
+
+    def schema(self, description: str) -> dict[str, Any]:
+        reading = _named_schema(("range_m", "bearing_rad"), ("m", "rad"), {"type": "number"}, "one reading")
+        return {"type": "object", "additionalProperties": reading, "description": description}
+
+
+Codec = Text | Integer | Number | Flag | Vector | Rows | Mapping | StateIndices | Readings | RelativeReadings
 
 
 @dataclass(frozen=True)
@@ -360,6 +391,8 @@ class Measurement(AgentSample):
     """How long before publishing this the plant had this agent's previous control (s, its
     clock); negative when it had none.  With the agent's own times it measures the link's
     round trip (agents.step_budget)."""
+    relative: dict[str, np.ndarray] = field(default_factory=dict)
+    """The relative sensor's (range m, bearing rad) to each other agent in range."""
 
 
 @dataclass(frozen=True)
@@ -413,6 +446,8 @@ class Event:
 def _readings_match(msg: Measurement, expect: Expect) -> None:
     if len(msg.values) != len(msg.observed):
         raise WireError("bad_size", "values")
+    if any(a not in expect.agents or a == msg.agent for a in msg.relative):
+        raise WireError("unknown_agent", "relative")
     if expect.observed and msg.observed != expect.observed:
         raise WireError("sensor_mismatch", f"{list(msg.observed)}")
 
@@ -528,6 +563,11 @@ KINDS = Registry(
                     "held_s",
                     Number(),
                     "since the plant had the previous control (s; < 0: none)",
+                ),
+                Field(
+                    "relative",
+                    RelativeReadings(),
+                    "other agent id -> (range m, bearing rad) of the relative sensor (missing: none)",
                 ),
             ),
             "what an agent's sensors read (plant -> agent)",

@@ -104,9 +104,9 @@ def run_closed_loop(
     trace = _Trace(scenario, plant)
     plans: dict[str, Plan] = {}
     for k in range(trace.steps):
-        readings = plant.measure()
+        readings, relative = plant.measure(), plant.measure_relative()
         for a, c in controllers.items():
-            c.observe(k, readings[a])
+            c.observe(k, readings[a], relative[a])
         if k == 0:
             plans = {a: controllers[a].prior_plan(0) for a in ids}
         decisions = {a: c.step(k, {s: plans[s] for s in c.plan_sources}) for a, c in controllers.items()}

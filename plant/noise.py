@@ -16,10 +16,12 @@ from common.scenario import NoiseSpec
 
 @dataclass
 class AgentNoise:
-    """The two noise streams of one agent."""
+    """The noise streams of one agent."""
 
     process: np.random.Generator
     localisation: np.random.Generator
+    relative: np.random.Generator
+    """The relative sensor's (range and bearing to the others)."""
 
 
 def noise_streams(seed: int, agents: tuple[str, ...]) -> dict[str, AgentNoise]:
@@ -27,8 +29,9 @@ def noise_streams(seed: int, agents: tuple[str, ...]) -> dict[str, AgentNoise]:
     root = np.random.SeedSequence(seed)
     out = {}
     for agent, child in zip(agents, root.spawn(len(agents)), strict=True):
-        proc, loc = child.spawn(2)
-        out[agent] = AgentNoise(np.random.default_rng(proc), np.random.default_rng(loc))
+        # spawned children are numbered, so a third stream leaves the first two as they were
+        proc, loc, rel = child.spawn(3)
+        out[agent] = AgentNoise(*(np.random.default_rng(s) for s in (proc, loc, rel)))
     return out
 
 

@@ -161,13 +161,15 @@ class PlantProcess:
         """Publish every agent's measurement of step ``k``, each with the time left until
         ``until`` and how long ago its previous control arrived; returns when (monotonic s)."""
         arrived = self.inbox.begin(k)
-        measured = self.plant.measure()
+        measured, relative = self.plant.measure(), self.plant.measure_relative()
         observed = self.plant.sensors.observed
         now = time.monotonic()
         deadline_s = self.ctx.scenario.runtime.step_deadline_s if until is None else until - now
         for a in self.agents:
             held_s = now - arrived[a] if a in arrived else -1.0
-            msg = wire.Measurement(a, k, self.plant.t_s, observed, measured[a], deadline_s, held_s)
+            msg = wire.Measurement(
+                a, k, self.plant.t_s, observed, measured[a], deadline_s, held_s, relative[a]
+            )
             self.link.put(self.pub_measurement[a].put, self.ctx.encode(msg))
         published = time.monotonic()
         # the previous step's truth only after the measurements: the agents wait for those

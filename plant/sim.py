@@ -14,7 +14,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.model import DPHI, NX, PHI, VY, VZ, QuadrotorParams, Y, Z, continuous_model, discretise, step
+from common.model import (
+    DPHI,
+    NX,
+    PHI,
+    POSITION,
+    VY,
+    VZ,
+    QuadrotorParams,
+    Y,
+    Z,
+    continuous_model,
+    discretise,
+    step,
+)
 from common.scenario import Scenario
 from common.sensors import SensorModel
 from plant.noise import noise_streams, process_sample
@@ -70,6 +83,7 @@ class Plant:
         self.model = discretise(continuous_model(self.params, self.gain), scenario.time.dt_s)
         self.nonlinear = scenario.plant.model == "nonlinear"
         self.sensors: SensorModel = scenario.sensor_model()
+        self.relative = scenario.relative_sensor()
         self.states = {a: x.copy() for a, x in scenario.initial_states().items()}
         self._noise = noise_streams(scenario.seed, scenario.agents.ids)
         self.k = 0
@@ -90,6 +104,21 @@ class Plant:
             agent: self.sensors.measure(x, self._noise[agent].localisation.standard_normal(NX))
             for agent, x in self.states.items()
         }
+
+    def measure_relative(self) -> dict[str, dict[str, np.ndarray]]:
+        """What each agent's relative sensor reads at step ``k``: per agent, per other agent
+        in range, ``(range m, bearing rad)`` (common.sensors.RelativeSensor)."""
+        out: dict[str, dict[str, np.ndarray]] = {}
+        for agent, x in self.states.items():
+            out[agent] = {}
+            for other, y in self.states.items():
+                if other == agent:
+                    continue
+                draw = self._noise[agent].relative.standard_normal(2)  # drawn in range or not
+                reading = self.relative.read(x[list(POSITION)], y[list(POSITION)], draw)
+                if reading is not None:
+                    out[agent][other] = reading
+        return out
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """The actuators' limits: thrust in [0, u1_max] N, torque in [-u2_max, u2_max] N m."""

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common import scenario as scn
-from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
+from common.scenario_cli import _toml, add_scenario_arguments, scenario_flags, scenario_from_args, setting
 
 
 def test_paper_file_holds_tables_i_and_ii(paper: scn.Scenario) -> None:
@@ -129,3 +129,29 @@ def test_the_method_flags_override_the_file_and_are_handed_on_to_every_process()
     assert scenario_from_args(again).solver == solver
     with pytest.raises(SystemExit):
         parser.parse_args(["--follower-method", "fatrop"])  # not one of the methods
+
+
+@given(
+    st.one_of(
+        st.booleans(),
+        st.integers(-(10**9), 10**9),
+        st.floats(allow_nan=False),
+        st.text(max_size=20),
+        st.lists(st.floats(allow_nan=False, allow_infinity=False), max_size=6),
+    )
+)
+def test_a_set_value_survives_being_handed_to_another_process(value) -> None:
+    """``--set`` goes on to the other processes as TOML (scenario_flags) and reads back equal."""
+    assert setting(f"a.b={_toml(value)}") == ("a.b", list(value) if isinstance(value, list) else value)
+
+
+def test_set_overrides_any_key_and_names_a_bad_one() -> None:
+    parser = argparse.ArgumentParser()
+    add_scenario_arguments(parser)
+    args = parser.parse_args(
+        ["--set", "safety.confidence_sigmas=3", "--set", 'noise.kind="both"', "--separation", "0.2"]
+    )
+    sc = scenario_from_args(args)
+    assert (sc.safety.confidence_sigmas, sc.noise.kind, sc.safety.separation_m) == (3.0, "both", 0.2)
+    with pytest.raises(scn.ScenarioError, match=r"safety\.nope: unknown key"):
+        scenario_from_args(parser.parse_args(["--set", "safety.nope=1"]))
