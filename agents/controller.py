@@ -84,7 +84,8 @@ class AgentController:
 
     def _new_watch(self) -> separation.NeighbourWatch:
         others = tuple(a for a in self.scenario.agents.ids if a != self.agent)
-        return separation.NeighbourWatch(others, self.scenario.safety, self.scenario.relative_sensor())
+        sensor = self.scenario.relative_sensor()
+        return separation.NeighbourWatch(others, self.scenario.safety, sensor, self.dt_s)
 
     def _role_under(self, leader: str) -> Role:
         if leader not in self._roles:
@@ -229,8 +230,8 @@ class AgentController:
         nbr = np.zeros((len(known), self.horizon_steps + 1, 2))
         suspects = self.watch.suspects
         for i, (name, plan) in enumerate(zip(self.neighbours, known, strict=True)):
-            held = self.watch.sensed(name, step, self.dt_s) if name in suspects else None
-            if held is not None:  # a suspect's plan is not believed: where it was sensed
+            held = self.watch.sensed(name, step, self.horizon_steps + 1) if name in suspects else None
+            if held is not None:  # a suspect's plan is not believed: its sensed track
                 nbr[i] = held[0]
             elif plan is not None:
                 nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
@@ -256,7 +257,7 @@ class AgentController:
             if a in self._others and p.step <= step
         }
         stale = {a: self._aged_sigma(self._last_plans[a], step) for a in predicted}
-        self.new_suspects = self.watch.update(
+        self.new_suspects += self.watch.update(
             step,
             x[pos],
             own_sigma,
@@ -269,10 +270,10 @@ class AgentController:
         sigma = np.zeros(len(self._others))
         known = np.zeros(len(self._others), dtype=bool)
         for i, a in enumerate(self._others):
-            held = self.watch.sensed(a, step, self.dt_s) if a in suspects else None
+            held = self.watch.sensed(a, step, self.horizon_steps + 1) if a in suspects else None
             correction = self.watch.offset(a)
             if held is not None:
-                others[i], sigma[i] = held[0], held[1]
+                others[i], sigma[i] = held[0][1:], held[1]
             elif a in predicted and correction is not None:
                 # the relative reading measures the two estimates' error: our own cancels
                 others[i] = predicted[a][rows][:, pos] + correction[0]
@@ -298,6 +299,11 @@ class AgentController:
             )
         self.last_separation = sep
         return sep
+
+    def take_new_suspects(self) -> list[str]:
+        """The agents that became suspect since the last call (each reported once)."""
+        found, self.new_suspects = self.new_suspects, []
+        return found
 
     def _aged_sigma(self, plan: Plan, step: int) -> float:
         """``plan``'s position sigma grown with how much older than step k-1 it is (m)."""

@@ -209,7 +209,17 @@ class AgentProcess:
         self.link.put(self.pub_control.put, self.ctx.encode(control))
         est = self.ctl.estimate
         t_s = step * self.ctx.scenario.time.dt_s
-        report = wire.EstimateReport(self.agent, step, t_s, est.state, est.covariance_diag, est.innovation)
+        for suspect in self.ctl.take_new_suspects():
+            self.log.warning(
+                "step %d: %s is suspect: its broadcast position keeps failing the check against our "
+                "relative sensor; kept clear of where it is sensed, not where it says it is",
+                step,
+                suspect,
+            )
+        suspects = tuple(sorted(self.ctl.watch.suspects))
+        report = wire.EstimateReport(
+            self.agent, step, t_s, est.state, est.covariance_diag, est.innovation, suspects
+        )
         self.pub_estimate.put(self.ctx.encode(report))  # for the record only: not on any critical path
         if not res.success:
             self.failures += 1

@@ -34,6 +34,8 @@ from common.sensors import RelativeSensor
 
 INACTIVE_BOUND_M = -1.0
 """The bound of a row not posed: ``0 . p + s >= -1`` holds at s = 0 for every p."""
+TRACK_ALPHA, TRACK_BETA = 0.4, 0.02
+"""Gains of the alpha-beta filter of a neighbour's sensed track (position, velocity)."""
 COINCIDENT_M = 1e-6
 """Below this linearisation distance (m) the normal is taken along +z (any unit vector is
 a valid separating direction; +z is deterministic)."""
@@ -121,6 +123,8 @@ class _Watched:
     """The last sensed position (m), (2,), and its step and one-axis sigma (m)."""
     sensed_step: int = -1
     sensed_sigma_m: float = 0.0
+    velocity: np.ndarray | None = None
+    """The sensed track's velocity (m/s), (2,): an alpha-beta filter of the sensed positions."""
 
 
 class NeighbourWatch:
@@ -135,9 +139,12 @@ class NeighbourWatch:
     held at its sensed position instead.
     """
 
-    def __init__(self, others: tuple[str, ...], safety: SafetySpec, sensor: RelativeSensor) -> None:
+    def __init__(
+        self, others: tuple[str, ...], safety: SafetySpec, sensor: RelativeSensor, dt_s: float
+    ) -> None:
         self.safety = safety
         self.sensor = sensor
+        self.dt_s = dt_s
         self.gate = -2.0 * np.log(1.0 - safety.gate_probability)  # chi-square, 2 dof
         self._watched = {a: _Watched() for a in others}
         self.failed_checks = dict.fromkeys(others, 0)
@@ -165,7 +172,7 @@ class NeighbourWatch:
             if w is None:
                 continue
             sensed = self.sensor.position(own, reading)
-            w.sensed, w.sensed_step = sensed, step
+            self._track(w, sensed, step)
             w.sensed_sigma_m = self.sensor.position_sigma(float(reading[0]))
             if other not in broadcast:
                 continue
@@ -184,6 +191,18 @@ class NeighbourWatch:
             w.offset = nu.copy() if w.offset is None else w.offset + gain * (nu - w.offset)
         return newly
 
+    def _track(self, w: _Watched, sensed: np.ndarray, step: int) -> None:
+        """Fold a sensed position into the other's alpha-beta track."""
+        if w.sensed is None or w.velocity is None:
+            w.sensed, w.velocity = sensed, np.zeros(2)
+        else:
+            elapsed = max(step - w.sensed_step, 1) * self.dt_s
+            predicted = w.sensed + w.velocity * elapsed
+            residual = sensed - predicted
+            w.sensed = predicted + TRACK_ALPHA * residual
+            w.velocity = w.velocity + (TRACK_BETA / elapsed) * residual
+        w.sensed_step = step
+
     def offset(self, other: str) -> tuple[np.ndarray, float] | None:
         """The filtered correction of ``other``'s plan (m, (2,)) and its one-axis sigma (m),
         or None without a reading yet."""
@@ -193,10 +212,13 @@ class NeighbourWatch:
         gain = self.safety.relative_gain
         return w.offset, w.sensed_sigma_m * float(np.sqrt(gain / (2.0 - gain)))
 
-    def sensed(self, other: str, step: int, dt_s: float) -> tuple[np.ndarray, float] | None:
-        """Where ``other`` was last sensed (m, (2,)) and its sigma grown with the reading's
-        age (m), or None when never sensed."""
+    def sensed(self, other: str, step: int, rows: int) -> tuple[np.ndarray, float] | None:
+        """Where the sensed track puts ``other`` at steps ``step`` .. ``step + rows - 1``
+        (m, (rows, 2)): its filtered position carried on at its filtered velocity, and its
+        sigma grown with the last reading's age (m); None when never sensed."""
         w = self._watched.get(other)
-        if w is None or w.sensed is None:
+        if w is None or w.sensed is None or w.velocity is None:
             return None
-        return w.sensed, aged_sigma(w.sensed_sigma_m, step - w.sensed_step, dt_s, self.safety)
+        ahead = (step - w.sensed_step + np.arange(rows)) * self.dt_s
+        track = w.sensed[None] + ahead[:, None] * w.velocity[None]
+        return track, aged_sigma(w.sensed_sigma_m, step - w.sensed_step, self.dt_s, self.safety)

@@ -314,7 +314,43 @@ class RelativeReadings:
         return {"type": "object", "additionalProperties": reading, "description": description}
 
 
-Codec = Text | Integer | Number | Flag | Vector | Rows | Mapping | StateIndices | Readings | RelativeReadings
+@dataclass(frozen=True)
+class Names:
+    """Up to 256 distinct agent ids (strings of 1-64 characters); missing is none."""
+
+    def encode(self, name: str, value: tuple[str, ...]) -> dict[str, Any]:
+        return {name: list(value)}
+
+    def decode(self, raw: dict[str, Any], name: str) -> tuple[str, ...]:
+        value = raw.get(name, [])
+        if not isinstance(value, list) or len(value) > RelativeReadings.MAX_ENTRIES:
+            raise WireError("bad_field", name)
+        if any(not isinstance(v, str) or not 0 < len(v) <= MAX_TEXT for v in value) or len(set(value)) != len(
+            value
+        ):
+            raise WireError("bad_field", name)
+        return tuple(value)
+
+    def record(self, value: tuple[str, ...]) -> Any:
+        return list(value)
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "array", "items": {"type": "string"}, "description": description}
+
+
+Codec = (
+    Text
+    | Integer
+    | Number
+    | Flag
+    | Vector
+    | Rows
+    | Mapping
+    | StateIndices
+    | Readings
+    | RelativeReadings
+    | Names
+)
 
 
 @dataclass(frozen=True)
@@ -402,6 +438,8 @@ class EstimateReport(AgentSample):
     state: np.ndarray  # (6,)
     covariance_diag: np.ndarray  # (6,) unit^2
     innovation: np.ndarray  # (len(observed),): reading minus its prediction
+    suspects: tuple[str, ...] = ()
+    """The other agents this one has found suspect so far (agents/separation.py)."""
 
 
 @dataclass(frozen=True)
@@ -583,6 +621,7 @@ KINDS = Registry(
                 Field("state", _STATE, "the agent's estimate of its state at t_s"),
                 Field("covariance_diag", Vector(STATE_NAMES, _SQUARED), "diagonal of its covariance"),
                 Field("innovation", Readings(), "reading minus its prediction, per observed state"),
+                Field("suspects", Names(), "the agents it has found suspect so far (missing: none)"),
             ),
             "an agent's state estimate (agent -> logger)",
         ),

@@ -39,6 +39,8 @@ class ClosedLoopResult:
     iterations: dict[str, list[int]] = field(default_factory=dict)
     estimates: dict[str, np.ndarray] = field(default_factory=dict)
     """Each agent's state estimate per step, (K, 6): row k at t_k, what it planned from."""
+    suspects: dict[str, dict[str, int]] = field(default_factory=dict)
+    """Per agent, the others it found suspect and the step each became one (agents/separation.py)."""
 
 
 class _Trace:
@@ -88,12 +90,15 @@ def run_closed_loop(
     warm_start: bool = True,
     on_step: Callable[[int, int, dict[str, Decision]], None] | None = None,
     controllers: dict[str, AgentController] | None = None,
+    broadcast: Callable[[int, Plan], Plan] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for its duration with every agent in this process.
 
     ``on_step(k, steps, decisions)`` is called after each step with what every agent decided;
     ``controllers`` (agent -> AgentController of this scenario) are flown instead of new ones
-    (a caller that inspects them: bench/ocp.py records their problems).
+    (a caller that inspects them: bench/ocp.py records their problems); ``broadcast(k, plan)``
+    is what the others receive of each agent's plan of step k (fault injection: a neighbour
+    that lies about where it will be; None: the plan itself).
     """
     plant = Plant(scenario)
     ids = scenario.agents.ids
@@ -110,13 +115,15 @@ def run_closed_loop(
         if k == 0:
             plans = {a: controllers[a].prior_plan(0) for a in ids}
         decisions = {a: c.step(k, {s: plans[s] for s in c.plan_sources}) for a, c in controllers.items()}
-        plans = {a: d.plan for a, d in decisions.items()}
+        plans = {a: d.plan if broadcast is None else broadcast(k, d.plan) for a, d in decisions.items()}
         truth = plant.step({a: d.control for a, d in decisions.items()})
         r = {a: (d.result.solve_s, d.result.iterations, d.result.success) for a, d in decisions.items()}
         trace.record(k, plant, truth, r, {a: c.state for a, c in controllers.items()})
         if on_step is not None:
             on_step(k, trace.steps, decisions)
-    return trace.result()
+    result = trace.result()
+    result.suspects = {a: c.watch.suspects for a, c in controllers.items()}
+    return result
 
 
 def run_centralised(scenario: Scenario, warm_start: bool = True, on_step=None) -> ClosedLoopResult:
@@ -150,5 +157,10 @@ def closed_loop_metrics(scenario: Scenario, result: ClosedLoopResult, run: str) 
         run=run,
         states=result.states,
         solve_s=result.solve_s,
-        extra={"noise": scenario.noise.kind, "seed": scenario.seed, "solver_failures": result.failures},
+        extra={
+            "noise": scenario.noise.kind,
+            "seed": scenario.seed,
+            "solver_failures": result.failures,
+            "suspects": result.suspects,
+        },
     )

@@ -293,6 +293,30 @@ def plot_distance_errors(d: FlightData, out: Path) -> Path:
     return _save(fig, out / "distance_errors.png")
 
 
+def separations(d: FlightData) -> dict[str, np.ndarray]:
+    """Per pair of agents (every pair), their true distance at each sample (m)."""
+    ids = list(d.scenario.agents.ids)
+    return {
+        f"{a}-{b}": np.linalg.norm(_pos(d.states[a]) - _pos(d.states[b]), axis=-1)
+        for i, a in enumerate(ids)
+        for b in ids[i + 1 :]
+    }
+
+
+def plot_separations(d: FlightData, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for c, (name, dist) in zip(COLOURS, separations(d).items(), strict=False):
+        ax.plot(d.times_s, dist, color=c, label=f"{name} (min {np.nanmin(dist):.3f} m)")
+    limit = d.scenario.safety.separation_m
+    ax.axhline(limit, color="k", linestyle="--", linewidth=1, label=f"safety.separation_m {limit:.2f} m")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance [m]")
+    ax.set_title(f"Separation between agents ({d.run})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out / "separation.png")
+
+
 def plot_solve_times(d: FlightData, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(8, 3.5))
     all_ms = np.concatenate([v for v in d.solve_ms.values() if v.size]) if d.solve_ms else np.zeros(1)
@@ -370,9 +394,15 @@ def make_report(run_dirs: list[Path], out: Path | None = None) -> dict[str, Any]
         plot_trajectories(runs, out),
         plot_formation_snapshots(d, out),
         plot_distance_errors(d, out),
+        plot_separations(d, out),
         plot_solve_times(d, out),
         plot_estimates(d, out),
         animate(d, out),
     ]
     files = [f for f in files if f is not None]
-    return {"files": files, "tracking_error_m": tracking_error(d), "distance_errors_m": distance_errors(d)}
+    return {
+        "files": files,
+        "tracking_error_m": tracking_error(d),
+        "distance_errors_m": distance_errors(d),
+        "separations_m": separations(d),
+    }

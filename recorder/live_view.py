@@ -29,7 +29,7 @@ DEFAULT_PORT = 8765
 def plot_topics(agents: tuple[str, ...]) -> list[str]:
     """Every plot channel of a flight of ``agents`` (recorder/scene.py's SceneBuilder.plots)."""
     per_agent = [f"/plot/{kind}/{a}" for kind in ("control", "solve", "estimate") for a in agents]
-    return ["/plot/tracking", "/plot/pairs", *per_agent]
+    return ["/plot/tracking", "/plot/pairs", "/plot/separation", *per_agent]
 
 
 class _SceneWatch(foxglove.ServerListener):

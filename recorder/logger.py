@@ -76,6 +76,8 @@ class Recorder:
         self.solve_s: dict[str, dict[int, float]] = {a: {} for a in scenario.agents.ids}
         self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
         self.estimates = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
+        self.suspects: dict[str, dict[str, int]] = {a: {} for a in scenario.agents.ids}
+        """Per agent, the others it reported suspect and the first step it did."""
         self.transitions: dict[str, list[tuple[int, bool]]] = {a: [] for a in scenario.agents.ids}
         """Agent -> (step reached, arrived) at each presence change during the flight."""
         self.plans: dict[str, dict[int, np.ndarray]] = {a: {} for a in scenario.agents.ids}
@@ -127,6 +129,8 @@ class Recorder:
                 self.plans[msg.agent][msg.step] = msg.states
             elif isinstance(msg, wire.EstimateReport) and 0 <= msg.step <= steps:
                 self.estimates[msg.agent][msg.step] = msg.state
+                for suspect in msg.suspects:
+                    self.suspects[msg.agent].setdefault(suspect, msg.step)
             elif isinstance(msg, wire.Event) and msg.event == "end":
                 self.end = msg
                 self.ended.set()
@@ -257,6 +261,7 @@ class Recorder:
                 extra["step_ms"] = self.end.detail.get("step_ms", {})
                 extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
             extra["handovers"] = list(self.handovers)
+            extra["suspects"] = {a: dict(found) for a, found in self.suspects.items()}
             extra["ignored_leader_claims"] = self.ignored_claims
             states = {a: s[: done + 1] for a, s in self.states.items()}
             doc = score_scenario(

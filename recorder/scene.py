@@ -33,6 +33,8 @@ _FOLLOWER: RGBA = (0.2, 0.5, 0.95, 1.0)
 _FAILSAFE: RGBA = (0.9, 0.1, 0.1, 1.0)
 _DEPARTED: RGBA = (0.5, 0.5, 0.5, 0.5)
 _REFERENCE: RGBA = (0.3, 0.3, 0.3, 0.8)
+_TOO_CLOSE: RGBA = (0.9, 0.1, 0.8, 1.0)
+"""A pair closer than the safety distance (magenta: apart from the fail-safe red)."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,7 @@ class SceneBuilder:
         for agent, x in view.truth.items():
             entities.append(self._quad(agent, x, view, stamp))
         entities.append(self._edges(view, stamp))
+        entities.append(self._too_close(view, stamp))
         return fm.SceneUpdate(entities=entities)
 
     def plots(self, view: StepView) -> dict[str, dict]:
@@ -92,6 +95,13 @@ class SceneBuilder:
             }
         pairs = {f"{a}-{b}": err for (a, b), err in self._pair_errors(view).items()}
         records["/plot/pairs"] = {"t_s": t, **pairs}
+        distances = {f"{a}-{b}": d for (a, b), d in self._separations(view).items()}
+        records["/plot/separation"] = {
+            "t_s": t,
+            **distances,
+            "min_m": min(distances.values(), default=float("nan")),
+            "limit_m": self.scenario.safety.separation_m,
+        }
         for agent, u in view.controls.items():
             records[f"/plot/control/{agent}"] = {
                 "t_s": t,
@@ -159,6 +169,41 @@ class SceneBuilder:
             pa, pb = view.truth[a][list(POSITION)], view.truth[b][list(POSITION)]
             lines.append(_strip(np.vstack([pa, pb]), _error_colour(err), 0.015))
         return fm.SceneEntity(timestamp=stamp, frame_id=FRAME, id="formation", lines=lines)
+
+    def _too_close(self, view: StepView, stamp: fm.Timestamp) -> fm.SceneEntity:
+        """Every pair closer than ``safety.separation_m``: a thick line between them,
+        labelled with its distance (an empty entity when none is)."""
+        limit = self.scenario.safety.separation_m
+        lines, texts = [], []
+        for (a, b), d in self._separations(view).items():
+            if d >= limit:
+                continue
+            pa, pb = view.truth[a][list(POSITION)], view.truth[b][list(POSITION)]
+            lines.append(_strip(np.vstack([pa, pb]), _TOO_CLOSE, 0.04))
+            mid = (pa + pb) / 2.0
+            texts.append(
+                fm.TextPrimitive(
+                    pose=fm.Pose(
+                        position=_point(float(mid[0]), float(mid[1]) - 0.12), orientation=_roll(0.0)
+                    ),
+                    billboard=True,
+                    font_size=13.0,
+                    scale_invariant=True,
+                    color=_color(_TOO_CLOSE),
+                    text=f"{a}-{b} {d:.2f} m < {limit:.2f} m",
+                )
+            )
+        return fm.SceneEntity(timestamp=stamp, frame_id=FRAME, id="too_close", lines=lines, texts=texts)
+
+    def _separations(self, view: StepView) -> dict[tuple[str, str], float]:
+        """Every pair of agents (in the scenario's order) -> their true distance (m)."""
+        ids = [a for a in self.scenario.agents.ids if a in view.truth]
+        out = {}
+        for i, a in enumerate(ids):
+            for b in ids[i + 1 :]:
+                d = view.truth[a][list(POSITION)] - view.truth[b][list(POSITION)]
+                out[(a, b)] = float(np.hypot(d[0], d[1]))
+        return out
 
     def _reference_entity(self, stamp: fm.Timestamp) -> fm.SceneEntity:
         return fm.SceneEntity(

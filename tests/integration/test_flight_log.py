@@ -26,6 +26,7 @@ PNGS = (
     "trajectories.png",
     "formation_snapshots.png",
     "distance_errors.png",
+    "separation.png",
     "solve_times.png",
     "estimates.png",
 )
@@ -99,6 +100,9 @@ def test_report_from_the_log_alone(flown: Path, tmp_path: Path) -> None:
     assert abs(np.sqrt(np.mean(e * e)) - metrics["tracking_rmse_m"]) < 1e-12
     for name, err in result["distance_errors_m"].items():
         assert abs(np.sqrt(np.mean(err * err)) - metrics["pair_distance_rmse_m"][name]) < 1e-12
+    assert set(result["separations_m"]) == set(metrics["pair_min_separation_m"])
+    for name, dist in result["separations_m"].items():
+        assert abs(np.min(dist) - metrics["pair_min_separation_m"][name]) < 1e-12
 
 
 def test_the_log_holds_each_agents_estimate_and_honest_fixes(flown: Path) -> None:

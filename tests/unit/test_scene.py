@@ -41,7 +41,7 @@ def paper() -> scn.Scenario:
 def test_each_body_is_at_its_truth_tilted_by_its_roll(paper: scn.Scenario) -> None:
     view = _view(paper)
     poses = {e.id: e for e in _decoded(SceneBuilder(paper).scene(view)).entities}
-    assert {"formation", "quad/leader", "quad/f1", "quad/f2"} == set(poses)
+    assert {"formation", "too_close", "quad/leader", "quad/f1", "quad/f2"} == set(poses)
     # the reference curve is drawn at step 0 and every REFERENCE_EVERY steps (it stays)
     first = _decoded(SceneBuilder(paper).scene(dataclasses.replace(view, step=REFERENCE_EVERY)))
     assert "reference" in {e.id for e in first.entities}
@@ -95,3 +95,17 @@ def test_the_foxglove_layout_plots_fields_the_live_view_sends(paper: scn.Scenari
         topic, _, name = path.partition(".")
         assert topic in topics and name in records[topic], path
     assert layout["configById"]["3D!swarm"]["topics"] == {SCENE_TOPIC: {"visible": True}}
+
+
+def test_a_pair_closer_than_the_safety_distance_is_drawn_and_labelled(paper: scn.Scenario) -> None:
+    view = _view(paper)
+    entities = {e.id: e for e in _decoded(SceneBuilder(paper).scene(view)).entities}
+    assert not entities["too_close"].lines  # the initial triangle keeps 0.5 m
+    truth = {a: x.copy() for a, x in view.truth.items()}
+    truth["f2"][[0, 2]] = truth["f1"][[0, 2]] + [0.2, 0.0]  # 0.2 m from f1
+    close = dataclasses.replace(view, truth=truth)
+    too_close = {e.id: e for e in _decoded(SceneBuilder(paper).scene(close)).entities}["too_close"]
+    assert len(too_close.lines) == 1 and too_close.texts[0].text == "f1-f2 0.20 m < 0.30 m"
+    record = SceneBuilder(paper).plots(close)["/plot/separation"]
+    assert record["f1-f2"] == pytest.approx(0.2) and record["min_m"] == pytest.approx(0.2)
+    assert record["limit_m"] == 0.3
