@@ -37,6 +37,8 @@ class Role:
     """What an agent does while ``leader`` leads: its neighbours, slot and OCP."""
 
     leader: str
+    order: tuple[str, ...]
+    """The order the agents take the formation's slots in (scenario.formation_order)."""
     neighbours: dict[str, float]
     """Neighbour id -> desired distance (m); empty for the leader."""
     offset: np.ndarray
@@ -67,7 +69,9 @@ class AgentController:
         self._others = (
             tuple(a for a in scenario.agents.ids if a != agent_id) if scenario.safety.enabled else ()
         )
-        self.role = self._role_under(scenario.leader)
+        self.role = self._role_under(scenario.leader, scenario.formation_order(0.0))
+        for change in scenario.formation.changes:  # built now, never in flight
+            self._role_under(scenario.leader, change.order)
         self.estimator = build_estimator(scenario, scenario.initial_states()[agent_id])
         self.estimate: Estimate | None = None
         self._applied: np.ndarray | None = None
@@ -87,9 +91,10 @@ class AgentController:
         sensor = self.scenario.relative_sensor()
         return separation.NeighbourWatch(others, self.scenario.safety, sensor, self.dt_s)
 
-    def _role_under(self, leader: str) -> Role:
-        if leader not in self._roles:
-            geometry = self.scenario.formation_geometry(leader)
+    def _role_under(self, leader: str, order: tuple[str, ...]) -> Role:
+        if (leader, order) not in self._roles:
+            at = next((c.at_s for c in self.scenario.formation.changes if c.order == order), 0.0)
+            geometry = self.scenario.formation_geometry(leader, at)
             neighbours = {} if leader == self.agent else geometry.neighbours(self.agent)
             shape = OcpShape(self.horizon_steps, len(neighbours), leader == self.agent, len(self._others))
             ocp = AgentOCP(
@@ -103,14 +108,22 @@ class AgentController:
                 compile_missing=not self._roles,  # the first role only: never compile in flight
                 safety=self.scenario.safety,
             )
-            self._roles[leader] = Role(leader, neighbours, geometry.offset(self.agent), ocp)
-        return self._roles[leader]
+            self._roles[(leader, order)] = Role(leader, order, neighbours, geometry.offset(self.agent), ocp)
+        return self._roles[(leader, order)]
 
     def set_leader(self, leader: str) -> None:
         """Fly under a new leader from the next step on (a handover)."""
         if leader != self.role.leader:
-            self.role = self._role_under(leader)
+            self.role = self._role_under(leader, self.role.order)
             self.role.ocp.reset()  # its last solution, if any, is from another phase of the flight
+
+    def _follow_formation(self, step: int) -> None:
+        """Take the slot the formation gives this agent at ``step`` (formation.changes)."""
+        order = self.scenario.formation_order(step * self.dt_s)
+        if order != self.role.order:
+            before = self.role.ocp
+            self.role = self._role_under(self.role.leader, order)
+            self.role.ocp.adopt(before)  # a cold start from the new slot's guess can fail here
 
     @property
     def leader(self) -> str:
@@ -153,9 +166,13 @@ class AgentController:
         """
         x0 = self.scenario.initial_states()
         plans = {s: prior_plan(s, 0, x0[s], self.model, self.horizon_steps) for s in self.plan_sources}
-        self._solve(0, x0[self.agent], plans)
-        self.ocp.reset()
-        self._last_plans.clear()
+        first = self.role
+        for role in list(self._roles.values()):  # every phase's OCP (formation.changes) too
+            self.role = role
+            self._solve(0, x0[self.agent], plans)
+            role.ocp.reset()
+            self._last_plans.clear()
+        self.role = first
         self.last_separation = None
         self.watch = self._new_watch()
 
@@ -202,6 +219,7 @@ class AgentController:
         is switched off, and without the leader's plan a follower holds its own course
         (its state propagated under hover is its reference).
         """
+        self._follow_formation(step)
         return self._decided(step, self._solve(step, self.state, plans, self.estimate.disturbance))
 
     def _decided(self, step: int, result: SolveResult) -> Decision:
@@ -270,7 +288,9 @@ class AgentController:
         sigma = np.zeros(len(self._others))
         known = np.zeros(len(self._others), dtype=bool)
         for i, a in enumerate(self._others):
-            held = self.watch.sensed(a, step, self.horizon_steps + 1) if a in suspects else None
+            silent = a not in predicted or step - self._last_plans[a].step - 1 > separation.STALE_STEPS
+            believed = a not in suspects and not silent
+            held = None if believed else self.watch.sensed(a, step, self.horizon_steps + 1)
             correction = self.watch.offset(a)
             if held is not None:
                 others[i], sigma[i] = held[0][1:], held[1]

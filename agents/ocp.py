@@ -373,6 +373,15 @@ class AgentOCP:
         safe control as a real failure (fault injection, and callers that must skip a solve)."""
         return self._fallback(np.asarray(x0, dtype=float), reason, 0, 0.0)
 
+    def adopt(self, other: AgentOCP) -> None:
+        """Start from ``other``'s last solution (a problem of the same shape: the same agent
+        taking another slot), not cold: its plan is where the agent is headed."""
+        if other.shape != self.shape or other._last is None:
+            self.reset()
+            return
+        self._last = {k: v.copy() for k, v in other._last.items()}
+        self._fallback_age = other._fallback_age
+
     def reset(self) -> None:
         """Forget the previous solution (next solve starts cold)."""
         self._last = None

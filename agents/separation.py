@@ -8,9 +8,12 @@ Luis and Schoellig)::
 
     n_k . p_k >= n_k . q_k + r_k,      n_k = (o_k - q_k) / ||o_k - q_k||
 
-which is linear in the planned position, so the QP paths stay QPs.  Because the half-plane
-through ``q_k + r_k n_k`` is tangent to the disc of radius ``r_k`` about ``q_k``, every
-position it admits keeps at least ``r_k`` from ``q_k`` (conservative, never optimistic).
+which is linear in the planned position, so the QP paths stay QPs.  Whatever unit ``n_k``
+is, every position the half-plane admits has a projection on ``n_k`` of at least ``r_k``
+from ``q_k``, so it keeps at least ``r_k`` from ``q_k`` (conservative, never optimistic).
+``n_k`` is turned by ``safety.rotation_rad`` from the line between the agents, the same
+way round for everyone, so that two agents meeting head on pass each other (a right-hand
+rule) instead of stopping face to face.
 
 ``r_k`` is the separation tightened by ``confidence_sigmas`` standard deviations of the
 two agents' combined position uncertainty (each filter's covariance; the other's travels
@@ -35,6 +38,9 @@ from common.sensors import RelativeSensor
 INACTIVE_BOUND_M = -1.0
 """The bound of a row not posed: ``0 . p + s >= -1`` holds at s = 0 for every p."""
 TRACK_ALPHA, TRACK_BETA = 0.4, 0.02
+STALE_STEPS = 2
+"""A plan this many steps older than the Jacobi scheme's k-1 marks its agent silent: it is
+then avoided where the relative sensor sees it, when it does."""
 """Gains of the alpha-beta filter of a neighbour's sensed track (position, velocity)."""
 COINCIDENT_M = 1e-6
 """Below this linearisation distance (m) the normal is taken along +z (any unit vector is
@@ -89,6 +95,8 @@ def half_planes(
     dist = np.linalg.norm(rel, axis=-1)  # (M, N)
     up = np.broadcast_to(np.array([0.0, 1.0]), rel.shape)
     normals = np.where(dist[..., None] > COINCIDENT_M, rel / np.maximum(dist, COINCIDENT_M)[..., None], up)
+    c, s = np.cos(safety.rotation_rad), np.sin(safety.rotation_rad)
+    normals = normals @ np.array([[c, s], [-s, c]])  # each row turned counter-clockwise
     bounds = np.sum(normals * others, axis=-1) + radius
     posed = dist <= radius + safety.activation_m
     return HalfPlanes(
@@ -107,7 +115,8 @@ def position_sigma(covariance_diag: np.ndarray) -> float:
 def aged_sigma(sigma_m: float, age_steps: int, dt_s: float, safety: SafetySpec) -> float:
     """A plan's position uncertainty once it is ``age_steps`` old (m): silent agents are
     avoided ever more widely."""
-    return float(sigma_m + safety.silent_growth_m_s * max(age_steps, 0) * dt_s)
+    grown = sigma_m + safety.silent_growth_m_s * max(age_steps, 0) * dt_s
+    return float(min(grown, max(sigma_m, safety.silent_sigma_max_m)))
 
 
 @dataclass

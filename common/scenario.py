@@ -350,6 +350,20 @@ class ReferenceSpec:
 
 
 @dataclass(frozen=True)
+class FormationChange:
+    """From ``at_s`` on, the agents take the formation's slots in ``order`` (a permutation
+    of ``agents.ids``; the leader's own entry is skipped, whoever leads)."""
+
+    at_s: float = 0.0
+    order: tuple[str, ...] = ()
+
+    def validate(self, path: str) -> None:
+        _non_negative(f"{path}.at_s", self.at_s)
+        if len(set(self.order)) != len(self.order):
+            raise ScenarioError(f"{path}.order", f"names an agent twice: {list(self.order)}")
+
+
+@dataclass(frozen=True)
 class FormationSpec:
     """The formation the followers hold behind the leader."""
 
@@ -363,6 +377,9 @@ class FormationSpec:
     """Wedge, lines, polygon: distance between neighbouring slots (m)."""
     slots: tuple[tuple[float, ...], ...] = ()
     """Kind "slots": one (y, z) offset from the leader per follower, in agent order (m)."""
+    changes: tuple[FormationChange, ...] = ()
+    """Timed reassignments of the slots (scenarios/swap.toml: f1 and f2 swap at 4 s), in
+    increasing ``at_s``."""
 
     def validate(self, path: str) -> None:
         _one_of(f"{path}.kind", self.kind, FORMATION_KINDS)
@@ -377,6 +394,9 @@ class FormationSpec:
         for i, slot in enumerate(self.slots):
             if len(slot) != 2:
                 raise ScenarioError(f"{path}.slots[{i}]", f"needs (y, z), got {list(slot)}")
+        times = [c.at_s for c in self.changes]
+        if times != sorted(times):
+            raise ScenarioError(f"{path}.changes", f"at_s must increase, got {times}")
 
 
 @dataclass(frozen=True)
@@ -488,6 +508,12 @@ class SafetySpec:
     penalty: float = 100.0
     """Weight of the exact penalty on the separation's slack s >= 0: w (s + s^2), per other
     agent (1/m, 1/m^2); large enough that a feasible problem's optimum keeps the constraint."""
+    rotation_rad: float = 0.0
+    """Every half-plane's normal is turned by this angle (rad, counter-clockwise in the
+    YZ-plane) from the line between the two agents: two agents meeting head on both give way
+    the same way round (a right-hand rule; what the turned half-plane admits still keeps the
+    separation).  Off by default: it cost a follower beside a lying neighbour its formation
+    and did not bring the swap back faster (docs/results.md, "Separation")."""
     gate_probability: float = 0.9999
     """A neighbour's broadcast position fails the check when its chi-square (2 dof) against
     the relative sensor's reading exceeds this quantile."""
@@ -499,9 +525,18 @@ class SafetySpec:
     where the relative sensor sees it (0-1]."""
     silent_growth_m_s: float = 0.2
     """A plan's position uncertainty grows by this much per second of its age (m/s): an
-    agent that broadcasts nothing is still avoided, ever more widely."""
+    agent that broadcasts nothing is still avoided, ever more widely, up to
+    ``silent_sigma_max_m``.  While the relative sensor reads it, it is avoided where it is
+    sensed instead."""
+    silent_sigma_max_m: float = 0.2
+    """The most a silent agent's position uncertainty grows to (m): more would push the
+    others far off their course for an agent that is in all likelihood hovering in place."""
 
     def validate(self, path: str) -> None:
+        if not abs(self.rotation_rad) < np.pi / 2:
+            raise ScenarioError(
+                f"{path}.rotation_rad", f"must be within (-pi/2, pi/2), got {self.rotation_rad!r}"
+            )
         if not 0.5 < self.gate_probability < 1.0:
             raise ScenarioError(
                 f"{path}.gate_probability", f"must be in (0.5, 1), got {self.gate_probability!r}"
@@ -518,6 +553,7 @@ class SafetySpec:
                 "leader_confidence_sigmas",
                 "activation_m",
                 "silent_growth_m_s",
+                "silent_sigma_max_m",
             ),
         )
 
@@ -564,14 +600,24 @@ class Scenario:
     def followers(self) -> tuple[str, ...]:
         return tuple(a for a in self.agents.ids if a != self.agents.leader)
 
-    def formation_geometry(self, leader: str | None = None) -> Formation:
-        """Slots and distance graph for these agents, around ``leader`` (default: the scenario's).
+    def formation_order(self, t_s: float = 0.0) -> tuple[str, ...]:
+        """The order in which the agents take the slots at time ``t_s`` (s): ``agents.ids``
+        until the first of ``formation.changes``, then each change's ``order``."""
+        order = self.agents.ids
+        for change in self.formation.changes:
+            if t_s + 1e-9 >= change.at_s:
+                order = change.order
+        return order
 
-        The followers take the slots in scenario order, so every agent derives the same
-        formation for the same leader (after a handover, too).
+    def formation_geometry(self, leader: str | None = None, t_s: float = 0.0) -> Formation:
+        """Slots and distance graph for these agents, around ``leader`` (default: the scenario's),
+        as they stand at time ``t_s`` (s; ``formation.changes``).
+
+        The followers take the slots in scenario order (or a change's), so every agent derives
+        the same formation for the same leader and time (after a handover, too).
         """
         lead = leader or self.leader
-        followers = tuple(a for a in self.agents.ids if a != lead)
+        followers = tuple(a for a in self.formation_order(t_s) if a != lead)
         f = self.formation
         try:
             return build_formation(
@@ -662,6 +708,12 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
         leader = scenario.agents.ids[int(rng.integers(len(scenario.agents.ids)))]
         scenario = dataclasses.replace(scenario, agents=dataclasses.replace(scenario.agents, leader=leader))
     scenario.formation_geometry()  # the agents must fit the formation
+    for i, change in enumerate(scenario.formation.changes):
+        if sorted(change.order) != sorted(scenario.agents.ids):
+            raise ScenarioError(
+                f"formation.changes[{i}].order",
+                f"must name every agent once ({list(scenario.agents.ids)}), got {list(change.order)}",
+            )
     _check_estimator(scenario)
     _check_condensed_methods(scenario)
     _check_separation_methods(scenario)

@@ -206,7 +206,10 @@ def test_killed_follower_gets_the_failsafe_and_the_others_fly_on(spawn) -> None:
     # scores say what happened: the dead follower's pairs count only the steps it flew
     flown = 200 - doc["failsafe_steps"]["f1"]
     assert doc["pair_steps_scored"] == {"leader-f1": flown, "leader-f2": 200, "f1-f2": flown}
-    assert doc["formation_rmse_m"]["f2"] < 1e-3  # not poisoned by its distance to a hovering wreck
+    # not poisoned by its distance to a hovering wreck, though it gives the wreck way: the
+    # wreck glides on at its last velocity while the formation follows the sinusoid
+    assert doc["formation_rmse_m"]["f2"] < 1e-2, doc["formation_rmse_m"]
+    assert min(doc["pair_min_separation_m"].values()) >= 0.3, doc["pair_min_separation_m"]
 
 
 def _kill_and_restart_f1(mission, port: int, run: str) -> None:

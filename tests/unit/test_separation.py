@@ -15,15 +15,22 @@ from common.plan import Plan
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from recorder.metrics import pair_min_separation, separation_figures
 
-SAFETY = scn.SafetySpec(separation_m=0.3, confidence_sigmas=2.0, activation_m=0.5)
+SAFETY = scn.SafetySpec(separation_m=0.3, confidence_sigmas=2.0, activation_m=0.5, rotation_rad=0.0)
+TURNED = scn.SafetySpec(separation_m=0.3, confidence_sigmas=2.0, activation_m=0.5, rotation_rad=0.35)
 
 
-def test_every_position_a_half_plane_admits_keeps_the_tightened_radius() -> None:
+@pytest.mark.parametrize("safety", [SAFETY, TURNED])
+def test_every_position_a_half_plane_admits_keeps_the_tightened_radius(safety: scn.SafetySpec) -> None:
     rng = np.random.default_rng(0)
     own = rng.uniform(-1, 1, (30, 2))
     others = own[None] + rng.normal(0, 0.3, (2, 30, 2))
     sigma_other, sigma_own = np.array([0.05, 0.0]), 0.04
-    hp = separation.half_planes(own, others, sigma_other, sigma_own, SAFETY)
+    hp = separation.half_planes(own, others, sigma_other, sigma_own, safety)
+    if safety.rotation_rad:  # turned counter-clockwise from the line between the agents
+        rel = own[None] - others
+        cross = rel[..., 0] * hp.normals[..., 1] - rel[..., 1] * hp.normals[..., 0]
+        posed = np.any(hp.normals != 0, axis=-1)
+        assert np.all(cross[posed] > 0)
     radius = 0.3 + 2.0 * np.sqrt(sigma_own**2 + sigma_other**2)
     posed = np.any(hp.normals != 0, axis=-1)
     np.testing.assert_allclose(np.linalg.norm(hp.normals[posed], axis=-1), 1.0)
@@ -44,7 +51,8 @@ def test_coincident_points_separate_along_z_and_sigma_grows_with_age() -> None:
     hp = separation.half_planes(np.zeros((1, 2)), np.zeros((1, 1, 2)), np.zeros(1), 0.0, SAFETY)
     np.testing.assert_array_equal(hp.normals[0, 0], [0.0, 1.0])
     assert hp.bounds[0, 0] == pytest.approx(0.3)
-    assert separation.aged_sigma(0.05, 10, 0.05, SAFETY) == pytest.approx(0.05 + 0.2 * 0.5)
+    assert separation.aged_sigma(0.05, 2, 0.05, SAFETY) == pytest.approx(0.05 + 0.2 * 0.1)
+    assert separation.aged_sigma(0.05, 100, 0.05, SAFETY) == pytest.approx(0.2)  # capped
     assert separation.aged_sigma(0.05, -1, 0.05, SAFETY) == 0.05
     assert separation.position_sigma(np.array([0.01, 9, 0.04, 9, 9, 9])) == pytest.approx(0.2)
 
@@ -104,10 +112,13 @@ def test_every_method_keeps_the_separation_and_gives_ipopts_optimum(agent: str, 
     free = free_ocp.solve(x0, reference, nbr)
     assert np.min(np.linalg.norm(free.states[1:, list(POSITION)] - parked, axis=-1)) < 0.3  # it binds
     if method != "ipopt":
+        # within each method's documented accuracy (tests/unit/test_fast_paths.py): DAQP's
+        # optimum to 1e-6 of the bounds; Gauss-Newton stops on its predicted step, 1e-3
         ref_ocp, *_ = _blocked_problem("ipopt", agent)
         expected = ref_ocp.solve(x0, reference, nbr, separation=hp)
         scale = ocp.params.input_bounds
-        assert np.max(np.abs((got.inputs - expected.inputs) / scale)) < 1e-4
+        within = 1e-4 if method == "daqp" else 1e-3
+        assert np.max(np.abs((got.inputs - expected.inputs) / scale)) < within
 
 
 LIE_FROM_S, LIE_EASE_S, LIE_M = 2.0, 2.0, 0.6
@@ -161,3 +172,20 @@ def test_no_honest_agent_is_ever_suspect(noise: str) -> None:
     sc = scn.load(overrides={"noise.kind": noise, "seed": 5})
     result = run_closed_loop(sc)
     assert all(found == {} for found in result.suspects.values()), result.suspects
+
+
+def test_the_swap_scenario_crosses_without_a_collision() -> None:
+    """f1 and f2 swap slots at 4 s, so straight paths cross: without the constraint they
+    come within centimetres; with it, they keep the separation."""
+    swap = scn.DEFAULT_SCENARIO.parent / "swap.toml"
+    sc = scn.load(swap, overrides={"seed": 0})
+    assert (
+        sc.formation_geometry(None, 3.9).offset("f1")[1]
+        > 0
+        > sc.formation_geometry(None, 4.0).offset("f1")[1]
+    )
+    kept = closed_loop_metrics(sc, run_closed_loop(sc), "swap")
+    assert kept["min_separation_m"] >= 0.3, kept["pair_min_separation_m"]
+    free = scn.load(swap, overrides={"seed": 0, "safety.separation_m": 0.0})
+    crossed = closed_loop_metrics(free, run_closed_loop(free), "swap-free")
+    assert crossed["pair_min_separation_m"]["f1-f2"] < 0.15
