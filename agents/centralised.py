@@ -5,6 +5,12 @@ leader's tracking and terminal cost, each follower's distance terms (an edge bet
 followers appears in both their costs, so here twice) and terminal slot cost, the slots now
 relative to the leader's *planned* terminal state, a decision variable instead of a
 broadcast plan.  It is the quality and speed reference for the distributed scheme.
+
+Separation: with ``safety.separation_m`` > 0, every pair of agents keeps it at every
+horizon step, ``||Gamma_a,k - Gamma_b,k|| + s_abk >= separation_m`` (the exact distance: both
+positions are decision variables here, so nothing needs linearising), one slack
+``s_abk >= 0`` per pair and step penalised ``safety.penalty`` (s + s^2): a row the dynamics
+cannot meet (two agents closer than that at the start) relaxes only itself.
 """
 
 from __future__ import annotations
@@ -87,7 +93,18 @@ class CentralisedOCP:
             j += terms.terminal(xs[f][:, n], slot, cost.p_diag)
             for nbr, d in geometry.neighbours(f).items():
                 j += terms.distance(pos_f[:, 1:], xs[nbr][list(POSITION), 1:], d, cost.beta, dt)
-        dec = ca.veccat(*[xs[a] for a in self.ids], *[vs[a] for a in self.ids])
+        pairs = [(a, b) for i, a in enumerate(self.ids) for b in self.ids[i + 1 :]]
+        safety = sc.safety
+        s_sep = ca.SX.sym("s_sep", len(pairs) * n if safety.enabled else 0)
+        g_sep = []
+        if safety.enabled:
+            j += terms.slack(s_sep, safety.penalty, 1.0)
+            for i, (a, b) in enumerate(pairs):
+                rel = xs[a][list(POSITION), 1:] - xs[b][list(POSITION), 1:]
+                dist = ca.sqrt(ca.sum1(rel * rel) + terms.DIST_EPS_M2)
+                g_sep.append((dist + s_sep[i * n : (i + 1) * n].T - safety.separation_m).T)
+        self._n_sep = s_sep.numel()
+        dec = ca.veccat(*[xs[a] for a in self.ids], *[vs[a] for a in self.ids], s_sep)
         par = ca.veccat(*[x0[a] for a in self.ids], ref)
         solver = sc.solver
         opts = ipopt_options(
@@ -98,16 +115,23 @@ class CentralisedOCP:
             quadratic=False,
             warm_start=self._warm,
         )
+        if g_sep:  # the separation's rows are nonlinear: their Jacobian changes with the iterate
+            opts["ipopt"]["jac_d_constant"] = "no"
         self._solver = SolverCall(
-            ca.nlpsol("joint", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g)}, opts)
+            ca.nlpsol("joint", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_sep)}, opts)
         )
         na = len(self.ids)
         self._nxs = NX * (n + 1)
-        self._n_g = na * self._nxs
+        n_rows = len(g_sep) * n
+        self._n_g = na * self._nxs + n_rows
         lower = np.tile([0.0, -1.0], n)
-        self._lbx = np.concatenate([np.full(na * self._nxs, -np.inf), np.tile(lower, na)])
-        self._ubx = np.concatenate([np.full(na * self._nxs, np.inf), np.ones(na * NU * n)])
-        self._zeros = np.zeros(self._n_g)
+        soft = self._n_sep
+        self._lbx = np.concatenate([np.full(na * self._nxs, -np.inf), np.tile(lower, na), np.zeros(soft)])
+        self._ubx = np.concatenate(
+            [np.full(na * self._nxs, np.inf), np.ones(na * NU * n), np.full(soft, np.inf)]
+        )
+        self._lbg = np.zeros(self._n_g)
+        self._ubg = np.concatenate([np.zeros(na * self._nxs), np.full(n_rows, np.inf)])
 
     def _unpack(self, z: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         na, n = len(self.ids), self.n
@@ -132,7 +156,8 @@ class CentralisedOCP:
                 s[0] = x0[a]
                 states.append(s.ravel())
             inputs = np.tile(self._hover / self._scale, n * na)
-            return np.concatenate([*states, inputs]), np.zeros(self._lbx.size), np.zeros(self._n_g)
+            guess = np.concatenate([*states, inputs, np.zeros(self._n_sep)])
+            return guess, np.zeros(self._lbx.size), np.zeros(self._n_g)
 
         def shift(block: np.ndarray, width: int) -> np.ndarray:
             rows = block.reshape(-1, width)
@@ -148,11 +173,18 @@ class CentralisedOCP:
             blk = slice(base + i * NU * n, base + (i + 1) * NU * n)
             zs.append(shift(z[blk], NU))
             lx.append(shift(lam_x[blk], NU))
+        soft = slice(base + na * NU * n, None)  # the pairs' slacks, a block of n steps each
+        if self._n_sep:
+            zs.append(np.concatenate([shift(b, 1) for b in z[soft].reshape(-1, n)]))
+            lx.append(np.concatenate([shift(b, 1) for b in lam_x[soft].reshape(-1, n)]))
         guess = np.concatenate(zs)
         for i, a in enumerate(self.ids):
             guess[i * self._nxs : i * self._nxs + NX] = x0[a]
-        lg = np.concatenate([shift(lam_g[i * self._nxs : (i + 1) * self._nxs], NX) for i in range(na)])
-        return guess, np.concatenate(lx), lg
+        lg = [shift(lam_g[i * self._nxs : (i + 1) * self._nxs], NX) for i in range(na)]
+        rows = lam_g[na * self._nxs :]
+        if rows.size:  # one block of n steps per pair
+            lg.append(np.concatenate([shift(block, 1) for block in rows.reshape(-1, n)]))
+        return guess, np.concatenate(lx), np.concatenate(lg)
 
     def solve(self, k: int, x0: dict[str, np.ndarray]) -> JointSolve:
         """Solve step ``k`` from every agent's measured state; hover for all on failure."""
@@ -165,8 +197,8 @@ class CentralisedOCP:
             p=p,
             lbx=self._lbx,
             ubx=self._ubx,
-            lbg=self._zeros,
-            ubg=self._zeros,
+            lbg=self._lbg,
+            ubg=self._ubg,
             lam_x0=lam_x,
             lam_g0=lam_g,
         )

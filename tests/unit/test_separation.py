@@ -189,3 +189,22 @@ def test_the_swap_scenario_crosses_without_a_collision() -> None:
     free = scn.load(swap, overrides={"seed": 0, "safety.separation_m": 0.0})
     crossed = closed_loop_metrics(free, run_closed_loop(free), "swap-free")
     assert crossed["pair_min_separation_m"]["f1-f2"] < 0.15
+
+
+@pytest.mark.parametrize("separation_m", [0.0, 0.6])
+def test_the_centralised_baseline_keeps_every_pair_apart(separation_m: float) -> None:
+    """Asked for 0.6 m between every pair, more than the triangle's 0.5 m sides, the joint
+    plan spreads the swarm: from its second half on every pair keeps 0.6 m (the rows the
+    dynamics cannot meet so soon relax alone); without it the sides stay near 0.5 m."""
+    from agents.centralised import CentralisedOCP
+
+    sc = scn.load(overrides={"noise.kind": "none", "safety.separation_m": separation_m})
+    joint = CentralisedOCP(sc).solve(0, sc.initial_states())
+    assert joint.success, joint.status
+    half = sc.time.horizon_steps // 2
+    pos = {a: s[half:, list(POSITION)] for a, s in joint.states.items()}
+    closest = min(pair_min_separation(pos).values())
+    if separation_m:
+        assert closest >= 0.6 - 1e-6
+    else:
+        assert closest < 0.55
