@@ -19,6 +19,7 @@ import numpy as np
 import zenoh
 
 from agents.controller import AgentController, Decision
+from agents.faults import PlanLie, parse_lie
 from agents.leadership import Leadership
 from agents.plan_book import KEEP_STEPS, PlanBook
 from agents.step_budget import StepBudget
@@ -45,7 +46,13 @@ measurements we queue."""
 class AgentProcess:
     """The glue between one AgentController and the bus; :meth:`run` is the scheme."""
 
-    def __init__(self, ctx: ProcessContext, agent: str, fail_steps: frozenset[int] = frozenset()) -> None:
+    def __init__(
+        self,
+        ctx: ProcessContext,
+        agent: str,
+        fail_steps: frozenset[int] = frozenset(),
+        lie: tuple[float, float, float] | None = None,
+    ) -> None:
         """Declare everything on ``ctx`` and get ready for step 0 (warm solve, leadership,
         first subscriptions); ``fail_steps`` are steps whose solve is treated as failed
         (fault injection)."""
@@ -54,6 +61,9 @@ class AgentProcess:
         self.log = ctx.log
         self.agent = agent
         self.fail_steps = fail_steps
+        dt = ctx.scenario.time.dt_s
+        self.lie = None if lie is None else PlanLie(*lie, dt_s=dt, agent=agent)
+        """Fault injection: the plans we broadcast are moved (a compromised agent)."""
         self.ctl = AgentController(scenario, agent)
         self.expect = wire.Expect(
             frozenset(scenario.agents.ids),
@@ -204,7 +214,8 @@ class AgentProcess:
 
     def _publish(self, step: int, decision: Decision) -> None:
         res = decision.result
-        self._broadcast(step, decision.plan.states, prior=False, sigma_m=decision.plan.position_sigma_m)
+        told = decision.plan if self.lie is None else self.lie.told(step, decision.plan)
+        self._broadcast(step, told.states, prior=False, sigma_m=told.position_sigma_m)
         control = wire.Control(self.agent, step, decision.control, res.solve_s, res.iterations, res.success)
         self.link.put(self.pub_control.put, self.ctx.encode(control))
         est = self.ctl.estimate
@@ -351,9 +362,18 @@ class AgentProcess:
         )
 
 
-def fly(ctx: ProcessContext, agent: str, fail_steps: frozenset[int] = frozenset()) -> int:
+def fly(
+    ctx: ProcessContext,
+    agent: str,
+    fail_steps: frozenset[int] = frozenset(),
+    lie: tuple[float, float, float] | None = None,
+) -> int:
     """The agent's process body: fly until the plant announces the end or a signal."""
-    proc = AgentProcess(ctx, agent, fail_steps)
+    proc = AgentProcess(ctx, agent, fail_steps, lie)
+    if lie is not None:
+        ctx.log.warning(
+            "fault injection: broadcasting plans moved %.2f m in z from t = %.1f s", lie[0], lie[1]
+        )
     role = "leader" if proc.ctl.is_leader else "follower"
     ctx.log.info(
         "ready as %s of %r (run %s, plan sources %s)",
@@ -384,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
         "agents.run",
         build_parser(),
         lambda a: a.agent,
-        lambda ctx, a: fly(ctx, a.agent, a.fail_solves),
+        lambda ctx, a: fly(ctx, a.agent, a.fail_solves, a.lie_plans),
         argv,
         check=lambda a, scenario: check_agent(a.agent, scenario),
     )
@@ -407,6 +427,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=frozenset(),
         metavar="STEPS",
         help="fault injection: treat the solves of these steps as failed, e.g. 50-52,80",
+    )
+    parser.add_argument(
+        "--lie-plans",
+        type=parse_lie,
+        default=None,
+        metavar="DZ_M:FROM_S:EASE_S",
+        help="fault injection: a compromised agent that flies honestly but broadcasts its plans "
+        "moved DZ_M in z, eased in from FROM_S over EASE_S, e.g. --lie-plans=-0.6:2:2",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser

@@ -413,3 +413,27 @@ def test_a_mission_that_cannot_start_stops_every_process_with_one_line(tmp_path:
         assert logs[name].count("the plant aborted the mission (start timeout: f2 never joined)") == 1, name
         assert "Traceback" not in logs[name]
     assert not (tmp_path / "nostart" / "metrics.json").exists()
+
+
+def test_a_compromised_follower_that_lies_about_its_plans_is_caught(spawn) -> None:
+    """f2, with its own legitimate certificate and keys, flies its slot but broadcasts its
+    plans 0.6 m low from t = 2 s (eased in over 2 s): nothing on the wire is malformed, so
+    nothing is rejected, but f1 and the leader check its position against their relative
+    sensors, mark it suspect (logged once), and f1 keeps clear of it, as in the
+    single-process flight with the same lie."""
+    from agents.faults import PlanLie
+
+    run = spawn("peer", (), extra_args={"f2": ("--lie-plans=-0.6:2:2",)})
+    assert all(c == 0 for c in run.codes.values()), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["rejected_messages"] == {}
+    assert set(doc["suspects"]["f1"]) == {"f2"} and set(doc["suspects"]["leader"]) == {"f2"}
+    assert doc["suspects"]["f2"] == {}
+    assert doc["pair_min_separation_m"]["f1-f2"] >= 0.25 and doc["formation_rmse_m"]["f1"] <= 0.1
+    assert run.log("f1").count("f2 is suspect") == 1
+    sc = scn.load()
+    alone = run_closed_loop(sc, broadcast=PlanLie(-0.6, 2.0, 2.0, sc.time.dt_s, "f2").told)
+    # the same detection as in one process (the trajectories themselves were seen to part
+    # by 2e-9 m after step 125 in one of four runs on a loaded machine: not asserted here)
+    assert doc["suspects"]["f1"]["f2"] == alone.suspects["f1"]["f2"]
+    assert doc["suspects"]["leader"]["f2"] == alone.suspects["leader"]["f2"]

@@ -9,9 +9,9 @@ import pytest
 
 from agents import separation
 from agents.controller import AgentController
+from agents.faults import PlanLie
 from common import scenario as scn
 from common.model import POSITION
-from common.plan import Plan
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from recorder.metrics import pair_min_separation, separation_figures
 
@@ -121,29 +121,10 @@ def test_every_method_keeps_the_separation_and_gives_ipopts_optimum(agent: str, 
         assert np.max(np.abs((got.inputs - expected.inputs) / scale)) < within
 
 
-LIE_FROM_S, LIE_EASE_S, LIE_M = 2.0, 2.0, 0.6
-
-
-def _lie(scenario: scn.Scenario, liar: str):
-    """What the others receive of ``liar``'s plans: eased 0.6 m low over 2 s from t = 2 s
-    (dynamically plausible), while it flies its own slot honestly."""
-    dt = scenario.time.dt_s
-
-    def told(k: int, plan: Plan) -> Plan:
-        if plan.agent != liar:
-            return plan
-        t = np.clip((k * dt - LIE_FROM_S) / LIE_EASE_S, 0.0, 1.0)
-        eased = LIE_M * (3 * t * t - 2 * t * t * t)  # smoothstep: no jump in what it claims
-        states = plan.states.copy()
-        states[:, POSITION[1]] -= eased
-        return Plan(plan.agent, plan.step, states, plan.position_sigma_m)
-
-    return told
-
-
-def _lie_size(k: int, dt: float) -> float:
-    t = np.clip((k * dt - LIE_FROM_S) / LIE_EASE_S, 0.0, 1.0)
-    return LIE_M * (3 * t * t - 2 * t * t * t)
+def _lie(scenario: scn.Scenario, liar: str) -> PlanLie:
+    """``liar``'s plans told 0.6 m low, eased in over 2 s from t = 2 s, while it flies its
+    own slot honestly."""
+    return PlanLie(-0.6, 2.0, 2.0, scenario.time.dt_s, liar)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -152,7 +133,8 @@ def test_a_neighbour_that_lies_about_its_plan_is_caught_and_kept_clear_of(seed: 
     relative sensor, marks f2 suspect within 1 s of the lie leaving the gate, keeps >= 0.25 m
     from it and holds its formation (RMSE <= 0.1 m); the leader finds it suspect too."""
     sc = scn.load(overrides={"seed": seed})
-    result = run_closed_loop(sc, broadcast=_lie(sc, "f2"))
+    lie = _lie(sc, "f2")
+    result = run_closed_loop(sc, broadcast=lie.told)
     doc = closed_loop_metrics(sc, result, "liar")
     assert doc["pair_min_separation_m"]["f1-f2"] >= 0.25
     assert doc["formation_rmse_m"]["f1"] <= 0.1
@@ -163,7 +145,7 @@ def test_a_neighbour_that_lies_about_its_plan_is_caught_and_kept_clear_of(seed: 
     gate = -2.0 * np.log(1.0 - sc.safety.gate_probability)
     radius = np.sqrt(gate * (sensor.sigma[0] ** 2 + 2 * 0.0424**2))
     dt = sc.time.dt_s
-    out_of_gate = next(k for k in range(sc.time.steps) if _lie_size(k, dt) > radius)
+    out_of_gate = next(k for k in range(sc.time.steps) if abs(lie.size_m(k)) > radius)
     assert (result.suspects["f1"]["f2"] - out_of_gate) * dt <= 1.0
 
 
