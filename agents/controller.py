@@ -96,7 +96,8 @@ class AgentController:
             at = next((c.at_s for c in self.scenario.formation.changes if c.order == order), 0.0)
             geometry = self.scenario.formation_geometry(leader, at)
             neighbours = {} if leader == self.agent else geometry.neighbours(self.agent)
-            shape = OcpShape(self.horizon_steps, len(neighbours), leader == self.agent, len(self._others))
+            rows = len(self._others) + len(self.scenario.safety.obstacles)
+            shape = OcpShape(self.horizon_steps, len(neighbours), leader == self.agent, rows)
             ocp = AgentOCP(
                 self.model,
                 self.params,
@@ -265,9 +266,9 @@ class AgentController:
         for a in self._others:
             if a in plans:
                 self._last_plans[a] = plans[a]
-        if not self._others:
-            return None
         safety, rows, pos = self.scenario.safety, slice(1, self.horizon_steps + 1), list(POSITION)
+        if not self._others and not safety.obstacles:
+            return None
         own_sigma = self.position_sigma_m
         predicted = {
             a: aged(p, step, self.model)
@@ -317,6 +318,11 @@ class AgentController:
                 np.where(known[:, None, None], sep.normals, 0.0),
                 np.where(known[:, None], sep.bounds, separation.INACTIVE_BOUND_M),
             )
+        # obstacles: everyone gives way to them, tightened by its own estimate's sigma
+        walls = separation.obstacle_half_planes(
+            own[rows][:, pos], own_sigma, safety, safety.confidence_sigmas
+        )
+        sep = separation.stacked(sep, walls)
         self.last_separation = sep
         return sep
 

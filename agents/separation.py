@@ -90,7 +90,37 @@ def half_planes(
         raise ValueError(f"own {own.shape} and others {others.shape}: expected (N, 2) and (M, N, 2)")
     sigma = np.sqrt(own_sigma_m**2 + np.asarray(other_sigma_m, dtype=float) ** 2)  # (M,)
     c = safety.confidence_sigmas if confidence_sigmas is None else confidence_sigmas
-    radius = safety.separation_m + c * sigma[:, None]  # (M, 1)
+    return _planes(own, others, safety.separation_m + c * sigma, safety)
+
+
+def obstacle_half_planes(
+    own: np.ndarray, own_sigma_m: float, safety: SafetySpec, confidence_sigmas: float
+) -> HalfPlanes:
+    """The half-planes keeping ``own`` plan's positions (N, 2) clear of every obstacle of
+    ``safety``: its radius plus ``obstacle_clearance_m`` plus ``confidence_sigmas`` of our own
+    position sigma (m) (the obstacle is where the map says; we are only where our filter says)."""
+    own = np.asarray(own, dtype=float)
+    if not safety.obstacles:
+        return none(0, own.shape[0])
+    centres = np.array([[o.y_m, o.z_m] for o in safety.obstacles])
+    others = np.repeat(centres[:, None, :], own.shape[0], axis=1)
+    radius = np.array([o.radius_m for o in safety.obstacles])
+    return _planes(
+        own, others, radius + safety.obstacle_clearance_m + confidence_sigmas * own_sigma_m, safety
+    )
+
+
+def stacked(*planes: HalfPlanes) -> HalfPlanes:
+    """Several sets of rows as one, in order (the agents', then the obstacles')."""
+    return HalfPlanes(
+        np.concatenate([p.normals for p in planes], axis=0),
+        np.concatenate([p.bounds for p in planes], axis=0),
+    )
+
+
+def _planes(own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, safety: SafetySpec) -> HalfPlanes:
+    """Rows keeping ``own`` (N, 2) at least ``radius_m[j]`` from ``others[j]`` (M, N, 2)."""
+    radius = np.asarray(radius_m, dtype=float)[:, None]  # (M, 1)
     rel = own[None] - others  # (M, N, 2)
     dist = np.linalg.norm(rel, axis=-1)  # (M, N)
     up = np.broadcast_to(np.array([0.0, 1.0]), rel.shape)

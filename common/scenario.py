@@ -487,6 +487,18 @@ class LinksSpec:
 
 
 @dataclass(frozen=True)
+class Obstacle:
+    """A static disc in the YZ-plane (a pillar seen end on): centre (m) and radius (m)."""
+
+    y_m: float = 0.0
+    z_m: float = 0.0
+    radius_m: float = 0.1
+
+    def validate(self, path: str) -> None:
+        _positive(f"{path}.radius_m", self.radius_m)
+
+
+@dataclass(frozen=True)
 class SafetySpec:
     """Separation between agents (agents/separation.py, docs/architecture.md "Separation")."""
 
@@ -554,8 +566,17 @@ class SafetySpec:
                 "activation_m",
                 "silent_growth_m_s",
                 "silent_sigma_max_m",
+                "obstacle_clearance_m",
             ),
         )
+
+    obstacles: tuple[Obstacle, ...] = ()
+    """Static discs every agent keeps clear of by ``obstacle_clearance_m`` beyond their
+    radius (scenarios/pillar.toml), with or without the separation between agents."""
+    obstacle_clearance_m: float = 0.15
+    """Least distance kept from an obstacle's edge (m), tightened by ``confidence_sigmas``
+    of the agent's own position estimate (an obstacle is where the map says, the agent
+    only where its filter says)."""
 
     @property
     def enabled(self) -> bool:

@@ -113,6 +113,21 @@ def separation_figures(positions: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
+def obstacle_clearance(positions: dict[str, np.ndarray], scenario: Scenario) -> dict[str, float]:
+    """Per agent, the least distance from its positions (K, 2) to any obstacle's edge (m)
+    (negative: inside it); empty without obstacles."""
+    obstacles = scenario.safety.obstacles
+    if not obstacles:
+        return {}
+    out = {}
+    for agent, pos in positions.items():
+        gaps = [np.linalg.norm(np.asarray(pos) - [o.y_m, o.z_m], axis=-1) - o.radius_m for o in obstacles]
+        every = np.concatenate(gaps)
+        every = every[np.isfinite(every)]
+        out[agent] = float(np.min(every)) if every.size else float("nan")
+    return out
+
+
 def score_scenario(
     scenario: Scenario,
     *,
@@ -130,6 +145,9 @@ def score_scenario(
     """
     steps = next(iter(states.values())).shape[0] - 1
     t = np.arange(1, steps + 1) * scenario.time.dt_s
+    clearance = obstacle_clearance({a: s[1:, list(POSITION)] for a, s in states.items()}, scenario)
+    if clearance:
+        extra = {**(extra or {}), "obstacle_clearance_m": clearance}
     return metrics_document(
         scenario_name=scenario.name,
         run=run,

@@ -190,3 +190,14 @@ def test_the_centralised_baseline_keeps_every_pair_apart(separation_m: float) ->
         assert closest >= 0.6 - 1e-6
     else:
         assert closest < 0.55
+
+
+def test_every_agent_keeps_clear_of_the_pillar() -> None:
+    """scenarios/pillar.toml: a 0.15 m disc on the reference path; no agent comes closer
+    to its edge than 0.15 m (the leader flies round it, its tracking the worse for it)."""
+    sc = scn.load(scn.DEFAULT_SCENARIO.parent / "pillar.toml", overrides={"seed": 0})
+    doc = closed_loop_metrics(sc, run_closed_loop(sc), "pillar")
+    assert set(doc["obstacle_clearance_m"]) == set(sc.agents.ids)
+    assert min(doc["obstacle_clearance_m"].values()) >= 0.15, doc["obstacle_clearance_m"]
+    free = dataclasses.replace(sc, safety=dataclasses.replace(sc.safety, obstacle_clearance_m=0.0))
+    assert separation.obstacle_half_planes(np.zeros((3, 2)), 0.0, free.safety, 0.0).bounds.shape == (1, 3)
