@@ -8,7 +8,8 @@ whose least separation fell below ``safety.separation_m``.  Without the constrai
 ``safety.separation_m = 0`` (no half-planes, no plans of non-neighbours).  A scenario with
 ``formation.changes`` (swap) also reports, per change, how long after it every pair's
 distance error, as an RMS over a sliding 1 s window, is back under 0.07 m for good
-(``recovery_s``; the flight's end when it never is).
+(``recovery_s``; the flight's end when it never is); one with obstacles (pillar) the least
+clearance of any agent from an obstacle's edge.
 
 Prints one JSON document to stdout.
 Run: ``.venv/bin/python -m bench.safety [--jobs 2] [--seeds 0-39] [--noise both] [--set KEY=JSON]``.
@@ -30,7 +31,11 @@ from common import scenario as scn
 from common.model import POSITION
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 
-SCENARIOS = {**SCENARIOS, "swap": scn.DEFAULT_SCENARIO.parent / "swap.toml"}
+SCENARIOS = {
+    **SCENARIOS,
+    "swap": scn.DEFAULT_SCENARIO.parent / "swap.toml",
+    "pillar": scn.DEFAULT_SCENARIO.parent / "pillar.toml",
+}
 RECOVERED_M = 0.07
 """A pair is back in formation once its distance error's sliding RMS is under this (m)."""
 WINDOW_S = 1.0
@@ -66,6 +71,7 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
         "solver_failures": int(sum(result.failures.values())),
         "suspects": sum(len(found) for found in doc["suspects"].values()),
         "recovery_s": [recovery_s(scenario, result.states, c.at_s) for c in scenario.formation.changes],
+        "obstacle_clearance_m": min(doc.get("obstacle_clearance_m", {}).values(), default=float("nan")),
     }
 
 
@@ -96,6 +102,8 @@ def summarise(config: dict[str, Any], runs: list[dict[str, Any]], separation_m: 
         "solver_failures": int(sum(r["solver_failures"] for r in runs)),
         "suspects": int(sum(r["suspects"] for r in runs)),
         "recovery_s": [band([rec[i] for rec in recovery]) for i in range(len(recovery[0]))] if runs else [],
+        "obstacle_clearance_m": band([r["obstacle_clearance_m"] for r in runs]),
+        "per_seed_min_separation_m": [r["min_separation_m"] for r in runs],
     }
 
 
