@@ -5,7 +5,8 @@ Each configuration (scenario x noise kind, the constraint off and on) flies ``fo
 sim`` for the seeds given and reports, as median [min, max] over the seeds: the least
 separation, the leader's tracking RMSE and the worst pair's distance RMSE; and the seeds
 whose least separation fell below ``safety.separation_m``.  Without the constraint is
-``safety.separation_m = 0`` (no half-planes, no plans of non-neighbours).  A scenario with
+``safety.separation_m = 0`` (no half-planes, no plans of non-neighbours), with it 0.3 m
+(or what ``--set safety.separation_m=...`` says).  A scenario with
 ``formation.changes`` (swap) also reports, per change, how long after it every pair's
 distance error, as an RMS over a sliding 1 s window, is back under 0.07 m for good
 (``recovery_s``; the flight's end when it never is); one with obstacles (pillar) the least
@@ -82,7 +83,8 @@ def configurations(scenarios: list[str], noise: list[str], sets: dict[str, Any])
         for kind in noise:
             off = {**sets, "safety.separation_m": 0.0}
             out.append({"scenario": name, "noise": kind, "constraint": False, "set": off})
-            out.append({"scenario": name, "noise": kind, "constraint": True, "set": dict(sets)})
+            on = {"safety.separation_m": 0.3, **sets}
+            out.append({"scenario": name, "noise": kind, "constraint": True, "set": on})
     return out
 
 
@@ -120,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     sets = dict(args.set or [])
-    separation_m = scn.load(overrides=sets).safety.separation_m
+    separation_m = float(sets.get("safety.separation_m", 0.3))
     configs = configurations(args.scenarios, args.noise, sets)
     seeds = sorted(args.seeds)
     jobs = [(c, s) for c in configs for s in seeds]

@@ -206,8 +206,17 @@ def test_killed_follower_gets_the_failsafe_and_the_others_fly_on(spawn) -> None:
     # scores say what happened: the dead follower's pairs count only the steps it flew
     flown = 200 - doc["failsafe_steps"]["f1"]
     assert doc["pair_steps_scored"] == {"leader-f1": flown, "leader-f2": 200, "f1-f2": flown}
-    # not poisoned by its distance to a hovering wreck, though it gives the wreck way: the
-    # wreck glides on at its last velocity while the formation follows the sinusoid
+    assert doc["formation_rmse_m"]["f2"] < 1e-3  # not poisoned by its distance to a hovering wreck
+
+
+def test_with_the_separation_on_a_killed_followers_wreck_is_given_way(spawn) -> None:
+    """The same kill with ``--separation 0.3``: f2 keeps 0.3 m from the wreck (it glides on at
+    its last velocity while the formation follows the sinusoid), at a small cost to its
+    formation; the leader, with right of way, is not moved."""
+    run = spawn("peer", ("--noise", "none", "--separation", "0.3"), during=kill_at_step("f1", 40))
+    assert all(code == 0 for name, code in run.codes.items() if name != "f1"), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps_completed"] == 200 and doc["tracking_rmse_m"] < 1e-4
     assert doc["formation_rmse_m"]["f2"] < 1e-2, doc["formation_rmse_m"]
     assert min(doc["pair_min_separation_m"].values()) >= 0.3, doc["pair_min_separation_m"]
 
@@ -423,7 +432,7 @@ def test_a_compromised_follower_that_lies_about_its_plans_is_caught(spawn) -> No
     single-process flight with the same lie."""
     from agents.faults import PlanLie
 
-    run = spawn("peer", (), extra_args={"f2": ("--lie-plans=-0.6:2:2",)})
+    run = spawn("peer", ("--separation", "0.3"), extra_args={"f2": ("--lie-plans=-0.6:2:2",)})
     assert all(c == 0 for c in run.codes.values()), run.codes
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["rejected_messages"] == {}
@@ -431,7 +440,7 @@ def test_a_compromised_follower_that_lies_about_its_plans_is_caught(spawn) -> No
     assert doc["suspects"]["f2"] == {}
     assert doc["pair_min_separation_m"]["f1-f2"] >= 0.25 and doc["formation_rmse_m"]["f1"] <= 0.1
     assert run.log("f1").count("f2 is suspect") == 1
-    sc = scn.load()
+    sc = scn.load(overrides={"safety.separation_m": 0.3})
     alone = run_closed_loop(sc, broadcast=PlanLie(-0.6, 2.0, 2.0, sc.time.dt_s, "f2").told)
     # the same detection as in one process (the trajectories themselves were seen to part
     # by 2e-9 m after step 125 in one of four runs on a loaded machine: not asserted here)

@@ -26,9 +26,13 @@ def _record(overrides: dict) -> tuple[scn.Scenario, dict[str, AgentController]]:
     return scenario, controllers
 
 
+ON = {"safety.separation_m": 0.3}
+"""The separation's rows in every problem (paper.toml leaves them out)."""
+
+
 @pytest.fixture(scope="module")
 def recorded() -> tuple[scn.Scenario, dict[str, AgentController]]:
-    return _record({})
+    return _record(ON)
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +45,7 @@ def _recorded_for(method: str, request: pytest.FixtureRequest) -> tuple[scn.Scen
     """The recorded flight a follower method is tested on, and the overrides it flies with."""
     if method == "sqp":
         return (*request.getfixturevalue("recorded_without_separation"), {"safety.separation_m": 0.0})
-    return (*request.getfixturevalue("recorded"), {})
+    return (*request.getfixturevalue("recorded"), ON)
 
 
 @pytest.mark.parametrize(("method", "within"), [("daqp", 1e-6), ("piqp", 2e-2)])
@@ -50,7 +54,7 @@ def test_the_leaders_qp_methods_give_the_tight_optimum(recorded, method, within)
     problem; PIQP at its 1e-9 tolerance only within about 1e-2 (bench/ocp.py --record)."""
     scenario, controllers = recorded
     leader = controllers[scenario.leader]
-    fast = AgentController(scn.load(overrides={"solver.leader_method": method}), scenario.leader).ocp
+    fast = AgentController(scn.load(overrides={"solver.leader_method": method, **ON}), scenario.leader).ocp
     assert fast.method == method
     tight = leader.ocp.tight_reference()
     problems = leader.ocp.record

@@ -97,7 +97,8 @@ def test_the_foxglove_layout_plots_fields_the_live_view_sends(paper: scn.Scenari
     assert layout["configById"]["3D!swarm"]["topics"] == {SCENE_TOPIC: {"visible": True}}
 
 
-def test_a_pair_closer_than_the_safety_distance_is_drawn_and_labelled(paper: scn.Scenario) -> None:
+def test_a_pair_closer_than_the_safety_distance_is_drawn_and_labelled() -> None:
+    paper = scn.load(overrides={"safety.separation_m": 0.3})
     view = _view(paper)
     entities = {e.id: e for e in _decoded(SceneBuilder(paper).scene(view)).entities}
     assert not entities["too_close"].lines  # the initial triangle keeps 0.5 m

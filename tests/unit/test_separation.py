@@ -16,6 +16,8 @@ from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from recorder.metrics import pair_min_separation, separation_figures
 
 SAFETY = scn.SafetySpec(separation_m=0.3, confidence_sigmas=2.0, activation_m=0.5, rotation_rad=0.0)
+ON = {"safety.separation_m": 0.3}
+"""The paper's mission with the separation on (paper.toml leaves it off)."""
 TURNED = scn.SafetySpec(separation_m=0.3, confidence_sigmas=2.0, activation_m=0.5, rotation_rad=0.35)
 
 
@@ -71,7 +73,7 @@ def _blocked_problem(method: str, agent: str):
     """``agent``'s OCP (its role's ``method``) at step 0 with another agent parked 0.1 m off
     the course its reference leads it along (posed as that agent's plan): the OCP, its
     solve arguments and the half-planes."""
-    sc = scn.load(overrides={"noise.kind": "none"})
+    sc = scn.load(overrides={"noise.kind": "none", **ON})
     role = "leader_method" if agent == sc.leader else "follower_method"
     sc = dataclasses.replace(sc, solver=dataclasses.replace(sc.solver, **{role: method}))
     ctl = AgentController(sc, agent)
@@ -132,7 +134,7 @@ def test_a_neighbour_that_lies_about_its_plan_is_caught_and_kept_clear_of(seed: 
     """f2 broadcasts plans 0.6 m low while it flies its slot: f1 checks them against its
     relative sensor, marks f2 suspect within 1 s of the lie leaving the gate, keeps >= 0.25 m
     from it and holds its formation (RMSE <= 0.1 m); the leader finds it suspect too."""
-    sc = scn.load(overrides={"seed": seed})
+    sc = scn.load(overrides={"seed": seed, **ON})
     lie = _lie(sc, "f2")
     result = run_closed_loop(sc, broadcast=lie.told)
     doc = closed_loop_metrics(sc, result, "liar")
@@ -151,7 +153,7 @@ def test_a_neighbour_that_lies_about_its_plan_is_caught_and_kept_clear_of(seed: 
 
 @pytest.mark.parametrize("noise", ["none", "process", "localisation", "both"])
 def test_no_honest_agent_is_ever_suspect(noise: str) -> None:
-    sc = scn.load(overrides={"noise.kind": noise, "seed": 5})
+    sc = scn.load(overrides={"noise.kind": noise, "seed": 5, **ON})
     result = run_closed_loop(sc)
     assert all(found == {} for found in result.suspects.values()), result.suspects
 
