@@ -267,7 +267,13 @@ def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_and_the_re
     assert outcome["sent"] > 100_000 and not outcome["nonce_known"], outcome
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["steps"] == scn.load(overrides={"time.duration_s": 5.0}).time.steps
-    assert doc["rejected_messages"] == {} and doc["plant_rejected_messages"] == {}, doc
+    assert doc["rejected_messages"] == {}, doc  # the logger reads every plan: none of the flood's
     misses = [line for line in run.log("plant").splitlines() if "no control from" in line]
     assert max(doc["failsafe_steps"].values()) <= STALL_TICKS, (doc["failsafe_steps"], misses)
     assert doc["failsafe_steps"] == doc["deadline_misses"], doc
+    # the plant hears only controls, which the flood never puts: all it may reject is our own
+    # agents' controls that came after their tick, one per tick flown on the fail-safe (a
+    # stall's cost, bounded above); anything else would be the flood reaching our code
+    plant_rejected = dict(doc["plant_rejected_messages"])
+    late = plant_rejected.pop("control:stale_step", 0)
+    assert plant_rejected == {} and late <= sum(doc["failsafe_steps"].values()), doc
