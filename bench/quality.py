@@ -20,6 +20,7 @@ import argparse
 import itertools
 import json
 import sys
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -76,6 +77,26 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
         "solve_ms": [float(v * 1e3) for s in result.solve_s.values() for v in s],
         "iterations": [int(i) for s in result.iterations.values() for i in s],
     }
+
+
+def fly_grid(
+    bench: str,
+    fly_one: Callable[[dict[str, Any], int], dict[str, Any]],
+    configs: list,
+    seeds: list[int],
+    jobs: int,
+) -> list[list[dict[str, Any]]]:
+    """Every configuration for every seed on ``jobs`` worker processes, with progress on
+    stderr; per configuration, its seeds' results in order."""
+    grid = [(c, s) for c in configs for s in seeds]
+    print(f"{bench}: {len(configs)} configurations x {len(seeds)} seeds", file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        results = []
+        for i, r in enumerate(pool.map(fly_one, *zip(*grid, strict=True)), 1):
+            results.append(r)
+            if i % len(seeds) == 0:
+                print(f"  {i}/{len(grid)} runs", file=sys.stderr, flush=True)
+    return [results[i * len(seeds) : (i + 1) * len(seeds)] for i in range(len(configs))]
 
 
 def band(values: list[float]) -> dict[str, float]:
@@ -196,16 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--png", type=Path, help="draw the boxes to this file (docs/quality.png)")
     args = parser.parse_args(argv)
     configs = configurations(args)
-    seeds = sorted(args.seeds)
-    jobs = [(c, s) for c in configs for s in seeds]
-    print(f"bench.quality: {len(configs)} configurations x {len(seeds)} seeds", file=sys.stderr)
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        results = []
-        for i, r in enumerate(pool.map(fly, *zip(*jobs, strict=True)), 1):
-            results.append(r)
-            if i % len(seeds) == 0:
-                print(f"  {i}/{len(jobs)} runs", file=sys.stderr, flush=True)
-    rows = [summarise(c, results[i * len(seeds) : (i + 1) * len(seeds)]) for i, c in enumerate(configs)]
+    flown = fly_grid("bench.quality", fly, configs, sorted(args.seeds), args.jobs)
+    rows = [summarise(c, runs) for c, runs in zip(configs, flown, strict=True)]
     if args.png:
         draw(rows, args.png)
     if args.table:

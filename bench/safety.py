@@ -21,13 +21,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
 
 from agents.run import parse_steps
-from bench.quality import NOISE, SCENARIOS, band, setting
+from bench.quality import NOISE, SCENARIOS, band, fly_grid, setting
 from common import scenario as scn
 from common.model import POSITION
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
@@ -124,19 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     sets = dict(args.set or [])
     separation_m = float(sets.get("safety.separation_m", 0.3))
     configs = configurations(args.scenarios, args.noise, sets)
-    seeds = sorted(args.seeds)
-    jobs = [(c, s) for c in configs for s in seeds]
-    print(f"bench.safety: {len(configs)} configurations x {len(seeds)} seeds", file=sys.stderr)
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        results = []
-        for i, r in enumerate(pool.map(fly, *zip(*jobs, strict=True)), 1):
-            results.append(r)
-            if i % len(seeds) == 0:
-                print(f"  {i}/{len(jobs)} runs", file=sys.stderr, flush=True)
-    rows = [
-        summarise(c, results[i * len(seeds) : (i + 1) * len(seeds)], separation_m)
-        for i, c in enumerate(configs)
-    ]
+    flown = fly_grid("bench.safety", fly, configs, sorted(args.seeds), args.jobs)
+    rows = [summarise(c, runs, separation_m) for c, runs in zip(configs, flown, strict=True)]
     print(json.dumps({"bench": "safety", "separation_m": separation_m, "rows": rows}, indent=1))
     return 0
 
