@@ -113,6 +113,25 @@ def _beside_attacker(
     return run
 
 
+def _beside_busy_core(spawn, seconds: float, *spawn_args, **spawn_kwargs):
+    """Fly a mission with a busy loop taking one core for ``seconds`` (the same load as the
+    flood's one Python thread, without the flood): the clean run a real-time flight under the
+    flood is measured against.  The loop ends by itself and is killed whatever happens."""
+    loop = f"import time\nend = time.monotonic() + {seconds}\nwhile time.monotonic() < end:\n    pass"
+    procs: list[subprocess.Popen] = []
+
+    def busy(mission, port: int, run: str) -> None:
+        procs.append(subprocess.Popen([sys.executable, "-c", loop]))
+        _start_under_attack(port, run)
+
+    try:
+        return spawn(*spawn_args, during=busy, **spawn_kwargs)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
 def _copy_of_f2(zid: str) -> list[str]:
     """The attacker's flags to present f2's certificate (copied) under session id ``zid``."""
     pki = pki_dir()
@@ -245,10 +264,11 @@ def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_and_the_re
     Zenoh, before our code (they are well-formed plans under a guessed nonce: the logger,
     which reads every plan, would count any that reached it as wrong_run), and the mission
     keeps real time.  The flood takes one of the two cores; the fast solvers leave the
-    mission's processes the margin the other core gives.  "Keeps real time" allows what a
-    stall of the whole machine costs, a tick missed by every agent at once (seen once in
-    CI, with the fast solvers; with Ipopt, two ticks): the flood reaching our code would
-    cost far more, and show in the reject counts."""
+    mission's processes the margin the other core gives.  "Keeps real time" is measured
+    against the same real-time flight beside a busy loop that takes a core as the flood does
+    (on a loaded machine both miss ticks: a fresh clone's CI once saw 3-6 per agent under
+    the flood): at most STALL_TICKS more per agent, the cost of a stall of the whole
+    machine.  The flood reaching our code would cost far more, and show in the reject counts."""
     report = tmp_path / "flood.json"
     flood = [*_copy_of_f2("random"), "--flood", "f2"]
     run = _beside_attacker(
@@ -269,7 +289,17 @@ def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_and_the_re
     assert doc["steps"] == scn.load(overrides={"time.duration_s": 5.0}).time.steps
     assert doc["rejected_messages"] == {}, doc  # the logger reads every plan: none of the flood's
     misses = [line for line in run.log("plant").splitlines() if "no control from" in line]
-    assert max(doc["failsafe_steps"].values()) <= STALL_TICKS, (doc["failsafe_steps"], misses)
+    busy = _beside_busy_core(
+        spawn,
+        9,
+        "peer",
+        ("--duration", "5", "--leader-method", "daqp", "--follower-method", "gn"),
+        extra_args={"plant": ("--realtime",)},
+        timeout_s=90,
+    )
+    clean = json.loads((busy.run_dir / "metrics.json").read_text())["failsafe_steps"]
+    for agent, ticks in doc["failsafe_steps"].items():
+        assert ticks <= clean[agent] + STALL_TICKS, (doc["failsafe_steps"], clean, misses)
     assert doc["failsafe_steps"] == doc["deadline_misses"], doc
     # the plant hears only controls, which the flood never puts: all it may reject is our own
     # agents' controls that came after their tick, one per tick flown on the fail-safe (a
