@@ -78,8 +78,6 @@ class AgentController:
         self._observed_step: int | None = None
         self._last_plans: dict[str, Plan] = {}
         """The latest plan seen of every other agent (a silent one is still avoided) and our own."""
-        self.last_separation: separation.HalfPlanes | None = None
-        """The half-planes of the last solve (None without separation)."""
         self._relative: dict[str, np.ndarray] = {}
         self.watch = self._new_watch()
         """The check of every other agent's broadcast position against the relative sensor."""
@@ -174,7 +172,6 @@ class AgentController:
             role.ocp.reset()
             self._last_plans.clear()
         self.role = first
-        self.last_separation = None
         self.watch = self._new_watch()
 
     def observe(
@@ -322,9 +319,7 @@ class AgentController:
         walls = separation.obstacle_half_planes(
             own[rows][:, pos], own_sigma, safety, safety.confidence_sigmas
         )
-        sep = separation.stacked(sep, walls)
-        self.last_separation = sep
-        return sep
+        return separation.stacked(sep, walls)
 
     def take_new_suspects(self) -> list[str]:
         """The agents that became suspect since the last call (each reported once)."""

@@ -38,10 +38,10 @@ from common.sensors import RelativeSensor
 INACTIVE_BOUND_M = -1.0
 """The bound of a row not posed: ``0 . p + s >= -1`` holds at s = 0 for every p."""
 TRACK_ALPHA, TRACK_BETA = 0.4, 0.02
+"""Gains of the alpha-beta filter of a neighbour's sensed track (position, velocity)."""
 STALE_STEPS = 2
 """A plan this many steps older than the Jacobi scheme's k-1 marks its agent silent: it is
 then avoided where the relative sensor sees it, when it does."""
-"""Gains of the alpha-beta filter of a neighbour's sensed track (position, velocity)."""
 COINCIDENT_M = 1e-6
 """Below this linearisation distance (m) the normal is taken along +z (any unit vector is
 a valid separating direction; +z is deterministic)."""
@@ -186,8 +186,6 @@ class NeighbourWatch:
         self.dt_s = dt_s
         self.gate = -2.0 * np.log(1.0 - safety.gate_probability)  # chi-square, 2 dof
         self._watched = {a: _Watched() for a in others}
-        self.failed_checks = dict.fromkeys(others, 0)
-        """Every failed check per other agent over the flight."""
 
     @property
     def suspects(self) -> dict[str, int]:
@@ -220,7 +218,6 @@ class NeighbourWatch:
             variance = w.sensed_sigma_m**2 + own_sigma_m**2 + sigma**2
             if float(nu @ nu) > self.gate * max(variance, 1e-12):
                 w.failures += 1
-                self.failed_checks[other] += 1
             else:
                 w.failures = 0
             if w.suspect_since is None and w.failures >= self.safety.suspect_after:

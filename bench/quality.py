@@ -30,6 +30,7 @@ import numpy as np
 from agents.run import parse_steps
 from common import scenario as scn
 from common.model import PHI, POSITION
+from common.scenario_cli import setting
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 
 SCENARIOS = {
@@ -138,15 +139,6 @@ def configurations(args: argparse.Namespace) -> list[dict[str, Any]]:
     return [{**dict(zip(keys, values, strict=True)), **extra} for values in grid]
 
 
-def setting(text: str) -> tuple[str, Any]:
-    """``--set cost.attitude_diag=[0,5]``: a dotted scenario key and a JSON value."""
-    key, sep, value = text.partition("=")
-    try:
-        return key, json.loads(value) if sep else None
-    except json.JSONDecodeError:
-        raise argparse.ArgumentTypeError(f"not KEY=JSON: {text!r}") from None
-
-
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The rows as the table of docs/results.md: median [min, max] over the seeds (m)."""
 
@@ -211,7 +203,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plants", nargs="+", choices=PLANTS, default=list(PLANTS))
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (the machine has 2 cores)")
     parser.add_argument(
-        "--set", type=setting, action="append", metavar="KEY=JSON", help="a scenario override for every run"
+        "--set",
+        type=setting,
+        action="append",
+        metavar="KEY=VALUE",
+        help="a scenario override for every run (a TOML value)",
     )
     parser.add_argument("--table", type=Path, help="write the markdown table of docs/results.md here")
     parser.add_argument("--png", type=Path, help="draw the boxes to this file (docs/quality.png)")

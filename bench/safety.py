@@ -13,7 +13,7 @@ distance error, as an RMS over a sliding 1 s window, is back under 0.07 m for go
 clearance of any agent from an obstacle's edge.
 
 Prints one JSON document to stdout.
-Run: ``.venv/bin/python -m bench.safety [--jobs 2] [--seeds 0-39] [--noise both] [--set KEY=JSON]``.
+Run: ``.venv/bin/python -m bench.safety [--jobs 2] [--seeds 0-39] [--noise both] [--set KEY=VALUE]``.
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from typing import Any
 import numpy as np
 
 from agents.run import parse_steps
-from bench.quality import NOISE, SCENARIOS, band, fly_grid, setting
+from bench.quality import NOISE, SCENARIOS, band, fly_grid
 from common import scenario as scn
 from common.model import POSITION
+from common.scenario_cli import setting
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 
 SCENARIOS = {
@@ -117,7 +118,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", nargs="+", choices=NOISE, default=list(NOISE))
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (the machine has 2 cores)")
     parser.add_argument(
-        "--set", type=setting, action="append", metavar="KEY=JSON", help="a scenario override for every run"
+        "--set",
+        type=setting,
+        action="append",
+        metavar="KEY=VALUE",
+        help="a scenario override for every run (a TOML value)",
     )
     args = parser.parse_args(argv)
     sets = dict(args.set or [])
