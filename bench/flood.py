@@ -31,8 +31,9 @@ def attacker(pki: Path, variant: str, run: str, seconds: float, report: Path):
     """The ``alongside`` of run_mission for one attack variant (None: clean)."""
     if variant == "clean":
         return None
-    zid = session_id(pki / "f2.pem") if variant == "bound-id" else "a77ac4e5"
-    creds = ["--ca", str(pki / "ca.pem"), "--cert", str(pki / "f2.pem"), "--key", str(pki / "f2.key")]
+    zid = session_id(pki / "f2" / "f2.pem") if variant == "bound-id" else "a77ac4e5"
+    own = pki / "f2"  # the stolen directory: f2's certificate and key
+    creds = ["--ca", str(own / "ca.pem"), "--cert", str(own / "f2.pem"), "--key", str(own / "f2.key")]
 
     def specs(port: int) -> list[ProcessSpec]:
         argv = (sys.executable, "-m", "lab.attacker", endpoint("127.0.0.1", port), run, str(seconds))

@@ -6,39 +6,57 @@
 # up`.  Addresses are the lab's
 # (plant 10.77.0.1, leader 10.77.0.2, f1 10.77.0.3, f2 10.77.0.4): replace them with
 # your machines' (and `formation pki --host ...` with the same addresses).
+# Each service mounts its own certificates' directory (formation pki --host <every
+# machine's address>), never the CA's key or another identity's.
 x-role: &role
   image: quad-formation:0.1.0
   build: .
   network_mode: host
-  volumes:
-    - ./scenarios:/scenarios:ro
-    - ./pki:/pki:ro  # formation pki --host <every machine's address>
-    - runs:/runs
 
 services:
   plant:
     <<: *role
     profiles: [plant]
+    volumes:
+      - ./scenarios:/scenarios:ro
+      - ./pki/plant:/pki:ro
+      - runs:/runs
     command: ["python", "-m", "plant.run", "--scenario", "/scenarios/paper.toml", "--listen", "tls/10.77.0.1:7447", "--pki", "/pki", "--run", "lab"]
 
   logger:
     <<: *role
     profiles: [plant]
+    volumes:
+      - ./scenarios:/scenarios:ro
+      - ./pki/logger:/pki:ro
+      - runs:/runs
     command: ["python", "-m", "recorder.logger", "--connect", "tls/10.77.0.1:7447", "--pki", "/pki", "--run", "lab", "--out", "/runs", "--listen", "tls/10.77.0.1:0"]
 
   leader:
     <<: *role
     profiles: [leader]
+    volumes:
+      - ./scenarios:/scenarios:ro
+      - ./pki/leader:/pki:ro
+      - runs:/runs
     command: ["python", "-m", "agents.run", "--id", "leader", "--connect", "tls/10.77.0.1:7447", "--pki", "/pki", "--run", "lab", "--listen", "tls/10.77.0.2:0"]
 
   f1:
     <<: *role
     profiles: [f1]
+    volumes:
+      - ./scenarios:/scenarios:ro
+      - ./pki/f1:/pki:ro
+      - runs:/runs
     command: ["python", "-m", "agents.run", "--id", "f1", "--connect", "tls/10.77.0.1:7447", "--pki", "/pki", "--run", "lab", "--listen", "tls/10.77.0.3:0"]
 
   f2:
     <<: *role
     profiles: [f2]
+    volumes:
+      - ./scenarios:/scenarios:ro
+      - ./pki/f2:/pki:ro
+      - runs:/runs
     command: ["python", "-m", "agents.run", "--id", "f2", "--connect", "tls/10.77.0.1:7447", "--pki", "/pki", "--run", "lab", "--listen", "tls/10.77.0.4:0"]
 
 volumes:

@@ -26,7 +26,7 @@ from common.bus import (
 )
 from common.errors import INTERRUPTED_EXIT
 from common.lifecycle import setup_logging, stop_on_signals
-from common.pki import DEFAULT_PKI_DIR, Credentials, identities, make_pki, pki_dir
+from common.pki import CA_DIR, DEFAULT_PKI_DIR, Credentials, identities, make_pki, pki_dir
 from common.process import cli_exit_code
 from common.scenario import TABLE2_SCENARIO, Scenario
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
@@ -100,7 +100,7 @@ def precompile(scenario: Scenario, say: Callable[[str], None]) -> None:
 
 def ensure_pki(directory: Path, agents: tuple[str, ...], say: Callable[[str], None]) -> Path:
     """The deployment's certificates in ``directory``, made for the identities that lack one."""
-    missing = [i for i in identities(agents) if not (directory / f"{i}.pem").is_file()]
+    missing = [i for i in identities(agents) if not (directory / i / f"{i}.pem").is_file()]
     if missing:
         say(f"formation: certificates for {', '.join(missing)} into {directory} (formation pki)")
         make_pki(directory, agents)
@@ -111,7 +111,10 @@ def cmd_pki(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     directory = Path(args.out)
     made = make_pki(directory, scenario.agents.ids, tuple(args.host))
-    print(f"{directory}: CA and {len(made)} certificates ({', '.join(c.identity for c in made)}); keys 0600")
+    print(
+        f"{directory}: CA in {directory / CA_DIR} and a directory per identity "
+        f"({', '.join(c.identity for c in made)}); keys 0600; hand each process its own directory"
+    )
     return 0
 
 

@@ -54,6 +54,7 @@ def mission_commands(
     realtime: bool = False,
     python: str = sys.executable,
     pki: str | None = None,
+    pki_per_process: bool = True,
     live_port: int | None = None,
     live_wait_s: float = 0.0,
 ) -> list[ProcessSpec]:
@@ -61,8 +62,10 @@ def mission_commands(
 
     ``scenario_args`` (``--scenario FILE`` and overrides) go to the plant only: the logger
     and the agents fetch the effective scenario from the plant's queryable.  ``host`` is
-    the hub's address (``zenoh`` in docker-compose).  ``pki`` is the certificates'
-    directory every process is given (mutual TLS); None runs them ``--insecure``.
+    the hub's address (``zenoh`` in docker-compose).  ``pki`` is the deployment's
+    certificates (mutual TLS): each process is given its own directory in it,
+    ``pki/<name>`` (common/pki.py), or, with ``pki_per_process`` false, ``pki`` itself (a
+    container that mounts its own directory there); None runs them ``--insecure``.
     ``live_port``: the logger serves the flight to Foxglove on that port (``--live``),
     having waited up to ``live_wait_s`` (s) for a viewer.
     """
@@ -75,21 +78,26 @@ def mission_commands(
     else:
         hub_bus = ("--mode", "client", "--connect", hub)
         bus = hub_bus
-    security = ("--pki", pki) if pki is not None else ("--insecure",)
-    hub_bus, bus = (*hub_bus, *security), (*bus, *security)
+
+    def security(name: str) -> tuple[str, ...]:
+        if pki is None:
+            return ("--insecure",)
+        return ("--pki", f"{pki}/{name}" if pki_per_process else pki)
+
     common = ("--run", run)
     specs = []
     if topology == "router":
-        router = (python, "-m", "mission.cli", "router", "--listen", hub, *security)
+        router = (python, "-m", "mission.cli", "router", "--listen", hub, *security(names.ROUTER))
         specs.append(ProcessSpec(names.ROUTER, router, background=True))
-    plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *common)
+    plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *security(names.PLANT), *common)
     specs.append(ProcessSpec(names.PLANT, plant + (("--realtime",) if realtime else ())))
     live = ("--live", "--live-port", str(live_port)) if live_port is not None else ()
     live += ("--live-wait-s", str(live_wait_s)) if live and live_wait_s > 0 else ()
-    specs.append(
-        ProcessSpec(names.LOGGER, (python, "-m", "recorder.logger", *bus, *common, "--out", out, *live))
-    )
-    specs += [ProcessSpec(a, (python, "-m", "agents.run", "--id", a, *bus, *common)) for a in agents]
+    logger = (python, "-m", "recorder.logger", *bus, *security(names.LOGGER), *common, "--out", out, *live)
+    specs.append(ProcessSpec(names.LOGGER, logger))
+    specs += [
+        ProcessSpec(a, (python, "-m", "agents.run", "--id", a, *bus, *security(a), *common)) for a in agents
+    ]
     return specs
 
 
@@ -235,6 +243,7 @@ def host_commands(
     extra: tuple[str, ...],
     lease_ms: int | None = None,
     python: str = sys.executable,
+    pki_per_process: bool = True,
 ) -> list[tuple[str, ProcessSpec]]:
     """The mission's commands with the host each runs on, each peer listening on its
     host's address (and with ``--lease-ms`` when given: every process's transport lease).
@@ -248,6 +257,7 @@ def host_commands(
         out=out,
         python=python,
         pki=pki,
+        pki_per_process=pki_per_process,
     )
     placed = []
     for spec in specs:

@@ -36,6 +36,7 @@ def test_services_are_the_launcher_commands(compose: dict) -> None:
         out="/runs",
         python="python",
         pki="/pki",
+        pki_per_process=False,
     )
     expected = {s.name: list(s.argv) for s in expected if s.name != "router"}
     services = compose["services"]
@@ -125,16 +126,15 @@ def test_formation_pki_writes_the_routers_access_control_with_every_bound_sessio
 
     agents = scn.load().agents.ids
     make_pki(tmp_path, agents, hosts=("zenoh",))
-    config = json.loads((tmp_path / ROUTER_CONFIG).read_text())
-    assert (
-        config["id"] == session_id(tmp_path / "router.pem") == Credentials.of("router", tmp_path).session_id
-    )
+    config = json.loads((tmp_path / "router" / ROUTER_CONFIG).read_text())
+    router = Credentials.of("router", tmp_path / "router")
+    assert config["id"] == session_id(tmp_path / "router" / "router.pem") == router.session_id
     subjects = {s["id"]: s for s in config["access_control"]["subjects"]}
     assert set(subjects) == {"plant", "logger", "observer", *agents}
     for ident in ("plant", "logger", *agents):
-        assert subjects[ident]["zids"] == [session_id(tmp_path / f"{ident}.pem")], ident
+        assert subjects[ident]["zids"] == [session_id(tmp_path / ident / f"{ident}.pem")], ident
     assert "zids" not in subjects["observer"]
-    creds = Credentials.of("plant", tmp_path)
+    creds = Credentials.of("plant", tmp_path / "plant")
     assert config["access_control"] == access_control(agents, session_ids=dict(creds.session_ids))
 
 
@@ -148,13 +148,15 @@ def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict) -> 
     assert cmd[cmd.index("--listen") + 1].startswith("tls/")
     tls = json.loads(next(c for c in cmd if c.startswith("transport/link/tls:")).partition(":")[2])
     assert tls["enable_mtls"] is True and tls["root_ca_certificate"] == "/pki/ca.pem"
-    assert "./pki:/pki:ro" in router["volumes"]
+    assert router["volumes"] == ["./pki/router:/pki:ro"]  # its own directory, nothing else
     assert cmd[cmd.index("-c") + 1] == "/pki/router.json5"  # made by formation pki
     for name, svc in compose["services"].items():
         text = " ".join(svc["command"])
         assert "tcp/" not in text and "--insecure" not in text, name
         if name != "zenoh":
             assert svc["command"][svc["command"].index("--pki") + 1] == "/pki", name
+            assert f"./pki/{name}:/pki:ro" in svc["volumes"], name  # its own directory
+            assert not any(v.startswith("./pki:") for v in svc["volumes"]), name
 
 
 def test_the_many_hosts_compose_file_runs_the_network_labs_commands() -> None:
@@ -170,6 +172,8 @@ def test_the_many_hosts_compose_file_runs_the_network_labs_commands() -> None:
     for spec in lab:
         nsenter, netns, python, *argv = spec.argv
         host = netns.removeprefix("--net=/run/netns/")
+        # the lab hands each process its own directory; a machine mounts its own at /pki
+        argv[argv.index("--pki") + 1] = "/pki"
         assert nsenter == "nsenter" and python == sys.executable
         assert services[spec.name]["profiles"] == [host] and services[spec.name]["command"] == [
             "python",

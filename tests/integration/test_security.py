@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import json
+import os
+import shutil
 import subprocess
 import sys
 import threading
@@ -34,7 +37,7 @@ def test_an_outsider_without_a_certificate_gets_no_session_reads_nothing_and_cha
 
     def attack(mission, port: int, run: str) -> None:
         proto = "tcp" if how == "tcp" else "tls"
-        extra = [] if how == "tcp" else ["--ca", str(pki_dir() / "ca.pem")]
+        extra = [] if how == "tcp" else ["--ca", str(pki_dir() / "ca" / "ca.pem")]
         cmd = [sys.executable, *ATTACKER, f"{proto}/127.0.0.1:{port}", run, "8", str(report), *extra]
         procs.append(subprocess.Popen(cmd))
         _start_under_attack(port, run)
@@ -134,9 +137,9 @@ def _beside_busy_core(spawn, seconds: float, *spawn_args, **spawn_kwargs):
 
 def _copy_of_f2(zid: str) -> list[str]:
     """The attacker's flags to present f2's certificate (copied) under session id ``zid``."""
-    pki = pki_dir()
-    creds = ["--ca", str(pki / "ca.pem"), "--cert", str(pki / "f2.pem"), "--key", str(pki / "f2.key")]
-    bound = session_id(pki / "f2.pem")
+    own = pki_dir() / "f2"  # f2's own directory, stolen
+    creds = ["--ca", str(own / "ca.pem"), "--cert", str(own / "f2.pem"), "--key", str(own / "f2.key")]
+    bound = session_id(own / "f2.pem")
     return [*creds, "--zid", bound if zid == "bound" else "a77ac4e5"]
 
 
@@ -239,21 +242,77 @@ def test_the_card_commands_without_a_certificate_fail_at_once_with_one_line(tmp_
     assert "formation pki" in lines[0] and "--insecure" in lines[0]
 
 
-def test_pki_keys_are_private_and_certificates_name_their_identity(tmp_path: Path) -> None:
+def test_pki_gives_each_identity_its_own_directory_and_keeps_the_ca_key_apart(tmp_path: Path) -> None:
     from cryptography import x509
     from cryptography.x509.oid import NameOID
 
-    pki = str(tmp_path / "pki")
-    cmd = [sys.executable, "-m", "mission.cli", "pki", "--out", pki, "--agents", "4", "--formation", "wedge"]
+    pki = tmp_path / "pki"
+    cmd = [sys.executable, "-m", "mission.cli", "pki", "--out", str(pki), "--agents", "4"]
+    cmd += ["--formation", "wedge"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    files = {p.name: p for p in (tmp_path / "pki").iterdir()}
     for ident in ("plant", "logger", "router", "observer", "leader", "f1", "f2", "f3"):
-        assert files[f"{ident}.key"].stat().st_mode & 0o777 == 0o600, ident
-        cert = x509.load_pem_x509_certificate(files[f"{ident}.pem"].read_bytes())
+        here = pki / ident
+        assert sorted(p.name for p in here.glob("*.key")) == [f"{ident}.key"], ident  # its own, no other
+        assert (here / f"{ident}.key").stat().st_mode & 0o777 == 0o600, ident
+        cert = x509.load_pem_x509_certificate((here / f"{ident}.pem").read_bytes())
         assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == ident
-    assert files["ca.key"].stat().st_mode & 0o777 == 0o600
+    assert (pki / "ca" / "ca.key").stat().st_mode & 0o777 == 0o600
     assert "BEGIN" not in out.stdout + out.stderr  # keys are never printed
+
+
+def _spoiled(tmp_path: Path, how: str) -> Path:
+    """A copy of f1's directory made untrustworthy in one way."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.x509.oid import NameOID
+
+    here = tmp_path / "f1"
+    shutil.copytree(pki_dir() / "f1", here)
+    os.chmod(here, 0o700)
+    if how == "0644-key":
+        os.chmod(here / "f1.key", 0o644)
+    elif how == "mismatched-key":
+        shutil.copy(pki_dir() / "f2" / "f2.key", here / "f1.key")
+        os.chmod(here / "f1.key", 0o600)
+    else:
+        ca_key = serialization.load_pem_private_key((pki_dir() / "ca" / "ca.key").read_bytes(), None)
+        key = serialization.load_pem_private_key((here / "f1.key").read_bytes(), None)
+        now = dt.datetime.now(dt.UTC)
+        days = -1 if how == "expired" else 30
+        name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "f2" if how == "wrong-cn" else "f1")])
+        cert = (
+            x509.CertificateBuilder()
+            .subject_name(name)
+            .issuer_name(x509.load_pem_x509_certificate((here / "ca.pem").read_bytes()).subject)
+            .public_key(key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - dt.timedelta(days=3))
+            .not_valid_after(now + dt.timedelta(days=days))
+            .sign(ca_key, hashes.SHA256())
+        )
+        (here / "f1.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    return here
+
+
+@pytest.mark.parametrize(
+    ("how", "needle"),
+    [
+        ("expired", "f1.pem: the certificate expired on"),
+        ("wrong-cn", "f1.pem: the certificate is 'f2''s, not 'f1''s"),
+        ("mismatched-key", "f1.key: not the key of"),
+        ("0644-key", "f1.key: readable by others (mode 0644): chmod 600"),
+    ],
+)
+def test_a_process_with_bad_credentials_of_ours_stops_with_one_line_naming_the_file(
+    tmp_path: Path, how: str, needle: str
+) -> None:
+    """Before any session: the card's command, its own directory spoiled one way, exits 2
+    with one line that names the file and the fix (not 60 s of silence)."""
+    cmd = [sys.executable, "-m", "agents.run", "--id", "f1", "--pki", str(_spoiled(tmp_path, how))]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and needle in lines[0], out.stderr
 
 
 def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_and_the_realtime_mission_keeps_time(
