@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import secrets
 import signal
 import sys
 import time
@@ -37,6 +38,7 @@ from mission.paper import paper_experiment
 from mission.progress import Progress
 from mission.progress import subscribe as subscribe_progress
 from mission.report import make_report
+from recorder.flight_log import holds_flight
 from recorder.tables import paper_table, rmse_table
 
 
@@ -125,7 +127,12 @@ def cmd_compile(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)  # fail here, before any process starts
-    run = args.run or f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    # the second and a random tag: two started in the same second never share a run
+    run = args.run or f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
+    if holds_flight(Path(args.out) / run):
+        taken = Path(args.out) / run
+        print(f"formation up: {taken} holds a flight already: pass another --run", file=sys.stderr)
+        return 2
     port = args.port or free_port()
     say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     pki = None if args.insecure else ensure_pki(pki_dir(args.pki), scenario.agents.ids, say)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from common import names
 from common.bus import endpoint, wait_listening
+from recorder.flight_log import holds_flight
 
 TOPOLOGIES = ("peer", "router")
 
@@ -196,6 +197,8 @@ def run_mission(
     more processes started after the mission's own (an attacker, bench/flood.py; background
     ones are stopped with the mission).  ``live``: the logger serves the live view and a
     Foxglove client (recorder/viewer.py) watches it from before the start."""
+    if holds_flight(out / run):
+        raise FileExistsError(f"{out / run} holds a flight already")
     port = free_port()
     live_port = free_port() if live else None
     specs = mission_commands(

@@ -33,6 +33,32 @@ FILE_NAME = "flight.mcap"
 SCENARIO_METADATA = "scenario"
 
 
+RUN_OUTPUTS = (FILE_NAME, "metrics.json", "trajectories.npz")
+"""What a recorded flight leaves in its run directory."""
+
+
+def holds_flight(run_dir: Path) -> bool:
+    """Whether ``run_dir`` already holds a recorded flight (any of :data:`RUN_OUTPUTS`)."""
+    return any((run_dir / name).exists() for name in RUN_OUTPUTS)
+
+
+def claim_run_dir(out: Path, run: str, tries: int = 1000) -> Path:
+    """``out/<run>``, or else ``out/<run>.2``, ``out/<run>.3`` ...: the first that holds no
+    flight and whose flight log this call creates (exclusively, so two loggers never share
+    one); a run directory that holds a flight is never written again."""
+    for n in range(1, tries + 1):
+        here = out / (run if n == 1 else f"{run}.{n}")
+        here.mkdir(parents=True, exist_ok=True)
+        if holds_flight(here):
+            continue
+        try:
+            os.close(os.open(here / FILE_NAME, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+        except FileExistsError:
+            continue
+        return here
+    raise FileExistsError(f"{out}: {run} and {tries - 1} more run directories all hold flights")
+
+
 METRICS_SCHEMA: dict[str, Any] = {
     "type": "object",
     "description": "the metrics document (docs/protocol.md)",

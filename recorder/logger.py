@@ -32,7 +32,7 @@ from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.succession import Claim, stands
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
-from recorder.flight_log import FlightLog, json_safe
+from recorder.flight_log import FlightLog, claim_run_dir, json_safe
 from recorder.live_view import DEFAULT_PORT, LiveView
 from recorder.metrics import score_scenario, score_with_handovers
 from recorder.scene import TRAIL_STEPS, StepView
@@ -384,7 +384,10 @@ def record_run(
     waiting up to ``live_wait_s`` (s) for a viewer to subscribe before saying it is here
     (the plant starts once it is)."""
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
-    flight = FlightLog(out / run / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
+    run_dir = claim_run_dir(out, run)
+    if run_dir != out / run:
+        log.warning("%s holds a flight already: recording this one into %s", out / run, run_dir)
+    flight = FlightLog(run_dir / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
     ctx.on_close(flight.close)
     view = LiveView(scenario, flight, live_port, live_host)
     ctx.on_close(view.close)
@@ -406,7 +409,7 @@ def record_run(
     ctx.hold(ctx.session.liveliness().declare_subscriber(keys.leaders, lambda s: rec.on_leader(s, keys)))
     pub_metrics = ctx.publisher(keys.metrics)
     ctx.token(keys.alive(names.LOGGER))
-    log.info("recording run %s into %s", run, out / run)
+    log.info("recording run %s into %s", run, run_dir)
     cpu = CpuMeter()
     cpu.start()  # the logger idles until step 0: its CPU is the mission's
     while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
@@ -422,14 +425,14 @@ def record_run(
         rec.drain(rec.end.step)  # the last steps' messages may still be in flight behind the end
     feed.pump(final=True)
     doc = rec.metrics(run)
-    write_outputs(out / run, doc, rec)
+    write_outputs(run_dir, doc, rec)
     pub_metrics.put(wire.encode_document("metrics", doc))
     if rec.end is not None:
         flight.write("metrics", None, rec.end.step * scenario.time.dt_s, json_safe(doc))
     print(rmse_table(doc, title=f"run {run}: scenario {scenario.name}, noise {scenario.noise.kind}"))
     log.info(
         "wrote %s (in flight %s; %.2f s of CPU after it for the scene and files)",
-        out / run / "metrics.json",
+        run_dir / "metrics.json",
         in_flight,
         time.process_time() - flown_s,
     )

@@ -108,3 +108,54 @@ def test_up_compiled_fills_the_cache_first_and_agents_compile_nothing(tmp_path: 
     assert "VM instead" not in logs
     doc = json.loads((tmp_path / "cc" / "metrics.json").read_text())
     assert doc["tracking_rmse_m"] < 1e-3
+
+
+def test_two_ups_at_once_in_one_directory_make_two_complete_separate_runs(tmp_path: Path) -> None:
+    """Started together, with no certificates yet: one CA made under the lock, two run names
+    (a random tag beside the second), two complete flights."""
+    env = {k: v for k, v in os.environ.items() if k != "QUAD_FORMATION_PKI"}  # ./pki, made by both
+    cmd = [sys.executable, "-m", "mission.cli", "up", "--noise", "none", "--duration", "1", "--quiet"]
+    procs = [
+        subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        for _ in range(2)
+    ]
+    try:
+        outs = [p.communicate(timeout=180) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    runs = sorted((tmp_path / "runs").iterdir())
+    assert len(runs) == 2, runs
+    for run in runs:
+        assert json.loads((run / "metrics.json").read_text())["steps"] == 20, run
+        assert read_log(run / "flight.mcap").complete, run
+
+
+def test_the_card_commands_run_twice_keep_both_flight_logs(tmp_path: Path) -> None:
+    """The design card's commands default to --run mission: the second flight is recorded
+    into runs/mission.2, the first is never truncated; `formation up --run mission` then
+    refuses the name instead of reading the wrong run."""
+    from mission.launcher import Mission, free_port, mission_commands
+
+    for flight in (1, 2):
+        port = free_port()
+        specs = mission_commands(
+            ("leader", "f1", "f2"),
+            scenario_args=("--noise", "none", "--duration", "1"),
+            port=port,
+            out=str(tmp_path / "runs"),
+        )
+        with Mission(specs, tmp_path / f"logs-{flight}", port) as mission:
+            mission.wait(120)
+        assert set(mission.stop().values()) == {0}, flight
+    first, second = tmp_path / "runs" / "mission", tmp_path / "runs" / "mission.2"
+    for run in (first, second):
+        assert read_log(run / "flight.mcap").complete and (run / "metrics.json").exists(), run
+    second_log = (tmp_path / "logs-2" / "logger.log").read_text()
+    assert "holds a flight already: recording this one into" in second_log
+    up = [sys.executable, "-m", "mission.cli", "up", "--run", "mission", "--out", str(tmp_path / "runs")]
+    out = subprocess.run(up, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "holds a flight already" in out.stderr, out.stderr
