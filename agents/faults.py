@@ -5,6 +5,10 @@ moved by an offset eased in over a while (dynamically plausible, with its own le
 certificate and keys): what the others' relative sensors must catch (agents/separation.py).
 ``python -m agents.run --lie-plans DZ:FROM_S:EASE_S`` flies it on the bus; ``formation
 sim``'s closed loop takes the same value (``run_closed_loop(broadcast=lie.told)``).
+
+:class:`LeadClaim`: a compromised agent that claims the lead (``leader/<itself>/<term>``,
+and its own vacancy vote for the term before) while it flies honestly on; what the
+leadership rule must ignore (common/succession.py).  ``--claim-lead WHEN:TERM``.
 """
 
 from __future__ import annotations
@@ -40,6 +44,47 @@ class PlanLie:
         states = plan.states.copy()
         states[:, POSITION[1]] += self.size_m(step)
         return Plan(plan.agent, plan.step, states, plan.position_sigma_m)
+
+
+@dataclass(frozen=True)
+class LeadClaim:
+    """Claim the lead for ``term``, with a vacancy vote for ``term - 1``, at ``at_s`` (s of
+    flight time) or, with ``at_s`` None, the moment the session opens (before the agents
+    that start after it settle).  Only the tokens: the agent's own view follows the rule."""
+
+    term: int
+    at_s: float | None
+
+    def due(self, step: int, dt_s: float) -> bool:
+        """Whether the claim is due at ``step`` (a flight-time claim)."""
+        return self.at_s is not None and step * dt_s >= self.at_s
+
+
+@dataclass(frozen=True)
+class Faults:
+    """What an agent is told to get wrong (fault injection); nothing by default."""
+
+    fail_steps: frozenset[int] = frozenset()
+    """Steps whose solve is treated as failed."""
+    lie: tuple[float, float, float] | None = None
+    """:class:`PlanLie`'s (dz m, from s, ease s)."""
+    claim: LeadClaim | None = None
+
+
+NO_FAULTS = Faults()
+
+
+def parse_claim(text: str) -> LeadClaim:
+    """``"start:1"`` or ``"2:999999999"`` -> LeadClaim (when: ``start`` or s of flight time)."""
+    when, _, term = text.partition(":")
+    try:
+        at_s = None if when == "start" else float(when)
+        value = int(term)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not WHEN:TERM like start:1 or 2.0:7: {text!r}") from None
+    if value < 1 or (at_s is not None and at_s < 0):
+        raise argparse.ArgumentTypeError(f"TERM must be >= 1 and WHEN >= 0: {text!r}")
+    return LeadClaim(value, at_s)
 
 
 def parse_lie(text: str) -> tuple[float, float, float]:

@@ -1,12 +1,15 @@
-"""Who leads, agreed without a vote: terms, a quorum and the succession order
+"""Who leads: terms, a quorum, the succession order and vacancy votes
 (common/succession.py has the rule).
 
 The leader holds a liveliness token ``formation/<run>/leader/<id>/<term>``.  When the
-leader leaves (its tokens vanish), every agent computes the same next claim: the next
-live agent after it in the scenario's succession order, for the next term, if a quorum
-of agents is alive.  That successor declares its token; the others follow it.  An agent
-that starts late (or comes back) takes the best claim in the tokens' history and joins
-as a follower.  Once settled, it takes only the claims the rule lets stand; a leader
+leader leaves (its ``alive`` token vanishes), every agent that saw it go votes the vacancy
+(``vote/<id>/<term>``) and computes the same next claim: the next live agent after it in
+the scenario's succession order, for the next term, if a quorum of agents is alive.  That
+successor declares its token; the others follow it.  A later term stands only with a
+quorum of live votes for the term before it, so no agent takes the lead from a live
+leader.  An agent that starts late (or comes back) takes the best admissible claim in the
+tokens' history and joins as a follower.  Once settled, it takes only the claims the rule
+lets stand (reconsidered as votes arrive: a claim may come before its votes); a leader
 that sees a better claim than its own (it was cut off while the majority moved on)
 withdraws its token and follows.
 """
@@ -16,16 +19,20 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 
 import zenoh
 
+from common import wire
 from common.bus import Keys
 from common.presence import Presence
-from common.succession import Claim, better, next_claim, stands
+from common.succession import Claim, Vote, admissible, better, next_claim, stands
+from common.throttle import LogThrottle, held_note
 
 
 class Leadership:
-    """This agent's view of the current leader; thread-safe."""
+    """This agent's view of the current leader; thread-safe.  ``reject`` counts a token
+    whose key is not a claim or a vote (RejectCounter.reject)."""
 
     def __init__(
         self,
@@ -35,6 +42,7 @@ class Leadership:
         succession: tuple[str, ...],
         presence: Presence,
         log: logging.Logger,
+        reject: Callable[[str, wire.WireError], None] | None = None,
     ) -> None:
         self._session = session
         self._keys = keys
@@ -42,18 +50,27 @@ class Leadership:
         self._succession = succession
         self._presence = presence
         self._log = log
+        self._reject = reject or (lambda where, error: None)
+        self._throttle = LogThrottle()
         self._lock = threading.Lock()
         self._current = Claim(0, succession[0])
         # the last claim seen live and taken: _current may be one computed but not yet seen
         # (the successor's), which a cut-off agent may compute from a stale view
         self._confirmed = self._current
+        self._seen = False  # a joining view has taken an admissible claim of the history
         self._live: set[Claim] = set()  # leader tokens seen alive
+        self._votes: set[Vote] = set()  # vote tokens seen alive
+        self._ignored: set[Claim] = set()  # live claims ignored (each counted once)
         self._token: zenoh.LivelinessToken | None = None
         self._mine: Claim | None = None
+        self._my_votes: dict[int, zenoh.LivelinessToken] = {}
         self._frozen = False
         self._settled = False
         self.ignored_claims = 0
-        self._sub = session.liveliness().declare_subscriber(keys.leaders, self._sample, history=True)
+        # votes first: a claim's votes are then mostly in before the claim itself
+        liveliness = session.liveliness()
+        self._vote_sub = liveliness.declare_subscriber(keys.votes, self._vote_sample, history=True)
+        self._sub = liveliness.declare_subscriber(keys.leaders, self._sample, history=True)
 
     def current(self) -> str:
         with self._lock:
@@ -66,12 +83,12 @@ class Leadership:
 
     def settle(self, wait_s: float = 0.5) -> None:
         """At start: learn an existing leader from the tokens' history, or claim the lead if
-        this agent is first in succession and nobody holds it."""
+        this agent is first in succession and no admissible claim is held."""
         deadline = time.monotonic() + wait_s
         try:
             while time.monotonic() < deadline:
                 with self._lock:
-                    if self._live:
+                    if self._seen:
                         return
                 time.sleep(0.02)
             self._claim_if_mine()
@@ -98,63 +115,129 @@ class Leadership:
             self._frozen = True
 
     def departed(self, name: str) -> None:
-        """``name``'s liveliness (its ``alive/`` token) is gone: if it led, pass the lead on
-        (with a quorum).  A leader token going is no departure: its holder withdrew it."""
+        """``name``'s liveliness (its ``alive/`` token) is gone: if it led, vote the vacancy
+        and pass the lead on (with a quorum).  A leader token going is no departure: its
+        holder withdrew it."""
         with self._lock:
             if name != self._current.agent or self._frozen:
                 return
+            term = self._current.term
             alive = (self._presence.alive() | {self._me}) - {name}
             nxt = next_claim(self._current, self._succession, alive)
-            if nxt is None:
-                self._log.warning("leader %s left; no quorum of agents here: nobody takes the lead", name)
-                return
-            self._current = nxt
+            if nxt is not None:
+                self._current = nxt
+        self._vote(term)
+        if nxt is None:
+            self._log.warning("leader %s left; no quorum of agents here: nobody takes the lead", name)
+            return
         self._log.info("leader %s left; %s leads now (term %d)", name, nxt.agent, nxt.term)
         self._claim_if_mine()
 
-    def _sample(self, sample: zenoh.Sample) -> None:
-        claim = self._keys.claim_of(str(sample.key_expr))
-        if claim is None or claim.agent not in self._succession:
-            return
-        if sample.kind != zenoh.SampleKind.PUT:
-            with self._lock:
-                self._live.discard(claim)
+    def arrived(self, name: str) -> None:
+        """``name``'s liveliness is back: if it is the leader this agent still follows (a
+        partition healed before anyone took the lead), withdraw the vacancy vote."""
+        with self._lock:
+            if name != self._current.agent:
+                return
+            token = self._my_votes.pop(self._current.term, None)
+        if token is not None:
+            token.undeclare()
+            self._log.info("leader %s is back: vacancy vote withdrawn", name)
+
+    def _vote(self, term: int) -> None:
+        with self._lock:
+            if term in self._my_votes:
+                return
+        token = self._session.liveliness().declare_token(self._keys.vote(Vote(term, self._me)))
+        with self._lock:
+            self._my_votes[term] = token
+
+    def _vote_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        vote = self._keys.vote_of(key)
+        if vote is None or vote.agent not in self._succession:
+            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+                self._reject("vote", wire.WireError("malformed_key", key))
             return
         with self._lock:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._votes.discard(vote)
+                return
+            self._votes.add(vote)
+            waiting = sorted(self._live - {self._current}, key=self._rank, reverse=True)
+        for claim in waiting:  # a claim that came before its votes may stand now
+            if self._consider(claim):
+                break
+
+    def _rank(self, claim: Claim) -> tuple[int, int]:
+        return (claim.term, -self._succession.index(claim.agent))
+
+    def _sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        claim = self._keys.claim_of(key)
+        if claim is None or claim.agent not in self._succession:
+            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+                self._reject("leader", wire.WireError("malformed_key", key))
+            return
+        with self._lock:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._live.discard(claim)
+                self._ignored.discard(claim)
+                return
             self._live.add(claim)
-            if not self._settled:  # joining: the best claim of the history
-                taken = self._current == Claim(0, self._succession[0]) or better(
-                    claim, self._current, self._succession
+        self._consider(claim)
+
+    def _consider(self, claim: Claim) -> bool:
+        """Take ``claim`` if the rule lets it stand (True), else ignore it (counted once)."""
+        with self._lock:
+            if claim not in self._live:
+                return False
+            if not self._settled:  # joining: the best admissible claim of the history
+                taken = admissible(claim, self._succession, self._votes) and (
+                    not self._seen or claim == self._current or better(claim, self._current, self._succession)
                 )
             else:
                 alive = self._presence.alive()
-                taken = claim == self._current or stands(claim, self._confirmed, self._succession, alive)
+                # the claim it computed itself from a vacancy it saw needs no one else's vote
+                taken = claim == self._current or stands(
+                    claim, self._confirmed, self._succession, alive, self._votes
+                )
             changed = taken and claim != self._current
+            first_ignored = not taken and claim not in self._ignored
             if taken:
                 self._current = self._confirmed = claim
-            else:
+                self._seen = True
+                self._ignored.discard(claim)
+            elif first_ignored:
+                self._ignored.add(claim)
                 self.ignored_claims += 1
             withdraw = changed and self._mine is not None and self._mine != claim
             token = self._token if withdraw else None
             if withdraw:
                 self._token, self._mine = None, None
+            current = self._current
         if token is not None:
             token.undeclare()
             self._log.warning("withdrawing my claim: %s leads (term %d)", claim.agent, claim.term)
         if changed:
             self._log.info("%s leads the formation (term %d)", claim.agent, claim.term)
-        elif not taken:
+        elif first_ignored and (held := self._throttle.due(claim.agent)) is not None:
             self._log.warning(
-                "ignoring %s's claim to lead (term %d): %s leads (term %d)",
+                "ignoring %s's claim to lead (term %d): %s leads (term %d)%s",
                 claim.agent,
                 claim.term,
-                self._current.agent,
-                self._current.term,
+                current.agent,
+                current.term,
+                held_note(held),
             )
+        return taken
 
     def close(self) -> None:
         self._sub.undeclare()  # first: our own token's departure is no handover
+        self._vote_sub.undeclare()
         with self._lock:
             token, self._token = self._token, None
-        if token is not None:
-            token.undeclare()
+            votes, self._my_votes = list(self._my_votes.values()), {}
+        for t in [token, *votes]:
+            if t is not None:
+                t.undeclare()

@@ -19,7 +19,7 @@ import numpy as np
 import zenoh
 
 from agents.controller import AgentController, Decision
-from agents.faults import PlanLie, parse_lie
+from agents.faults import NO_FAULTS, Faults, LeadClaim, PlanLie, parse_claim, parse_lie
 from agents.leadership import Leadership
 from agents.plan_book import KEEP_STEPS, PlanBook
 from agents.step_budget import StepBudget
@@ -33,6 +33,7 @@ from common.plan import Plan
 from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
+from common.succession import Claim, Vote
 
 MEASUREMENT_QUEUE = 64
 ASK_TIMEOUT_S = 1.0
@@ -50,20 +51,22 @@ class AgentProcess:
         self,
         ctx: ProcessContext,
         agent: str,
-        fail_steps: frozenset[int] = frozenset(),
-        lie: tuple[float, float, float] | None = None,
+        faults: Faults = NO_FAULTS,
     ) -> None:
         """Declare everything on ``ctx`` and get ready for step 0 (warm solve, leadership,
-        first subscriptions); ``fail_steps`` are steps whose solve is treated as failed
-        (fault injection)."""
+        first subscriptions); ``faults``: what it is told to get wrong (fault injection)."""
         scenario = ctx.scenario
         self.ctx = ctx
         self.log = ctx.log
         self.agent = agent
-        self.fail_steps = fail_steps
+        self.fail_steps = faults.fail_steps
         dt = ctx.scenario.time.dt_s
-        self.lie = None if lie is None else PlanLie(*lie, dt_s=dt, agent=agent)
+        self.lie = None if faults.lie is None else PlanLie(*faults.lie, dt_s=dt, agent=agent)
         """Fault injection: the plans we broadcast are moved (a compromised agent)."""
+        self.false_claim = faults.claim
+        """Fault injection: a claim to lead we have no vacancy for (a compromised agent)."""
+        if self.false_claim is not None and self.false_claim.at_s is None:
+            self._claim_falsely(self.false_claim)
         self.ctl = AgentController(scenario, agent)
         self.expect = wire.Expect(
             frozenset(scenario.agents.ids),
@@ -91,7 +94,7 @@ class AgentProcess:
         self.presence = Presence(ctx.session, ctx.keys, on_change=self._presence_changed)
         ctx.on_close(self.presence.undeclare)
         self.leadership = Leadership(
-            ctx.session, ctx.keys, agent, scenario.succession(), self.presence, ctx.log
+            ctx.session, ctx.keys, agent, scenario.succession(), self.presence, ctx.log, self.rejects.reject
         )
         ctx.on_close(self.leadership.close)
         ctx.subscribe(ctx.keys.of(wire.Measurement, agent), self._on_measurement)
@@ -212,7 +215,15 @@ class AgentProcess:
         """Fault injection: the step's solve is treated as failed, the safe control flown."""
         return self.ctl.failed_step(m.step, "injected solver failure")
 
+    def _claim_falsely(self, claim: LeadClaim) -> None:
+        self.false_claim = None
+        self.log.warning("fault injection: claiming the lead for term %d with no vacancy", claim.term)
+        self.ctx.token(self.ctx.keys.leader(Claim(claim.term, self.agent)))
+        self.ctx.token(self.ctx.keys.vote(Vote(claim.term - 1, self.agent)))
+
     def _publish(self, step: int, decision: Decision) -> None:
+        if self.false_claim is not None and self.false_claim.due(step, self.ctx.scenario.time.dt_s):
+            self._claim_falsely(self.false_claim)
         res = decision.result
         told = decision.plan if self.lie is None else self.lie.told(step, decision.plan)
         self._broadcast(step, told.states, prior=False, sigma_m=told.position_sigma_m)
@@ -289,7 +300,9 @@ class AgentProcess:
         self.watch.changed(name, arrived)
         if name in self.ctl.plan_sources:
             self.log.info("%s %s", name, "joined" if arrived else "left")
-        if not arrived:
+        if arrived:
+            self.leadership.arrived(name)
+        else:
             self.leadership.departed(name)
         self.book.wake()
 
@@ -365,15 +378,13 @@ class AgentProcess:
 def fly(
     ctx: ProcessContext,
     agent: str,
-    fail_steps: frozenset[int] = frozenset(),
-    lie: tuple[float, float, float] | None = None,
+    faults: Faults = NO_FAULTS,
 ) -> int:
     """The agent's process body: fly until the plant announces the end or a signal."""
-    proc = AgentProcess(ctx, agent, fail_steps, lie)
-    if lie is not None:
-        ctx.log.warning(
-            "fault injection: broadcasting plans moved %.2f m in z from t = %.1f s", lie[0], lie[1]
-        )
+    proc = AgentProcess(ctx, agent, faults)
+    if faults.lie is not None:
+        dz, start = faults.lie[:2]
+        ctx.log.warning("fault injection: broadcasting plans moved %.2f m in z from t = %.1f s", dz, start)
     role = "leader" if proc.ctl.is_leader else "follower"
     ctx.log.info(
         "ready as %s of %r (run %s, plan sources %s)",
@@ -404,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
         "agents.run",
         build_parser(),
         lambda a: a.agent,
-        lambda ctx, a: fly(ctx, a.agent, a.fail_solves, a.lie_plans),
+        lambda ctx, a: fly(ctx, a.agent, Faults(a.fail_solves, a.lie_plans, a.claim_lead)),
         argv,
         check=lambda a, scenario: check_agent(a.agent, scenario),
     )
@@ -435,6 +446,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DZ_M:FROM_S:EASE_S",
         help="fault injection: a compromised agent that flies honestly but broadcasts its plans "
         "moved DZ_M in z, eased in from FROM_S over EASE_S, e.g. --lie-plans=-0.6:2:2",
+    )
+    parser.add_argument(
+        "--claim-lead",
+        type=parse_claim,
+        default=None,
+        metavar="WHEN:TERM",
+        help="fault injection: a compromised agent that flies honestly but claims the lead for TERM "
+        "(and votes the term before it vacant) at WHEN (s of flight time, or 'start': as soon as its "
+        "session opens), e.g. --claim-lead 2:1",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser

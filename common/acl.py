@@ -7,7 +7,8 @@ certificates, so every process and the router load the same rules, never hand-co
 
 - plant: puts ``measurement/*``, ``truth/*``, ``event``; serves and answers ``scenario``;
   token ``alive/plant``; is sent ``control/*``.
-- agent X: puts ``plan/X``, ``control/X``, ``estimate/X``; tokens ``alive/X``, ``leader/X/<term>``;
+- agent X: puts ``plan/X``, ``control/X``, ``estimate/X``; tokens ``alive/X``, ``leader/X/<term>``,
+  ``vote/X/<term>`` (its vacancy votes, common/succession.py);
   asks ``scenario`` and ``plans/*``; serves and answers ``plans/X`` (the plans it holds); is sent
   ``measurement/X``, ``plan/*``, ``event``.
 - logger: puts ``metrics``; token ``alive/logger``; asks ``scenario``; is sent everything.
@@ -67,7 +68,7 @@ def _may_read(identity: str, agents: tuple[str, ...]) -> list[str]:
 
 def _tokens(identity: str, agents: tuple[str, ...]) -> list[str]:
     own = _keys(f"alive/{identity}")
-    return own + (_keys(f"leader/{identity}/*") if identity in agents else [])
+    return own + (_keys(f"leader/{identity}/*", f"vote/{identity}/*") if identity in agents else [])
 
 
 def _subject(identity: str, session_ids: Mapping[str, str]) -> dict[str, Any]:

@@ -23,7 +23,7 @@ import zenoh
 from common.acl import access_control
 from common.errors import SetupError
 from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir
-from common.succession import Claim
+from common.succession import Claim, Vote
 from common.wire import KINDS
 
 DEFAULT_PORT = 7447
@@ -157,10 +157,31 @@ class Keys:
 
     def claim_of(self, key: str) -> Claim | None:
         """The claim a ``leader/<agent>/<term>`` token stands for (None: not one)."""
-        agent, _, term = str(key).removeprefix(f"{self.prefix}/leader/").partition("/")
-        if not term.isdigit() or len(term) > 9:
+        parsed = self._token_of("leader", key)
+        return None if parsed is None else Claim(parsed[1], parsed[0])
+
+    def vote(self, vote: Vote) -> str:
+        """The liveliness token of a vacancy vote: ``vote/<agent>/<term>``."""
+        return f"{self.prefix}/vote/{vote.agent}/{vote.term}"
+
+    @property
+    def votes(self) -> str:
+        """Every vacancy vote."""
+        return f"{self.prefix}/vote/*/*"
+
+    def vote_of(self, key: str) -> Vote | None:
+        """The vote a ``vote/<agent>/<term>`` token stands for (None: not one)."""
+        parsed = self._token_of("vote", key)
+        return None if parsed is None else Vote(parsed[1], parsed[0])
+
+    def _token_of(self, topic: str, key: str) -> tuple[str, int] | None:
+        """(agent, term) of a ``<topic>/<agent>/<term>`` token: the term 1-9 ASCII digits
+        (``str.isdigit`` alone admits "²", which ``int`` refuses); None otherwise."""
+        rest = str(key).removeprefix(f"{self.prefix}/{topic}/")
+        agent, _, term = rest.partition("/")
+        if not (agent and 0 < len(term) <= 9 and term.isascii() and term.isdigit()):
             return None
-        return Claim(int(term), agent)
+        return agent, int(term)
 
     def all(self, topic: str) -> str:
         """Every name under ``topic`` (message kinds: use :meth:`every`)."""

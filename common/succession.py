@@ -1,20 +1,29 @@
-"""Who may lead: terms and the scenario's succession order, agreed without a vote
+"""Who may lead: terms, the scenario's succession order and the vacancy votes
 (agents/leadership.py acts on it; the logger records by it).
 
 The rule (docs/architecture.md, "Leadership"):
 
 - A claim is (term, agent), held as the liveliness token ``leader/<agent>/<term>``.  The
-  first leader of a flight claims term 0.
+  first leader of a flight, the first of the succession order, claims term 0; a term-0
+  claim by anyone else is never genuine.
+- An agent that loses the liveliness of the leader it follows (term t) **votes** the
+  vacancy: the liveliness token ``vote/<itself>/<t>``, which only its own certificate may
+  declare.  It withdraws the vote if that leader comes back while it still follows it
+  (a partition that healed before anyone took the lead).
 - When the leader is gone, the next live agent after it in the succession order claims
   the next term, but only if it sees a **quorum**: more than half of the deployment's
   agents alive (itself included).  A partitioned minority therefore never claims, and
   cannot override the majority's leader when the partition heals.
-- A settled view takes a claim that is (a) the one it holds, (b) of the same term by an
-  agent earlier in the succession order (two successors that claimed at once: the earlier
-  wins), or (c) of a later term by the successor of the leader it holds (the lead passed
-  while it could not see it: a partition healing, an agent coming back).  Anything else
-  is ignored and counted: an older term (a leader returning from a minority), or a claim
-  without a vacancy (an agent's own certificate lets it declare ``leader/<itself>/*``).
+- A term t >= 1 is **admissible** only with a quorum of live votes for t - 1 (Raft's
+  pre-vote): the lead changes hands only when a majority has itself lost the leader, so a
+  compromised successor cannot seize it from a live leader, before the start or after.
+- A settled view takes an admissible claim that is (a) the one it holds, (b) of the same
+  term by an agent earlier in the succession order (two successors that claimed at once:
+  the earlier wins), or (c) of a later term by the successor of the leader it holds (the
+  lead passed while it could not see it: a partition healing, an agent coming back).  A
+  joining view takes the best admissible claim of the history.  Anything else is ignored
+  and counted: an older term (a leader returning from a minority), or a claim without a
+  vacancy (an agent's own certificate lets it declare ``leader/<itself>/*``).
 - A claimant that takes a better claim than its own withdraws its token at once.
 """
 
@@ -30,6 +39,27 @@ class Claim:
 
     term: int
     agent: str
+
+
+@dataclass(frozen=True)
+class Vote:
+    """``agent`` has lost the liveliness of the leader of ``term``."""
+
+    term: int
+    agent: str
+
+
+def vacant(term: int, votes: Iterable[Vote], succession: tuple[str, ...]) -> bool:
+    """Whether a quorum of the deployment's agents votes the leader of ``term`` gone."""
+    return quorum(succession, {v.agent for v in votes if v.term == term})
+
+
+def admissible(claim: Claim, succession: tuple[str, ...], votes: Iterable[Vote]) -> bool:
+    """Whether ``claim`` can be genuine: the first leader's term 0, or a later term whose
+    vacancy (of the term before it) a quorum has voted."""
+    if claim.term == 0:
+        return claim.agent == succession[0]
+    return vacant(claim.term - 1, votes, succession)
 
 
 def successor(succession: tuple[str, ...], gone: str, alive: Iterable[str]) -> str | None:
@@ -54,10 +84,18 @@ def better(a: Claim, b: Claim, succession: tuple[str, ...]) -> bool:
     return succession.index(a.agent) < succession.index(b.agent)
 
 
-def stands(claim: Claim, current: Claim, succession: tuple[str, ...], alive: Iterable[str]) -> bool:
+def stands(
+    claim: Claim,
+    current: Claim,
+    succession: tuple[str, ...],
+    alive: Iterable[str],
+    votes: Iterable[Vote],
+) -> bool:
     """Whether a settled view that holds ``current`` takes ``claim`` (the module's rule)."""
     if claim == current:
         return True
+    if not admissible(claim, succession, votes):
+        return False
     if claim.term == current.term:
         return better(claim, current, succession)
     if claim.term < current.term:
@@ -73,3 +111,15 @@ def next_claim(current: Claim, succession: tuple[str, ...], alive: Iterable[str]
     if nxt is None or not quorum(succession, alive):
         return None
     return Claim(current.term + 1, nxt)
+
+
+def best_admissible(
+    claims: Iterable[Claim], succession: tuple[str, ...], votes: Iterable[Vote]
+) -> Claim | None:
+    """What a joining view takes from the history: the best admissible claim (None: none)."""
+    votes = tuple(votes)
+    best = None
+    for claim in claims:
+        if admissible(claim, succession, votes) and (best is None or better(claim, best, succession)):
+            best = claim
+    return best

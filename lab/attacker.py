@@ -2,7 +2,8 @@
 the project's codec).  It tries to read everything of a run and to fly it (forged
 controls, plans, measurements and truth of other agents, an end event, leader tokens),
 then writes what it achieved as JSON.  It declares ``alive/f2`` at once and the leader
-tokens ``leader/f1/1``, ``leader/f2/1`` (term 1: the next) after ``--lead-after`` seconds.
+tokens ``leader/f1/1``, ``leader/f2/1`` (term 1: the next) after ``--lead-after`` seconds
+(with ``--claims N`` f2's terms 1..N too, and a term "²" that is no number).
 
     python -m lab.attacker ENDPOINT RUN SECONDS REPORT [--ca CA] [--cert PEM --key KEY] [--flood AGENT]
 
@@ -153,6 +154,9 @@ def main() -> None:
     parser.add_argument(
         "--lead-after", type=float, default=0.0, metavar="S", help="claim the lead for f1 and f2 after S s"
     )
+    parser.add_argument(
+        "--claims", type=int, default=1, metavar="N", help="with --lead-after: f2 claims terms 1..N (and '²')"
+    )
     parser.add_argument("--after", type=float, default=0.0, metavar="S", help="connect only after S s")
     parser.add_argument("--zid", help="the Zenoh session id to claim (default: a random one)")
     parser.add_argument("--flood", metavar="AGENT", help="only flood plan/AGENT as fast as possible")
@@ -200,9 +204,10 @@ def main() -> None:
         while time.monotonic() < deadline:
             if claim_at is not None and time.monotonic() >= claim_at:
                 liveliness = session.liveliness()
-                tokens += [
-                    liveliness.declare_token(f"formation/{args.run}/leader/{a}/1") for a in ("f1", "f2")
-                ]
+                keys = [f"formation/{args.run}/leader/{a}/1" for a in ("f1", "f2")]
+                keys += [f"formation/{args.run}/leader/f2/{term}" for term in range(2, args.claims + 1)]
+                keys += [f"formation/{args.run}/leader/f2/\u00b2"] if args.claims > 1 else []
+                tokens += [liveliness.declare_token(k) for k in keys]
                 claim_at = None
             for key, payload in forged(args.run, step % 200):
                 session.put(key, payload)

@@ -111,6 +111,8 @@ class Mission:
     port: int
     hub_host: str = "127.0.0.1"
     """Where the hub (router or plant) listens: waited for before the rest start."""
+    gates: dict[str, Callable[[], None]] = field(default_factory=dict)
+    """Name -> a call that blocks, after that process is started, until the rest may start."""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     _files: list = field(default_factory=list)
 
@@ -130,6 +132,8 @@ class Mission:
             hub_down = spec is self.specs[0] and not wait_listening(tcp, 30)
             if hub_down:
                 raise RuntimeError(f"{spec.name} did not listen on port {self.port}; see its log")
+            if spec.name in self.gates:
+                self.gates[spec.name]()
         return self
 
     def wait(self, timeout_s: float, on_tick=None) -> dict[str, int | None]:

@@ -30,7 +30,8 @@ from common.model import NU, NX, POSITION
 from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
-from common.succession import Claim, stands
+from common.succession import Claim, Vote, stands
+from common.throttle import LogThrottle, held_note
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
 from recorder.flight_log import FlightLog, claim_run_dir, json_safe
 from recorder.live_view import DEFAULT_PORT, LiveView
@@ -93,6 +94,10 @@ class Recorder:
         """Who is alive, to check leadership claims against: the Presence that calls
         :meth:`on_presence`, made once this recorder exists."""
         self.ignored_claims = 0
+        self._claims: set[Claim] = set()  # leader tokens alive
+        self._votes: set[Vote] = set()  # vote tokens alive
+        self._ignored: set[Claim] = set()  # live claims ignored (each counted once)
+        self._throttle = LogThrottle()
 
     def handler(self, cls: type, keys: Keys):
         """The subscriber callback for messages of class ``cls``."""
@@ -171,39 +176,75 @@ class Recorder:
 
     def on_leader(self, sample: zenoh.Sample, keys: Keys) -> None:
         """A claim to lead came: record a handover (with its term) when it stands by the
-        rule of common/succession.py; ignore and count one that does not.  (A claim going
-        is no handover: the successor's claim is.)"""
-        claim = keys.claim_of(str(sample.key_expr))
+        rule of common/succession.py; ignore and count one that does not (each once).  (A
+        claim going is no handover: the successor's claim is.)"""
+        key = str(sample.key_expr)
+        claim = keys.claim_of(key)
         if claim is None or claim.agent not in self.scenario.agents.ids:
+            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+                self.rejects.reject("leader", wire.WireError("malformed_key", key))
             return
-        if sample.kind != zenoh.SampleKind.PUT:
+        with self.lock:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._claims.discard(claim)
+                self._ignored.discard(claim)
+                return
+            self._claims.add(claim)
+        self._consider_claim(claim)
+
+    def on_vote(self, sample: zenoh.Sample, keys: Keys) -> None:
+        """A vacancy vote came or went: a claim that came before its votes may stand now."""
+        key = str(sample.key_expr)
+        vote = keys.vote_of(key)
+        if vote is None or vote.agent not in self.scenario.agents.ids:
+            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+                self.rejects.reject("vote", wire.WireError("malformed_key", key))
             return
+        succession = self.scenario.succession()
+        with self.lock:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._votes.discard(vote)
+                return
+            self._votes.add(vote)
+            rank = lambda c: (c.term, -succession.index(c.agent))  # noqa: E731 - best first
+            waiting = sorted(self._claims - {self._leader}, key=rank, reverse=True)
+        for claim in waiting:
+            if self._consider_claim(claim):
+                break
+
+    def _consider_claim(self, claim: Claim) -> bool:
         alive = self.presence.alive() if self.presence is not None else frozenset()
         with self.lock:
-            if claim == self._leader:
-                return
-            if self.end is not None or not stands(claim, self._leader, self.scenario.succession(), alive):
-                self.ignored_claims += 1
-                ignored = self._leader
-            else:
-                ignored = None
+            if claim == self._leader or claim not in self._claims:
+                return claim == self._leader
+            succession = self.scenario.succession()
+            taken = self.end is None and stands(claim, self._leader, succession, alive, self._votes)
+            first_ignored = not taken and claim not in self._ignored
+            if taken:
                 self._leader = claim
                 step = self._last_truth_step
                 record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": claim.agent}
                 self.handovers.append(record | {"term": claim.term})
-        if ignored is not None:
-            self.log.warning(
-                "ignoring %s's claim to lead (term %d): %s leads (term %d)",
-                claim.agent,
-                claim.term,
-                ignored.agent,
-                ignored.term,
-            )
-            return
+            elif first_ignored:
+                self._ignored.add(claim)
+                self.ignored_claims += 1
+            current = self._leader
+        if not taken:
+            if first_ignored and (held := self._throttle.due(claim.agent)) is not None:
+                self.log.warning(
+                    "ignoring %s's claim to lead (term %d): %s leads (term %d)%s",
+                    claim.agent,
+                    claim.term,
+                    current.agent,
+                    current.term,
+                    held_note(held),
+                )
+            return False
         self.log.info("handover at step %d: %s leads (term %d)", step, claim.agent, claim.term)
         if self.flight is not None:
             event = wire.Event("handover", step, {"leader": claim.agent, "term": claim.term})
             self.flight.write_message(event, self.scenario.time.dt_s)
+        return True
 
     def sync_if_due(self) -> None:
         """Flush and fsync the flight log once per simulated second of truth received.
@@ -406,7 +447,9 @@ def record_run(
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
-    ctx.hold(ctx.session.liveliness().declare_subscriber(keys.leaders, lambda s: rec.on_leader(s, keys)))
+    liveliness = ctx.session.liveliness()
+    ctx.hold(liveliness.declare_subscriber(keys.votes, lambda s: rec.on_vote(s, keys), history=True))
+    ctx.hold(liveliness.declare_subscriber(keys.leaders, lambda s: rec.on_leader(s, keys)))
     pub_metrics = ctx.publisher(keys.metrics)
     ctx.token(keys.alive(names.LOGGER))
     log.info("recording run %s into %s", run, run_dir)

@@ -7,7 +7,7 @@ import dataclasses
 import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,8 +105,11 @@ def spawn(tmp_path: Path) -> Iterator:
         scenario_file: Path | None = None,
         insecure: bool = False,
         without: tuple[str, ...] = (),
+        first: tuple[str, Callable[[int, str], None]] | None = None,
     ) -> MissionRun:
-        """``without``: processes not started (something else takes their place)."""
+        """``without``: processes not started (something else takes their place); ``first``:
+        (a process, a gate): that process starts right after the plant and the logger, and
+        the rest once ``gate(port, run)`` returns."""
         port = free_port()
         run = f"it-{topology}-{port}"
         specs = mission_commands(
@@ -123,7 +126,13 @@ def spawn(tmp_path: Path) -> Iterator:
             extra["plant"] = (*extra.get("plant", ()), "--wait-for", OBSERVER)
         specs = [s for s in specs if s.name not in without]
         specs = [dataclasses.replace(s, argv=s.argv + extra.get(s.name, ())) for s in specs]
-        mission = Mission(specs, tmp_path / run / "logs", port)
+        gates = {}
+        if first is not None:
+            name, gate = first
+            early = [s for s in specs if s.name in (names.PLANT, names.LOGGER, name)]
+            specs = early + [s for s in specs if s not in early]
+            gates[name] = lambda: gate(port, run)
+        mission = Mission(specs, tmp_path / run / "logs", port, gates=gates)
         started.append(mission)
         mission.__enter__()
         if during is not None:

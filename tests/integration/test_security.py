@@ -169,14 +169,15 @@ def test_a_copied_certificate_cannot_speak_beside_the_process_it_was_issued_to(
 
 def test_f2_claiming_the_lead_without_a_vacancy_is_ignored(spawn, unhurried: Path, tmp_path: Path) -> None:
     """A compromised f2 (here: the attacker program in f2's place, with its certificate and
-    session id) declares leader/f2 while the leader is alive: the settled agents and the
-    logger ignore the claim, and the leader leads to the end (no handover).  Its puts of
-    control/f1, plan/leader, measurement/f1, truth/f1 and the end event, and its leader/f1
-    token, are denied by access control: none reaches a receiver (they carry no nonce, so
-    any that did would be counted as wrong_run)."""
+    session id) declares leader/f2 for 3,000 terms, and one term "²" that is no number, while
+    the leader is alive: the settled agents and the logger ignore every claim, the leader
+    leads to the end (no handover), and the flood makes a handful of log lines, not
+    thousands.  Its puts of control/f1, plan/leader, measurement/f1, truth/f1 and the end
+    event, and its leader/f1 token, are denied by access control: none reaches a receiver
+    (they carry no nonce, so any that did would be counted as wrong_run)."""
     report = tmp_path / "f2.json"
     # alive as f2 from the start (the plant waits for every agent), leading 2 s later
-    as_f2 = [*_copy_of_f2("bound"), "--lead-after", "2"]
+    as_f2 = [*_copy_of_f2("bound"), "--lead-after", "2", "--claims", "3000"]
     run = _beside_attacker(
         spawn, as_f2, 6, report, "peer", OVERRIDES, scenario_file=unhurried, without=("f2",)
     )
@@ -184,8 +185,62 @@ def test_f2_claiming_the_lead_without_a_vacancy_is_ignored(spawn, unhurried: Pat
     assert "ignoring f2's claim to lead" in run.log("f1")
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["handovers"] == [] and doc["leader"] == "leader", doc
-    assert doc["rejected_messages"] == {} and doc["plant_rejected_messages"] == {}, doc
-    assert "rejected none" in run.log("f1") and "rejected none" in run.log("leader")
+    assert doc["ignored_leader_claims"] == 3000, doc["ignored_leader_claims"]
+    assert doc["rejected_messages"] == {"leader:malformed_key": 1}, doc["rejected_messages"]
+    assert doc["plant_rejected_messages"] == {}, doc
+    for name in ("leader", "f1", "logger"):
+        warnings = [line for line in run.log(name).splitlines() if "WARNING" in line]
+        assert len(warnings) < 20, (name, len(warnings), warnings[:5])
+
+
+@pytest.mark.parametrize(("agent", "claim"), [("f1", "2:1"), ("f1", "1.5:999999999"), ("f2", "2:1")])
+def test_a_compromised_agent_claiming_the_lead_while_the_leader_lives_changes_nothing(
+    spawn, unhurried: Path, agent: str, claim: str
+) -> None:
+    """Its own process, with its own certificate, declares leader/<itself>/<term> and its
+    own vacancy vote while the leader flies on (f1 is the leader's successor): one vote is
+    no quorum, so nobody takes the claim, the leader leads to the end and the flight equals
+    a clean single-process run to 1e-9; the claim is ignored, counted and logged once."""
+    run = spawn("peer", OVERRIDES, scenario_file=unhurried, extra_args={agent: ("--claim-lead", claim)})
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    _assert_clean(run, unhurried)
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["leader"] == "leader" and doc["ignored_leader_claims"] == 1, doc
+    others = [a for a in ("leader", "f1", "f2") if a != agent]
+    for other in others:
+        assert f"ignoring {agent}'s claim to lead" in run.log(other), other
+        assert "leads the formation (term" not in run.log(other)
+    assert "withdrawing my claim" not in run.log("leader")
+
+
+def _forged_claim_visible(port: int, run: str) -> None:
+    """The gate of the next test: the rest start once f2's forged claim is in the mesh."""
+    with observer(port, run) as (session, _ready):
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if list(session.liveliness().get(f"formation/{run}/leader/f2/*", timeout=1.0)):
+                return
+            time.sleep(0.1)
+    raise AssertionError("f2 never declared its claim")
+
+
+def test_a_claim_forged_before_any_other_agent_starts_is_taken_by_nobody(spawn, unhurried: Path) -> None:
+    """f2 starts first and claims term 1 (with its own vote for term 0) before the leader
+    and f1 exist: joining, each takes only an admissible claim, so the leader claims term 0
+    as if f2's were not there, and the flight equals a clean run to 1e-9."""
+    run = spawn(
+        "peer",
+        OVERRIDES,
+        scenario_file=unhurried,
+        extra_args={"f2": ("--claim-lead", "start:1")},
+        first=("f2", _forged_claim_visible),
+    )
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    _assert_clean(run, unhurried)
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["leader"] == "leader" and doc["ignored_leader_claims"] == 1, doc
+    assert "leading the formation (term 0)" in run.log("leader")
+    assert "f2 leads" not in run.log("f1") and "f2 leads" not in run.log("leader")
 
 
 def test_a_recording_of_another_flight_replayed_into_this_one_is_rejected_and_counted(
