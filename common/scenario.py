@@ -502,11 +502,11 @@ class Obstacle:
 class SafetySpec:
     """Separation between agents (agents/separation.py, docs/architecture.md "Separation")."""
 
-    separation_m: float = 0.0
-    """Least centre-to-centre distance every agent keeps from every other (m); 0 (the
-    default, and paper.toml's) leaves the separation constraint out, and with it the other
-    agents' plans an agent needs; swap.toml and pillar.toml fly 0.3, and so does
-    ``--separation 0.3`` (docs/architecture.md, "Separation": why not yet by default)."""
+    separation_m: float = 0.3
+    """Least centre-to-centre distance every agent keeps from every other (m; the default,
+    and paper.toml's, about twice a Crazyflie-class vehicle's 0.13 m span); 0 leaves the
+    separation constraint out, and with it the other agents' plans an agent needs
+    (``--separation 0``: the paper's problem as published)."""
     confidence_sigmas: float = 4.0
     """The constraint is tightened by this many standard deviations of the two agents'
     combined position uncertainty along the separating normal (their filters' covariances,
