@@ -75,6 +75,7 @@ class AgentController:
         self.estimator = build_estimator(scenario, scenario.initial_states()[agent_id])
         self.estimate: Estimate | None = None
         self._applied: np.ndarray | None = None
+        self._later: np.ndarray | None = None
         self._observed_step: int | None = None
         self._last_plans: dict[str, Plan] = {}
         """The latest plan seen of every other agent (a silent one is still avoided) and our own."""
@@ -178,14 +179,17 @@ class AgentController:
         self, step: int, reading: np.ndarray, relative: dict[str, np.ndarray] | None = None
     ) -> Estimate:
         """Estimate the state at ``step`` from the sensors' ``reading`` (m,) and the control
-        applied since the last step observed (hover over any steps missed in between);
+        applied since the last step observed (over any steps missed in between, what the
+        plant flies then: the plan's later inputs, then hover);
         ``relative`` holds the relative sensor's (range m, bearing rad) to each other agent
         it reads at ``step`` (checked against their plans when the step is solved)."""
         self._relative = dict(relative or {})
         if self._observed_step is None and step > 0:
             self.estimator.restart(reading)  # joining in flight: no prior but the reading
         gap = 1 if self._observed_step is None else step - self._observed_step
-        self.estimate = self.estimator.step(reading, self._applied, gap, self.params.hover_input)
+        self.estimate = self.estimator.step(
+            reading, self._applied, gap, self.params.hover_input, later=self._later
+        )
         self._observed_step = step
         return self.estimate
 
@@ -222,6 +226,7 @@ class AgentController:
 
     def _decided(self, step: int, result: SolveResult) -> Decision:
         self._applied = result.control
+        self._later = result.inputs[1:]  # sent with the control: the plant's failsafe
         plan = Plan(self.agent, step, result.states, self.position_sigma_m)
         self._last_plans[self.agent] = plan
         return Decision(control=result.control, plan=plan, result=result)

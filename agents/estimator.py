@@ -124,17 +124,24 @@ class KalmanFilter:
         self.x = self.P = None
 
     def step(
-        self, y: np.ndarray, applied: np.ndarray | None, intervals: int = 1, hover: np.ndarray | None = None
+        self,
+        y: np.ndarray,
+        applied: np.ndarray | None,
+        intervals: int = 1,
+        hover: np.ndarray | None = None,
+        later: np.ndarray | None = None,
     ) -> Estimate:
         """Update with reading ``y`` (m,) taken ``intervals`` control intervals after the last
-        one, ``applied`` (2,) (N, N m) having been applied over the first of them and
-        ``hover`` over the rest (a stall); the first call starts from the prior."""
+        one, ``applied`` (2,) (N, N m) having been applied over the first of them and, over
+        the rest (a stall), the plan's ``later`` inputs (rows, 2) while they last, then
+        ``hover``: what the plant flies on missed ticks; the first call starts from the prior."""
         if self.x is None:
             x_pred, p_pred = self._prior_x, self._prior_p
         else:
             x_pred, p_pred = self.x, self.P
+            later = np.zeros((0, 2)) if later is None else later
             for i in range(intervals):
-                u = applied if i == 0 or hover is None else hover
+                u = _input_over(i, applied, later, hover)
                 x_pred = self.A @ x_pred + self.B @ u + self.c
                 p_pred = self.A @ p_pred @ self.A.T + self.Q
         innovation = np.asarray(y, dtype=float) - self.C @ x_pred
@@ -163,10 +170,24 @@ class IdentityEstimator:
         """Nothing to forget."""
 
     def step(
-        self, y: np.ndarray, applied: np.ndarray | None, intervals: int = 1, hover: np.ndarray | None = None
+        self,
+        y: np.ndarray,
+        applied: np.ndarray | None,
+        intervals: int = 1,
+        hover: np.ndarray | None = None,
+        later: np.ndarray | None = None,
     ) -> Estimate:
         state = np.asarray(y, dtype=float)[self._order]
         return Estimate(state, self._var.copy(), np.zeros(len(self._order)))
+
+
+def _input_over(
+    i: int, applied: np.ndarray | None, later: np.ndarray, hover: np.ndarray | None
+) -> np.ndarray | None:
+    """The input over the i-th interval since the last reading (plant/failsafe.py's rule)."""
+    if i == 0 or hover is None:
+        return applied
+    return later[i - 1] if i - 1 < len(later) else hover
 
 
 def filter_covariances(scenario: Scenario, model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:

@@ -29,6 +29,10 @@ from common.presence import Presence
 from common.succession import Claim, Vote, admissible, better, next_claim, stands
 from common.throttle import LogThrottle, held_note
 
+VOTE_GRACE_S = 2.0
+"""How long a vacancy vote outlives its leader's return (s): longer than a claim made with it
+takes to arrive, short enough that a stale vote never lends a later false claim a quorum."""
+
 
 class Leadership:
     """This agent's view of the current leader; thread-safe.  ``reject`` counts a token
@@ -64,6 +68,7 @@ class Leadership:
         self._token: zenoh.LivelinessToken | None = None
         self._mine: Claim | None = None
         self._my_votes: dict[int, zenoh.LivelinessToken] = {}
+        self._withdrawals: dict[int, threading.Timer] = {}
         self._frozen = False
         self._settled = False
         self.ignored_claims = 0
@@ -134,15 +139,41 @@ class Leadership:
         self._claim_if_mine()
 
     def arrived(self, name: str) -> None:
-        """``name``'s liveliness is back: if it is the leader this agent still follows (a
-        partition healed before anyone took the lead), withdraw the vacancy vote."""
+        """``name``'s liveliness is back.  If it is the leader this agent last saw lead and
+        the successor it computed has not claimed (a partition that healed before anyone
+        took the lead, or a view that lost the leader alone), follow it again; withdraw the
+        vacancy vote :data:`VOTE_GRACE_S` later, unless the lead has passed by then (a claim
+        already on its way still finds the vote it was made with)."""
         with self._lock:
-            if name != self._current.agent:
+            if name != self._confirmed.agent or self._frozen:
                 return
-            token = self._my_votes.pop(self._current.term, None)
+            term = self._confirmed.term
+            computed = self._current
+            back = computed != self._confirmed and computed not in self._live
+            if back:
+                self._current = self._confirmed
+            if term in self._my_votes and term not in self._withdrawals:
+                timer = threading.Timer(VOTE_GRACE_S, self._withdraw, (term, name))
+                timer.daemon = True
+                self._withdrawals[term] = timer
+                timer.start()
+        if back:
+            self._log.info(
+                "leader %s is back before %s claimed (term %d): following it again",
+                name,
+                computed.agent,
+                computed.term,
+            )
+
+    def _withdraw(self, term: int, name: str) -> None:
+        with self._lock:
+            self._withdrawals.pop(term, None)
+            if self._current.term != term or not self._presence.is_alive(name):
+                return  # the lead passed, or the leader went again: the vacancy stands
+            token = self._my_votes.pop(term, None)
         if token is not None:
             token.undeclare()
-            self._log.info("leader %s is back: vacancy vote withdrawn", name)
+            self._log.info("leader %s is back: vacancy vote withdrawn (term %d)", name, term)
 
     def _vote(self, term: int) -> None:
         with self._lock:
@@ -238,6 +269,9 @@ class Leadership:
         with self._lock:
             token, self._token = self._token, None
             votes, self._my_votes = list(self._my_votes.values()), {}
+            timers, self._withdrawals = list(self._withdrawals.values()), {}
+        for timer in timers:
+            timer.cancel()
         for t in [token, *votes]:
             if t is not None:
                 t.undeclare()

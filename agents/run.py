@@ -227,7 +227,11 @@ class AgentProcess:
         res = decision.result
         told = decision.plan if self.lie is None else self.lie.told(step, decision.plan)
         self._broadcast(step, told.states, prior=False, sigma_m=told.position_sigma_m)
-        control = wire.Control(self.agent, step, decision.control, res.solve_s, res.iterations, res.success)
+        # the plan's later inputs: what the plant flies if our next control is late
+        ahead = res.inputs[1:]
+        control = wire.Control(
+            self.agent, step, decision.control, res.solve_s, res.iterations, res.success, ahead
+        )
         self.link.put(self.pub_control.put, self.ctx.encode(control))
         est = self.ctl.estimate
         t_s = step * self.ctx.scenario.time.dt_s

@@ -1,13 +1,17 @@
-"""What an insider's flood costs the lockstep mission: missions flown clean and with the
-attacker program (lab/attacker.py) holding a copy of f2's certificate and flooding
-``plan/f2`` as fast as it can for the whole flight, alternated, over mutual TLS.
+"""What an insider's flood costs the mission: missions flown clean and with the attacker
+program (lab/attacker.py) holding a copy of f2's certificate and flooding ``plan/f2`` as
+fast as it can for the whole flight, alternated, over mutual TLS.
 
-Prints one JSON document: per variant the step medians of each run, their median, and
-the ratio to the clean median.  Run: ``.venv/bin/python -m bench.flood [--runs 3]
-[--topology peer|router] [--duration 40]``.  The attack variants are ``random-id`` (the
-copy under a session id of its own: access control drops every put) and ``bound-id``
-(under f2's own bound id: no link while f2 is in the mesh), both connecting 4 s after the
-mission's processes start.
+Prints one JSON document: per variant the step medians of each run, their median, the
+ratio to the clean median, and each run's fail-safe ticks per agent.  Run:
+``.venv/bin/python -m bench.flood [--runs 3] [--topology peer|router] [--duration 40]
+[--realtime] [--fast]``.  The attack variants are ``random-id`` (the copy under a session
+id of its own: access control drops every put) and ``bound-id`` (under f2's own bound id:
+no link while f2 is in the mesh), both connecting 4 s after the mission's processes start;
+``busy-core`` is a clean flight beside a busy loop that takes a core, as the flooder does:
+what a real-time flight under the flood is to be compared with (``--realtime``: the plant
+ticks on the wall clock, so a late control is a fail-safe tick; ``--fast``: the leader's
+daqp and the followers' gn, which leave the mission the margin of the other core).
 """
 
 from __future__ import annotations
@@ -24,13 +28,17 @@ from common.bus import endpoint
 from common.pki import make_pki, session_id
 from mission.launcher import ProcessSpec, run_mission
 
-VARIANTS = ("clean", "random-id", "bound-id")
+VARIANTS = ("clean", "busy-core", "random-id", "bound-id")
+BUSY_LOOP = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass"
 
 
 def attacker(pki: Path, variant: str, run: str, seconds: float, report: Path):
     """The ``alongside`` of run_mission for one attack variant (None: clean)."""
     if variant == "clean":
         return None
+    if variant == "busy-core":
+        loop = (sys.executable, "-c", BUSY_LOOP.format(s=seconds))
+        return lambda port: [ProcessSpec("busy-core", loop, background=True)]
     zid = session_id(pki / "f2" / "f2.pem") if variant == "bound-id" else "a77ac4e5"
     own = pki / "f2"  # the stolen directory: f2's certificate and key
     creds = ["--ca", str(own / "ca.pem"), "--cert", str(own / "f2.pem"), "--key", str(own / "f2.key")]
@@ -52,7 +60,12 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3, help="missions per variant (alternated)")
     parser.add_argument("--topology", choices=("peer", "router"), default="peer")
     parser.add_argument("--duration", type=float, default=40.0, help="simulated seconds a mission flies")
+    parser.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock")
+    parser.add_argument("--fast", action="store_true", help="the leader's daqp and the followers' gn")
     args = parser.parse_args()
+    flags = ("--scenario", str(scn.DEFAULT_SCENARIO), "--duration", str(args.duration))
+    flags += ("--leader-method", "daqp", "--follower-method", "gn") if args.fast else ()
+    failsafe: dict[str, list[dict]] = {v: [] for v in VARIANTS}
     scenario = scn.load()
     medians: dict[str, list[float]] = {v: [] for v in VARIANTS}
     attacks: dict[str, list[dict]] = {v: [] for v in VARIANTS[1:]}
@@ -65,17 +78,23 @@ def main() -> None:
                 report = Path(tmp) / f"{run}.json"
                 codes, doc, _ = run_mission(
                     scenario.agents.ids,
-                    ("--scenario", str(scn.DEFAULT_SCENARIO), "--duration", str(args.duration)),
+                    flags,
                     Path(tmp),
                     run,
                     topology=args.topology,
+                    realtime=args.realtime,
                     pki=str(pki),
                     alongside=attacker(pki, variant, run, 600.0, report),
                 )
-                if any(code != 0 for name, code in codes.items() if name != "attacker"):
+                if any(code != 0 for name, code in codes.items() if name not in ("attacker", "busy-core")):
                     raise SystemExit(f"{run}: a process failed: {codes}")
                 medians[variant].append(doc["step_ms"]["median"])
-                print(f"{run}: step median {doc['step_ms']['median']:.1f} ms", file=sys.stderr)
+                failsafe[variant].append(doc["failsafe_steps"])
+                print(
+                    f"{run}: step median {doc['step_ms']['median']:.1f} ms, "
+                    f"fail-safe ticks {doc['failsafe_steps']}",
+                    file=sys.stderr,
+                )
                 if report.exists():
                     attacks[variant].append(json.loads(report.read_text()))
     clean = statistics.median(medians["clean"])
@@ -83,6 +102,9 @@ def main() -> None:
         "bench": "flood",
         "topology": args.topology,
         "duration_s": args.duration,
+        "realtime": args.realtime,
+        "fast": args.fast,
+        "failsafe_steps": failsafe,
         "step_median_ms": {v: {"runs": m, "median": statistics.median(m)} for v, m in medians.items()},
         "ratio_to_clean": {v: statistics.median(medians[v]) / clean for v in VARIANTS[1:]},
         "attacker": attacks,

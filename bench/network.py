@@ -3,7 +3,7 @@ against one-way delay and loss on every agent's link.
 
 Prints one JSON document (and with ``--png FILE`` a figure).  Run:
 ``.venv/bin/python -m bench.network [--delays 0,2,10,20] [--losses 0,0.01,0.05]
-[--duration 20] [--lease-ms 1000] [--png docs/network.png]``.
+[--duration 20] [--lease-ms 1000] [--modes lockstep,realtime] [--png docs/network.png]``.
 
 Lockstep runs use generous deadlines (a late plan is waited for, never replaced), so
 their trajectories must equal the loopback flight's: lockstep only costs time.  Real-time
@@ -70,8 +70,14 @@ def main() -> None:
         default=1000,
         help="every process's transport lease (ms); raise it over lossy links (docs/deploy.md)",
     )
+    parser.add_argument(
+        "--modes", default="lockstep,realtime", help="which schemes fly each link: lockstep, realtime or both"
+    )
     parser.add_argument("--png", help="write the figure here")
     args = parser.parse_args()
+    modes = [m.strip() for m in args.modes.split(",")]
+    if not modes or set(modes) - {"lockstep", "realtime"}:
+        parser.error(f"--modes: lockstep and/or realtime, got {args.modes!r}")
     reason = available()
     if reason is not None:
         raise SystemExit(reason)
@@ -80,8 +86,9 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         scenario = unhurried(Path(tmp))
-        grid = [(d, 0.0, rt) for rt in (False, True) for d in delays]
-        grid += [(0.0, x, rt) for rt in (False, True) for x in losses if x > 0]
+        schemes = [m == "realtime" for m in modes]
+        grid = [(d, 0.0, rt) for rt in schemes for d in delays]
+        grid += [(0.0, x, rt) for rt in schemes for x in losses if x > 0]
         for i, (delay, loss, realtime) in enumerate(grid):
             row = fly(Path(tmp) / f"run{i}", scenario, delay, loss, realtime, args.duration, args.lease_ms)
             print(json.dumps(row), file=sys.stderr)

@@ -27,7 +27,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from common.model import INPUT_NAMES, INPUT_UNITS, NX, STATE_NAMES, STATE_UNITS
+from common.model import INPUT_NAMES, INPUT_UNITS, NU, NX, STATE_NAMES, STATE_UNITS
 
 SCHEMA_VERSION = 3
 MAX_PAYLOAD_BYTES = 1 << 20
@@ -232,6 +232,18 @@ class Rows:
     def schema(self, description: str) -> dict[str, Any]:
         column = {"type": "array", "items": {"type": "number"}}
         return _named_schema(self.names, self.units, column, description)
+
+
+@dataclass(frozen=True)
+class LaterRows(Rows):
+    """Rows that may be none (zero rows); missing is none."""
+
+    def decode(self, raw: dict[str, Any], name: str) -> np.ndarray:
+        if name not in raw and self.rows_key not in raw:
+            return np.zeros((0, len(self.names)))
+        rows = Integer(0, MAX_PLAN_ROWS).decode(raw, self.rows_key)
+        cols = len(self.names)
+        return _array_from(raw.get(name), name, rows * cols).reshape(rows, cols)
 
 
 @dataclass(frozen=True)
@@ -453,12 +465,16 @@ class Truth(AgentSample):
 
 @dataclass(frozen=True)
 class Control(AgentStep):
-    """An agent's input for the interval starting at ``step`` (agent -> plant)."""
+    """An agent's input for the interval starting at ``step`` (agent -> plant), and its
+    plan's inputs for the intervals after it: what the plant flies on a tick whose control
+    is missing, until they are used up (then hover)."""
 
     u: np.ndarray  # (2,) N, N m
     solve_s: float
     iterations: int
     success: bool
+    ahead: np.ndarray = field(default_factory=lambda: np.zeros((0, NU)))
+    """(rows, 2) N, N m: the plan's inputs from step + 1 on."""
 
 
 @dataclass(frozen=True)
@@ -634,7 +650,11 @@ KINDS = Registry(
                 TIME,
                 Field("state", _STATE, "ground truth at t_s"),
                 Field("control", _INPUT, "input applied over the interval before t_s (saturated)"),
-                Field("failsafe", Flag(), "no control arrived: hover was applied"),
+                Field(
+                    "failsafe",
+                    Flag(),
+                    "no control arrived: the agent's last plan's input was applied, or hover once used up",
+                ),
             ),
             "ground truth (plant -> logger)",
         ),
@@ -648,6 +668,11 @@ KINDS = Registry(
                 Field("solve_s", Number(), "solver wall time (s)"),
                 Field("iterations", Integer(), "solver iterations"),
                 Field("success", Flag(), "false: the safe fallback"),
+                Field(
+                    "ahead",
+                    LaterRows(INPUT_NAMES, INPUT_UNITS, "ahead_rows"),
+                    "the plan's inputs for the intervals after this one, row 0 from t_s + dt (missing: none)",
+                ),
             ),
             "an agent's input (agent -> plant)",
         ),

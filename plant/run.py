@@ -2,9 +2,10 @@
 
 Serves the scenario (queryable), waits for every participant's liveliness, then per step
 k: publishes each agent's measurement, waits for the controls of step k from every live
-agent (lockstep) or until the next tick (``--realtime``), applies the failsafe (hover
-thrust, zero torque) to any agent whose control is missing, integrates and publishes
-ground truth for the logger.  After T it announces the end.
+agent (lockstep) or until the next tick (``--realtime``), applies the failsafe to any agent
+whose control is missing (the rest of the plan it last sent, plant/failsafe.py, then hover
+thrust and zero torque), integrates and publishes ground truth for the logger.  After T it
+announces the end.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.scenario_service import serve_scenario
 from common.timing import timing_summary
+from plant.failsafe import LastPlans
 from plant.sim import Plant
 
 
@@ -107,6 +109,9 @@ class PlantProcess:
         ctx.token(keys.alive(names.PLANT))
         self.plant = Plant(scenario)
         self.misses = dict.fromkeys(self.agents, 0)
+        self.hovered = dict.fromkeys(self.agents, 0)
+        """Missed ticks flown as hover: the agent's last plan was used up (or never came)."""
+        self.last_plans = LastPlans()
         self.step_s: list[float] = []
         self.overhead_s: list[float] = []
         self._pending_truth: list[tuple[str, bytes]] = []  # of the step just flown, not yet sent
@@ -197,7 +202,16 @@ class PlantProcess:
 
     def _integrate(self, k: int, got: dict[str, wire.Control]) -> None:
         """Apply the controls (the failsafe where one is missing) over one interval."""
-        truth = self.plant.step({a: c.u for a, c in got.items()})
+        inputs = {}
+        for a in self.agents:
+            if a in got:
+                self.last_plans.accepted(got[a])
+                inputs[a] = got[a].u
+            elif (planned := self.last_plans.planned(a, k)) is not None:
+                inputs[a] = planned
+            else:
+                self.hovered[a] += 1  # the plant flies hover for an agent without an input
+        truth = self.plant.step(inputs)
         self._pending_truth = [
             (
                 a,
@@ -217,6 +231,7 @@ class PlantProcess:
         detail = {
             "steps": k,
             "deadline_misses": self.misses,
+            "hover_steps": self.hovered,
             "wall_s": elapsed_s,
             "rejected": self.rejects.counts(),
             "step_ms": timing_summary(self.step_s),

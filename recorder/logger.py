@@ -301,6 +301,8 @@ class Recorder:
                 extra["plant_rejected_messages"] = self.end.detail.get("rejected", {})
                 extra["step_ms"] = self.end.detail.get("step_ms", {})
                 extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
+                # of the failsafe steps, those flown as hover (the agent's last plan used up)
+                extra["hover_steps"] = self.end.detail.get("hover_steps", {})
             extra["handovers"] = list(self.handovers)
             extra["suspects"] = {a: dict(found) for a, found in self.suspects.items()}
             extra["ignored_leader_claims"] = self.ignored_claims

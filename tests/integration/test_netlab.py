@@ -46,23 +46,29 @@ def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Pat
     """f2 cut for 2 s: alone it has no quorum and claims nothing; after the heal it flies
     on under the same leader (term 0 throughout), and the tracking RMSE is within 1.5x of
     an uncut flight of the same seed (under the paper's noise: a step the cut delays past
-    the plant's deadline is flown as hover, by any agent).  When f2 hears of the leader's
-    going is Zenoh's: mostly while cut, after f1's (no quorum), once in CI only after the
-    heal, when f1 was back (f1 next, never itself, until the leader's return a moment
-    later)."""
+    the plant's deadline is flown on the fail-safe, by any agent).  When f2 hears of the
+    leader's going is Zenoh's: mostly while cut, after f1's (no quorum); once in CI only
+    after the heal, when f1 was back, and on a loaded machine before f1's, which it then
+    never heard of (f1 next, never itself, until the leader's return a moment later)."""
     code, doc, record = _lab(tmp_path, "--cut", "f2:5:2", flight=("--duration", "60"))
     assert code == 0 and set(record["codes"].values()) == {0}, record
     assert [x["link"] for x in record["links"]] == ["down", "up"]
     assert doc["handovers"] == [] and doc["leader"] == "leader" and doc["ignored_leader_claims"] == 0
     f2 = _log(tmp_path, "f2")
-    assert "leading the formation" not in f2 and "f1 left" in f2, f2  # cut off, it never claimed
-    f1_here = True
+    assert "leading the formation" not in f2, f2  # cut off, it never claimed
+    f1_here, computed = True, False
     for line in f2.splitlines():
         if "f1 left" in line or "f1 joined" in line:
             f1_here = "joined" in line
         elif "leader leader left" in line:
             expected = "f1 leads now" if f1_here else "no quorum of agents here: nobody takes the lead"
             assert expected in line, f2
+            computed = f1_here
+    if computed:
+        # f2 heard of the leader's going before f1's (or never of f1's: under load Zenoh's
+        # leases expire unevenly): f1, which never lost the leader, never claimed, so f2
+        # follows the leader again once it is back
+        assert "leader leader is back before f1 claimed (term 1): following it again" in f2, f2
     assert doc["failsafe_steps"]["f2"] > 0 and doc["steps_completed"] == 1200
     if doc["failsafe_steps"]["leader"]:
         # a known defect, reported rather than hidden: once in CI the leader's control was 2 s

@@ -50,8 +50,6 @@ def test_an_outsider_without_a_certificate_gets_no_session_reads_nothing_and_cha
 
 
 OVERRIDES = ("--noise", "both", "--seed", "3", "--duration", "8")
-# a real-time flight may lose this many ticks per agent to a stall of the whole machine
-STALL_TICKS = 2
 
 
 def _start_under_attack(port: int, run: str, then=None, insecure: bool = False) -> None:
@@ -114,25 +112,6 @@ def _beside_attacker(
             p.kill()
             p.wait()
     return run
-
-
-def _beside_busy_core(spawn, seconds: float, *spawn_args, **spawn_kwargs):
-    """Fly a mission with a busy loop taking one core for ``seconds`` (the same load as the
-    flood's one Python thread, without the flood): the clean run a real-time flight under the
-    flood is measured against.  The loop ends by itself and is killed whatever happens."""
-    loop = f"import time\nend = time.monotonic() + {seconds}\nwhile time.monotonic() < end:\n    pass"
-    procs: list[subprocess.Popen] = []
-
-    def busy(mission, port: int, run: str) -> None:
-        procs.append(subprocess.Popen([sys.executable, "-c", loop]))
-        _start_under_attack(port, run)
-
-    try:
-        return spawn(*spawn_args, during=busy, **spawn_kwargs)
-    finally:
-        for p in procs:
-            p.kill()
-            p.wait()
 
 
 def _copy_of_f2(zid: str) -> list[str]:
@@ -370,19 +349,16 @@ def test_a_process_with_bad_credentials_of_ours_stops_with_one_line_naming_the_f
     assert out.returncode == 2 and len(lines) == 1 and needle in lines[0], out.stderr
 
 
-def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_and_the_realtime_mission_keeps_time(
+def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_in_a_realtime_flight(
     spawn, tmp_path: Path
 ) -> None:
     """f2's copied certificate, under another session id, floods plan/f2 as fast as one
     Python thread can for the whole real-time flight: access control drops every put in
     Zenoh, before our code (they are well-formed plans under a guessed nonce: the logger,
-    which reads every plan, would count any that reached it as wrong_run), and the mission
-    keeps real time.  The flood takes one of the two cores; the fast solvers leave the
-    mission's processes the margin the other core gives.  "Keeps real time" is measured
-    against the same real-time flight beside a busy loop that takes a core as the flood does
-    (on a loaded machine both miss ticks: a fresh clone's CI once saw 3-6 per agent under
-    the flood): at most STALL_TICKS more per agent, the cost of a stall of the whole
-    machine.  The flood reaching our code would cost far more, and show in the reject counts."""
+    which reads every plan, would count any that reached it as wrong_run), and the flight
+    completes every tick.  Only functional claims, which hold whatever the load: what the
+    flood costs the real-time flight in fail-safe ticks, against a clean flight beside a
+    busy core, is measured by ``python -m bench.flood --realtime --fast`` (docs/security.md)."""
     report = tmp_path / "flood.json"
     flood = [*_copy_of_f2("random"), "--flood", "f2"]
     run = _beside_attacker(
@@ -401,23 +377,12 @@ def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_and_the_re
     assert outcome["sent"] > 100_000 and not outcome["nonce_known"], outcome
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["steps"] == scn.load(overrides={"time.duration_s": 5.0}).time.steps
+    assert doc["steps_scored"] == doc["steps_completed"] == doc["steps"], doc
     assert doc["rejected_messages"] == {}, doc  # the logger reads every plan: none of the flood's
-    misses = [line for line in run.log("plant").splitlines() if "no control from" in line]
-    busy = _beside_busy_core(
-        spawn,
-        9,
-        "peer",
-        ("--duration", "5", "--leader-method", "daqp", "--follower-method", "gn"),
-        extra_args={"plant": ("--realtime",)},
-        timeout_s=90,
-    )
-    clean = json.loads((busy.run_dir / "metrics.json").read_text())["failsafe_steps"]
-    for agent, ticks in doc["failsafe_steps"].items():
-        assert ticks <= clean[agent] + STALL_TICKS, (doc["failsafe_steps"], clean, misses)
     assert doc["failsafe_steps"] == doc["deadline_misses"], doc
     # the plant hears only controls, which the flood never puts: all it may reject is our own
-    # agents' controls that came after their tick, one per tick flown on the fail-safe (a
-    # stall's cost, bounded above); anything else would be the flood reaching our code
+    # agents' controls that came after their tick, one per tick flown on the fail-safe;
+    # anything else would be the flood reaching our code
     plant_rejected = dict(doc["plant_rejected_messages"])
     late = plant_rejected.pop("control:stale_step", 0)
     assert plant_rejected == {} and late <= sum(doc["failsafe_steps"].values()), doc

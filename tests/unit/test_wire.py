@@ -32,6 +32,18 @@ messages = st.one_of(
     st.builds(wire.EstimateReport, agent, step, finite, vec(6), vec(6), vec(4)),
     st.builds(wire.Truth, agent, step, finite, vec(6), vec(2), st.booleans()),
     st.builds(wire.Control, agent, step, vec(2), finite, st.integers(0, 1000), st.booleans()),
+    st.integers(0, 30).flatmap(
+        lambda n: st.builds(
+            wire.Control,
+            agent,
+            step,
+            vec(2),
+            finite,
+            st.integers(0, 1000),
+            st.booleans(),
+            vec(2 * n).map(lambda a: a.reshape(-1, 2)),
+        )
+    ),
     st.builds(wire.PlanBroadcast, agent, step, vec(31 * 6).map(lambda a: a.reshape(31, 6)), st.booleans()),
 )
 
