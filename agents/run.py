@@ -26,6 +26,7 @@ from agents.step_budget import StepBudget
 from common import scenario as scn
 from common import wire
 from common.bus import add_bus_arguments
+from common.counters import Counters
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
@@ -99,6 +100,8 @@ class AgentProcess:
         ctx.on_close(self.leadership.close)
         ctx.subscribe(ctx.keys.of(wire.Measurement, agent), self._on_measurement)
         ctx.subscribe(ctx.keys.event, self._on_event)
+        self.sent = Counters()
+        """Messages put, by kind: every estimate reports them (the logger's check of its record)."""
         self.pub_plan = ctx.publisher(ctx.keys.of(wire.PlanBroadcast, agent))
         # what we broadcast, kept to be asked for again: (step, prior) -> payload
         self._sent: dict[tuple[int, bool], bytes] = {}
@@ -232,7 +235,7 @@ class AgentProcess:
         control = wire.Control(
             self.agent, step, decision.control, res.solve_s, res.iterations, res.success, ahead
         )
-        self.link.put(self.pub_control.put, self.ctx.encode(control))
+        self.link.put(self.sent.counting("control", self.pub_control.put), self.ctx.encode(control))
         est = self.ctl.estimate
         t_s = step * self.ctx.scenario.time.dt_s
         for suspect in self.ctl.take_new_suspects():
@@ -243,10 +246,12 @@ class AgentProcess:
                 suspect,
             )
         suspects = tuple(sorted(self.ctl.watch.suspects))
+        sent = self.sent.snapshot(plus="estimate")
         report = wire.EstimateReport(
-            self.agent, step, t_s, est.state, est.covariance_diag, est.innovation, suspects
+            self.agent, step, t_s, est.state, est.covariance_diag, est.innovation, suspects, sent
         )
-        self.pub_estimate.put(self.ctx.encode(report))  # for the record only: not on any critical path
+        # for the record only: not on any critical path
+        self.sent.counting("estimate", self.pub_estimate.put)(self.ctx.encode(report))
         if not res.success:
             self.failures += 1
             self.log.warning("step %d: %s", step, res.status)
@@ -260,7 +265,7 @@ class AgentProcess:
             self._sent[(step, prior)] = payload
             for old in [k for k in self._sent if k[0] < step - KEEP_STEPS]:
                 del self._sent[old]
-        self.link.put(self.pub_plan.put, payload)
+        self.link.put(self.sent.counting("plan", self.pub_plan.put), payload)
 
     # -- joining, resuming, handover ------------------------------------------------------
     def _announce_prior(self, m: wire.Measurement) -> None:
@@ -375,7 +380,7 @@ class AgentProcess:
             f"fallbacks, {self.stale_plans} stale plans, {self.plans_asked} plans asked for again "
             f"({self.plans_recovered} recovered), {self.link.dropped} messages lost, "
             f"{self.ctl.fast_failures} fast-method solves taken over by Ipopt, "
-            f"rejected {self.rejects.counts() or 'none'}"
+            f"rejected {self.rejects.counts() or 'none'}, sent {self.sent.snapshot()}"
         )
 
 

@@ -350,6 +350,33 @@ class Names:
         return {"type": "array", "items": {"type": "string"}, "description": description}
 
 
+@dataclass(frozen=True)
+class Tally:
+    """Message kind -> a count (int >= 0), for up to 16 kinds; missing is none."""
+
+    MAX_ENTRIES = 16
+
+    def encode(self, name: str, value: dict[str, int]) -> dict[str, Any]:
+        return {name: {str(k): int(v) for k, v in value.items()}}
+
+    def decode(self, raw: dict[str, Any], name: str) -> dict[str, int]:
+        value = raw.get(name, {})
+        if not isinstance(value, dict) or len(value) > self.MAX_ENTRIES:
+            raise WireError("bad_field", name)
+        for k, v in value.items():
+            if not isinstance(k, str) or not 0 < len(k) <= MAX_TEXT:
+                raise WireError("bad_field", name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**53:
+                raise WireError("bad_field", name)
+        return dict(value)
+
+    def record(self, value: dict[str, int]) -> Any:
+        return dict(value)
+
+    def schema(self, description: str) -> dict[str, Any]:
+        return {"type": "object", "additionalProperties": {"type": "integer"}, "description": description}
+
+
 Codec = (
     Text
     | Integer
@@ -358,6 +385,7 @@ Codec = (
     | Vector
     | Rows
     | Mapping
+    | Tally
     | StateIndices
     | Readings
     | RelativeReadings
@@ -452,6 +480,9 @@ class EstimateReport(AgentSample):
     innovation: np.ndarray  # (len(observed),): reading minus its prediction
     suspects: tuple[str, ...] = ()
     """The other agents this one has found suspect so far (agents/separation.py)."""
+    sent: dict[str, int] = field(default_factory=dict)
+    """Kind -> how many messages of it this agent has sent in the flight so far, this one
+    included: what the logger checks its record against."""
 
 
 @dataclass(frozen=True)
@@ -638,6 +669,11 @@ KINDS = Registry(
                 Field("covariance_diag", Vector(STATE_NAMES, _SQUARED), "diagonal of its covariance"),
                 Field("innovation", Readings(), "reading minus its prediction, per observed state"),
                 Field("suspects", Names(), "the agents it has found suspect so far (missing: none)"),
+                Field(
+                    "sent",
+                    Tally(),
+                    "kind -> messages of it the agent has sent so far, this one included (missing: none)",
+                ),
             ),
             "an agent's state estimate (agent -> logger)",
         ),

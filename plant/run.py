@@ -19,6 +19,7 @@ import zenoh
 
 from common import names, wire
 from common.bus import DEFAULT_ENDPOINT, Keys, add_bus_arguments
+from common.counters import Counters
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
@@ -106,6 +107,9 @@ class PlantProcess:
         ctx.on_close(self.link.close)
         self.pub_truth = {a: ctx.publisher(keys.of(wire.Truth, a)) for a in self.agents}
         self.pub_event = ctx.publisher(keys.event)
+        self.sent = {kind: Counters() for kind in ("measurement", "truth")}
+        """Per kind, messages put by agent: the end event reports them (the logger's check)."""
+        self.events_sent = 0
         ctx.token(keys.alive(names.PLANT))
         self.plant = Plant(scenario)
         self.misses = dict.fromkeys(self.agents, 0)
@@ -131,6 +135,7 @@ class PlantProcess:
         returns the number of steps flown."""
         steps, dt = self.ctx.scenario.time.steps, self.ctx.scenario.time.dt_s
         self.pub_event.put(self.ctx.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
+        self.events_sent += 1
         self.log.info(
             "start: %d steps of %.3f s, %s", steps, dt, "real time" if self.realtime else "lockstep"
         )
@@ -175,7 +180,8 @@ class PlantProcess:
             msg = wire.Measurement(
                 a, k, self.plant.t_s, observed, measured[a], deadline_s, held_s, relative[a]
             )
-            self.link.put(self.pub_measurement[a].put, self.ctx.encode(msg))
+            put = self.sent["measurement"].counting(a, self.pub_measurement[a].put)
+            self.link.put(put, self.ctx.encode(msg))
         published = time.monotonic()
         # the previous step's truth only after the measurements: the agents wait for those
         self._publish_truth()
@@ -225,6 +231,7 @@ class PlantProcess:
     def _publish_truth(self) -> None:
         for a, payload in self._pending_truth:
             self.pub_truth[a].put(payload)
+            self.sent["truth"].add(a)
         self._pending_truth = []
 
     def _announce_end(self, k: int, elapsed_s: float, cpu: CpuMeter) -> None:
@@ -237,6 +244,10 @@ class PlantProcess:
             "step_ms": timing_summary(self.step_s),
             "bus_overhead_ms": timing_summary(self.overhead_s),
             "measurements_dropped": self.link.dropped,
+            "sent": {
+                **{kind: counts.snapshot() for kind, counts in self.sent.items()},
+                "event": {names.PLANT: self.events_sent + 1},  # this one included
+            },
         }
         self.pub_event.put(self.ctx.encode(wire.Event("end", k, detail)))
         rtf = k * self.ctx.scenario.time.dt_s / max(elapsed_s, 1e-9)

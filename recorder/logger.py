@@ -15,6 +15,7 @@ import logging
 import sys
 import threading
 import time
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +65,10 @@ class Recorder:
         )
         self.rejects = wire.RejectCounter(log)
         self.received = 0
+        self.got: dict[str, Counter[str]] = defaultdict(Counter)
+        """Kind -> source (the agent of the stream; the plant for events) -> messages recorded."""
+        self._agent_sent: dict[str, dict[str, int]] = {}  # agent -> kind -> sent, its newest estimate's
+        self._sent_step: dict[str, int] = {}
         """Messages recorded so far (the end waits for them to stop coming)."""
         # each agent message once, at any step of the flight: the logger's reading of the
         # plant's link (its clock) may lag its reading of the agents' by many steps
@@ -117,8 +122,10 @@ class Recorder:
 
     def _store(self, msg: wire.Message) -> None:
         steps = self.scenario.time.steps
+        kind = wire.KINDS.of(type(msg)).name
         with self.lock:
             self.received += 1
+            self.got[kind][getattr(msg, "agent", names.PLANT)] += 1
             if isinstance(msg, wire.Truth):
                 self._last_truth_step = max(self._last_truth_step, msg.step)
             if isinstance(msg, wire.Truth) and 1 <= msg.step <= steps:
@@ -134,6 +141,9 @@ class Recorder:
                 self.plans[msg.agent][msg.step] = msg.states
             elif isinstance(msg, wire.EstimateReport) and 0 <= msg.step <= steps:
                 self.estimates[msg.agent][msg.step] = msg.state
+                if msg.step >= self._sent_step.get(msg.agent, -1):  # the latest report of the counts
+                    self._sent_step[msg.agent] = msg.step
+                    self._agent_sent[msg.agent] = dict(msg.sent)
                 for suspect in msg.suspects:
                     self.suspects[msg.agent].setdefault(suspect, msg.step)
             elif isinstance(msg, wire.Event) and msg.event == "end":
@@ -246,6 +256,33 @@ class Recorder:
             self.flight.write_message(event, self.scenario.time.dt_s)
         return True
 
+    def _message_record(self) -> dict[str, Any]:
+        """``messages`` {kind: {source: {sent, recorded}}}: what each sender says it sent (the
+        plant in its end event, an agent in its newest estimate) against what this logger
+        recorded; ``lost_messages`` {kind: {source: n}}: the shortfall, where there is one.
+        Call with the lock held."""
+        sent: dict[str, dict[str, int]] = defaultdict(dict)
+        if self.end is not None:
+            plant_sent = self.end.detail.get("sent", {})
+            if isinstance(plant_sent, dict):
+                for kind, by in plant_sent.items():
+                    if isinstance(by, dict):
+                        sent[kind].update({str(k): int(v) for k, v in by.items() if isinstance(v, int)})
+        for agent, counts in self._agent_sent.items():
+            for kind, n in counts.items():
+                sent[kind][agent] = n
+        messages: dict[str, dict[str, dict[str, int]]] = {}
+        lost: dict[str, dict[str, int]] = {}
+        for kind in sorted(set(sent) | set(self.got)):
+            sources = sorted(set(sent.get(kind, {})) | set(self.got.get(kind, {})))
+            messages[kind] = {}
+            for source in sources:
+                n_sent, n_got = sent.get(kind, {}).get(source), self.got[kind][source]
+                messages[kind][source] = {"sent": n_sent, "recorded": n_got}
+                if n_sent is not None and n_sent > n_got:
+                    lost.setdefault(kind, {})[source] = n_sent - n_got
+        return {"messages": messages, "lost_messages": lost}
+
     def sync_if_due(self) -> None:
         """Flush and fsync the flight log once per simulated second of truth received.
 
@@ -303,6 +340,7 @@ class Recorder:
                 extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
                 # of the failsafe steps, those flown as hover (the agent's last plan used up)
                 extra["hover_steps"] = self.end.detail.get("hover_steps", {})
+            extra.update(self._message_record())
             extra["handovers"] = list(self.handovers)
             extra["suspects"] = {a: dict(found) for a, found in self.suspects.items()}
             extra["ignored_leader_claims"] = self.ignored_claims

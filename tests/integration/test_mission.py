@@ -64,6 +64,14 @@ def test_lockstep_mission_equals_single_process(
         assert doc["formation_rmse_m"][f] == pytest.approx(v, rel=1e-9)
     assert doc["steps"] == 200 and doc["deadline_misses"] == {"leader": 0, "f1": 0, "f2": 0}
     assert set(doc["solve_ms"]) == {"leader", "f1", "f2"} and doc["solve_ms"]["f1"]["median"] > 0
+    # the record is whole: every message each sender says it put was recorded, kind by kind
+    assert doc["lost_messages"] == {}, doc["lost_messages"]
+    for kind in ("measurement", "truth", "control", "estimate"):
+        for agent in scenario.agents.ids:
+            assert doc["messages"][kind][agent] == {"sent": 200, "recorded": 200}, (kind, agent)
+    for agent in scenario.agents.ids:  # a prior plan, then one a step
+        assert doc["messages"]["plan"][agent] == {"sent": 201, "recorded": 201}, agent
+    assert doc["messages"]["event"]["plant"] == {"sent": 2, "recorded": 2}  # start, end
     # every process says what it cost a step (bench/mission.py reads it); the logger's is its
     # flight's, its files written after the end are logged apart
     cpu = CpuMeter.per_process(run.run_dir / "logs")
