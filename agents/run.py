@@ -92,6 +92,7 @@ class AgentProcess:
         self.aborted: str | None = None
         """Why the mission ended without the plant's end (the plant aborted or left)."""
         self.watch = PlantWatch(scenario.runtime.start_timeout_s)
+        self.leadership: Leadership | None = None  # presence's history may arrive before it
         self.presence = Presence(ctx.session, ctx.keys, on_change=self._presence_changed)
         ctx.on_close(self.presence.undeclare)
         self.leadership = Leadership(
@@ -309,16 +310,18 @@ class AgentProcess:
         self.watch.changed(name, arrived)
         if name in self.ctl.plan_sources:
             self.log.info("%s %s", name, "joined" if arrived else "left")
-        if arrived:
-            self.leadership.arrived(name)
-        else:
-            self.leadership.departed(name)
+        if self.leadership is not None:
+            if arrived:
+                self.leadership.arrived(name)
+            else:
+                self.leadership.departed(name)
         self.book.wake()
 
     def _on_measurement(self, sample: zenoh.Sample) -> None:
         msg = wire.receive(sample.payload.to_bytes(), wire.Measurement, self.expect, self.rejects, self.agent)
         if msg is None:
             return
+        self.watch.started()
         self._newest_measured = max(self._newest_measured, msg.step)
         try:
             self.measurements.put_nowait((time.monotonic(), msg))

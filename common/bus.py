@@ -12,10 +12,12 @@ at every start.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import zenoh
@@ -213,14 +215,17 @@ def direct(callback: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
     return zenoh.handlers.Callback(callback, indirect=False)
 
 
-def open_session(config: BusConfig) -> zenoh.Session:
-    """Open a Zenoh session; use it in a ``with`` block so it is always closed.
+@contextlib.contextmanager
+def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
+    """A Zenoh session for a ``with`` block, always closed at its end.
 
     A client retries its router for ``connect_timeout_s`` (a lossy link, a router starting
-    late); one that never answers raises :class:`BusError` naming the endpoint.
+    late); one that never answers raises :class:`BusError` naming the endpoint.  A close
+    that times out (a link too lossy to say goodbye on) is one warning, not a traceback:
+    the process is leaving anyway.
     """
     try:
-        return zenoh.open(config.zenoh_config())
+        session = zenoh.open(config.zenoh_config())
     except zenoh.ZError as exc:
         if config.mode == "client" and not any(_reachable(ep, 0.5) for ep in config.connect):
             waited = f"{config.connect_timeout_s:g} s"
@@ -228,6 +233,13 @@ def open_session(config: BusConfig) -> zenoh.Session:
                 f"router {', '.join(config.connect)} is not reachable (tried for {waited})"
             ) from None
         raise BusError(f"cannot open the Zenoh session ({config.mode}): {exc}") from None
+    try:
+        yield session
+    finally:
+        try:
+            session.close()
+        except zenoh.ZError as exc:
+            logging.getLogger(__name__).warning("the Zenoh session did not close cleanly: %s", exc)
 
 
 def _reachable(ep: str, timeout_s: float = 2.0) -> bool:

@@ -65,15 +65,28 @@ class Presence:
         self._sub.undeclare()
 
 
+START_GRACE_S = 10.0
+"""How long a process waits for a plant that left before the flight started (s): a plant
+that goes before step 0 has aborted (its abort event may be lost on a bad link), and no
+partition before the start is worth the minute of the start timeout."""
+
+
 class PlantWatch:
     """Whether the mission is lost from this process's side: the plant said so (an
     ``abort`` event), or its liveliness has been gone longer than ``grace_s`` (s; a
-    partition that heals within it is survived, a dead plant is not)."""
+    partition that heals within it is survived, a dead plant is not), or, before the
+    flight has started (:meth:`started`), longer than ``start_grace_s``."""
 
-    def __init__(self, grace_s: float) -> None:
+    def __init__(self, grace_s: float, start_grace_s: float = START_GRACE_S) -> None:
         self.grace_s = grace_s
+        self.start_grace_s = min(start_grace_s, grace_s)
         self._gone_at: float | None = None
         self._aborted: str | None = None
+        self._started = False
+
+    def started(self) -> None:
+        """The flight is under way (its first measurement or start event came)."""
+        self._started = True
 
     def changed(self, name: str, arrived: bool) -> None:
         """A presence change (Presence's ``on_change``)."""
@@ -81,15 +94,19 @@ class PlantWatch:
             self._gone_at = None if arrived else time.monotonic()
 
     def event(self, msg: wire.Event) -> None:
-        """A mission event: ``abort`` carries the plant's reason."""
+        """A mission event: ``abort`` carries the plant's reason; ``start`` starts the flight."""
         if msg.event == "abort":
             self._aborted = f"the plant aborted the mission ({msg.detail.get('reason', 'no reason given')})"
+        elif msg.event == "start":
+            self.started()
 
     def lost(self) -> str | None:
         """Why the mission is lost, or None while it may still fly."""
         if self._aborted is not None:
             return self._aborted
         gone = self._gone_at
-        if gone is not None and time.monotonic() - gone > self.grace_s:
-            return f"the plant left {self.grace_s:.0f} s ago and has not come back"
+        grace = self.grace_s if self._started else self.start_grace_s
+        if gone is not None and time.monotonic() - gone > grace:
+            when = "" if self._started else " before the flight started"
+            return f"the plant left{when} {grace:.0f} s ago and has not come back"
         return None

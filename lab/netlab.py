@@ -203,9 +203,17 @@ def run_inside(args: argparse.Namespace) -> int:
     )
     log: list[dict] = []
     mission = Mission(specs, out / "lab" / "logs", PORT, hub_host=hosts["plant"])
+    exited: dict[str, float] = {}
     with mission:
         t0 = time.monotonic()
+
+        def note_exits() -> None:
+            for name, proc in mission.procs.items():
+                if name not in exited and proc.poll() is not None:
+                    exited[name] = round(time.monotonic() - t0, 3)
+
         while any(mission.procs[n].poll() is None for n in ("plant", "logger")):
+            note_exits()
             now = time.monotonic() - t0
             while events and events[0][0] <= now:
                 _, host, up = events.pop(0)
@@ -224,13 +232,18 @@ def run_inside(args: argparse.Namespace) -> int:
                 print("netlab: the mission did not end in time", file=sys.stderr)
                 break
             time.sleep(0.02)
-        time.sleep(2.0)  # the agents' own ends
+        # the agents' own ends: each exits by itself, or is stopped after --linger
+        linger_until = time.monotonic() + args.linger
+        while time.monotonic() < linger_until and any(p.poll() is None for p in mission.procs.values()):
+            note_exits()
+            time.sleep(0.05)
+        note_exits()
         codes = mission.stop()
     for f in forwarders:
         f.kill()
         f.wait()
     (out / "lab" / "netlab.json").write_text(
-        json.dumps({"hosts": hosts, "links": log, "codes": codes}, indent=1)
+        json.dumps({"hosts": hosts, "links": log, "codes": codes, "exited_s": exited}, indent=1)
     )
     print(json.dumps(codes))
     return 0 if codes.get("plant") == 0 and codes.get("logger") == 0 else 1
@@ -263,6 +276,14 @@ def main(argv: list[str] | None = None) -> int:
         help="a host's link delay (ms, each way) and loss (each way) from the start; HOST * for every agent",
     )
     parser.add_argument("--timeout", type=float, default=300.0, help="stop everything after this long (s)")
+    parser.add_argument(
+        "--linger",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="after the plant and the logger end, wait this long for the agents to exit by themselves "
+        "(netlab.json's exited_s has when each did)",
+    )
     parser.add_argument(
         "--lease-ms",
         type=int,

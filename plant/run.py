@@ -260,11 +260,14 @@ class PlantProcess:
             self.misses,
         )
 
-    def abort(self, reason: str, linger_s: float = 0.3) -> None:
-        """Tell every process the mission will not fly (an ``abort`` event), and give the
-        event ``linger_s`` (s) to leave before the session closes."""
-        self.pub_event.put(self.ctx.encode(wire.Event("abort", 0, {"reason": reason})))
-        time.sleep(linger_s)
+    def abort(self, reason: str, linger_s: float = 1.0, repeats: int = 5) -> None:
+        """Tell every process the mission will not fly (an ``abort`` event), ``repeats``
+        times over ``linger_s`` (s) before the session closes: on a lossy link one event may
+        not arrive, and a process that misses them all waits PlantWatch's start grace."""
+        payload = self.ctx.encode(wire.Event("abort", 0, {"reason": reason}))
+        for _ in range(repeats):
+            self.pub_event.put(payload)
+            time.sleep(linger_s / repeats)
 
     def linger_for(self, name: str, timeout_s: float = 30.0) -> None:
         """Keep serving until ``name`` (the logger, writing its files) has left."""
