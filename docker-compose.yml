@@ -14,7 +14,7 @@ services:
     ports: ["7447:7447"]
     volumes:
       - ./pki/router:/pki:ro
-    command: ["-c", "/pki/router.json5", "--listen", "tls/0.0.0.0:7447", "--cfg", "scouting/multicast/enabled:false", "--cfg", "transport/link/tls:{\"root_ca_certificate\": \"/pki/ca.pem\", \"listen_certificate\": \"/pki/router.pem\", \"listen_private_key\": \"/pki/router.key\", \"connect_certificate\": \"/pki/router.pem\", \"connect_private_key\": \"/pki/router.key\", \"enable_mtls\": true, \"verify_name_on_connect\": true}"]
+    command: ["-c", "/pki/router.json5"]
 
   plant:
     <<: *role

@@ -24,7 +24,7 @@ import zenoh
 
 from common.acl import access_control
 from common.errors import SetupError
-from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir
+from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir, tls_config
 from common.succession import Claim, Vote
 from common.wire import KINDS
 
@@ -108,21 +108,6 @@ class BusConfig:
             )
             conf.insert_json5("access_control", json.dumps(acl))
         return conf
-
-
-def tls_config(creds: Credentials) -> dict[str, object]:
-    """Zenoh's ``transport/link/tls`` for mutual TLS with ``creds`` (listen and connect alike:
-    a peer does both)."""
-    cert, key = str(creds.certificate), str(creds.key)
-    return {
-        "root_ca_certificate": str(creds.ca),
-        "listen_certificate": cert,
-        "listen_private_key": key,
-        "connect_certificate": cert,
-        "connect_private_key": key,
-        "enable_mtls": True,
-        "verify_name_on_connect": True,
-    }
 
 
 class Keys:

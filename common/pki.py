@@ -388,13 +388,50 @@ def make_pki(directory: Path, agents: tuple[str, ...], hosts: tuple[str, ...] = 
         return [Credentials.of(i, directory, now) for i in identities(agents)]
 
 
+def tls_config(creds: Credentials) -> dict[str, object]:
+    """Zenoh's ``transport/link/tls`` for mutual TLS with ``creds`` (listen and connect alike:
+    a peer does both)."""
+    cert, key = str(creds.certificate), str(creds.key)
+    return {
+        "root_ca_certificate": str(creds.ca),
+        "listen_certificate": cert,
+        "listen_private_key": key,
+        "connect_certificate": cert,
+        "connect_private_key": key,
+        "enable_mtls": True,
+        "verify_name_on_connect": True,
+    }
+
+
+ROUTER_MOUNT = Path("/pki")
+"""Where the router's container mounts its directory (docker-compose.yml): the paths in
+router.json5 are there."""
+ROUTER_LISTEN = "tls/0.0.0.0:7447"
+
+
 def write_router_config(directory: Path) -> Path:
-    """``router.json5`` in the router's directory: its bound session id and the
-    deployment's access control (with every identity's session id), for a zenohd router
-    (``zenohd -c router.json5``, docker-compose): those depend on the certificates, so
+    """``router.json5`` in the router's directory: the whole configuration of a zenohd
+    router in a container that mounts that directory at :data:`ROUTER_MOUNT` (``zenohd -c
+    /pki/router.json5``, docker-compose; one file, so no argument of the container's
+    command holds a space for an unquoted ``$@`` to split): its bound session id, its
+    listener, mutual TLS with its certificate, multicast scouting off, and the deployment's
+    access control with every identity's session id.  Those depend on the certificates, so
     they are made with them, never copied into a file of the repository."""
     agents, bound = deployment(directory)
-    config = {"id": bound[names.ROUTER], "access_control": access_control(agents, session_ids=bound)}
+    mounted = Credentials(
+        names.ROUTER,
+        ROUTER_MOUNT / "ca.pem",
+        ROUTER_MOUNT / f"{names.ROUTER}.pem",
+        ROUTER_MOUNT / f"{names.ROUTER}.key",
+    )
+    config = {
+        "id": bound[names.ROUTER],
+        "mode": "router",
+        "listen": {"endpoints": [ROUTER_LISTEN]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tls": tls_config(mounted)}},
+        "access_control": access_control(agents, session_ids=bound),
+    }
     path = directory / ROUTER_CONFIG
     _write_atomic(path, (json.dumps(config, indent=1) + "\n").encode(), 0o644)
     return path

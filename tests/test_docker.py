@@ -128,6 +128,7 @@ def test_formation_pki_writes_the_routers_access_control_with_every_bound_sessio
     make_pki(tmp_path, agents, hosts=("zenoh",))
     config = json.loads((tmp_path / "router" / ROUTER_CONFIG).read_text())
     router = Credentials.of("router", tmp_path / "router")
+    assert set(config) == {"id", "mode", "listen", "scouting", "transport", "access_control"}
     assert config["id"] == session_id(tmp_path / "router" / "router.pem") == router.session_id
     subjects = {s["id"]: s for s in config["access_control"]["subjects"]}
     assert set(subjects) == {"plant", "logger", "observer", *agents}
@@ -138,18 +139,24 @@ def test_formation_pki_writes_the_routers_access_control_with_every_bound_sessio
     assert config["access_control"] == access_control(agents, session_ids=dict(creds.session_ids))
 
 
-def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict) -> None:
-    """Secure by default in compose too: the router listens on tls/ with client
-    certificates required, every role connects with --pki /pki, nothing speaks tcp/."""
+def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict, tmp_path: Path) -> None:
+    """Secure by default in compose too: the router's one config file (made by formation
+    pki) listens on tls/ with client certificates required, every role connects with --pki
+    /pki, nothing speaks tcp/."""
     import json
 
+    from common.pki import make_pki
+
     router = compose["services"]["zenoh"]
-    cmd = router["command"]
-    assert cmd[cmd.index("--listen") + 1].startswith("tls/")
-    tls = json.loads(next(c for c in cmd if c.startswith("transport/link/tls:")).partition(":")[2])
+    assert router["command"] == ["-c", "/pki/router.json5"]  # everything else is in the file
+    make_pki(tmp_path, scn.load().agents.ids, hosts=("zenoh",))
+    config = json.loads((tmp_path / "router" / "router.json5").read_text())
+    assert config["mode"] == "router" and config["listen"]["endpoints"] == ["tls/0.0.0.0:7447"]
+    assert config["scouting"]["multicast"]["enabled"] is False
+    tls = config["transport"]["link"]["tls"]
     assert tls["enable_mtls"] is True and tls["root_ca_certificate"] == "/pki/ca.pem"
+    assert tls["listen_certificate"] == "/pki/router.pem" and tls["listen_private_key"] == "/pki/router.key"
     assert router["volumes"] == ["./pki/router:/pki:ro"]  # its own directory, nothing else
-    assert cmd[cmd.index("-c") + 1] == "/pki/router.json5"  # made by formation pki
     for name, svc in compose["services"].items():
         text = " ".join(svc["command"])
         assert "tcp/" not in text and "--insecure" not in text, name
@@ -157,6 +164,37 @@ def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict) -> 
             assert svc["command"][svc["command"].index("--pki") + 1] == "/pki", name
             assert f"./pki/{name}:/pki:ro" in svc["volumes"], name  # its own directory
             assert not any(v.startswith("./pki:") for v in svc["volumes"]), name
+
+
+ZENOHD_FLAGS = {
+    "-c",
+    "--config",
+    "-l",
+    "--listen",
+    "-e",
+    "--connect",
+    "-i",
+    "--id",
+    "--cfg",
+    "--no-multicast-scouting",
+}
+"""zenohd 1.x's flags that take the router's settings (its --help)."""
+
+
+def test_the_router_command_survives_the_official_images_unquoted_entrypoint(compose: dict) -> None:
+    """eclipse/zenoh's /entrypoint.sh is ``exec /$BINARY $@``, unquoted: busybox's shell
+    splits every argument at whitespace.  The command must come through it unchanged, and
+    hold only flags zenohd knows (it takes no positional argument)."""
+    command = compose["services"]["zenoh"]["command"]
+    split = subprocess.run(
+        ["sh", "-c", 'for a in $@; do printf "%s\\n" "$a"; done', "entrypoint", *command],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.splitlines()
+    assert split == command
+    flags = [a for a in command if a.startswith("-")]
+    assert set(flags) <= ZENOHD_FLAGS and len(flags) == len(command) // 2, command
 
 
 def test_the_many_hosts_compose_file_runs_the_network_labs_commands() -> None:
