@@ -23,15 +23,15 @@ from agents.faults import NO_FAULTS, Faults, LeadClaim, PlanLie, parse_claim, pa
 from agents.leadership import Leadership
 from agents.plan_book import KEEP_STEPS, PlanBook
 from agents.step_budget import StepBudget
+from common import names, wire
 from common import scenario as scn
-from common import wire
 from common.bus import add_bus_arguments
 from common.counters import Counters
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.plan import Plan
-from common.presence import PlantWatch, Presence
+from common.presence import LINGER_S, PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.succession import Claim, Vote
@@ -409,6 +409,9 @@ def fly(
     if proc.aborted is not None:
         raise MissionAborted(proc.aborted)
     ctx.log.info("done: %s", proc.summary())
+    # the logger goes last (LINGER_S): whatever stops a mission at its first exit spares it
+    if not proc.presence.wait_gone(names.LOGGER, LINGER_S, ctx.stop) and not ctx.stop.is_set():
+        ctx.log.info("the logger is still here after %.0f s; leaving", LINGER_S)
     return 0
 
 

@@ -61,10 +61,26 @@ class Presence:
                 and names <= self._alive
             )
 
+    def wait_gone(self, name: str, timeout_s: float, stop: threading.Event | None = None) -> bool:
+        """Block until ``name`` is not alive (True), ``timeout_s`` (s) has passed or ``stop``
+        is set (False)."""
+        with self.changed:
+            return (
+                self.changed.wait_for(
+                    lambda: name not in self._alive or (stop is not None and stop.is_set()), timeout=timeout_s
+                )
+                and name not in self._alive
+            )
+
     def undeclare(self) -> None:
         self._sub.undeclare()
 
 
+LINGER_S = 30.0
+"""How long the plant and the agents stay after the end for the logger to write its files
+and leave (s): the logger is the last of a mission to go, so `docker compose up
+--exit-code-from logger` (which stops everything once any container exits) never cuts its
+writing short."""
 START_GRACE_S = 10.0
 """How long a process waits for a plant that left before the flight started (s): a plant
 that goes before step 0 has aborted (its abort event may be lost on a bad link), and no
@@ -80,7 +96,9 @@ class PlantWatch:
     def __init__(self, grace_s: float, start_grace_s: float = START_GRACE_S) -> None:
         self.grace_s = grace_s
         self.start_grace_s = min(start_grace_s, grace_s)
-        self._gone_at: float | None = None
+        # made once the plant has answered: absent until its token is seen (a token that never
+        # gets through a bad link is a plant gone from the start)
+        self._gone_at: float | None = time.monotonic()
         self._aborted: str | None = None
         self._started = False
 

@@ -23,7 +23,7 @@ from common.counters import Counters
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
-from common.presence import Presence
+from common.presence import LINGER_S, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
 from common.scenario_service import serve_scenario
@@ -269,12 +269,9 @@ class PlantProcess:
             self.pub_event.put(payload)
             time.sleep(linger_s / repeats)
 
-    def linger_for(self, name: str, timeout_s: float = 30.0) -> None:
+    def linger_for(self, name: str, timeout_s: float = LINGER_S) -> None:
         """Keep serving until ``name`` (the logger, writing its files) has left."""
-        with self.presence.changed:
-            self.presence.changed.wait_for(
-                lambda: name not in self.presence.alive() or self.ctx.stop.is_set(), timeout=timeout_s
-            )
+        self.presence.wait_gone(name, timeout_s, self.ctx.stop)
 
 
 def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tuple[str, ...] = ()) -> int:
