@@ -227,6 +227,35 @@ def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
             logging.getLogger(__name__).warning("the Zenoh session did not close cleanly: %s", exc)
 
 
+@dataclass(frozen=True)
+class Impostor:
+    """A link whose remote session holds ``identity``'s bound session id under the
+    certificate of ``certificate`` (common name), from ``locator``."""
+
+    identity: str
+    certificate: str
+    locator: str
+
+    def __str__(self) -> str:
+        return (
+            f"{self.identity}'s session id is held by a session with the certificate of "
+            f"{self.certificate!r} ({self.locator}): {self.identity} cannot join while it is in the mesh"
+        )
+
+
+def impostors(session: zenoh.Session, session_ids: dict[str, str]) -> list[Impostor]:
+    """This session's links whose remote id is a bound identity's but whose certificate
+    names another (Zenoh admits one session per id, and does not tie an id to a
+    certificate: such a session locks the identity out; docs/security.md)."""
+    by_id = {zid: identity for identity, zid in session_ids.items()}
+    found = []
+    for link in session.info.links():
+        identity, name = by_id.get(str(link.zid)), link.auth_identifier
+        if identity is not None and name is not None and name != identity:
+            found.append(Impostor(identity, name, str(link.dst)))
+    return found
+
+
 def _reachable(ep: str, timeout_s: float = 2.0) -> bool:
     """Whether a tcp or tls endpoint accepts TCP connections (other protocols are left to Zenoh)."""
     proto, _, addr = ep.partition("/")

@@ -18,7 +18,7 @@ import time
 import zenoh
 
 from common import names, wire
-from common.bus import DEFAULT_ENDPOINT, Keys, add_bus_arguments
+from common.bus import DEFAULT_ENDPOINT, Impostor, Keys, add_bus_arguments, impostors
 from common.counters import Counters
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
@@ -113,6 +113,7 @@ class PlantProcess:
         ctx.token(keys.alive(names.PLANT))
         self.plant = Plant(scenario)
         self.misses = dict.fromkeys(self.agents, 0)
+        self.named_impostors: list[Impostor] = []
         self.hovered = dict.fromkeys(self.agents, 0)
         """Missed ticks flown as hover: the agent's last plan was used up (or never came)."""
         self.last_plans = LastPlans()
@@ -125,10 +126,24 @@ class PlantProcess:
         self.inbox.wake()  # a departed agent's control is no longer awaited
 
     def wait_for(self, needed: set[str]) -> bool:
-        """Wait for every participant before step 0; False on the start timeout or a signal."""
+        """Wait for every participant before step 0; False on the start timeout or a signal.
+        A session holding an agent's bound id under another certificate is named at once."""
         timeout_s = self.ctx.scenario.runtime.start_timeout_s
         self.log.info("waiting for %s (up to %.0f s)", sorted(needed), timeout_s)
-        return bool(self.presence.wait_for(needed, timeout_s, self.ctx.stop))
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not self.ctx.stop.is_set():
+            if self.presence.wait_for(needed, min(1.0, deadline - time.monotonic()), self.ctx.stop):
+                return True
+            for impostor in self.impostors():
+                if impostor not in self.named_impostors:
+                    self.named_impostors.append(impostor)
+                    self.log.error("%s", impostor)
+        return False
+
+    def impostors(self) -> list[Impostor]:
+        """Links holding a bound identity's session id under another certificate (TLS only)."""
+        tls = self.ctx.bus.tls
+        return [] if tls is None else impostors(self.ctx.session, dict(tls.session_ids))
 
     def run(self) -> int:
         """Fly every step (measure -> collect controls -> integrate), then announce the end;
@@ -283,6 +298,8 @@ def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tu
             return 0
         missing = sorted(needed - proc.presence.alive())
         reason = f"start timeout: {', '.join(missing)} never joined"
+        held = [str(i) for i in proc.named_impostors if i.identity in missing]
+        reason += f" ({'; '.join(held)})" if held else ""
         proc.abort(reason)
         raise MissionAborted(reason)
     proc.run()

@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 from common import scenario as scn
 from common.bus import BusConfig, endpoint, open_session
-from common.pki import pki_dir, session_id
+from common.pki import Credentials, pki_dir, session_id
 from mission.closed_loop import run_closed_loop
 from tests.integration.conftest import observer
 
@@ -386,3 +387,41 @@ def test_a_flood_from_a_copied_certificate_is_dropped_before_our_code_in_a_realt
     plant_rejected = dict(doc["plant_rejected_messages"])
     late = plant_rejected.pop("control:stale_step", 0)
     assert plant_rejected == {} and late <= sum(doc["failsafe_steps"].values()), doc
+
+
+def test_a_session_holding_f2s_id_under_another_certificate_is_named_by_the_plant(
+    spawn, tmp_path: Path
+) -> None:
+    """The observer's certificate (which may put nothing) opened under f2's bound session id
+    before f2 starts: Zenoh admits one session per id and does not tie an id to a
+    certificate, so f2 cannot join.  What the deployment can do is say so: the plant reads
+    each link's certificate name (Zenoh's link info) and names the holder at once, and its
+    start timeout says why f2 never joined, instead of a bare "never joined"."""
+    from common.bus import BusConfig, endpoint
+
+    quick = tmp_path / "quick-start.toml"
+    quick.write_text(
+        scn.DEFAULT_SCENARIO.read_text().replace("start_timeout_s = 60.0", "start_timeout_s = 10.0")
+    )
+    held: list = []
+
+    def squat(port: int, run: str) -> None:
+        observer_creds = Credentials.of("observer", pki_dir())
+        bus = BusConfig(
+            mode="peer", connect=(endpoint("127.0.0.1", port, True),), run=run, tls=observer_creds
+        )
+        conf = bus.zenoh_config()
+        conf.insert_json5("id", json.dumps(session_id(pki_dir() / "f2" / "f2.pem")))
+        held.append(zenoh.open(conf))
+        time.sleep(1.0)  # linked to the plant before f2 starts
+
+    try:
+        run = spawn("peer", (), scenario_file=quick, first=("logger", squat), timeout_s=60)
+    finally:
+        for session in held:
+            session.close()
+    assert run.codes["plant"] == 2, run.codes
+    line = "f2's session id is held by a session with the certificate of 'observer'"
+    assert line in run.log("plant") and "start timeout: f2 never joined (" in run.log("plant"), run.log(
+        "plant"
+    )
