@@ -1,15 +1,25 @@
-# One image for every role (plant, logger, agents); the role is the container's command.
-FROM python:3.11-slim
-WORKDIR /app
-RUN apt-get update && apt-get install -y --no-install-recommends make && rm -rf /var/lib/apt/lists/*
-COPY pyproject.toml README.md Makefile ./
+# One image for every role (plant, logger, agents, the router stand-in); the role is the
+# container's command.  Two stages: the build stage installs the package into a venv, the
+# runtime stage carries that venv and the scenarios, no compiler, no dev extras, no tests.
+FROM python:3.11-slim AS build
+WORKDIR /src
+COPY pyproject.toml README.md ./
 COPY common ./common
 COPY agents ./agents
 COPY plant ./plant
 COPY recorder ./recorder
 COPY mission ./mission
-COPY scenarios ./scenarios
-# the README's install step: `make venv` (a venv with the project installed editable)
-RUN make venv
-ENV PATH="/app/.venv/bin:${PATH}" PYTHONUNBUFFERED=1
+COPY lab ./lab
+RUN python -m venv /opt/venv \
+ && /opt/venv/bin/pip install --no-cache-dir --quiet --upgrade pip \
+ && /opt/venv/bin/pip install --no-cache-dir --quiet . \
+ && find /opt/venv -name __pycache__ -prune -exec rm -rf {} +
+
+FROM python:3.11-slim
+COPY --from=build /opt/venv /opt/venv
+COPY scenarios /app/scenarios
+WORKDIR /app
+# the scenarios beside the package, where common.scenario looks for paper.toml
+RUN ln -s /app/scenarios "$(/opt/venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/scenarios"
+ENV PATH="/opt/venv/bin:${PATH}" PYTHONUNBUFFERED=1
 CMD ["formation", "--help"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 from importlib.metadata import version
@@ -75,13 +74,22 @@ def test_roles_mount_scenario_read_only_and_runs_volume(compose: dict) -> None:
         assert svc["depends_on"] == ["zenoh"]
 
 
-def test_dockerfile_installs_like_the_readme() -> None:
+def test_the_image_ships_the_package_and_its_runtime_dependencies_only() -> None:
+    """Every package of pyproject's list is copied into the build stage and installed
+    without the dev extras; the runtime stage takes the venv and the scenarios, nothing of
+    a working tree (the .dockerignore keeps .venv, runs/ and pki/ out of the context)."""
+    import tomllib
+
     text = (ROOT / "Dockerfile").read_text()
-    assert re.search(r"^RUN make venv$", text, re.M)
-    readme = (ROOT / "README.md").read_text()
-    assert "make mission" in readme and "make test" in readme
-    for pkg in ("common", "agents", "plant", "recorder", "mission", "scenarios"):
-        assert f"COPY {pkg} ./{pkg}" in text
+    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    for pattern in packages["include"]:
+        pkg = pattern.rstrip("*")
+        assert f"COPY {pkg} ./{pkg}" in text, pkg
+    assert "pip install --no-cache-dir --quiet ." in text and "[dev]" not in text
+    assert text.count("FROM ") == 2 and "COPY --from=build /opt/venv /opt/venv" in text
+    assert "COPY scenarios /app/scenarios" in text
+    ignored = set((ROOT / ".dockerignore").read_text().split())
+    assert {".venv", "runs", "pki", ".git"} <= ignored
 
 
 def test_compose_file_is_generated_from_the_scenario() -> None:
