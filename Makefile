@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv mission paper sim test lint bench figures clean
+.PHONY: venv mission paper sim test lint bench figures compose-up clean
 
 venv: $(STAMP)
 
@@ -38,6 +38,13 @@ test: lint
 bench: $(STAMP)
 	$(PY) -m bench.ocp
 	$(PY) -m bench.mission
+
+## `docker compose up` for real, under podman in a namespace of its own (this machine has no
+## Docker engine): ../shared/tools/compose/compose-up.  Not part of `make test`.
+COMPOSE_UP ?= ../shared/tools/compose/compose-up
+compose-up:
+	@test -f $(COMPOSE_UP) || { echo "make compose-up: no $(COMPOSE_UP) here (run docker compose up --exit-code-from logger)"; exit 2; }
+	bash $(COMPOSE_UP)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache
