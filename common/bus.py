@@ -244,7 +244,7 @@ class Impostor:
 
 
 def impostors(session: zenoh.Session, session_ids: dict[str, str]) -> list[Impostor]:
-    """This session's links whose remote id is a bound identity's but whose certificate
+    """The links of ``session`` whose remote id is a bound identity's but whose certificate
     names another (Zenoh admits one session per id, and does not tie an id to a
     certificate: such a session locks the identity out; docs/security.md)."""
     by_id = {zid: identity for identity, zid in session_ids.items()}
