@@ -62,6 +62,10 @@ class BusConfig:
     """A client retries its router (from 250 ms, doubling to 2 s) this long before it gives
     up (s); a peer opens at once and keeps retrying its endpoints with Zenoh's defaults
     (from 1 s, doubling to 4 s; the scenario fetch then times out)."""
+    zenoh_file: str | None = None
+    """A Zenoh config file (JSON5) to start from (``--zenoh-config``); ours is set over it."""
+    zenoh_settings: tuple[tuple[str, str], ...] = ()
+    """(key, JSON5 value) set last, over everything (``--zenoh-cfg KEY:VALUE``)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -79,7 +83,9 @@ class BusConfig:
             raise ValueError("connect: client mode needs a router endpoint (--connect tcp/HOST:PORT)")
 
     def zenoh_config(self) -> zenoh.Config:
-        conf = zenoh.Config()
+        """Zenoh's config: the file if given, then this process's settings, then the
+        ``zenoh_settings`` (as zenoh's own tools take ``--config FILE`` and ``--cfg``)."""
+        conf = self._base()
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         conf.insert_json5("scouting/gossip/enabled", "true")
@@ -107,7 +113,20 @@ class BusConfig:
                 self.tls.agents, behind_router=self.mode == "client", session_ids=dict(self.tls.session_ids)
             )
             conf.insert_json5("access_control", json.dumps(acl))
+        for key, value in self.zenoh_settings:
+            try:
+                conf.insert_json5(key, value)
+            except zenoh.ZError as exc:
+                raise ValueError(f"--zenoh-cfg {key}:{value}: Zenoh refused it ({exc})") from None
         return conf
+
+    def _base(self) -> zenoh.Config:
+        if self.zenoh_file is None:
+            return zenoh.Config()
+        try:
+            return zenoh.Config.from_file(self.zenoh_file)
+        except zenoh.ZError as exc:
+            raise ValueError(f"--zenoh-config {self.zenoh_file}: not a Zenoh config ({exc})") from None
 
 
 class Keys:
@@ -308,8 +327,30 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_default: tuple[
         metavar="S",
         help="how long a client retries its router before it gives up (s, default 60)",
     )
+    group.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="a Zenoh config file (JSON5) to start from; this process's own settings are set over it",
+    )
+    group.add_argument(
+        "--zenoh-cfg",
+        action="append",
+        default=[],
+        type=zenoh_setting,
+        metavar="KEY:VALUE",
+        help="a Zenoh setting, set last (JSON5 value), repeatable, e.g. "
+        "--zenoh-cfg 'transport/link/tx/queue/congestion_control/drop/wait_before_drop:2000'",
+    )
     add_security_arguments(group)
     parser.set_defaults(_listen_default=listen_default)
+
+
+def zenoh_setting(text: str) -> tuple[str, str]:
+    """``KEY:VALUE`` -> (key, JSON5 value), as zenohd's ``--cfg`` takes it."""
+    key, sep, value = text.partition(":")
+    if not sep or not key or not value:
+        raise argparse.ArgumentTypeError(f"not KEY:VALUE like scouting/multicast/enabled:false: {text!r}")
+    return key, value
 
 
 def add_security_arguments(group: argparse._ActionsContainer) -> None:
@@ -354,4 +395,6 @@ def bus_config_from_args(args: argparse.Namespace, identity: str) -> BusConfig:
         lease_ms=args.lease_ms,
         tls=tls,
         connect_timeout_s=args.connect_timeout,
+        zenoh_file=args.zenoh_config,
+        zenoh_settings=tuple(args.zenoh_cfg),
     )

@@ -1,0 +1,51 @@
+"""BusConfig (common/bus.py): Zenoh's own settings handed through, as zenoh's tools take them."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pytest
+
+from common.bus import BusConfig, add_bus_arguments, bus_config_from_args, zenoh_setting
+
+QUEUE = "transport/link/tx/queue/congestion_control/drop/wait_before_drop"
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_bus_arguments(parser)
+    return parser.parse_args([*argv, "--insecure"])
+
+
+def test_a_zenoh_setting_is_set_last_over_our_own() -> None:
+    bus = bus_config_from_args(
+        _args("--zenoh-cfg", f"{QUEUE}:2000", "--zenoh-cfg", "transport/link/tx/lease:3000"), "f1"
+    )
+    conf = bus.zenoh_config()
+    assert json.loads(conf.get_json(QUEUE)) == 2000
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 3000  # over our --lease-ms
+
+
+def test_a_zenoh_config_file_is_the_base_ours_is_set_over(tmp_path: Path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text("{ transport: { link: { tx: { lease: 7777, keep_alive: 7 } } } }")
+    conf = bus_config_from_args(_args("--zenoh-config", str(path)), "f1").zenoh_config()
+    assert json.loads(conf.get_json("transport/link/tx/keep_alive")) == 7  # the file's
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 1000  # ours, over the file's
+
+
+@pytest.mark.parametrize("text", ["no-colon", ":2000", "key:"])
+def test_a_setting_that_is_not_key_value_is_refused_at_parse(text: str) -> None:
+    with pytest.raises(argparse.ArgumentTypeError, match="KEY:VALUE"):
+        zenoh_setting(text)
+
+
+def test_an_unknown_key_or_a_bad_file_is_one_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="--zenoh-cfg no/such/key:1: Zenoh refused it"):
+        BusConfig(zenoh_settings=(("no/such/key", "1"),)).zenoh_config()
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ not json")
+    with pytest.raises(ValueError, match="not a Zenoh config"):
+        BusConfig(zenoh_file=str(bad)).zenoh_config()
