@@ -3,8 +3,10 @@ plan that agent last sent (a flight controller flying its setpoint stream), then
 
 Each control carries, beside the input of its own interval, its plan's inputs for the
 intervals after it (``Control.ahead``).  A missed tick k, j < k being the step of the
-agent's last control the plant accepted, flies ``ahead[k - j - 1]``; once the plan is used
-up (or before any control came) the caller flies hover.  Pure: no bus, no clock.
+agent's newest control the plant received (flown on its tick, or come after it: a late
+control's input is not flown, its plan is the newest there is), flies ``ahead[k - j - 1]``;
+once the plan is used up (or before any control came) the caller flies hover.  Pure: no
+bus, no clock.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ class LastPlans:
         self._last: dict[str, tuple[int, np.ndarray]] = {}
 
     def accepted(self, control: wire.Control) -> None:
-        """A control the plant flies (of its tick): its plan supersedes the one before."""
+        """A control the plant received (on time or late): its plan supersedes an older one."""
         held = self._last.get(control.agent)
         if held is None or control.step > held[0]:
             self._last[control.agent] = (control.step, control.ahead)

@@ -41,6 +41,9 @@ class ControlInbox:
         self.controls: dict[str, wire.Control] = {}
         self.arrived: dict[str, float] = {}
         """Monotonic time (s) each control of the current step arrived."""
+        self.late: dict[str, wire.Control] = {}
+        """Each agent's newest control that came after its tick: its input is not flown, its
+        plan is (the fail-safe flies its later inputs, plant/failsafe.py)."""
         self._expect = expect
         self._rejects = rejects
         self._keys = keys
@@ -52,6 +55,8 @@ class ControlInbox:
             return
         with self.cond:
             if msg.step != self.step:
+                if msg.step < self.step and msg.step > getattr(self.late.get(msg.agent), "step", -1):
+                    self.late[msg.agent] = msg
                 self._rejects.reject("control", wire.WireError("stale_step", f"{msg.step} at {self.step}"))
                 return
             if msg.agent in self.controls:  # the first of a step is flown; a second is not genuine
@@ -73,6 +78,12 @@ class ControlInbox:
             self.controls = {}
             arrived, self.arrived = self.arrived, {}
             return arrived
+
+    def take_late(self) -> list[wire.Control]:
+        """The late controls kept since the last call."""
+        with self.cond:
+            late, self.late = list(self.late.values()), {}
+            return late
 
     def collect(self, presence: Presence, agents: tuple[str, ...], until: float) -> dict[str, wire.Control]:
         """Wait until every live agent's control is in, or the monotonic time ``until``."""
@@ -224,6 +235,8 @@ class PlantProcess:
     def _integrate(self, k: int, got: dict[str, wire.Control]) -> None:
         """Apply the controls (the failsafe where one is missing) over one interval."""
         inputs = {}
+        for late in self.inbox.take_late():  # a late control's plan is still the newest plan
+            self.last_plans.accepted(late)
         for a in self.agents:
             if a in got:
                 self.last_plans.accepted(got[a])
