@@ -152,11 +152,14 @@ class Leadership:
             back = computed != self._confirmed and computed not in self._live
             if back:
                 self._current = self._confirmed
+            stale = self._votes_above(term)
             if term in self._my_votes and term not in self._withdrawals:
                 timer = threading.Timer(VOTE_GRACE_S, self._withdraw, (term, name))
                 timer.daemon = True
                 self._withdrawals[term] = timer
                 timer.start()
+        for token in stale:
+            token.undeclare()
         if back:
             self._log.info(
                 "leader %s is back before %s claimed (term %d): following it again",
@@ -164,6 +167,13 @@ class Leadership:
                 computed.agent,
                 computed.term,
             )
+
+    def _votes_above(self, term: int) -> list[zenoh.LivelinessToken]:
+        """Take this agent's votes for terms after ``term``, the one it now follows: they were
+        for leaders it computed and no longer follows, and must lend no later claim a
+        quorum.  Call with the lock held; undeclare what it returns without it."""
+        stale = [t for t in self._my_votes if t > term]
+        return [self._my_votes.pop(t) for t in stale]
 
     def _withdraw(self, term: int, name: str) -> None:
         with self._lock:
@@ -235,10 +245,12 @@ class Leadership:
                 )
             changed = taken and claim != self._current
             first_ignored = not taken and claim not in self._ignored
+            stale = []
             if taken:
                 self._current = self._confirmed = claim
                 self._seen = True
                 self._ignored.discard(claim)
+                stale = self._votes_above(claim.term)
             elif first_ignored:
                 self._ignored.add(claim)
                 self.ignored_claims += 1
@@ -247,6 +259,8 @@ class Leadership:
             if withdraw:
                 self._token, self._mine = None, None
             current = self._current
+        for vote in stale:
+            vote.undeclare()
         if token is not None:
             token.undeclare()
             self._log.warning("withdrawing my claim: %s leads (term %d)", claim.agent, claim.term)
