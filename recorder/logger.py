@@ -489,7 +489,8 @@ def record_run(
         ctx.subscribe(key, rec.handler(kind.cls, keys))
     liveliness = ctx.session.liveliness()
     ctx.hold(liveliness.declare_subscriber(keys.votes, lambda s: rec.on_vote(s, keys), history=True))
-    ctx.hold(liveliness.declare_subscriber(keys.leaders, lambda s: rec.on_leader(s, keys)))
+    # with the history: a claim declared before this subscriber (a forged one, before the start) counts too
+    ctx.hold(liveliness.declare_subscriber(keys.leaders, lambda s: rec.on_leader(s, keys), history=True))
     pub_metrics = ctx.publisher(keys.metrics)
     ctx.token(keys.alive(names.LOGGER))
     log.info("recording run %s into %s", run, run_dir)
