@@ -25,8 +25,9 @@ import zenoh
 
 from common import wire
 from common.bus import Keys
+from common.liveliness import LiveSet
 from common.presence import Presence
-from common.succession import Claim, Vote, admissible, better, next_claim, stands
+from common.succession import Claim, ClaimBook, Vote, admissible, better, next_claim, stands
 from common.throttle import LogThrottle, held_note
 
 VOTE_GRACE_S = 2.0
@@ -62,9 +63,7 @@ class Leadership:
         # (the successor's), which a cut-off agent may compute from a stale view
         self._confirmed = self._current
         self._seen = False  # a joining view has taken an admissible claim of the history
-        self._live: set[Claim] = set()  # leader tokens seen alive
-        self._votes: set[Vote] = set()  # vote tokens seen alive
-        self._ignored: set[Claim] = set()  # live claims ignored (each counted once)
+        self._book = ClaimBook(succession)
         self._token: zenoh.LivelinessToken | None = None
         self._mine: Claim | None = None
         self._my_votes: dict[int, zenoh.LivelinessToken] = {}
@@ -73,9 +72,8 @@ class Leadership:
         self._settled = False
         self.ignored_claims = 0
         # votes first: a claim's votes are then mostly in before the claim itself
-        liveliness = session.liveliness()
-        self._vote_sub = liveliness.declare_subscriber(keys.votes, self._vote_sample, history=True)
-        self._sub = liveliness.declare_subscriber(keys.leaders, self._sample, history=True)
+        self._vote_tokens = LiveSet(session, keys.votes, self._vote_changed, log=log)
+        self._claim_tokens = LiveSet(session, keys.leaders, self._claim_changed, log=log)
 
     def current(self) -> str:
         with self._lock:
@@ -149,7 +147,7 @@ class Leadership:
                 return
             term = self._confirmed.term
             computed = self._current
-            back = computed != self._confirmed and computed not in self._live
+            back = computed != self._confirmed and computed not in self._book.live
             if back:
                 self._current = self._confirmed
             stale = self._votes_above(term)
@@ -193,66 +191,54 @@ class Leadership:
         with self._lock:
             self._my_votes[term] = token
 
-    def _vote_sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
+    def _vote_changed(self, key: str, alive: bool) -> None:
         vote = self._keys.vote_of(key)
         if vote is None or vote.agent not in self._succession:
-            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+            if alive:  # once: its going is no second message
                 self._reject("vote", wire.WireError("malformed_key", key))
             return
         with self._lock:
-            if sample.kind != zenoh.SampleKind.PUT:
-                self._votes.discard(vote)
-                return
-            self._votes.add(vote)
-            waiting = sorted(self._live - {self._current}, key=self._rank, reverse=True)
-        for claim in waiting:  # a claim that came before its votes may stand now
+            waiting = self._book.vote_changed(vote, alive, self._current)
+        for claim in waiting:
             if self._consider(claim):
                 break
 
-    def _rank(self, claim: Claim) -> tuple[int, int]:
-        return (claim.term, -self._succession.index(claim.agent))
-
-    def _sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
+    def _claim_changed(self, key: str, alive: bool) -> None:
         claim = self._keys.claim_of(key)
         if claim is None or claim.agent not in self._succession:
-            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+            if alive:  # once: its going is no second message
                 self._reject("leader", wire.WireError("malformed_key", key))
             return
         with self._lock:
-            if sample.kind != zenoh.SampleKind.PUT:
-                self._live.discard(claim)
-                self._ignored.discard(claim)
-                return
-            self._live.add(claim)
-        self._consider(claim)
+            consider = self._book.claim_changed(claim, alive)
+        if consider:
+            self._consider(claim)
 
     def _consider(self, claim: Claim) -> bool:
         """Take ``claim`` if the rule lets it stand (True), else ignore it (counted once)."""
         with self._lock:
-            if claim not in self._live:
+            if claim not in self._book.live:
                 return False
+            votes = self._book.votes
             if not self._settled:  # joining: the best admissible claim of the history
-                taken = admissible(claim, self._succession, self._votes) and (
+                taken = admissible(claim, self._succession, votes) and (
                     not self._seen or claim == self._current or better(claim, self._current, self._succession)
                 )
             else:
                 alive = self._presence.alive()
                 # the claim it computed itself from a vacancy it saw needs no one else's vote
                 taken = claim == self._current or stands(
-                    claim, self._confirmed, self._succession, alive, self._votes
+                    claim, self._confirmed, self._succession, alive, votes
                 )
             changed = taken and claim != self._current
-            first_ignored = not taken and claim not in self._ignored
+            first_ignored = not taken and self._book.ignore(claim)
             stale = []
             if taken:
                 self._current = self._confirmed = claim
                 self._seen = True
-                self._ignored.discard(claim)
+                self._book.ignored.discard(claim)
                 stale = self._votes_above(claim.term)
             elif first_ignored:
-                self._ignored.add(claim)
                 self.ignored_claims += 1
             withdraw = changed and self._mine is not None and self._mine != claim
             token = self._token if withdraw else None
@@ -278,8 +264,8 @@ class Leadership:
         return taken
 
     def close(self) -> None:
-        self._sub.undeclare()  # first: our own token's departure is no handover
-        self._vote_sub.undeclare()
+        self._claim_tokens.close()  # first: our own token's departure is no handover
+        self._vote_tokens.close()
         with self._lock:
             token, self._token = self._token, None
             votes, self._my_votes = list(self._my_votes.values()), {}

@@ -1,4 +1,5 @@
-"""Who is alive in a run, learned from Zenoh liveliness tokens (not from timeouts)."""
+"""Who is alive in a run, learned from Zenoh liveliness tokens (not from timeouts), their
+lost changes repaired by asking (common/liveliness.py)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import zenoh
 
 from common import names, wire
 from common.bus import Keys
+from common.liveliness import LiveSet
 
 
 class Presence:
@@ -28,11 +30,10 @@ class Presence:
         self._alive: set[str] = set()
         self.changed = threading.Condition()
         self._on_change = on_change
-        self._sub = session.liveliness().declare_subscriber(keys.all("alive"), self._sample, history=True)
+        self._tokens = LiveSet(session, keys.all("alive"), self._change)
 
-    def _sample(self, sample: zenoh.Sample) -> None:
-        name = self._keys.last_segment(str(sample.key_expr))
-        arrived = sample.kind == zenoh.SampleKind.PUT
+    def _change(self, key: str, arrived: bool) -> None:
+        name = self._keys.last_segment(key)
         with self.changed:
             before = name in self._alive
             if arrived:
@@ -73,7 +74,7 @@ class Presence:
             )
 
     def undeclare(self) -> None:
-        self._sub.undeclare()
+        self._tokens.close()
 
 
 LINGER_S = 30.0

@@ -30,7 +30,7 @@ The rule (docs/architecture.md, "Leadership"):
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass(frozen=True, order=False)
@@ -123,3 +123,40 @@ def best_admissible(
         if admissible(claim, succession, votes) and (best is None or better(claim, best, succession)):
             best = claim
     return best
+
+
+@dataclass
+class ClaimBook:
+    """The claims to lead and the vacancy votes alive (their tokens), and the live claims
+    a view has ignored (each counted once).  Not thread-safe: its owner's lock guards it."""
+
+    succession: tuple[str, ...]
+    live: set[Claim] = field(default_factory=set)
+    votes: set[Vote] = field(default_factory=set)
+    ignored: set[Claim] = field(default_factory=set)
+
+    def claim_changed(self, claim: Claim, alive: bool) -> bool:
+        """A claim's token came (True: consider it now) or went."""
+        if alive:
+            self.live.add(claim)
+            return True
+        self.live.discard(claim)
+        self.ignored.discard(claim)
+        return False
+
+    def vote_changed(self, vote: Vote, alive: bool, current: Claim) -> list[Claim]:
+        """A vote's token came or went; the live claims other than ``current`` to consider
+        again, best first (a claim that came before its votes may stand now)."""
+        if not alive:
+            self.votes.discard(vote)
+            return []
+        self.votes.add(vote)
+        rank = lambda c: (c.term, -self.succession.index(c.agent))  # noqa: E731 - best first
+        return sorted(self.live - {current}, key=rank, reverse=True)
+
+    def ignore(self, claim: Claim) -> bool:
+        """Note ``claim`` ignored; True the first time while its token lives."""
+        if claim in self.ignored:
+            return False
+        self.ignored.add(claim)
+        return True

@@ -27,11 +27,12 @@ from common import scenario as scn
 from common.bus import Keys, add_bus_arguments
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
+from common.liveliness import LiveSet
 from common.model import NU, NX, POSITION
 from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
-from common.succession import Claim, Vote, stands
+from common.succession import Claim, ClaimBook, stands
 from common.throttle import LogThrottle, held_note
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
 from recorder.flight_log import FlightLog, claim_run_dir, json_safe
@@ -99,9 +100,7 @@ class Recorder:
         """Who is alive, to check leadership claims against: the Presence that calls
         :meth:`on_presence`, made once this recorder exists."""
         self.ignored_claims = 0
-        self._claims: set[Claim] = set()  # leader tokens alive
-        self._votes: set[Vote] = set()  # vote tokens alive
-        self._ignored: set[Claim] = set()  # live claims ignored (each counted once)
+        self._book = ClaimBook(scenario.succession())
         self._throttle = LogThrottle()
 
     def handler(self, cls: type, keys: Keys):
@@ -184,40 +183,29 @@ class Recorder:
             self.aborted = reason
             self.ended.set()
 
-    def on_leader(self, sample: zenoh.Sample, keys: Keys) -> None:
-        """A claim to lead came: record a handover (with its term) when it stands by the
-        rule of common/succession.py; ignore and count one that does not (each once).  (A
-        claim going is no handover: the successor's claim is.)"""
-        key = str(sample.key_expr)
+    def on_leader(self, key: str, alive: bool, keys: Keys) -> None:
+        """A claim to lead came (``alive``) or went: record a handover (with its term) when it
+        stands by the rule of common/succession.py; ignore and count one that does not (each
+        once).  (A claim going is no handover: the successor's claim is.)"""
         claim = keys.claim_of(key)
         if claim is None or claim.agent not in self.scenario.agents.ids:
-            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+            if alive:  # once: its going is no second message
                 self.rejects.reject("leader", wire.WireError("malformed_key", key))
             return
         with self.lock:
-            if sample.kind != zenoh.SampleKind.PUT:
-                self._claims.discard(claim)
-                self._ignored.discard(claim)
-                return
-            self._claims.add(claim)
-        self._consider_claim(claim)
+            consider = self._book.claim_changed(claim, alive)
+        if consider:
+            self._consider_claim(claim)
 
-    def on_vote(self, sample: zenoh.Sample, keys: Keys) -> None:
+    def on_vote(self, key: str, alive: bool, keys: Keys) -> None:
         """A vacancy vote came or went: a claim that came before its votes may stand now."""
-        key = str(sample.key_expr)
         vote = keys.vote_of(key)
         if vote is None or vote.agent not in self.scenario.agents.ids:
-            if sample.kind == zenoh.SampleKind.PUT:  # once: its going is no second message
+            if alive:  # once: its going is no second message
                 self.rejects.reject("vote", wire.WireError("malformed_key", key))
             return
-        succession = self.scenario.succession()
         with self.lock:
-            if sample.kind != zenoh.SampleKind.PUT:
-                self._votes.discard(vote)
-                return
-            self._votes.add(vote)
-            rank = lambda c: (c.term, -succession.index(c.agent))  # noqa: E731 - best first
-            waiting = sorted(self._claims - {self._leader}, key=rank, reverse=True)
+            waiting = self._book.vote_changed(vote, alive, self._leader)
         for claim in waiting:
             if self._consider_claim(claim):
                 break
@@ -225,18 +213,17 @@ class Recorder:
     def _consider_claim(self, claim: Claim) -> bool:
         alive = self.presence.alive() if self.presence is not None else frozenset()
         with self.lock:
-            if claim == self._leader or claim not in self._claims:
+            if claim == self._leader or claim not in self._book.live:
                 return claim == self._leader
             succession = self.scenario.succession()
-            taken = self.end is None and stands(claim, self._leader, succession, alive, self._votes)
-            first_ignored = not taken and claim not in self._ignored
+            taken = self.end is None and stands(claim, self._leader, succession, alive, self._book.votes)
+            first_ignored = not taken and self._book.ignore(claim)
             if taken:
                 self._leader = claim
                 step = self._last_truth_step
                 record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": claim.agent}
                 self.handovers.append(record | {"term": claim.term})
             elif first_ignored:
-                self._ignored.add(claim)
                 self.ignored_claims += 1
             current = self._leader
         if not taken:
@@ -487,10 +474,11 @@ def record_run(
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
-    liveliness = ctx.session.liveliness()
-    ctx.hold(liveliness.declare_subscriber(keys.votes, lambda s: rec.on_vote(s, keys), history=True))
+    votes = LiveSet(ctx.session, keys.votes, lambda key, alive: rec.on_vote(key, alive, keys), log=log)
+    ctx.on_close(votes.close)
     # with the history: a claim declared before this subscriber (a forged one, before the start) counts too
-    ctx.hold(liveliness.declare_subscriber(keys.leaders, lambda s: rec.on_leader(s, keys), history=True))
+    claims = LiveSet(ctx.session, keys.leaders, lambda key, alive: rec.on_leader(key, alive, keys), log=log)
+    ctx.on_close(claims.close)
     pub_metrics = ctx.publisher(keys.metrics)
     ctx.token(keys.alive(names.LOGGER))
     log.info("recording run %s into %s", run, run_dir)

@@ -1,0 +1,105 @@
+"""The liveliness mirror over two real Zenoh sessions on 127.0.0.1: the subscriber's deltas,
+and the ask that repairs the ones it lost (common/liveliness.py)."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+
+import zenoh
+
+from common.bus import BusConfig, endpoint, open_session
+from common.liveliness import MISSES_TO_DROP, LiveSet
+from mission.launcher import free_port
+
+PREFIX = "formation/mirror-test/alive"
+
+
+@contextlib.contextmanager
+def _pair() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    port = free_port()
+    hub = BusConfig(listen=(endpoint("127.0.0.1", port, False),))
+    peer = BusConfig(connect=(endpoint("127.0.0.1", port, False),))
+    with open_session(hub) as a, open_session(peer) as b:
+        yield a, b
+
+
+class _Changes:
+    def __init__(self) -> None:
+        self.seen: list[tuple[str, bool]] = []
+        self.cond = threading.Condition()
+
+    def __call__(self, key: str, alive: bool) -> None:
+        with self.cond:
+            self.seen.append((key, alive))
+            self.cond.notify_all()
+
+    def wait_for(self, change: tuple[str, bool], times: int = 1, timeout_s: float = 10.0) -> bool:
+        with self.cond:
+            return self.cond.wait_for(lambda: self.seen.count(change) >= times, timeout=timeout_s)
+
+
+def test_the_subscriber_delivers_each_change_once_and_in_order() -> None:
+    with _pair() as (a, b):
+        changes = _Changes()
+        mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
+        try:
+            token = b.liveliness().declare_token(f"{PREFIX}/f1")
+            assert changes.wait_for((f"{PREFIX}/f1", True))
+            assert mirror.resync()  # nothing lost: the ask changes nothing
+            token.undeclare()
+            assert changes.wait_for((f"{PREFIX}/f1", False))
+            assert changes.seen == [(f"{PREFIX}/f1", True), (f"{PREFIX}/f1", False)]
+            assert mirror.repaired == 0
+        finally:
+            mirror.close()
+
+
+def test_the_ask_finds_a_token_whose_arrival_was_lost() -> None:
+    with _pair() as (a, b):
+        changes = _Changes()
+        mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
+        token = b.liveliness().declare_token(f"{PREFIX}/f1")
+        try:
+            assert changes.wait_for((f"{PREFIX}/f1", True))
+            mirror._apply(f"{PREFIX}/f1", False)  # as if its arrival had never come
+            assert mirror.resync()
+            assert changes.seen[-1] == (f"{PREFIX}/f1", True) and mirror.repaired == 1
+        finally:
+            token.undeclare()
+            mirror.close()
+
+
+def test_a_token_whose_going_was_lost_is_dropped_after_two_complete_asks_not_one() -> None:
+    with _pair() as (a, _b):
+        changes = _Changes()
+        mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
+        try:
+            ghost = f"{PREFIX}/ghost"
+            mirror._apply(ghost, True)  # as if its going had never come
+            for _ in range(MISSES_TO_DROP - 1):
+                assert mirror.resync()
+                assert changes.seen[-1] == (ghost, True)
+            assert mirror.resync()
+            assert changes.seen[-1] == (ghost, False) and mirror.repaired == 1
+        finally:
+            mirror.close()
+
+
+def test_the_background_ask_repairs_within_its_period_and_stops_on_close() -> None:
+    with _pair() as (a, b):
+        changes = _Changes()
+        mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0.2)
+        token = b.liveliness().declare_token(f"{PREFIX}/f2")
+        try:
+            assert changes.wait_for((f"{PREFIX}/f2", True))
+            mirror._apply(f"{PREFIX}/f2", False)
+            assert changes.wait_for((f"{PREFIX}/f2", True), times=2)
+            assert mirror.repaired == 1
+        finally:
+            mirror.close()
+        token.undeclare()
+        time.sleep(0.5)  # no callback after close: the token's going is not delivered
+        assert changes.seen[-1] == (f"{PREFIX}/f2", True)
