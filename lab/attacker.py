@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import struct
+import sys
 import time
 
 import msgpack
@@ -185,9 +186,7 @@ def main() -> None:
             t0 = time.monotonic()
             flood(session, args.run, args.flood, args.seconds, report)
             report["rate_per_s"] = report["sent"] / (time.monotonic() - t0)
-            session.close()
-            with open(args.report, "w") as f:
-                json.dump(report, f)
+            _leave(session, report, args.report)
             return
         got: list[str] = []
         own = {key for key, _ in forged(args.run, 0)}  # a session hears its own puts: not counted
@@ -216,12 +215,25 @@ def main() -> None:
             time.sleep(0.001)
         report["received"] = len(got)
         report["peers"] = len(list(session.info.peers_zid()))
-        for token in tokens:
-            token.undeclare()
         sub.undeclare()
-        session.close()
-    with open(args.report, "w") as f:
+        _leave(session, report, args.report)  # the close takes its thousands of tokens with it
+        return
+    _write(report, args.report)
+
+
+def _write(report: dict, path: str) -> None:
+    with open(path, "w") as f:
         json.dump(report, f)
+
+
+def _leave(session: zenoh.Session, report: dict, path: str) -> None:
+    """Write the report, then close: a close that times out (thousands of tokens to take
+    back, a busy machine) loses nothing the report says."""
+    _write(report, path)
+    try:
+        session.close()
+    except zenoh.ZError as exc:
+        print(f"attacker: the session did not close cleanly: {exc}", file=sys.stderr)
 
 
 if __name__ == "__main__":
