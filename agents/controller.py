@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents import separation
-from agents.estimator import Estimate, build_estimator
+from agents.estimator import Estimate, Estimator, build_estimator
 from agents.ocp import AgentOCP, OcpShape, SolveResult
 from common.model import POSITION, continuous_model, discretise, hover_rollout
 from common.plan import Plan, aged, prior_plan
@@ -53,7 +53,11 @@ class AgentController:
     under that leader (built the first time it is needed, then kept).
     """
 
-    def __init__(self, scenario: Scenario, agent_id: str, warm_start: bool = True) -> None:
+    def __init__(
+        self, scenario: Scenario, agent_id: str, warm_start: bool = True, estimator: Estimator | None = None
+    ) -> None:
+        """``estimator``: an instance to fly with (any :class:`~agents.estimator.Estimator`);
+        default the one the scenario names, from the agent's initial state."""
         if agent_id not in scenario.agents.ids:
             raise ValueError(f"agent id {agent_id!r} is not in the scenario {list(scenario.agents.ids)}")
         self.agent = agent_id
@@ -72,7 +76,9 @@ class AgentController:
         self.role = self._role_under(scenario.leader, scenario.formation_order(0.0))
         for change in scenario.formation.changes:  # built now, never in flight
             self._role_under(scenario.leader, change.order)
-        self.estimator = build_estimator(scenario, scenario.initial_states()[agent_id])
+        self.estimator = (
+            build_estimator(scenario, scenario.initial_states()[agent_id]) if estimator is None else estimator
+        )
         self.estimate: Estimate | None = None
         self._applied: np.ndarray | None = None
         self._later: np.ndarray | None = None

@@ -16,16 +16,45 @@ process noise on the rate rows (noise.sigma when process noise is on, never belo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from common.model import NX, PROCESS_NOISE_ROWS, DiscreteModel, continuous_model, discretise
+from common.plugins import ESTIMATORS
 from common.scenario import Scenario
 from common.sensors import SensorModel
 
 JOIN_SIGMA = 1.0
 """Prior sigma of a state no sensor measures when an agent joins in flight (m/s, rad/s)."""
 STEADY_STATE_ITERATIONS = 2000
+
+
+class Estimator(Protocol):
+    """What an agent's estimator does (an estimator plug-in returns one: common/plugins.py)."""
+
+    def restart(self, y: np.ndarray) -> None:
+        """Joining in flight: forget the past, start again from reading ``y`` (m,)."""
+
+    def step(
+        self,
+        y: np.ndarray,
+        applied: np.ndarray | None,
+        intervals: int = 1,
+        hover: np.ndarray | None = None,
+        later: np.ndarray | None = None,
+    ) -> Estimate:
+        """Update with reading ``y`` (m,) (SensorModel's rows, their units) taken ``intervals``
+        control intervals after the last one; ``applied`` (2,) (N, N m) was flown over the
+        first of them, the plan's ``later`` rows (rows, 2) over the rest while they last,
+        then ``hover`` (what the plant flies on missed ticks)."""
+        ...
+
+
+class EstimatorFactory(Protocol):
+    """An estimator plug-in (group ``quad_formation.estimators``)."""
+
+    def __call__(self, scenario: Scenario, x0: np.ndarray) -> Estimator: ...
 
 
 @dataclass(frozen=True)
@@ -202,11 +231,22 @@ def filter_covariances(scenario: Scenario, model: DiscreteModel) -> tuple[np.nda
     return q, np.diag(sigma_v**2)
 
 
-def build_estimator(scenario: Scenario, x0: np.ndarray) -> KalmanFilter | IdentityEstimator:
-    """The estimator the scenario asks for, with prior state ``x0`` (6,) at step 0."""
+def build_estimator(scenario: Scenario, x0: np.ndarray) -> Estimator:
+    """The estimator the scenario names (``estimator.kind``, a registered name:
+    common/plugins.py), with prior state ``x0`` (6,) at step 0."""
+    factory: EstimatorFactory = ESTIMATORS.load(scenario.estimator.kind)
+    return factory(scenario, x0)
+
+
+def identity_estimator(scenario: Scenario, x0: np.ndarray) -> IdentityEstimator:
+    """``estimator.kind = "none"``: the reading is the state (x0 is not needed)."""
+    return IdentityEstimator(scenario.sensor_model())
+
+
+def kalman_filter(scenario: Scenario, x0: np.ndarray) -> KalmanFilter:
+    """``estimator.kind = "kalman"``: the filter on the exact ZOH model, covariances from
+    the scenario (module docstring)."""
     sensors = scenario.sensor_model()
-    if scenario.estimator.kind == "none":
-        return IdentityEstimator(sensors)
     params = scenario.vehicle.params()
     gain = np.diag(scenario.noise.process_gain_diag)
     model = discretise(continuous_model(params, gain), scenario.time.dt_s)

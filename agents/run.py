@@ -53,9 +53,11 @@ class AgentProcess:
         ctx: ProcessContext,
         agent: str,
         faults: Faults = NO_FAULTS,
+        controller: AgentController | None = None,
     ) -> None:
         """Declare everything on ``ctx`` and get ready for step 0 (warm solve, leadership,
-        first subscriptions); ``faults``: what it is told to get wrong (fault injection)."""
+        first subscriptions); ``faults``: what it is told to get wrong (fault injection);
+        ``controller``: the numerics to fly (default: the scenario's, for ``agent``)."""
         scenario = ctx.scenario
         self.ctx = ctx
         self.log = ctx.log
@@ -68,7 +70,9 @@ class AgentProcess:
         """Fault injection: a claim to lead we have no vacancy for (a compromised agent)."""
         if self.false_claim is not None and self.false_claim.at_s is None:
             self._claim_falsely(self.false_claim)
-        self.ctl = AgentController(scenario, agent)
+        if controller is not None and controller.agent != agent:
+            raise ValueError(f"the controller given flies {controller.agent}, not {agent}")
+        self.ctl = AgentController(scenario, agent) if controller is None else controller
         self.expect = wire.Expect(
             frozenset(scenario.agents.ids),
             scenario.time.horizon_steps + 1,
@@ -391,9 +395,11 @@ def fly(
     ctx: ProcessContext,
     agent: str,
     faults: Faults = NO_FAULTS,
+    controller: AgentController | None = None,
 ) -> int:
-    """The agent's process body: fly until the plant announces the end or a signal."""
-    proc = AgentProcess(ctx, agent, faults)
+    """The agent's process body: fly until the plant announces the end or a signal;
+    ``controller`` the numerics to fly (an AgentController with its own estimator, say)."""
+    proc = AgentProcess(ctx, agent, faults, controller)
     if faults.lie is not None:
         dz, start = faults.lie[:2]
         ctx.log.warning("fault injection: broadcasting plans moved %.2f m in z from t = %.1f s", dz, start)

@@ -25,6 +25,7 @@ from pathlib import Path
 from common import scenario as scn
 from common.lifecycle import CpuMeter
 from common.pki import make_pki
+from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from mission.launcher import run_mission
 
 
@@ -39,8 +40,8 @@ def main() -> None:
         "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"
     )
     parser.add_argument("--viewer", action="store_true", help="with the live view and a viewer watching")
-    parser.add_argument("--leader-method", choices=scn.LEADER_METHODS, default="ipopt")
-    parser.add_argument("--follower-method", choices=scn.FOLLOWER_METHODS, default="ipopt")
+    parser.add_argument("--leader-method", choices=LEADER_METHODS.names(), default="ipopt")
+    parser.add_argument("--follower-method", choices=FOLLOWER_METHODS.names(), default="ipopt")
     args = parser.parse_args()
     scenario = scn.load(overrides={"noise.kind": args.noise})
     methods = ("--leader-method", args.leader_method, "--follower-method", args.follower_method)

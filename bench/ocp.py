@@ -165,7 +165,10 @@ def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall | Cond
     n_dyn = NX * (ocp.shape.horizon_steps + 1)
     return {
         "ipopt": SolverCall(ca.nlpsol("ipopt", "ipopt", ocp.problem_dict, ocp.ipopt_options)),
-        **{m: fast_solver(m, ocp.problem_dict, spec, n_dyn, ocp.least_squares) for m in fast},
+        **{
+            m: fast_solver(m, ocp.problem_dict, spec, n_dyn, ocp.least_squares, leader=ocp.shape.leader)
+            for m in fast
+        },
         "reference": ocp.tight_reference(),
     }
 

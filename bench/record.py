@@ -18,8 +18,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import scenario as scn
 from common.pki import make_pki
+from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.launcher import ProcessSpec, run_mission
 
@@ -55,8 +55,8 @@ def main() -> None:
     parser.add_argument("--formation", default="wedge", help="formation kind (common/formation.py)")
     parser.add_argument("--runs", type=int, default=3, help="missions alone and beside a busy core, each")
     parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds a mission flies")
-    parser.add_argument("--leader-method", choices=scn.LEADER_METHODS, default="ipopt")
-    parser.add_argument("--follower-method", choices=scn.FOLLOWER_METHODS, default="ipopt")
+    parser.add_argument("--leader-method", choices=LEADER_METHODS.names(), default="ipopt")
+    parser.add_argument("--follower-method", choices=FOLLOWER_METHODS.names(), default="ipopt")
     parser.add_argument("--busy-s", type=float, default=900.0, help="how long a busy loop may run (s)")
     args = parser.parse_args()
     agents = tuple(agent_ids(args.agents))

@@ -34,6 +34,7 @@ import numpy as np
 from bench.exchange import measure
 from common import scenario as scn
 from common.lifecycle import CpuMeter
+from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.launcher import run_mission
@@ -237,8 +238,8 @@ def main() -> None:
         "--repeat", type=int, default=1, help="distributed runs per N (the row is the median one)"
     )
     parser.add_argument("--no-sequential", action="store_true", help="skip the one-process solve-time rows")
-    parser.add_argument("--leader-method", default="ipopt", choices=scn.LEADER_METHODS)
-    parser.add_argument("--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS)
+    parser.add_argument("--leader-method", default="ipopt", choices=LEADER_METHODS.names())
+    parser.add_argument("--follower-method", default="ipopt", choices=FOLLOWER_METHODS.names())
     parser.add_argument(
         "--exchange-rounds", type=int, default=400, help="plan exchanges timed (bench/exchange.py); 0: none"
     )

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from common import scenario as scn
 from common.pki import make_pki
+from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.launcher import run_mission
 
@@ -163,10 +164,10 @@ def main() -> None:
     parser.add_argument("--warmup", type=float, default=6.0, help="wall s before the first reading")
     parser.add_argument("--window", type=float, default=8.0, help="wall s between the readings")
     parser.add_argument(
-        "--leader-method", default="ipopt", choices=scn.LEADER_METHODS, help="the leader's solver"
+        "--leader-method", default="ipopt", choices=LEADER_METHODS.names(), help="the leader's solver"
     )
     parser.add_argument(
-        "--follower-method", default="ipopt", choices=scn.FOLLOWER_METHODS, help="the followers' solver"
+        "--follower-method", default="ipopt", choices=FOLLOWER_METHODS.names(), help="the followers' solver"
     )
     parser.add_argument(
         "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"

@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import combinations
+from typing import Protocol
 
 import numpy as np
+
+from common.plugins import FORMATIONS, UnknownPlugin
 
 
 @dataclass(frozen=True)
@@ -96,9 +99,6 @@ def from_slots(
     return Formation(slots=shifted, edges=tuple(edges))
 
 
-KINDS = ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots")
-
-
 def wedge_offsets(
     n_followers: int, spacing_m: float, half_angle_rad: float = np.pi / 6
 ) -> list[tuple[float, float]]:
@@ -151,6 +151,23 @@ def sparse_rigid(slots: dict[str, tuple[float, float]], leader: str) -> tuple[tu
     return tuple(pairs)
 
 
+class FormationFactory(Protocol):
+    """A formation plug-in (common/plugins.py, group ``quad_formation.formations``): the
+    slots of ``followers`` behind ``leader`` from the scenario's ``[formation]`` numbers
+    (m); raises ValueError("formation: ...") for a follower count it cannot place."""
+
+    def __call__(
+        self,
+        leader: str,
+        followers: tuple[str, ...],
+        *,
+        spacing_m: float,
+        d_leader_follower_m: float,
+        d_follower_follower_m: float,
+        slots: tuple[tuple[float, float], ...],
+    ) -> Formation: ...
+
+
 def build(
     kind: str,
     leader: str,
@@ -161,26 +178,65 @@ def build(
     d_follower_follower_m: float,
     slots: tuple[tuple[float, float], ...] = (),
 ) -> Formation:
-    """The formation ``kind`` for these agents (followers take slots in the order given)."""
+    """The formation ``kind`` (a registered name, common/plugins.py) for these agents
+    (followers take slots in the order given)."""
+    try:
+        factory: FormationFactory = FORMATIONS.load(kind)
+    except UnknownPlugin as exc:
+        raise ValueError(f"formation: {exc}") from None
+    return factory(
+        leader,
+        followers,
+        spacing_m=spacing_m,
+        d_leader_follower_m=d_leader_follower_m,
+        d_follower_follower_m=d_follower_follower_m,
+        slots=slots,
+    )
+
+
+def from_offsets(leader: str, followers: tuple[str, ...], offsets) -> Formation:
+    """The formation of ``followers`` at ``offsets`` (m) from ``leader``, each follower held
+    by its distances to the two nearest agents placed before it (sparse_rigid)."""
     n = len(followers)
-    if kind == "triangle":
-        if n != 2:
-            raise ValueError(f"formation: the triangle needs exactly 2 followers, got {n}")
-        return triangle(leader, (followers[0], followers[1]), d_leader_follower_m, d_follower_follower_m)
-    if kind == "wedge":
-        offsets = wedge_offsets(n, spacing_m)
-    elif kind in ("line_abreast", "line_trail"):
-        offsets = line_offsets(n, spacing_m, abreast=kind == "line_abreast")
-    elif kind == "polygon":
-        offsets = polygon_offsets(n, spacing_m)
-    elif kind == "slots":
-        if len(slots) != n:
-            raise ValueError(f"formation: {n} followers need {n} slots, got {len(slots)}")
-        offsets = [tuple(s) for s in slots]
-    else:
-        raise ValueError(f"formation: unknown kind {kind!r}; one of {KINDS}")
+    if len(offsets) != n:
+        raise ValueError(f"formation: {n} followers need {n} slots, got {len(offsets)}")
     all_slots = {
         leader: (0.0, 0.0),
         **{f: (float(o[0]), float(o[1])) for f, o in zip(followers, offsets, strict=True)},
     }
     return from_slots(all_slots, leader=leader, pairs=sparse_rigid(all_slots, leader))
+
+
+def triangle_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """The paper's triangle: exactly two followers, at d_leader_follower_m from the leader
+    and d_follower_follower_m from each other (m)."""
+    if len(followers) != 2:
+        raise ValueError(f"formation: the triangle needs exactly 2 followers, got {len(followers)}")
+    return triangle(
+        leader, (followers[0], followers[1]), numbers["d_leader_follower_m"], numbers["d_follower_follower_m"]
+    )
+
+
+def wedge_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """A V of rows behind the leader, spacing_m apart (wedge_offsets)."""
+    return from_offsets(leader, followers, wedge_offsets(len(followers), numbers["spacing_m"]))
+
+
+def line_abreast_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """A line across the direction of travel, spacing_m apart (line_offsets)."""
+    return from_offsets(leader, followers, line_offsets(len(followers), numbers["spacing_m"], abreast=True))
+
+
+def line_trail_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """A line behind the leader, spacing_m apart (line_offsets)."""
+    return from_offsets(leader, followers, line_offsets(len(followers), numbers["spacing_m"], abreast=False))
+
+
+def polygon_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """The followers on a regular polygon around the leader (polygon_offsets)."""
+    return from_offsets(leader, followers, polygon_offsets(len(followers), numbers["spacing_m"]))
+
+
+def slots_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """The scenario's own slots (m), one per follower in order."""
+    return from_offsets(leader, followers, [tuple(s) for s in numbers["slots"]])

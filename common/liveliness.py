@@ -1,12 +1,11 @@
 """A mirror of the liveliness tokens under a key expression, reconciled by asking.
 
 A liveliness subscriber hears tokens come and go as deltas.  A delta can be lost for good:
-when a link heals after a cut, a peer whose transport to the other side never closed (its
-lease had not run out on its side) gets none of the tokens declared while it was away, and
-nothing tells it so (seen in the network lab: a leader cut for 2 s never heard of its
-successor's claim and led on beside it).  So the mirror also asks, every ``period_s``, for
-the tokens alive now (a liveliness query goes to every peer and is answered from their
-declarations, not from this side's table) and applies the difference: a token the answer
+in the network lab a leader cut off for 2 s logged f1 neither leaving nor coming back (its
+side of the link apparently never closed), and after the heal never heard of the claim and
+the votes f1 and f2 had declared meanwhile: it led on beside its successor to the end.
+So the mirror also asks, every ``period_s``, for the tokens alive now (a liveliness query
+goes to the peers, which answer from their own declarations) and applies the difference: a token the answer
 holds and the mirror lacks has come; a token the mirror holds and two complete answers in
 a row lack has gone.  An answer cut short by its timeout takes nothing away.
 

@@ -15,16 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from common.formation import KINDS as FORMATION_KINDS
 from common.formation import Formation
 from common.formation import build as build_formation
 from common.model import DPHI, NX, PHI, POSITION, STATE_NAMES, QuadrotorParams, Y, Z
+from common.plugins import ESTIMATORS, FOLLOWER_METHODS, FORMATIONS, LEADER_METHODS, Registry, UnknownPlugin
 from common.reference import SineReference
 from common.sensors import RelativeSensor, Sensor, SensorModel
 
 NOISE_KINDS = ("none", "process", "localisation", "both")
 SENSOR_SETS = ("fix_imu", "full_state", "custom")
-ESTIMATOR_KINDS = ("kalman", "none")
 PLANT_MODELS = ("linear", "nonlinear")
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
 TABLE2_SCENARIO = DEFAULT_SCENARIO.parent / "paper-table2.toml"
@@ -58,6 +57,14 @@ def _require(
 def _one_of(path: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ScenarioError(path, f"must be one of {choices}, got {value!r}")
+
+
+def _registered(path: str, value: str, registry: Registry) -> None:
+    """``value`` names an entry of ``registry`` (a built-in or an installed plug-in)."""
+    try:
+        registry.check(value)
+    except UnknownPlugin as exc:
+        raise ScenarioError(path, str(exc)) from None
 
 
 def _non_negative(path: str, value: float) -> None:
@@ -302,7 +309,7 @@ class EstimatorSpec:
     per interval (m/s^2, rad/s^2), and plan with it (offset-free MPC); 0: off."""
 
     def validate(self, path: str) -> None:
-        _one_of(f"{path}.kind", self.kind, ESTIMATOR_KINDS)
+        _registered(f"{path}.kind", self.kind, ESTIMATORS)
         _require(
             path,
             self,
@@ -382,7 +389,7 @@ class FormationSpec:
     increasing ``at_s``."""
 
     def validate(self, path: str) -> None:
-        _one_of(f"{path}.kind", self.kind, FORMATION_KINDS)
+        _registered(f"{path}.kind", self.kind, FORMATIONS)
         _positive(f"{path}.d_leader_follower_m", self.d_leader_follower_m)
         _positive(f"{path}.d_follower_follower_m", self.d_follower_follower_m)
         _positive(f"{path}.spacing_m", self.spacing_m)
@@ -421,10 +428,6 @@ class AgentsSpec:
             raise ScenarioError(f"{path}.leader", f"{self.leader!r} is not among the agents {list(self.ids)}")
 
 
-LEADER_METHODS = ("ipopt", "piqp", "daqp")
-FOLLOWER_METHODS = ("ipopt", "sqp", "gn")
-
-
 @dataclass(frozen=True)
 class SolverSpec:
     """Ipopt settings of every agent's OCP, and the faster method of each role."""
@@ -449,8 +452,8 @@ class SolverSpec:
     start a few seconds longer per problem shape."""
 
     def validate(self, path: str) -> None:
-        _one_of(f"{path}.leader_method", self.leader_method, LEADER_METHODS)
-        _one_of(f"{path}.follower_method", self.follower_method, FOLLOWER_METHODS)
+        _registered(f"{path}.leader_method", self.leader_method, LEADER_METHODS)
+        _registered(f"{path}.follower_method", self.follower_method, FOLLOWER_METHODS)
         if self.max_iter < 1:
             raise ScenarioError(f"{path}.max_iter", f"must be >= 1, got {self.max_iter}")
         _require(path, self, positive=("tol", "max_wall_time_s"))

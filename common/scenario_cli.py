@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from common import plugins
 from common import scenario as scn
 
 
@@ -75,12 +76,12 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
     )
     choices = {
         "--noise": scn.NOISE_KINDS,
-        "--formation": scn.FORMATION_KINDS,
+        "--formation": plugins.FORMATIONS.names(),
         "--plant": scn.PLANT_MODELS,
         "--sensors": scn.SENSOR_SETS,
-        "--estimator": scn.ESTIMATOR_KINDS,
-        "--leader-method": scn.LEADER_METHODS,
-        "--follower-method": scn.FOLLOWER_METHODS,
+        "--estimator": plugins.ESTIMATORS.names(),
+        "--leader-method": plugins.LEADER_METHODS.names(),
+        "--follower-method": plugins.FOLLOWER_METHODS.names(),
     }
     for flag, kind, _field, text in OVERRIDES:
         if kind is bool:  # a switch that only ever turns the field on; unset leaves the file's value

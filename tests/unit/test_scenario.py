@@ -57,7 +57,7 @@ BAD = [
     ({"agents": {"ids": ["a", "a", "b"], "leader": "a"}}, "agents.ids", "duplicate"),
     ({"agents": {"leader": "nobody"}}, "agents.leader", "not among"),
     ({"agents": {"ids": ["a", "b", "c", "d"], "leader": "a"}}, "formation", "exactly 2 followers"),
-    ({"formation": {"kind": "star"}}, "formation.kind", "one of"),
+    ({"formation": {"kind": "star"}}, "formation.kind", "unknown formation 'star'; registered: triangle"),
     ({"formation": {"kind": "slots", "slots": [[0.0, 1.0]]}}, "formation", "need 2 slots"),
     ({"noise": {"kind": "loud"}}, "noise.kind", "one of"),
     ({"noise": {"sigma": -1}}, "noise.sigma", ">= 0"),
