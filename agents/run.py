@@ -76,7 +76,7 @@ class AgentProcess:
         self.expect = wire.Expect(
             frozenset(scenario.agents.ids),
             scenario.time.horizon_steps + 1,
-            self.ctl.estimator.sensors.observed,
+            scenario.sensor_model().observed,  # what the plant measures, whatever estimates from it
             ctx.run_nonce,
         )
         self.rejects = wire.RejectCounter(ctx.log)
