@@ -39,10 +39,10 @@ def test_services_are_the_launcher_commands(compose: dict) -> None:
     )
     expected = {s.name: list(s.argv) for s in expected if s.name != "router"}
     services = compose["services"]
-    assert set(services) == {"zenoh", *expected}
+    assert set(services) == {"pki", "zenoh", *expected}
     for name, argv in expected.items():
         assert services[name]["command"] == argv, name
-    assert {n for n in services if n not in ("zenoh", "plant", "logger")} == set(agents)
+    assert {n for n in services if n not in ("pki", "zenoh", "plant", "logger")} == set(agents)
 
 
 def test_every_command_is_a_real_entry_point(compose: dict) -> None:
@@ -50,10 +50,13 @@ def test_every_command_is_a_real_entry_point(compose: dict) -> None:
         if name == "zenoh":
             continue
         cmd = svc["command"]
-        assert cmd[0] == "python"
-        out = subprocess.run(
-            [sys.executable, *cmd[1:3], "--help"], capture_output=True, text=True, timeout=60
-        )
+        if name == "pki":  # the console script of the package: `formation pki`
+            assert cmd[:2] == ["formation", "pki"]
+            entry = [sys.executable, "-m", "mission.cli", "pki"]
+        else:
+            assert cmd[0] == "python"
+            entry = [sys.executable, *cmd[1:3]]
+        out = subprocess.run([*entry, "--help"], capture_output=True, text=True, timeout=60)
         assert out.returncode == 0, (name, out.stderr)
         flags = [c for c in cmd if c.startswith("--")]
         for flag in flags:
@@ -67,11 +70,39 @@ def test_router_image_pinned_to_installed_zenoh(compose: dict) -> None:
 
 
 def test_roles_mount_scenario_read_only_and_runs_volume(compose: dict) -> None:
+    after_pki = {"pki": {"condition": "service_completed_successfully"}}
     for name, svc in compose["services"].items():
-        if name == "zenoh":
+        if name in ("zenoh", "pki"):
             continue
         assert "./scenarios:/scenarios:ro" in svc["volumes"] and "runs:/runs" in svc["volumes"]
-        assert svc["depends_on"] == ["zenoh"]
+        assert svc["depends_on"] == after_pki | {"zenoh": {"condition": "service_started"}}
+    assert compose["services"]["zenoh"]["depends_on"] == after_pki
+
+
+def test_the_pki_service_makes_every_directory_the_others_mount(compose: dict, tmp_path: Path) -> None:
+    """From a fresh clone (no ./pki) `up` first runs the one-shot pki service: its command,
+    run here with the container's paths mapped to the checkout's, makes each directory
+    another service mounts, with that identity's certificate and key; it is the only
+    service given the CA's directory (./pki whole), the others only their own."""
+    services = compose["services"]
+    pki = services["pki"]
+    assert pki["volumes"] == ["./scenarios:/scenarios:ro", "./pki:/pki"] and "depends_on" not in pki
+    args = [a.replace("/scenarios/", f"{ROOT}/scenarios/") for a in pki["command"][2:]]
+    args[args.index("--out") + 1] = str(tmp_path / "pki")
+    done = subprocess.run(
+        [sys.executable, "-m", "mission.cli", "pki", *args], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    for name, svc in services.items():
+        if name == "pki":
+            continue
+        (mount,) = [v for v in svc["volumes"] if v.startswith("./pki")]
+        source = mount.split(":")[0]
+        assert source != "./pki" and not source.startswith("./pki/ca"), name
+        identity = source.removeprefix("./pki/")
+        here = tmp_path / "pki" / identity
+        assert (here / f"{identity}.pem").is_file() and (here / f"{identity}.key").is_file(), name
+        assert not (here / "ca.key").exists(), name
 
 
 def test_the_image_ships_the_package_and_its_runtime_dependencies_only() -> None:
@@ -119,9 +150,10 @@ def test_compose_scales_agents_by_scenario(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stderr
     services = yaml.safe_load(out.read_text())["services"]
-    assert set(services) == {"zenoh", "plant", "logger", "leader", "f1", "f2", "f3", "f4"}
-    plant = services["plant"]["command"]
-    assert plant[plant.index("--agents") + 1] == "5" and "/scenarios/paper.toml" in plant
+    assert set(services) == {"pki", "zenoh", "plant", "logger", "leader", "f1", "f2", "f3", "f4"}
+    for name in ("plant", "pki"):  # certificates for the agents the plant flies
+        cmd = services[name]["command"]
+        assert cmd[cmd.index("--agents") + 1] == "5" and "/scenarios/paper.toml" in cmd, name
 
 
 def test_formation_pki_writes_the_routers_access_control_with_every_bound_session_id(tmp_path: Path) -> None:
@@ -168,7 +200,7 @@ def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict, tmp
     for name, svc in compose["services"].items():
         text = " ".join(svc["command"])
         assert "tcp/" not in text and "--insecure" not in text, name
-        if name != "zenoh":
+        if name not in ("zenoh", "pki"):
             assert svc["command"][svc["command"].index("--pki") + 1] == "/pki", name
             assert f"./pki/{name}:/pki:ro" in svc["volumes"], name  # its own directory
             assert not any(v.startswith("./pki:") for v in svc["volumes"]), name
