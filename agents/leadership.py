@@ -219,6 +219,10 @@ class Leadership:
         with self._lock:
             if claim not in self._book.live:
                 return False
+            if self._settled and claim.agent != self._me and not self._presence.is_alive(claim.agent):
+                # its holder has gone and its token not yet (the two go apart): no claim to
+                # take back, nor to count as forged; its holder's return is arrived()'s
+                return False
             votes = self._book.votes
             if not self._settled:  # joining: the best admissible claim of the history
                 taken = admissible(claim, self._succession, votes) and (

@@ -5,35 +5,50 @@ in the network lab a leader cut off for 2 s logged f1 neither leaving nor coming
 side of the link apparently never closed), and after the heal never heard of the claim and
 the votes f1 and f2 had declared meanwhile: it led on beside its successor to the end.
 So the mirror also asks, every ``period_s``, for the tokens alive now (a liveliness query
-goes to the peers, which answer from their own declarations) and applies the difference: a token the answer
-holds and the mirror lacks has come; a token the mirror holds and two complete answers in
-a row lack has gone.  An answer cut short by its timeout takes nothing away.
+goes to the peers, which answer from their own declarations) and applies the difference:
+a token the answer holds and the mirror lacks has come; a token the mirror holds and two
+complete answers in a row lack has gone.  An answer cut short by its timeout takes nothing
+away, and an answer says nothing of a key the subscriber has heard of since the question
+was asked (the answer may be older than that change).
 
-The callback sees each key's changes in order and once: ``on_change(key, alive)``.
+Changes are applied, and ``on_change(key, alive)`` called, on the mirror's own thread, in
+the order they came, each once: a Zenoh thread only queues them, so it never waits on the
+consumer's locks, and the consumer may call into Zenoh (declare, undeclare) from the
+callback.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import zenoh
 
 RESYNC_PERIOD_S = 1.0
-"""How often the mirror asks for the tokens alive (s): a lost token is learnt within it."""
+"""How often the mirror asks for the tokens alive (s): a lost change is repaired within it."""
 QUERY_TIMEOUT_S = 0.5
 """How long one ask waits for its answers (s); one that takes longer removes nothing."""
 MISSES_TO_DROP = 2
 """Complete answers in a row a token must be missing from before the mirror drops it."""
 
 
+@dataclass(frozen=True)
+class _Answer:
+    """What an ask found: the live keys, whether the answer is complete, when it was asked."""
+
+    keys: frozenset[str]
+    complete: bool
+    asked_at: float
+
+
 class LiveSet:
-    """The keys of the live tokens matching ``key_expr``: a subscriber with history, and a
-    background ask every ``period_s`` (s; 0 or less: never) that repairs lost deltas.
-    ``on_change(key, alive)`` runs on a Zenoh thread or the mirror's own, never two at once,
-    under the mirror's lock: it must not wait on a thread that may be in another callback."""
+    """The keys of the live tokens matching ``key_expr``: a subscriber with history, and an
+    ask every ``period_s`` (s; 0 or less: only :meth:`resync` asks) that repairs lost
+    changes.  ``on_change(key, alive)`` runs on the mirror's thread, never two at once."""
 
     def __init__(
         self,
@@ -47,73 +62,98 @@ class LiveSet:
         self._session = session
         self._key_expr = key_expr
         self._on_change = on_change
-        self._log = log
-        self._lock = threading.RLock()  # re-entrant: a callback may undeclare a token of ours
-        self._keys: set[str] = set()
+        self._log = log or logging.getLogger(__name__)
+        self._keys: set[str] = set()  # the dispatcher's alone: no lock
+        self._heard_at: dict[str, float] = {}  # when the subscriber last changed each key
         self._missing: dict[str, int] = {}
         self.repaired = 0
         """Changes the asks found that the subscriber had not delivered."""
+        self._events: queue.SimpleQueue = queue.SimpleQueue()
         self._closed = threading.Event()
+        self._dispatcher = threading.Thread(target=self._dispatch, name=f"liveset {key_expr}", daemon=True)
+        self._dispatcher.start()
         self._sub = session.liveliness().declare_subscriber(key_expr, self._sample, history=True)
-        self._thread: threading.Thread | None = None
+        self._asker: threading.Thread | None = None
         if period_s > 0:
-            self._thread = threading.Thread(
-                target=self._run, args=(period_s,), name=f"liveset {key_expr}", daemon=True
-            )
-            self._thread.start()
+            self._asker = threading.Thread(target=self._ask_every, args=(period_s,), daemon=True)
+            self._asker.start()
 
     def _sample(self, sample: zenoh.Sample) -> None:
-        self._apply(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
-
-    def _apply(self, key: str, alive: bool, *, repair: bool = False) -> None:
-        with self._lock:
-            if self._closed.is_set() or (key in self._keys) == alive:
-                return
-            if alive:
-                self._keys.add(key)
-            else:
-                self._keys.discard(key)
-            self._missing.pop(key, None)
-            if repair:
-                self.repaired += 1
-                if self._log is not None:
-                    self._log.info(
-                        "token %s %s (a change the subscriber missed)", key, "found" if alive else "gone"
-                    )
-            self._on_change(key, alive)
+        self._events.put((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.monotonic()))
 
     def resync(self, timeout_s: float = QUERY_TIMEOUT_S) -> bool:
-        """Ask for the live tokens and apply the difference; False if the answer was cut short
-        by ``timeout_s`` (s) or the session is closing (then nothing is taken away)."""
-        began = time.monotonic()
+        """Ask for the live tokens and have the difference applied (before the changes the
+        subscriber delivers after this returns); False if the answer was cut short by
+        ``timeout_s`` (s) or the session is closing (then it takes nothing away)."""
+        asked_at = time.monotonic()
         try:
             replies = self._session.liveliness().get(self._key_expr, timeout=timeout_s)
-            found = {str(r.ok.key_expr) for r in replies if r.ok is not None}
+            found = frozenset(str(r.ok.key_expr) for r in replies if r.ok is not None)
         except zenoh.ZError:
             return False  # the session is closing
-        complete = time.monotonic() - began < 0.9 * timeout_s
-        with self._lock:
-            for key in sorted(found - self._keys):
-                self._apply(key, True, repair=True)
-            if not complete:
-                return False
-            for key in sorted(self._keys - found):
-                self._missing[key] = self._missing.get(key, 0) + 1
-                if self._missing[key] >= MISSES_TO_DROP:
-                    self._apply(key, False, repair=True)
-            for key in found:
-                self._missing.pop(key, None)
-        return True
+        complete = time.monotonic() - asked_at < 0.9 * timeout_s
+        done = threading.Event()
+        self._events.put((_Answer(found, complete, asked_at), done))
+        done.wait(timeout=5.0)
+        return complete
 
-    def _run(self, period_s: float) -> None:
+    def _ask_every(self, period_s: float) -> None:
         while not self._closed.wait(period_s):
             self.resync()
+
+    def _dispatch(self) -> None:
+        while True:
+            event = self._events.get()
+            if event is None:
+                return
+            try:
+                if isinstance(event[0], _Answer):
+                    self._reconcile(event[0])
+                    event[1].set()
+                else:
+                    key, alive, at = event
+                    self._heard_at[key] = at
+                    self._apply(key, alive)
+            except Exception:  # a consumer's bug must not stop every later change
+                self._log.exception("liveliness change on %s not applied", self._key_expr)
+
+    def _apply(self, key: str, alive: bool, *, repair: bool = False) -> None:
+        if (key in self._keys) == alive:
+            return
+        if alive:
+            self._keys.add(key)
+        else:
+            self._keys.discard(key)
+        self._missing.pop(key, None)
+        if repair:
+            self.repaired += 1
+            self._log.info("token %s %s (a change the subscriber missed)", key, "found" if alive else "gone")
+        self._on_change(key, alive)
+
+    def _reconcile(self, answer: _Answer) -> None:
+        def unheard(key: str) -> bool:  # no change heard of since the question
+            return self._heard_at.get(key, -1.0) < answer.asked_at
+
+        for key in sorted(answer.keys - self._keys):
+            if unheard(key):
+                self._apply(key, True, repair=True)
+        for key in answer.keys:
+            self._missing.pop(key, None)
+        if not answer.complete:
+            return
+        for key in sorted(self._keys - answer.keys):
+            if not unheard(key):
+                continue
+            self._missing[key] = self._missing.get(key, 0) + 1
+            if self._missing[key] >= MISSES_TO_DROP:
+                self._apply(key, False, repair=True)
 
     def close(self) -> None:
         """Stop asking and hearing; no callback runs after this returns."""
         self._closed.set()
         self._sub.undeclare()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2 * QUERY_TIMEOUT_S + 1.0)
-        with self._lock:  # a callback under way ends before close returns
-            pass
+        if self._asker is not None:
+            self._asker.join(timeout=2 * QUERY_TIMEOUT_S + 6.0)
+        self._events.put(None)
+        if self._dispatcher is not threading.current_thread():
+            self._dispatcher.join(timeout=5.0)

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 import zenoh
 
 from common.bus import BusConfig, endpoint, open_session
-from common.liveliness import MISSES_TO_DROP, LiveSet
+from common.liveliness import MISSES_TO_DROP, LiveSet, _Answer
 from mission.launcher import free_port
 
 PREFIX = "formation/mirror-test/alive"
@@ -103,3 +103,24 @@ def test_the_background_ask_repairs_within_its_period_and_stops_on_close() -> No
         token.undeclare()
         time.sleep(0.5)  # no callback after close: the token's going is not delivered
         assert changes.seen[-1] == (f"{PREFIX}/f2", True)
+
+
+def test_an_answer_older_than_a_change_heard_does_not_undo_it() -> None:
+    """The race seen in the lab: an answer asked for before the leader's token went, applied
+    after its going was heard, must not bring it back (nor count it as missed)."""
+    with _pair() as (a, b):
+        changes = _Changes()
+        mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
+        try:
+            key = f"{PREFIX}/leader"
+            token = b.liveliness().declare_token(key)
+            assert changes.wait_for((key, True))
+            asked_at = time.monotonic()  # the question, then the going
+            token.undeclare()
+            assert changes.wait_for((key, False))
+            done = threading.Event()
+            mirror._events.put((_Answer(frozenset({key}), True, asked_at), done))
+            assert done.wait(5)
+            assert changes.seen == [(key, True), (key, False)] and mirror.repaired == 0
+        finally:
+            mirror.close()
