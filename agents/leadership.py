@@ -72,8 +72,18 @@ class Leadership:
         self._settled = False
         self.ignored_claims = 0
         # votes first: a claim's votes are then mostly in before the claim itself
-        self._vote_tokens = LiveSet(session, keys.votes, self._vote_changed, log=log)
-        self._claim_tokens = LiveSet(session, keys.leaders, self._claim_changed, log=log)
+        self._vote_tokens = LiveSet(
+            session, keys.votes, self._vote_changed, log=log, scopes=lambda: self._scopes()[:1]
+        )
+        self._claim_tokens = LiveSet(
+            session, keys.leaders, self._claim_changed, log=log, scopes=lambda: self._scopes()[1:]
+        )
+
+    def _scopes(self) -> tuple[str, ...]:
+        """The votes, then the claims, this view must not miss now (Keys.succession_scopes)."""
+        with self._lock:
+            term = self._current.term
+        return self._keys.succession_scopes(term)
 
     def current(self) -> str:
         with self._lock:

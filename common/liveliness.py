@@ -5,11 +5,16 @@ in the network lab a leader cut off for 2 s logged f1 neither leaving nor coming
 side of the link apparently never closed), and after the heal never heard of the claim and
 the votes f1 and f2 had declared meanwhile: it led on beside its successor to the end.
 So the mirror also asks, every ``period_s``, for the tokens alive now (a liveliness query
-goes to the peers, which answer from their own declarations) and applies the difference:
-a token the answer holds and the mirror lacks has come; a token the mirror holds and two
-complete answers in a row lack has gone.  An answer cut short by its timeout takes nothing
-away, and an answer says nothing of a key the subscriber has heard of since the question
-was asked (the answer may be older than that change).
+goes to the peers, which answer from their own declarations) and applies the difference
+within what it asked for: a token the answer holds and the mirror lacks has come; a token
+the mirror holds and two complete answers in a row lack has gone.  What it asks for is
+the consumer's ``scopes()``, key expressions within the mirror's: an insider may declare
+thousands of tokens its certificate allows (``leader/f2/<any term>``), and a question
+whose answer grows with them, asked by every process every second, stalled a mission (the
+agents' own queries for plans waited behind them); the leadership asks only for the terms
+that matter now.  An answer cut short by its timeout takes nothing away, and an answer
+says nothing of a key the subscriber has heard of since the question was asked (the
+answer may be older than that change).
 
 Changes are applied, and ``on_change(key, alive)`` called, on the mirror's own thread, in
 the order they came, each once: a Zenoh thread only queues them, so it never waits on the
@@ -23,7 +28,7 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import zenoh
@@ -38,17 +43,23 @@ MISSES_TO_DROP = 2
 
 @dataclass(frozen=True)
 class _Answer:
-    """What an ask found: the live keys, whether the answer is complete, when it was asked."""
+    """What an ask for ``scope`` found: the live keys, whether the answer is complete, when
+    it was asked."""
 
+    scope: str
     keys: frozenset[str]
     complete: bool
     asked_at: float
 
+    def covers(self, key: str) -> bool:
+        return zenoh.KeyExpr(self.scope).includes(zenoh.KeyExpr(key))
+
 
 class LiveSet:
     """The keys of the live tokens matching ``key_expr``: a subscriber with history, and an
-    ask every ``period_s`` (s; 0 or less: only :meth:`resync` asks) that repairs lost
-    changes.  ``on_change(key, alive)`` runs on the mirror's thread, never two at once."""
+    ask every ``period_s`` (s; 0 or less: only :meth:`resync` asks) for each of
+    ``scopes()`` (default: ``key_expr`` whole) that repairs lost changes.
+    ``on_change(key, alive)`` runs on the mirror's thread, never two at once."""
 
     def __init__(
         self,
@@ -58,10 +69,12 @@ class LiveSet:
         *,
         period_s: float = RESYNC_PERIOD_S,
         log: logging.Logger | None = None,
+        scopes: Callable[[], Iterable[str]] | None = None,
     ) -> None:
         self._session = session
         self._key_expr = key_expr
         self._on_change = on_change
+        self._scopes = scopes or (lambda: (key_expr,))
         self._log = log or logging.getLogger(__name__)
         self._keys: set[str] = set()  # the dispatcher's alone: no lock
         self._heard_at: dict[str, float] = {}  # when the subscriber last changed each key
@@ -81,25 +94,30 @@ class LiveSet:
     def _sample(self, sample: zenoh.Sample) -> None:
         self._events.put((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.monotonic()))
 
-    def resync(self, timeout_s: float = QUERY_TIMEOUT_S) -> bool:
-        """Ask for the live tokens and have the difference applied (before the changes the
+    def resync(self, scope: str | None = None, timeout_s: float = QUERY_TIMEOUT_S) -> bool:
+        """Ask for the live tokens within ``scope`` (a key expression within the mirror's;
+        default all of it) and have the difference applied (before the changes the
         subscriber delivers after this returns); False if the answer was cut short by
         ``timeout_s`` (s) or the session is closing (then it takes nothing away)."""
+        scope = scope or self._key_expr
         asked_at = time.monotonic()
         try:
-            replies = self._session.liveliness().get(self._key_expr, timeout=timeout_s)
+            replies = self._session.liveliness().get(scope, timeout=timeout_s)
             found = frozenset(str(r.ok.key_expr) for r in replies if r.ok is not None)
         except zenoh.ZError:
             return False  # the session is closing
         complete = time.monotonic() - asked_at < 0.9 * timeout_s
         done = threading.Event()
-        self._events.put((_Answer(found, complete, asked_at), done))
+        self._events.put((_Answer(scope, found, complete, asked_at), done))
         done.wait(timeout=5.0)
         return complete
 
     def _ask_every(self, period_s: float) -> None:
         while not self._closed.wait(period_s):
-            self.resync()
+            for scope in self._scopes():
+                if self._closed.is_set():
+                    return
+                self.resync(scope)
 
     def _dispatch(self) -> None:
         while True:
@@ -142,7 +160,7 @@ class LiveSet:
         if not answer.complete:
             return
         for key in sorted(self._keys - answer.keys):
-            if not unheard(key):
+            if not unheard(key) or not answer.covers(key):
                 continue
             self._missing[key] = self._missing.get(key, 0) + 1
             if self._missing[key] >= MISSES_TO_DROP:

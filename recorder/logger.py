@@ -197,6 +197,11 @@ class Recorder:
         if consider:
             self._consider_claim(claim)
 
+    def leader_term(self) -> int:
+        """The term of the leader this recorder holds (what its mirrors ask about)."""
+        with self.lock:
+            return self._leader.term
+
     def on_vote(self, key: str, alive: bool, keys: Keys) -> None:
         """A vacancy vote came or went: a claim that came before its votes may stand now."""
         vote = keys.vote_of(key)
@@ -474,10 +479,22 @@ def record_run(
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         ctx.subscribe(key, rec.handler(kind.cls, keys))
-    votes = LiveSet(ctx.session, keys.votes, lambda key, alive: rec.on_vote(key, alive, keys), log=log)
+    votes = LiveSet(
+        ctx.session,
+        keys.votes,
+        lambda key, alive: rec.on_vote(key, alive, keys),
+        log=log,
+        scopes=lambda: keys.succession_scopes(rec.leader_term())[:1],
+    )
     ctx.on_close(votes.close)
     # with the history: a claim declared before this subscriber (a forged one, before the start) counts too
-    claims = LiveSet(ctx.session, keys.leaders, lambda key, alive: rec.on_leader(key, alive, keys), log=log)
+    claims = LiveSet(
+        ctx.session,
+        keys.leaders,
+        lambda key, alive: rec.on_leader(key, alive, keys),
+        log=log,
+        scopes=lambda: keys.succession_scopes(rec.leader_term())[1:],
+    )
     ctx.on_close(claims.close)
     pub_metrics = ctx.publisher(keys.metrics)
     ctx.token(keys.alive(names.LOGGER))

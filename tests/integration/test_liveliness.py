@@ -119,8 +119,24 @@ def test_an_answer_older_than_a_change_heard_does_not_undo_it() -> None:
             token.undeclare()
             assert changes.wait_for((key, False))
             done = threading.Event()
-            mirror._events.put((_Answer(frozenset({key}), True, asked_at), done))
+            mirror._events.put((_Answer(f"{PREFIX}/*", frozenset({key}), True, asked_at), done))
             assert done.wait(5)
             assert changes.seen == [(key, True), (key, False)] and mirror.repaired == 0
+        finally:
+            mirror.close()
+
+
+def test_an_ask_within_a_scope_takes_nothing_away_outside_it() -> None:
+    with _pair() as (a, _b):
+        changes = _Changes()
+        mirror = LiveSet(a, f"{PREFIX}/**", changes, period_s=0)
+        try:
+            inside, outside = f"{PREFIX}/leader/f1/3", f"{PREFIX}/leader/f2/9"
+            mirror._apply(inside, True)
+            mirror._apply(outside, True)  # both as if their going had never come
+            for _ in range(MISSES_TO_DROP):
+                assert mirror.resync(f"{PREFIX}/leader/*/3")
+            assert changes.seen[-1] == (inside, False)
+            assert (outside, False) not in changes.seen
         finally:
             mirror.close()

@@ -19,7 +19,10 @@ pytestmark = [pytest.mark.integration]
 UNAVAILABLE = available()
 needs_lab = pytest.mark.skipif(UNAVAILABLE is not None, reason=UNAVAILABLE or "")
 
-FLIGHT = ("--duration", "60", "--noise", "none")
+DURATION_S = 20
+"""Long enough to see a cut at 5 s heal at 7 s and the formation settle after it."""
+STEPS = DURATION_S * 20  # dt 0.05 s
+FLIGHT = ("--duration", str(DURATION_S), "--noise", "none")
 UNCUT_TRACKING_MAX_M = 0.128
 """The top of the leader's tracking RMSE band over 40 uncut flights of the paper's mission
 under its localisation noise, separation on (m): `python -m bench.safety --seeds 0-39`,
@@ -53,7 +56,7 @@ def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Pat
     leader's going is Zenoh's: mostly while cut, after f1's (no quorum); once in CI only
     after the heal, when f1 was back, and on a loaded machine before f1's, which it then
     never heard of (f1 next, never itself, until the leader's return a moment later)."""
-    code, doc, record = _lab(tmp_path, "--cut", "f2:5:2", flight=("--duration", "60"))
+    code, doc, record = _lab(tmp_path, "--cut", "f2:5:2", flight=("--duration", str(DURATION_S)))
     assert code == 0 and set(record["codes"].values()) == {0}, record
     assert [x["link"] for x in record["links"]] == ["down", "up"]
     assert doc["handovers"] == [] and doc["leader"] == "leader" and doc["ignored_leader_claims"] == 0
@@ -77,7 +80,7 @@ def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Pat
             "leader leads the formation (term 0)",
         )
         assert any(line in f2 for line in back), f2
-    assert doc["failsafe_steps"]["f2"] > 0 and doc["steps_completed"] == 1200
+    assert doc["failsafe_steps"]["f2"] > 0 and doc["steps_completed"] == STEPS
     if doc["failsafe_steps"]["leader"]:
         # a known defect, reported rather than hidden: once in CI the leader's control was 2 s
         # late just as f2's link closed (likely its put waiting behind a blocking Zenoh
@@ -97,7 +100,7 @@ def test_a_leader_cut_off_and_healed_steps_down_to_the_majoritys_leader(tmp_path
     code, doc, record = _lab(tmp_path, "--cut", "leader:5:2")
     assert code == 0 and set(record["codes"].values()) == {0}, record
     assert [(h["leader"], h["term"]) for h in doc["handovers"]] == [("f1", 1)]
-    assert doc["steps_completed"] == 1200 and doc["leader"] == "f1"
+    assert doc["steps_completed"] == STEPS and doc["leader"] == "f1"
     assert "withdrawing my claim: f1 leads (term 1)" in _log(tmp_path, "leader")
     assert "leading the formation (term 1)" in _log(tmp_path, "f1")
 
@@ -111,7 +114,7 @@ def test_a_leader_cut_for_good_is_replaced_within_half_a_second_and_the_mission_
     code, doc, record = _lab(tmp_path, "--forever", "leader:5", "--lease-ms", "300")
     assert code == 0, record
     assert [(h["leader"], h["term"]) for h in doc["handovers"]] == [("f1", 1)]
-    assert doc["steps_completed"] == 1200 and doc["failsafe_steps"]["f1"] <= 10
+    assert doc["steps_completed"] == STEPS and doc["failsafe_steps"]["f1"] <= 10
     (cut,) = [e["wall_s"] for e in record["links"] if e["link"] == "down"]
     (leads,) = [
         line for line in _log(tmp_path, "f1").splitlines() if "leading the formation (term 1)" in line
