@@ -29,6 +29,7 @@ services:
     depends_on:
       pki:
         condition: service_completed_successfully
+    restart: on-failure
     volumes:
       - ./pki/router:/pki:ro
     command: ["-c", "/pki/router.json5"]

@@ -1,4 +1,8 @@
-"""The ``formation`` command line: one entry point for every way of flying a mission."""
+"""The ``formation`` command line: one entry point for every way of flying a mission.
+
+The solvers (casadi), the closed loop and the figures (matplotlib) are imported by the
+commands that use them, so the others start at once (`formation pki`, the compose file's
+one-shot service, in about 0.5 s instead of 2.6 s; `--help` likewise)."""
 
 from __future__ import annotations
 
@@ -13,8 +17,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from agents.compiled import cache_dir
-from agents.controller import AgentController
 from common import names
 from common.bus import (
     DEFAULT_PORT,
@@ -31,13 +33,10 @@ from common.pki import CA_DIR, DEFAULT_PKI_DIR, Credentials, identities, make_pk
 from common.process import cli_exit_code
 from common.scenario import TABLE2_SCENARIO, Scenario
 from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
-from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.compose import compose_yaml, hosts_compose_yaml
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
-from mission.paper import paper_experiment
 from mission.progress import Progress
 from mission.progress import subscribe as subscribe_progress
-from mission.report import make_report
 from recorder.flight_log import holds_flight
 from recorder.tables import paper_table, rmse_table
 
@@ -50,6 +49,8 @@ def _write_json(path: str, doc: dict[str, Any]) -> None:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
+    from mission.paper import paper_experiment
+
     scenario = scenario_from_args(args)
     result = paper_experiment(scenario, log=None if args.quiet else lambda m: print(m, file=sys.stderr))
     print(paper_table(result))
@@ -73,6 +74,8 @@ class SimStepCounter:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
+
     scenario = scenario_from_args(args)
     fly = run_centralised if args.centralised else run_closed_loop
     result = fly(scenario, warm_start=not args.cold, on_step=SimStepCounter(not args.quiet))
@@ -91,6 +94,9 @@ def precompile(scenario: Scenario, say: Callable[[str], None]) -> None:
     """Build every agent's OCP once with ``solver.compiled`` on, so the compiled-code cache
     holds each problem shape before the agents start (and compile nothing, in parallel, on
     the plant's start clock)."""
+    from agents.compiled import cache_dir
+    from agents.controller import AgentController
+
     compiled = dataclasses.replace(scenario, solver=dataclasses.replace(scenario.solver, compiled=True))
     n = len(scenario.agents.ids)
     say(f"compiling the OCPs of {n} agents into {cache_dir()} (cached shapes are reused)")
@@ -195,12 +201,16 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 1
     say(f"metrics: {metrics}, flight log: {run_dir / 'flight.mcap'}")
     if args.report:
+        from mission.report import make_report
+
         files = make_report([run_dir])["files"]
         say(f"report: {len(files)} files in {files[0].parent}")
     return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from mission.report import make_report
+
     runs = [Path(r) for r in args.runs]
     for r in runs:
         if not (r / "flight.mcap").exists():

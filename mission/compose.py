@@ -91,6 +91,9 @@ def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), r
         f"    image: eclipse/zenoh:{version('eclipse-zenoh')}",
         '    ports: ["7447:7447"]',
         *("  " + line for line in AFTER_PKI),
+        # an engine that starts it before the pki service has written its config (podman-
+        # compose 1.0 keeps the order of depends_on, not its conditions) gets it back up
+        "    restart: on-failure",
         "    volumes:",
         f"      - {own_pki(names.ROUTER)}",
         f"    command: {json.dumps(router_cmd)}",
