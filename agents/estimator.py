@@ -170,7 +170,7 @@ class KalmanFilter:
             x_pred, p_pred = self.x, self.P
             later = np.zeros((0, 2)) if later is None else later
             for i in range(intervals):
-                u = _input_over(i, applied, later, hover)
+                u = input_over(i, applied, later, hover)
                 x_pred = self.A @ x_pred + self.B @ u + self.c
                 p_pred = self.A @ p_pred @ self.A.T + self.Q
         innovation = np.asarray(y, dtype=float) - self.C @ x_pred
@@ -210,10 +210,12 @@ class IdentityEstimator:
         return Estimate(state, self._var.copy(), np.zeros(len(self._order)))
 
 
-def _input_over(
+def input_over(
     i: int, applied: np.ndarray | None, later: np.ndarray, hover: np.ndarray | None
 ) -> np.ndarray | None:
-    """The input over the i-th interval since the last reading (plant/failsafe.py's rule)."""
+    """The input (2,) (N, N m) the plant flew over the i-th interval since the last reading:
+    ``applied`` first, then the plan's ``later`` rows while they last, then ``hover``
+    (plant/failsafe.py's rule); for an estimator predicting over a stall."""
     if i == 0 or hover is None:
         return applied
     return later[i - 1] if i - 1 < len(later) else hover

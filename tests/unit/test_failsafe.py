@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.estimator import _input_over
+from agents.estimator import input_over
 from common import wire
 from plant.failsafe import LastPlans
 
@@ -39,5 +39,5 @@ def test_an_older_control_never_replaces_a_newer_plan() -> None:
 def test_the_estimator_predicts_over_a_gap_with_what_the_plant_flew() -> None:
     applied, hover = np.array([0.3, 0.0]), np.array([0.27, 0.0])
     later = np.array([[0.31, 0.001], [0.32, 0.002]])
-    got = [_input_over(i, applied, later, hover) for i in range(4)]
+    got = [input_over(i, applied, later, hover) for i in range(4)]
     np.testing.assert_array_equal(np.array(got), [applied, later[0], later[1], hover])

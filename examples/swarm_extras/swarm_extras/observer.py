@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.estimator import Estimate, kalman_filter
+from agents.estimator import Estimate, input_over, kalman_filter
 from common.model import NX
 from common.scenario import Scenario
 
@@ -52,8 +52,7 @@ class FixedGainObserver:
             x = self.x
             rows = np.zeros((0, 2)) if later is None else later
             for i in range(intervals):
-                u = applied if i == 0 or hover is None else (rows[i - 1] if i - 1 < len(rows) else hover)
-                x = self.A @ x + self.B @ u + self.c
+                x = self.A @ x + self.B @ input_over(i, applied, rows, hover) + self.c
         innovation = np.asarray(y, dtype=float) - self.C @ x
         self.x = x + self.L @ innovation
         return Estimate(self.x.copy(), self._var.copy(), innovation)
