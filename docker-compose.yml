@@ -3,8 +3,8 @@
 # mission.launcher.mission_commands(topology="router", host="zenoh") (tests/test_docker.py).
 # Each mission service mounts its own certificates' directory, never the CA's key or
 # another identity's.  The one-shot pki service makes ./pki (formation pki --host
-# zenoh) on the first `up` and adds what is missing after: the only container that
-# holds the CA's key, and it has exited before any other starts.
+# zenoh --no-ca-key) on the first `up`: the CA's key only ever in its memory, and it
+# has exited before any other service starts.
 x-role: &role
   image: quad-formation:0.1.0
   build: .
@@ -21,7 +21,7 @@ services:
     volumes:
       - ./scenarios:/scenarios:ro
       - ./pki:/pki
-    command: ["formation", "pki", "--out", "/pki", "--host", "zenoh", "--scenario", "/scenarios/paper.toml"]
+    command: ["formation", "pki", "--out", "/pki", "--host", "zenoh", "--no-ca-key", "--scenario", "/scenarios/paper.toml"]
 
   zenoh:
     image: eclipse/zenoh:1.10.2

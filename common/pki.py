@@ -285,7 +285,11 @@ def _load_ca(directory: Path) -> tuple[x509.Certificate, ec.EllipticCurvePrivate
     return _load_cert(here / "ca.pem"), _load_key(here / "ca.key")
 
 
-def _new_ca(directory: Path, now: dt.datetime) -> None:
+def _new_ca(
+    directory: Path, now: dt.datetime, keep_key: bool
+) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
+    """A new CA into ``directory/ca``: its certificate, and its key only if ``keep_key``
+    (else the key lives in this process's memory alone, for the identities it signs now)."""
     key = _key()
     cert = (
         x509.CertificateBuilder()
@@ -302,14 +306,23 @@ def _new_ca(directory: Path, now: dt.datetime) -> None:
         .sign(key, hashes.SHA256())
     )
     here = _write_private_dir(directory / CA_DIR)
-    _write_key(here / "ca.key", key)
+    if keep_key:
+        _write_key(here / "ca.key", key)
     _write_cert(here / "ca.pem", cert)
+    return cert, key
 
 
-def _issue(directory: Path, identity: str, hosts: tuple[str, ...], now: dt.datetime) -> None:
-    """Sign a certificate for ``identity`` with the deployment's CA (the identity's name,
-    localhost, 127.0.0.1, ::1 and ``hosts`` as its alternative names), into its directory."""
-    ca_cert, ca_key = _load_ca(directory)
+def _issue(
+    directory: Path,
+    identity: str,
+    hosts: tuple[str, ...],
+    now: dt.datetime,
+    ca: tuple[x509.Certificate, ec.EllipticCurvePrivateKey],
+) -> None:
+    """Sign a certificate for ``identity`` with the deployment's CA ``ca`` (the identity's
+    name, localhost, 127.0.0.1, ::1 and ``hosts`` as its alternative names), into its
+    directory."""
+    ca_cert, ca_key = ca
     key = _key()
     alt: list[x509.GeneralName] = [x509.DNSName(identity), x509.DNSName("localhost")]
     alt += [x509.IPAddress(ipaddress.ip_address(a)) for a in ("127.0.0.1", "::1")]
@@ -355,12 +368,17 @@ def _flat_layout(directory: Path) -> bool:
     return (directory / "ca.key").is_file()
 
 
-def make_pki(directory: Path, agents: tuple[str, ...], hosts: tuple[str, ...] = ()) -> list[Credentials]:
+def make_pki(
+    directory: Path, agents: tuple[str, ...], hosts: tuple[str, ...] = (), *, keep_ca_key: bool = True
+) -> list[Credentials]:
     """A CA in ``directory/ca`` (kept if there is one: adding identities never re-keys the
     others), a directory with a certificate for each identity of :func:`identities` that
     has none, and in each directory the CA certificate and ``deployment.json`` (the agent
     ids, merged with those already there, and every bound session id), from which access
-    control is generated.  Holds the directory's lock throughout."""
+    control is generated.  Holds the directory's lock throughout.  ``keep_ca_key=False``:
+    a new CA's key is never written (it signs this call's identities, then is gone: the
+    deployment cannot grow later without a new CA); identities missing under a CA whose key
+    is not there are a PkiError naming them."""
     if _flat_layout(directory):
         raise PkiError(
             f"{directory}: an older layout with every key in one directory (ca.key beside the "
@@ -368,15 +386,24 @@ def make_pki(directory: Path, agents: tuple[str, ...], hosts: tuple[str, ...] = 
         )
     with _locked(directory):
         now = dt.datetime.now(dt.UTC)
-        if not (directory / CA_DIR / "ca.pem").is_file():
-            _new_ca(directory, now)
+        ca = None if (directory / CA_DIR / "ca.pem").is_file() else _new_ca(directory, now, keep_ca_key)
         known = deployment_agents(directory) if (directory / CA_DIR / DEPLOYMENT_FILE).is_file() else ()
         merged = (*known, *(a for a in agents if a not in known))
         everyone = identities(merged)
-        for identity in everyone:
-            here = directory / identity
-            if not ((here / f"{identity}.pem").is_file() and (here / f"{identity}.key").is_file()):
-                _issue(directory, identity, hosts, now)
+        missing = [
+            i
+            for i in everyone
+            if not ((directory / i / f"{i}.pem").is_file() and (directory / i / f"{i}.key").is_file())
+        ]
+        if missing and ca is None:
+            if not (directory / CA_DIR / "ca.key").is_file():
+                raise PkiError(
+                    f"{directory}: {', '.join(missing)} have no certificate and the CA's key is not in "
+                    f"{directory / CA_DIR} (made without it): make the deployment again in a new directory"
+                )
+            ca = _load_ca(directory)
+        for identity in missing:
+            _issue(directory, identity, hosts, now, ca)
         bound = {i: session_id(directory / i / f"{i}.pem") for i in single_session(merged)}
         doc = (json.dumps({"agents": list(merged), "session_ids": bound}, indent=1) + "\n").encode()
         ca_pem = (directory / CA_DIR / "ca.pem").read_bytes()

@@ -118,9 +118,10 @@ def ensure_pki(directory: Path, agents: tuple[str, ...], say: Callable[[str], No
 def cmd_pki(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     directory = Path(args.out)
-    made = make_pki(directory, scenario.agents.ids, tuple(args.host))
+    made = make_pki(directory, scenario.agents.ids, tuple(args.host), keep_ca_key=not args.no_ca_key)
+    ca_key = "with its key" if (directory / CA_DIR / "ca.key").is_file() else "without its key"
     print(
-        f"{directory}: CA in {directory / CA_DIR} and a directory per identity "
+        f"{directory}: CA in {directory / CA_DIR} ({ca_key}) and a directory per identity "
         f"({', '.join(c.identity for c in made)}); keys 0600; hand each process its own directory"
     )
     return 0
@@ -321,6 +322,12 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--out", default=str(DEFAULT_PKI_DIR), help="directory (keep it out of version control)")
     k.add_argument(
         "--host", action="append", default=[], help="another name or address a listener is reached by"
+    )
+    k.add_argument(
+        "--no-ca-key",
+        action="store_true",
+        help="never write a new CA's key: it signs this run's identities and is gone (no identity "
+        "can be added later; the compose pki service's way)",
     )
 
     command(

@@ -40,8 +40,18 @@ def service_volumes(identity: str) -> list[str]:
 def pki_command(scenario_args: tuple[str, ...]) -> list[str]:
     """The pki service's command: an identity for every process of the scenario the plant
     flies, the router reached as ``zenoh`` (kept where they exist: `formation pki` never
-    re-keys)."""
-    return ["formation", "pki", "--out", PKI_IN_CONTAINER, "--host", ROUTER_HOST, *scenario_args]
+    re-keys); a CA it makes itself keeps its key in memory only, so no key of the CA is
+    ever written where a container could read it."""
+    return [
+        "formation",
+        "pki",
+        "--out",
+        PKI_IN_CONTAINER,
+        "--host",
+        ROUTER_HOST,
+        "--no-ca-key",
+        *scenario_args,
+    ]
 
 
 def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), run: str = "mission") -> str:
@@ -69,8 +79,8 @@ def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), r
         '# mission.launcher.mission_commands(topology="router", host="zenoh") (tests/test_docker.py).',
         "# Each mission service mounts its own certificates' directory, never the CA's key or",
         "# another identity's.  The one-shot pki service makes ./pki (formation pki --host",
-        "# zenoh) on the first `up` and adds what is missing after: the only container that",
-        "# holds the CA's key, and it has exited before any other starts.",
+        "# zenoh --no-ca-key) on the first `up`: the CA's key only ever in its memory, and it",
+        "# has exited before any other service starts.",
         "x-role: &role",
         f"  image: {IMAGE}",
         "  build: .",

@@ -82,8 +82,8 @@ def test_roles_mount_scenario_read_only_and_runs_volume(compose: dict) -> None:
 def test_the_pki_service_makes_every_directory_the_others_mount(compose: dict, tmp_path: Path) -> None:
     """From a fresh clone (no ./pki) `up` first runs the one-shot pki service: its command,
     run here with the container's paths mapped to the checkout's, makes each directory
-    another service mounts, with that identity's certificate and key; it is the only
-    service given the CA's directory (./pki whole), the others only their own."""
+    another service mounts, with that identity's certificate and key, and writes no key
+    of the CA at all; it is the only service given ./pki whole, the others only their own."""
     services = compose["services"]
     pki = services["pki"]
     assert pki["volumes"] == ["./scenarios:/scenarios:ro", "./pki:/pki"] and "depends_on" not in pki
@@ -103,6 +103,7 @@ def test_the_pki_service_makes_every_directory_the_others_mount(compose: dict, t
         here = tmp_path / "pki" / identity
         assert (here / f"{identity}.pem").is_file() and (here / f"{identity}.key").is_file(), name
         assert not (here / "ca.key").exists(), name
+    assert list((tmp_path / "pki").rglob("*ca.key")) == []  # --no-ca-key: the CA's key never on disk
 
 
 def test_the_image_ships_the_package_and_its_runtime_dependencies_only() -> None:

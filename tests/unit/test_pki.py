@@ -68,6 +68,22 @@ def test_making_it_again_keeps_every_key_and_adds_the_new_agent(tmp_path: Path) 
     assert dict(Credentials.of("f1", tmp_path).session_ids)["f3"] == session_id(tmp_path / "f3" / "f3.pem")
 
 
+def test_a_ca_made_without_its_key_signs_every_identity_and_never_writes_the_key(tmp_path: Path) -> None:
+    """``keep_ca_key=False`` (the compose pki service): every identity is checked good
+    against the CA certificate, no ``ca.key`` exists anywhere, making it again with the
+    same agents changes nothing, and a new agent is refused by name (no key to sign it)."""
+    made = make_pki(tmp_path, AGENTS, keep_ca_key=False)
+    assert {c.identity for c in made} == set(identities(AGENTS))
+    assert list(tmp_path.rglob("*ca.key")) == []
+    for identity in identities(AGENTS):
+        Credentials.of(identity, tmp_path)  # checked: signed by the CA, key matching, perms
+    before = {f: f.read_bytes() for f in tmp_path.rglob("*.pem")}
+    make_pki(tmp_path, AGENTS, keep_ca_key=False)
+    assert {f: f.read_bytes() for f in tmp_path.rglob("*.pem")} == before
+    with pytest.raises(PkiError, match="f3 have no certificate and the CA's key is not in"):
+        make_pki(tmp_path, (*AGENTS, "f3"))
+
+
 def test_two_makers_at_once_leave_one_ca_that_signed_everything(tmp_path: Path) -> None:
     errors: list[BaseException] = []
 
