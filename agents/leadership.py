@@ -27,7 +27,7 @@ from common import wire
 from common.bus import Keys
 from common.liveliness import LiveSet
 from common.presence import Presence
-from common.succession import Claim, ClaimBook, Vote, admissible, better, next_claim, stands
+from common.succession import Claim, ClaimBook, Vote, admissible, better, next_claim, quorum, stands
 from common.throttle import LogThrottle, held_note
 
 VOTE_GRACE_S = 2.0
@@ -64,6 +64,7 @@ class Leadership:
         self._confirmed = self._current
         self._seen = False  # a joining view has taken an admissible claim of the history
         self._book = ClaimBook(succession)
+        self._followed: dict[str, Claim] = {}  # what each agent's latest plan says it follows
         self._token: zenoh.LivelinessToken | None = None
         self._mine: Claim | None = None
         self._my_votes: dict[int, zenoh.LivelinessToken] = {}
@@ -175,6 +176,43 @@ class Leadership:
                 computed.agent,
                 computed.term,
             )
+
+    def heard(self, sender: str, follows: tuple[int, str] | None) -> None:
+        """``sender``'s plan says which claim it follows (the leadership in band, besides
+        the tokens).  A claim better than ours that a quorum of the live agents follows, its
+        claimant among them, is the majority's leader even if its token never reached us
+        (seen in the lab: a leader cut off and healed heard of neither its successor's claim
+        nor its votes, by subscriber or by query, though their plans came): follow it, and
+        withdraw our own claim if it loses."""
+        if follows is None or sender not in self._succession or follows[1] not in self._succession:
+            return
+        claim = Claim(*follows)
+        with self._lock:
+            self._followed[sender] = claim
+            if self._frozen or not self._settled or not better(claim, self._current, self._succession):
+                return
+            alive = self._presence.alive() | {self._me}
+            backers = {a for a, c in self._followed.items() if c == claim and a in alive}
+            # the claimant among them: it holds the claim, not merely a view that computed it
+            if claim.agent not in backers or not quorum(self._succession, backers):
+                return
+            self._current = self._confirmed = claim
+            stale = self._votes_above(claim.term)
+            token = self._token if self._mine is not None and self._mine != claim else None
+            if token is not None:
+                self._token, self._mine = None, None
+        for vote in stale:
+            vote.undeclare()
+        self._log.warning(
+            "%s follow %s (term %d), a quorum, though its claim never reached me: following it",
+            ", ".join(sorted(backers)),
+            claim.agent,
+            claim.term,
+        )
+        if token is not None:
+            token.undeclare()
+            self._log.warning("withdrawing my claim: %s leads (term %d)", claim.agent, claim.term)
+        self._log.info("%s leads the formation (term %d)", claim.agent, claim.term)
 
     def _votes_above(self, term: int) -> list[zenoh.LivelinessToken]:
         """Take this agent's votes for terms after ``term``, the one it now follows: they were

@@ -265,7 +265,9 @@ class AgentProcess:
     def _broadcast(self, step: int, states: np.ndarray, *, prior: bool, sigma_m: float = 0.0) -> None:
         """Publish a plan (with our position's standard deviation ``sigma_m``, m), and keep it
         a few steps for a neighbour that asks again."""
-        payload = self.ctx.encode(wire.PlanBroadcast(self.agent, step, states, prior, sigma_m))
+        claim = self.leadership.claim() if self.leadership is not None else None
+        follows = None if claim is None else (claim.term, claim.agent)
+        payload = self.ctx.encode(wire.PlanBroadcast(self.agent, step, states, prior, sigma_m, follows))
         with self._sent_lock:
             self._sent[(step, prior)] = payload
             for old in [k for k in self._sent if k[0] < step - KEEP_STEPS]:
@@ -340,6 +342,8 @@ class AgentProcess:
         msg = wire.receive(payload, wire.PlanBroadcast, self.expect, self.rejects, key_agent, self.gate)
         if msg is not None:
             self.book.add(msg)
+            if self.leadership is not None:
+                self.leadership.heard(msg.agent, msg.follows)
         return msg is not None
 
     def _ask(self, missing: tuple[str, ...], step: int) -> None:

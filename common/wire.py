@@ -351,6 +351,35 @@ class Names:
 
 
 @dataclass(frozen=True)
+class ClaimRef:
+    """A claim to lead, ``[term, agent]`` (an int in [0, MAX_STEP], an id of 1-64
+    characters); missing is none."""
+
+    def encode(self, name: str, value: tuple[int, str] | None) -> dict[str, Any]:
+        return {} if value is None else {name: [int(value[0]), value[1]]}
+
+    def decode(self, raw: dict[str, Any], name: str) -> tuple[int, str] | None:
+        value = raw.get(name)
+        if value is None:
+            return None
+        if not (isinstance(value, list) and len(value) == 2):
+            raise WireError("bad_field", name)
+        term, agent = value
+        if not (isinstance(term, int) and not isinstance(term, bool) and 0 <= term <= MAX_STEP):
+            raise WireError("bad_field", name)
+        if not (isinstance(agent, str) and 0 < len(agent) <= MAX_TEXT):
+            raise WireError("bad_field", name)
+        return (term, agent)
+
+    def record(self, value: tuple[int, str] | None) -> Any:
+        return None if value is None else list(value)
+
+    def schema(self, description: str) -> dict[str, Any]:
+        items = [{"type": "integer", "minimum": 0}, {"type": "string"}]
+        return {"type": ["array", "null"], "prefixItems": items, "description": description}
+
+
+@dataclass(frozen=True)
 class Tally:
     """Message kind -> a count (int >= 0), for up to 16 kinds; missing is none."""
 
@@ -390,6 +419,7 @@ Codec = (
     | Readings
     | RelativeReadings
     | Names
+    | ClaimRef
 )
 
 
@@ -517,6 +547,9 @@ class PlanBroadcast(AgentStep):
     prior: bool
     position_sigma_m: float = 0.0
     """The sender's position uncertainty (one standard deviation, m) at row 0."""
+    follows: tuple[int, str] | None = None
+    """The claim to lead (term, agent) the sender follows or holds: the leadership said in
+    band too (agents/leadership.py ``heard``), for a view whose tokens never came."""
 
 
 @dataclass(frozen=True)
@@ -725,6 +758,7 @@ KINDS = Registry(
                     Sigma(),
                     "the sender's position standard deviation at row 0 (m; missing: 0)",
                 ),
+                Field("follows", ClaimRef(), "the claim [term, agent] the sender follows (missing: none)"),
             ),
             "an agent's predicted states (agent -> neighbours)",
             check=_plan_rows,

@@ -45,6 +45,15 @@ messages = st.one_of(
         )
     ),
     st.builds(wire.PlanBroadcast, agent, step, vec(31 * 6).map(lambda a: a.reshape(31, 6)), st.booleans()),
+    st.builds(
+        wire.PlanBroadcast,
+        agent,
+        step,
+        vec(31 * 6).map(lambda a: a.reshape(31, 6)),
+        st.booleans(),
+        st.floats(0, 10),
+        st.none() | st.tuples(st.integers(0, 10**6), agent),
+    ),
 )
 
 
@@ -267,3 +276,14 @@ def test_a_message_of_another_flight_is_rejected_as_wrong_run() -> None:
         with pytest.raises(wire.WireError) as info:
             wire.decode(payload, wire.Control, mine, "f1")
         assert info.value.reason == "wrong_run"
+
+
+@pytest.mark.parametrize(
+    "follows", [[1], [1, "f1", 2], ["1", "f1"], [True, "f1"], [-1, "f1"], [1, ""], [1, "x" * 65], 7, "f1"]
+)
+def test_a_plan_following_a_malformed_claim_is_a_bad_field(follows) -> None:
+    raw = msgpack.unpackb(wire.encode(_plan("f1", 3)))
+    raw["follows"] = follows
+    with pytest.raises(wire.WireError) as err:
+        wire.decode(msgpack.packb(raw), wire.PlanBroadcast, EXPECT, "f1")
+    assert err.value.reason == "bad_field" and str(err.value) == "bad_field: follows"
