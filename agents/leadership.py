@@ -74,17 +74,20 @@ class Leadership:
         self.ignored_claims = 0
         # votes first: a claim's votes are then mostly in before the claim itself
         self._vote_tokens = LiveSet(
-            session, keys.votes, self._vote_changed, log=log, scopes=lambda: self._scopes()[:1]
+            session, keys.votes, self._vote_changed, log=log, scopes=lambda: keys.vote_scopes(self._term())
         )
         self._claim_tokens = LiveSet(
-            session, keys.leaders, self._claim_changed, log=log, scopes=lambda: self._scopes()[1:]
+            session,
+            keys.leaders,
+            self._claim_changed,
+            log=log,
+            scopes=lambda: keys.claim_scopes(self._term()),
         )
 
-    def _scopes(self) -> tuple[str, ...]:
-        """The votes, then the claims, this view must not miss now (Keys.succession_scopes)."""
+    def _term(self) -> int:
+        """The term of the claim this view follows (what its mirrors ask about)."""
         with self._lock:
-            term = self._current.term
-        return self._keys.succession_scopes(term)
+            return self._current.term
 
     def current(self) -> str:
         with self._lock:
@@ -196,23 +199,43 @@ class Leadership:
             # the claimant among them: it holds the claim, not merely a view that computed it
             if claim.agent not in backers or not quorum(self._succession, backers):
                 return
-            self._current = self._confirmed = claim
-            stale = self._votes_above(claim.term)
-            token = self._token if self._mine is not None and self._mine != claim else None
-            if token is not None:
-                self._token, self._mine = None, None
-        for vote in stale:
-            vote.undeclare()
+            stale, own = self._take(claim)
         self._log.warning(
             "%s follow %s (term %d), a quorum, though its claim never reached me: following it",
             ", ".join(sorted(backers)),
             claim.agent,
             claim.term,
         )
-        if token is not None:
-            token.undeclare()
+        self._taken(claim, stale, own, changed=True)
+
+    def _take(self, claim: Claim) -> tuple[list[zenoh.LivelinessToken], zenoh.LivelinessToken | None]:
+        """Follow ``claim`` from now on.  Call with the lock held; returns what to undeclare
+        without it (:meth:`_taken`): our votes for later terms, and our own claim if it is
+        another."""
+        own = None
+        if claim != self._current and self._mine is not None and self._mine != claim:
+            own, self._token, self._mine = self._token, None, None
+        self._current = self._confirmed = claim
+        self._seen = True
+        self._book.ignored.discard(claim)
+        return self._votes_above(claim.term), own
+
+    def _taken(
+        self,
+        claim: Claim,
+        stale: list[zenoh.LivelinessToken],
+        own: zenoh.LivelinessToken | None,
+        *,
+        changed: bool,
+    ) -> None:
+        """Undeclare what :meth:`_take` gave back, and say what changed."""
+        for vote in stale:
+            vote.undeclare()
+        if own is not None:
+            own.undeclare()
             self._log.warning("withdrawing my claim: %s leads (term %d)", claim.agent, claim.term)
-        self._log.info("%s leads the formation (term %d)", claim.agent, claim.term)
+        if changed:
+            self._log.info("%s leads the formation (term %d)", claim.agent, claim.term)
 
     def _votes_above(self, term: int) -> list[zenoh.LivelinessToken]:
         """Take this agent's votes for terms after ``term``, the one it now follows: they were
@@ -284,26 +307,13 @@ class Leadership:
                 )
             changed = taken and claim != self._current
             first_ignored = not taken and self._book.ignore(claim)
-            stale = []
             if taken:
-                self._current = self._confirmed = claim
-                self._seen = True
-                self._book.ignored.discard(claim)
-                stale = self._votes_above(claim.term)
+                stale, own = self._take(claim)
             elif first_ignored:
                 self.ignored_claims += 1
-            withdraw = changed and self._mine is not None and self._mine != claim
-            token = self._token if withdraw else None
-            if withdraw:
-                self._token, self._mine = None, None
             current = self._current
-        for vote in stale:
-            vote.undeclare()
-        if token is not None:
-            token.undeclare()
-            self._log.warning("withdrawing my claim: %s leads (term %d)", claim.agent, claim.term)
-        if changed:
-            self._log.info("%s leads the formation (term %d)", claim.agent, claim.term)
+        if taken:
+            self._taken(claim, stale, own, changed=changed)
         elif first_ignored and (held := self._throttle.due(claim.agent)) is not None:
             self._log.warning(
                 "ignoring %s's claim to lead (term %d): %s leads (term %d)%s",

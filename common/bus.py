@@ -166,16 +166,17 @@ class Keys:
         parsed = self._token_of("leader", key)
         return None if parsed is None else Claim(parsed[1], parsed[0])
 
-    def succession_scopes(self, term: int) -> tuple[str, ...]:
-        """What a view that follows a leader of ``term`` must not miss (the scopes of its
-        liveliness mirrors' asks, common/liveliness.py): the claims of that term and the
-        next, and the votes that admit the next.  Bounded by the number of agents, however
-        many terms an insider claims."""
-        return (
-            f"{self.prefix}/vote/*/{term}",
-            f"{self.prefix}/leader/*/{term}",
-            f"{self.prefix}/leader/*/{term + 1}",
-        )
+    def vote_scopes(self, term: int) -> tuple[str, ...]:
+        """The votes a view that follows a leader of ``term`` must not miss (what its votes'
+        liveliness mirror asks for, common/liveliness.py): those that admit the next term.
+        Bounded by the number of agents, however many terms an insider votes."""
+        return (f"{self.prefix}/vote/*/{term}",)
+
+    def claim_scopes(self, term: int) -> tuple[str, ...]:
+        """The claims a view that follows a leader of ``term`` must not miss (what its
+        claims' liveliness mirror asks for): those of that term and of the next.  Bounded by
+        the number of agents, however many terms an insider claims."""
+        return (f"{self.prefix}/leader/*/{term}", f"{self.prefix}/leader/*/{term + 1}")
 
     def vote(self, vote: Vote) -> str:
         """The liveliness token of a vacancy vote: ``vote/<agent>/<term>``."""

@@ -484,7 +484,7 @@ def record_run(
         keys.votes,
         lambda key, alive: rec.on_vote(key, alive, keys),
         log=log,
-        scopes=lambda: keys.succession_scopes(rec.leader_term())[:1],
+        scopes=lambda: keys.vote_scopes(rec.leader_term()),
     )
     ctx.on_close(votes.close)
     # with the history: a claim declared before this subscriber (a forged one, before the start) counts too
@@ -493,7 +493,7 @@ def record_run(
         keys.leaders,
         lambda key, alive: rec.on_leader(key, alive, keys),
         log=log,
-        scopes=lambda: keys.succession_scopes(rec.leader_term())[1:],
+        scopes=lambda: keys.claim_scopes(rec.leader_term()),
     )
     ctx.on_close(claims.close)
     pub_metrics = ctx.publisher(keys.metrics)
