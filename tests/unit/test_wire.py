@@ -200,14 +200,14 @@ def test_reject_counter_counts_every_drop() -> None:
 
 
 def test_a_new_kind_is_one_registry_entry(tmp_path) -> None:
-    """Declaring a kind is all it takes: it encodes, decodes, validates and gets a
-    flight-log channel and schema, with no other code touched."""
+    """Declaring a kind (a Message dataclass and its entry) is all it takes: it encodes,
+    decodes, validates and gets a flight-log channel and schema, with no other code touched."""
     from dataclasses import dataclass
 
     from recorder.flight_log import FlightLog, read_log, schemas
 
     @dataclass(frozen=True)
-    class Battery:
+    class Battery(wire.Message):
         agent: str
         step: int
         volts: np.ndarray
@@ -225,6 +225,8 @@ def test_a_new_kind_is_one_registry_entry(tmp_path) -> None:
         "a throw-away kind",
     )
     registry = wire.Registry([*wire.KINDS, kind])
+    with pytest.raises(TypeError, match="not a wire Message"):
+        wire.Kind("plain", dict, (), "a class that is no Message")
     msg = Battery("f1", 7, np.array([3.7, 3.6]), False)
     back = registry.decode(registry.encode(msg), Battery, EXPECT, "f1")
     assert back.step == 7 and back.volts.tobytes() == msg.volts.tobytes() and back.charging is False
