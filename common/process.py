@@ -24,6 +24,7 @@ from common import wire
 from common.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
 from common.errors import USAGE_EXIT, SetupError
 from common.lifecycle import setup_logging, stop_on_signals
+from common.receiver import Receiver
 from common.scenario_cli import overrides_from_args
 from common.scenario_service import fetch_scenario, new_run_nonce
 
@@ -121,6 +122,10 @@ class ProcessContext:
     def subscribe(self, key: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
         """A subscriber whose short callback runs on Zenoh's receiving thread (bus.direct)."""
         return self.hold(self.session.declare_subscriber(key, direct(callback)))
+
+    def receiver(self, expect: wire.Expect, rejects: wire.RejectCounter) -> Receiver:
+        """How this process takes samples in (common/receiver.py), against ``expect``."""
+        return Receiver(self.keys, expect, rejects)
 
     def publisher(self, key: str) -> zenoh.Publisher:
         return self.hold(self.session.declare_publisher(key))

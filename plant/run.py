@@ -15,10 +15,8 @@ import sys
 import threading
 import time
 
-import zenoh
-
 from common import names, wire
-from common.bus import DEFAULT_ENDPOINT, Impostor, Keys, add_bus_arguments, impostors
+from common.bus import DEFAULT_ENDPOINT, Impostor, add_bus_arguments, impostors
 from common.counters import Counters
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
@@ -35,7 +33,7 @@ from plant.sim import Plant
 class ControlInbox:
     """Controls of the current step, filled by the subscriber thread."""
 
-    def __init__(self, expect: wire.Expect, rejects: wire.RejectCounter, keys: Keys) -> None:
+    def __init__(self, rejects: wire.RejectCounter) -> None:
         self.cond = threading.Condition()
         self.step = 0
         self.controls: dict[str, wire.Control] = {}
@@ -44,15 +42,10 @@ class ControlInbox:
         self.late: dict[str, wire.Control] = {}
         """Each agent's newest control that came after its tick: its input is not flown, its
         plan is (the fail-safe flies its later inputs, plant/failsafe.py)."""
-        self._expect = expect
         self._rejects = rejects
-        self._keys = keys
 
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        key_agent = self._keys.last_segment(str(sample.key_expr))
-        msg = wire.receive(sample.payload.to_bytes(), wire.Control, self._expect, self._rejects, key_agent)
-        if msg is None:
-            return
+    def on_control(self, msg: wire.Control) -> None:
+        """An admitted control (Zenoh's thread): kept for its step, or as late, or refused."""
         with self.cond:
             if msg.step != self.step:
                 if msg.step < self.step and msg.step > getattr(self.late.get(msg.agent), "step", -1):
@@ -106,12 +99,13 @@ class PlantProcess:
         self.realtime = realtime
         self.agents = scenario.agents.ids
         self.rejects = wire.RejectCounter(ctx.log)
-        self.inbox = ControlInbox(wire.Expect(frozenset(self.agents), run=ctx.run_nonce), self.rejects, keys)
+        self.inbox = ControlInbox(self.rejects)
+        receiver = ctx.receiver(wire.Expect(frozenset(self.agents), run=ctx.run_nonce), self.rejects)
         self.presence = Presence(ctx.session, keys, on_change=self._presence_changed)
         ctx.on_close(self.presence.undeclare)
         # Announce the scenario to any process that asks (agents and logger started without a file).
         ctx.hold(serve_scenario(ctx.session, keys, scenario, ctx.run_nonce))
-        ctx.subscribe(keys.every(wire.Control), self.inbox.on_sample)
+        ctx.subscribe(keys.every(wire.Control), receiver.callback(wire.Control, self.inbox.on_control))
         self.pub_measurement = {a: ctx.publisher(keys.of(wire.Measurement, a)) for a in self.agents}
         lk = scenario.links
         self.link = LossyLink(lk.drop_probability, lk.delay_ms, scenario.seed, names.PLANT)

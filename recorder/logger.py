@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import zenoh
 
 from common import names, wire
 from common import scenario as scn
@@ -103,21 +102,11 @@ class Recorder:
         self._book = ClaimBook(scenario.succession())
         self._throttle = LogThrottle()
 
-    def handler(self, cls: type, keys: Keys):
-        """The subscriber callback for messages of class ``cls``."""
-        from_agent = wire.KINDS.of(cls).from_agent
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            key_agent = keys.last_segment(str(sample.key_expr)) if from_agent else None
-            gate = self.gate if from_agent else None
-            msg = wire.receive(sample.payload.to_bytes(), cls, self.expect, self.rejects, key_agent, gate)
-            if msg is None:
-                return
-            self._store(msg)
-            if self.flight is not None:
-                self.flight.write_message(msg, self.scenario.time.dt_s)
-
-        return on_sample
+    def record(self, msg: wire.Message) -> None:
+        """An admitted message (Zenoh's thread): stored for the metrics, and logged."""
+        self._store(msg)
+        if self.flight is not None:
+            self.flight.write_message(msg, self.scenario.time.dt_s)
 
     def _store(self, msg: wire.Message) -> None:
         steps = self.scenario.time.steps
@@ -476,9 +465,10 @@ def record_run(
     rec.presence = Presence(ctx.session, keys, on_change=rec.on_presence)
     ctx.on_close(rec.presence.undeclare)
     feed = SceneFeed(rec, view)
+    receiver = ctx.receiver(rec.expect, rec.rejects)
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
-        ctx.subscribe(key, rec.handler(kind.cls, keys))
+        ctx.subscribe(key, receiver.callback(kind.cls, rec.record, rec.gate if kind.from_agent else None))
     votes = LiveSet(
         ctx.session,
         keys.votes,
