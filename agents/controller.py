@@ -284,11 +284,17 @@ class AgentController:
             if a in self._others and p.step <= step
         }
         stale = {a: self._aged_sigma(self._last_plans[a], step) for a in predicted}
+        silent = {
+            a
+            for a in self._others
+            if a not in predicted or step - self._last_plans[a].step - 1 > separation.STALE_STEPS
+        }
+        # only what an agent says now is checked: a silent one (a wreck) claims nothing
         self.new_suspects += self.watch.update(
             step,
             x[pos],
             own_sigma,
-            {a: (q[0, pos], stale[a]) for a, q in predicted.items()},
+            {a: (q[0, pos], stale[a]) for a, q in predicted.items() if a not in silent},
             self._relative,
         )
         self._relative = {}
@@ -297,8 +303,7 @@ class AgentController:
         sigma = np.zeros(len(self._others))
         known = np.zeros(len(self._others), dtype=bool)
         for i, a in enumerate(self._others):
-            silent = a not in predicted or step - self._last_plans[a].step - 1 > separation.STALE_STEPS
-            believed = a not in suspects and not silent
+            believed = a not in suspects and a not in silent
             held = None if believed else self.watch.sensed(a, step, self.horizon_steps + 1)
             correction = self.watch.offset(a)
             if held is not None:

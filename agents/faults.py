@@ -9,6 +9,10 @@ sim``'s closed loop takes the same value (``run_closed_loop(broadcast=lie.told)`
 :class:`LeadClaim`: a compromised agent that claims the lead (``leader/<itself>/<term>``,
 and its own vacancy vote for the term before) while it flies honestly on; what the
 leadership rule must ignore (common/succession.py).  ``--claim-lead WHEN:TERM``.
+
+``--crash-at S``: the agent dies at flight time S as a power loss or a segfault would,
+SIGKILL with no goodbye, its vehicle flown on by the plant's failsafe: what separation
+from a wreck and the leader's succession are measured against (bench/safety.py).
 """
 
 from __future__ import annotations
@@ -69,6 +73,12 @@ class Faults:
     lie: tuple[float, float, float] | None = None
     """:class:`PlanLie`'s (dz m, from s, ease s)."""
     claim: LeadClaim | None = None
+    crash_at_s: float | None = None
+    """Flight time (s) at which the process kills itself (SIGKILL), before that step's solve."""
+
+    def crashes_at(self, step: int, dt_s: float) -> bool:
+        """Whether the crash is due at ``step`` (``dt_s`` the control interval, s)."""
+        return self.crash_at_s is not None and step * dt_s >= self.crash_at_s - 1e-9
 
 
 NO_FAULTS = Faults()
@@ -85,6 +95,17 @@ def parse_claim(text: str) -> LeadClaim:
     if value < 1 or (at_s is not None and at_s < 0):
         raise argparse.ArgumentTypeError(f"TERM must be >= 1 and WHEN >= 0: {text!r}")
     return LeadClaim(value, at_s)
+
+
+def parse_crash(text: str) -> float:
+    """``"3"`` -> 3.0 (s of flight time, >= 0)."""
+    try:
+        at_s = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a flight time in s like 3.0: {text!r}") from None
+    if not at_s >= 0:
+        raise argparse.ArgumentTypeError(f"the flight time must be >= 0 s: {text!r}")
+    return at_s
 
 
 def parse_lie(text: str) -> tuple[float, float, float]:

@@ -10,7 +10,10 @@ never reads ground truth.
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import queue
+import signal
 import sys
 import threading
 import time
@@ -19,7 +22,7 @@ import numpy as np
 import zenoh
 
 from agents.controller import AgentController, Decision
-from agents.faults import NO_FAULTS, Faults, LeadClaim, PlanLie, parse_claim, parse_lie
+from agents.faults import NO_FAULTS, Faults, LeadClaim, PlanLie, parse_claim, parse_crash, parse_lie
 from agents.leadership import Leadership
 from agents.plan_book import KEEP_STEPS, PlanBook
 from agents.step_budget import StepBudget
@@ -62,6 +65,7 @@ class AgentProcess:
         self.ctx = ctx
         self.log = ctx.log
         self.agent = agent
+        self.faults = faults
         self.fail_steps = faults.fail_steps
         dt = ctx.scenario.time.dt_s
         self.lie = None if faults.lie is None else PlanLie(*faults.lie, dt_s=dt, agent=agent)
@@ -80,6 +84,7 @@ class AgentProcess:
             ctx.run_nonce,
         )
         self.rejects = wire.RejectCounter(ctx.log)
+        self.receiver = ctx.receiver(self.expect, self.rejects)
         # plans near the step the plant has reached (the newest measurement), each once
         self._newest_measured = -1  # a stale one in the queue must not end a wait for plans
         self.gate = wire.StepWindow(lambda: self._newest_measured, behind=KEEP_STEPS, ahead=PLANS_AHEAD)
@@ -103,8 +108,11 @@ class AgentProcess:
             ctx.session, ctx.keys, agent, scenario.succession(), self.presence, ctx.log, self.rejects.reject
         )
         ctx.on_close(self.leadership.close)
-        ctx.subscribe(ctx.keys.of(wire.Measurement, agent), self._on_measurement)
-        ctx.subscribe(ctx.keys.event, self._on_event)
+        ctx.subscribe(
+            ctx.keys.of(wire.Measurement, agent),
+            self.receiver.callback(wire.Measurement, self._on_measurement),
+        )
+        ctx.subscribe(ctx.keys.event, self.receiver.callback(wire.Event, self._on_event))
         self.sent = Counters()
         """Messages put, by kind: every estimate reports them (the logger's check of its record)."""
         self.pub_plan = ctx.publisher(ctx.keys.of(wire.PlanBroadcast, agent))
@@ -162,6 +170,8 @@ class AgentProcess:
         """measure -> estimate -> gather plans -> decide -> publish, once per step, until the end."""
         while (got := self._measure()) is not None:
             arrived, m = got
+            if self.faults.crashes_at(m.step, self.ctx.scenario.time.dt_s):
+                self._crash(m.step)
             self.cpu.start()
             cutoff = self.budget.cutoff(m.step, arrived, m.deadline_s, m.held_s)
             self.ctl.observe(m.step, m.values, m.relative)
@@ -222,6 +232,13 @@ class AgentProcess:
     def _injected_failure(self, m: wire.Measurement) -> Decision:
         """Fault injection: the step's solve is treated as failed, the safe control flown."""
         return self.ctl.failed_step(m.step, "injected solver failure")
+
+    def _crash(self, step: int) -> None:
+        """Fault injection: die as a power loss would, tokens and links dropped by the OS."""
+        self.log.warning("fault injection: crashing at step %d (SIGKILL)", step)
+        for handler in logging.getLogger().handlers:
+            handler.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
 
     def _claim_falsely(self, claim: LeadClaim) -> None:
         self.false_claim = None
@@ -323,10 +340,7 @@ class AgentProcess:
                 self.leadership.departed(name)
         self.book.wake()
 
-    def _on_measurement(self, sample: zenoh.Sample) -> None:
-        msg = wire.receive(sample.payload.to_bytes(), wire.Measurement, self.expect, self.rejects, self.agent)
-        if msg is None:
-            return
+    def _on_measurement(self, msg: wire.Measurement) -> None:
         self.watch.started()
         self._newest_measured = max(self._newest_measured, msg.step)
         try:
@@ -337,9 +351,7 @@ class AgentProcess:
 
     def _on_plan(self, sample: zenoh.Sample) -> bool:
         """Check a plan and add it to the book; whether it was admitted."""
-        key_agent = self.ctx.keys.last_segment(str(sample.key_expr))
-        payload = sample.payload.to_bytes()
-        msg = wire.receive(payload, wire.PlanBroadcast, self.expect, self.rejects, key_agent, self.gate)
+        msg = self.receiver.take(sample, wire.PlanBroadcast, self.gate)
         if msg is not None:
             self.book.add(msg)
             if self.leadership is not None:
@@ -370,9 +382,8 @@ class AgentProcess:
         if reply.ok is not None and self._on_plan(reply.ok):
             self.plans_recovered += 1
 
-    def _on_event(self, sample: zenoh.Sample) -> None:
-        msg = wire.receive(sample.payload.to_bytes(), wire.Event, self.expect, self.rejects)
-        if msg is not None and msg.event == "end":
+    def _on_event(self, msg: wire.Event) -> None:
+        if msg.event == "end":
             self.leadership.freeze()
             self.ended.set()
         elif msg is not None:
@@ -440,7 +451,7 @@ def main(argv: list[str] | None = None) -> int:
         "agents.run",
         build_parser(),
         lambda a: a.agent,
-        lambda ctx, a: fly(ctx, a.agent, Faults(a.fail_solves, a.lie_plans, a.claim_lead)),
+        lambda ctx, a: fly(ctx, a.agent, Faults(a.fail_solves, a.lie_plans, a.claim_lead, a.crash_at)),
         argv,
         check=lambda a, scenario: check_agent(a.agent, scenario),
     )
@@ -480,6 +491,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="fault injection: a compromised agent that flies honestly but claims the lead for TERM "
         "(and votes the term before it vacant) at WHEN (s of flight time, or 'start': as soon as its "
         "session opens), e.g. --claim-lead 2:1",
+    )
+    parser.add_argument(
+        "--crash-at",
+        type=parse_crash,
+        default=None,
+        metavar="S",
+        help="fault injection: die (SIGKILL, no goodbye) when the step at flight time S comes, "
+        "before its solve; the plant flies the vehicle on its failsafe, e.g. --crash-at 3",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser

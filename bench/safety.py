@@ -12,8 +12,15 @@ distance error, as an RMS over a sliding 1 s window, is back under 0.07 m for go
 (``recovery_s``; the flight's end when it never is); one with obstacles (pillar) the least
 clearance of any agent from an obstacle's edge.
 
+``leader-killed`` is the distributed mission (every process, lockstep, over Zenoh on
+127.0.0.1): the leader SIGKILLs itself at ``--kill-at`` s (``agents.run --crash-at``), the
+plant flies its vehicle on in fail-safe, f1 takes the lead and the swarm flies around the
+wreck; it reports the handovers too.  Each of its flights takes tens of seconds: use
+``--jobs 1`` for it (each mission has five processes on the machine's two cores).
+
 Prints one JSON document to stdout.
-Run: ``.venv/bin/python -m bench.safety [--jobs 2] [--seeds 0-39] [--noise both] [--set KEY=VALUE]``.
+Run: ``.venv/bin/python -m bench.safety [--jobs 2] [--seeds 0-39] [--noise both] [--set KEY=VALUE]``;
+``.venv/bin/python -m bench.safety --scenarios leader-killed --noise process --seeds 0-9 --jobs 1``.
 """
 
 from __future__ import annotations
@@ -21,6 +28,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,14 +38,18 @@ from agents.run import parse_steps
 from bench.quality import NOISE, SCENARIOS, band, fly_grid
 from common import scenario as scn
 from common.model import POSITION
-from common.scenario_cli import setting
+from common.scenario_cli import setting, setting_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.launcher import run_mission
 
 SCENARIOS = {
     **SCENARIOS,
     "swap": scn.DEFAULT_SCENARIO.parent / "swap.toml",
     "pillar": scn.DEFAULT_SCENARIO.parent / "pillar.toml",
+    "leader-killed": scn.DEFAULT_SCENARIO,
 }
+DISTRIBUTED = frozenset({"leader-killed"})
+"""Scenarios flown as the distributed mission, not ``formation sim``'s closed loop."""
 RECOVERED_M = 0.07
 """A pair is back in formation once its distance error's sliding RMS is under this (m)."""
 WINDOW_S = 1.0
@@ -60,6 +73,8 @@ def recovery_s(scenario: scn.Scenario, states: dict[str, np.ndarray], at_s: floa
 
 def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
     """One seed of one configuration: its figures."""
+    if config["scenario"] in DISTRIBUTED:
+        return fly_mission(config, seed)
     overrides = {**config["set"], "noise.kind": config["noise"], "seed": seed}
     scenario = scn.load(SCENARIOS[config["scenario"]], overrides)
     result = run_closed_loop(scenario)
@@ -76,15 +91,44 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
     }
 
 
-def configurations(scenarios: list[str], noise: list[str], sets: dict[str, Any]) -> list[dict[str, Any]]:
+def fly_mission(config: dict[str, Any], seed: int) -> dict[str, Any]:
+    """One seed of the distributed mission with the leader killed at ``config["kill_at_s"]``."""
+    overrides = {**config["set"], "noise.kind": config["noise"], "seed": seed}
+    scenario = scn.load(SCENARIOS[config["scenario"]], overrides)
+    flags = ("--scenario", str(SCENARIOS[config["scenario"]]), *setting_args(overrides))
+    crash = {scenario.leader: ("--crash-at", str(config["kill_at_s"]))}
+    with tempfile.TemporaryDirectory(prefix="bench-safety-") as out:
+        codes, doc, wall_s = run_mission(
+            scenario.agents.ids, flags, Path(out), f"killed-{seed}", extra_args=crash
+        )
+    return {
+        "seed": seed,
+        "min_separation_m": doc["min_separation_m"],
+        "tracking_rmse_m": doc["tracking_rmse_m"],
+        "pair_distance_rmse_m": doc["pair_distance_rmse_m"],
+        "solver_failures": int(sum(doc["solver_fallbacks"].values())),
+        "suspects": sum(len(found) for found in doc["suspects"].values()),
+        "recovery_s": [],
+        "obstacle_clearance_m": float("nan"),
+        "handovers": doc["handovers"],
+        "steps_completed": doc["steps_completed"],
+        "exit_codes": codes,
+        "wall_s": wall_s,
+    }
+
+
+def configurations(
+    scenarios: list[str], noise: list[str], sets: dict[str, Any], kill_at_s: float = 3.0
+) -> list[dict[str, Any]]:
     """Per scenario and noise kind: the constraint off, then on (``sets`` applied to both)."""
     out = []
     for name in scenarios:
         for kind in noise:
-            off = {**sets, "safety.separation_m": 0.0}
-            out.append({"scenario": name, "noise": kind, "constraint": False, "set": off})
-            on = {"safety.separation_m": 0.3, **sets}
-            out.append({"scenario": name, "noise": kind, "constraint": True, "set": on})
+            base = {"scenario": name, "noise": kind} | (
+                {"kill_at_s": kill_at_s} if name in DISTRIBUTED else {}
+            )
+            out.append(base | {"constraint": False, "set": {**sets, "safety.separation_m": 0.0}})
+            out.append(base | {"constraint": True, "set": {"safety.separation_m": 0.3, **sets}})
     return out
 
 
@@ -106,6 +150,19 @@ def summarise(config: dict[str, Any], runs: list[dict[str, Any]], separation_m: 
         "recovery_s": [band([rec[i] for rec in recovery]) for i in range(len(recovery[0]))] if runs else [],
         "obstacle_clearance_m": band([r["obstacle_clearance_m"] for r in runs]),
         "per_seed_min_separation_m": [r["min_separation_m"] for r in runs],
+    } | _mission_figures(config, runs)
+
+
+def _mission_figures(config: dict[str, Any], runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """A distributed configuration's own: when the lead changed hands, and how the flights ended."""
+    if config["scenario"] not in DISTRIBUTED:
+        return {}
+    return {
+        "kill_at_s": config["kill_at_s"],
+        "handover_t_s": band([r["handovers"][0]["t_s"] if r["handovers"] else float("nan") for r in runs]),
+        "handover_leaders": sorted({h["leader"] for r in runs for h in r["handovers"]}),
+        "seeds_incomplete": [r["seed"] for r in runs if r["steps_completed"] != runs[0]["steps_completed"]],
+        "wall_s": band([r["wall_s"] for r in runs]),
     }
 
 
@@ -118,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", nargs="+", choices=NOISE, default=list(NOISE))
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (the machine has 2 cores)")
     parser.add_argument(
+        "--kill-at", type=float, default=3.0, metavar="S", help="leader-killed: flight time of the kill (s)"
+    )
+    parser.add_argument(
         "--set",
         type=setting,
         action="append",
@@ -127,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sets = dict(args.set or [])
     separation_m = float(sets.get("safety.separation_m", 0.3))
-    configs = configurations(args.scenarios, args.noise, sets)
+    configs = configurations(args.scenarios, args.noise, sets, args.kill_at)
     flown = fly_grid("bench.safety", fly, configs, sorted(args.seeds), args.jobs)
     rows = [summarise(c, runs, separation_m) for c, runs in zip(configs, flown, strict=True)]
     print(json.dumps({"bench": "safety", "separation_m": separation_m, "rows": rows}, indent=1))

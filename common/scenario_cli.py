@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -119,9 +120,12 @@ def scenario_flags(args: argparse.Namespace) -> tuple[str, ...]:
             out.append(flag)
         elif value is not None:
             out += [flag, str(value)]
-    for key, value in getattr(args, "settings", None) or []:
-        out += ["--set", f"{key}={_toml(value)}"]
-    return tuple(out)
+    return (*out, *setting_args(dict(getattr(args, "settings", None) or [])))
+
+
+def setting_args(overrides: Mapping[str, Any]) -> tuple[str, ...]:
+    """Dotted-key overrides as ``--set KEY=VALUE`` flags (what :func:`setting` reads back)."""
+    return tuple(flag for key, value in overrides.items() for flag in ("--set", f"{key}={_toml(value)}"))
 
 
 def _toml(value: Any) -> str:

@@ -8,6 +8,7 @@ waits for the end and stops every child on the way out, whatever happens.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import signal
@@ -15,7 +16,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,6 +101,14 @@ def mission_commands(
         ProcessSpec(a, (python, "-m", "agents.run", "--id", a, *bus, *security(a), *common)) for a in agents
     ]
     return specs
+
+
+def with_args(specs: list[ProcessSpec], extra: Mapping[str, tuple[str, ...]]) -> list[ProcessSpec]:
+    """``specs`` with ``extra[name]`` appended to the command of the process ``name``."""
+    unknown = set(extra) - {s.name for s in specs}
+    if unknown:
+        raise ValueError(f"extra arguments for processes the mission has not: {sorted(unknown)}")
+    return [dataclasses.replace(s, argv=(*s.argv, *extra.get(s.name, ()))) for s in specs]
 
 
 @dataclass
@@ -195,12 +204,14 @@ def run_mission(
     pki: str | None = None,
     alongside: Callable[[int], list[ProcessSpec]] | None = None,
     live: bool = False,
+    extra_args: Mapping[str, tuple[str, ...]] | None = None,
 ) -> tuple[dict[str, int | None], dict, float]:
     """Fly one mission to its end: (exit codes, metrics document, wall time incl. start-up s);
     over mutual TLS with the certificates in ``pki``, plain TCP without.  ``alongside(port)``:
     more processes started after the mission's own (an attacker, bench/flood.py; background
     ones are stopped with the mission).  ``live``: the logger serves the live view and a
-    Foxglove client (recorder/viewer.py) watches it from before the start."""
+    Foxglove client (recorder/viewer.py) watches it from before the start.  ``extra_args``:
+    process name -> flags appended to its command (``{"leader": ("--crash-at", "3")}``)."""
     if holds_flight(out / run):
         raise FileExistsError(f"{out / run} holds a flight already")
     port = free_port()
@@ -217,6 +228,7 @@ def run_mission(
         live_port=live_port,
         live_wait_s=60.0 if live else 0.0,
     )
+    specs = with_args(specs, extra_args or {})
     if live_port is not None:
         viewer = (sys.executable, "-m", "recorder.viewer", "--port", str(live_port))
         specs.append(ProcessSpec("viewer", viewer, background=True))

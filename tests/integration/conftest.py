@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 import signal
 import threading
@@ -19,7 +18,7 @@ from common import names
 from common import scenario as scn
 from common.bus import BusConfig, Keys, endpoint, open_session
 from common.pki import Credentials, pki_dir
-from mission.launcher import Mission, free_port, mission_commands
+from mission.launcher import Mission, free_port, mission_commands, with_args
 
 
 @dataclass
@@ -125,7 +124,7 @@ def spawn(tmp_path: Path) -> Iterator:
         if during is not None:  # the plant starts only once the hook is listening
             extra["plant"] = (*extra.get("plant", ()), "--wait-for", OBSERVER)
         specs = [s for s in specs if s.name not in without]
-        specs = [dataclasses.replace(s, argv=s.argv + extra.get(s.name, ())) for s in specs]
+        specs = with_args(specs, extra)
         gates = {}
         if first is not None:
             name, gate = first

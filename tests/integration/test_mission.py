@@ -229,6 +229,21 @@ def test_with_the_separation_on_a_killed_followers_wreck_is_given_way(spawn) -> 
     assert min(doc["pair_min_separation_m"].values()) >= 0.3, doc["pair_min_separation_m"]
 
 
+def test_a_leader_that_crashes_hands_over_and_its_wreck_is_given_way(spawn) -> None:
+    """``--crash-at 3``: the leader SIGKILLs itself at 3 s; f1 takes the lead, and with the
+    separation on nobody comes within 0.3 m of the wreck the plant flies on in fail-safe."""
+    crash = {"leader": ("--crash-at", "3")}
+    run = spawn("peer", ("--noise", "none", "--separation", "0.3"), extra_args=crash)
+    assert run.codes["leader"] == -signal.SIGKILL, run.codes
+    assert all(code == 0 for name, code in run.codes.items() if name != "leader"), run.codes
+    assert "fault injection: crashing at step 60" in run.log("leader")
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps_completed"] == 200 and [h["leader"] for h in doc["handovers"]] == ["f1"]
+    assert 60 <= doc["handovers"][0]["step"] <= 70, doc["handovers"]
+    assert doc["failsafe_steps"]["leader"] == 140  # from step 60 to the end
+    assert doc["min_separation_m"] >= 0.3, doc["pair_min_separation_m"]
+
+
 def _kill_and_restart_f1(mission, port: int, run: str) -> None:
     """SIGKILL f1 at step 40, then start it again with the very same command."""
     kill_at_step("f1", 40)(mission, port, run)
