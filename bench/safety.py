@@ -18,7 +18,9 @@ plant flies its vehicle on in fail-safe, f1 takes the lead and the swarm flies a
 wreck; it reports the handovers too.  Each of its flights takes tens of seconds: use
 ``--jobs 1`` for it (each mission has five processes on the machine's two cores).
 
-Prints one JSON document to stdout.
+Prints one JSON document to stdout; ``--png FILE`` draws each configuration's per-seed
+least separation, and ``--redraw OUT.json ...`` draws the rows of earlier runs' documents
+together without flying (``docs/safety.png``).
 Run: ``.venv/bin/python -m bench.safety [--jobs 2] [--seeds 0-39] [--noise both] [--set KEY=VALUE]``;
 ``.venv/bin/python -m bench.safety --scenarios leader-killed --noise process --seeds 0-9 --jobs 1``.
 """
@@ -166,6 +168,43 @@ def _mission_figures(config: dict[str, Any], runs: list[dict[str, Any]]) -> dict
     }
 
 
+VEHICLE_M = 0.13
+"""A Crazyflie-class quadrotor's span across its rotors (m): closer than this, they touch."""
+
+
+def draw(rows: list[dict[str, Any]], separation_m: float, path: Path) -> None:
+    """Per configuration, each seed's least separation (truth): the constraint off and on."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.55 * len(rows)), 5))
+    rng = np.random.default_rng(0)  # the jitter only spreads the dots
+    for i, r in enumerate(rows):
+        values = np.asarray(r["per_seed_min_separation_m"])
+        x = i + rng.uniform(-0.18, 0.18, values.size)
+        colour = "tab:green" if r["constraint"] else "tab:red"
+        ax.scatter(x, values, s=9, color=colour, alpha=0.75, linewidths=0)
+    ax.axhline(separation_m, color="k", lw=0.8, ls="--", label=f"required separation ({separation_m} m)")
+    ax.axhline(
+        VEHICLE_M, color="tab:red", lw=0.8, ls=":", label=f"rotor span, Crazyflie class ({VEHICLE_M} m)"
+    )
+    labels = [
+        f"{r['scenario']} {r['noise'][:5]} {'on' if r['constraint'] else 'off'} ({r['seeds']})" for r in rows
+    ]
+    ax.set_xticks(range(len(rows)), labels, rotation=70, fontsize=7)
+    ax.set_ylabel("least separation of any two agents [m]")
+    ax.set_ylim(bottom=0)
+    ax.set_title("Least separation over seeds (python -m bench.safety): a dot per seed; red: constraint off")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -184,13 +223,29 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="a scenario override for every run (a TOML value)",
     )
+    parser.add_argument("--png", type=Path, help="draw the per-seed separations to this file")
+    parser.add_argument(
+        "--redraw",
+        type=Path,
+        nargs="+",
+        metavar="JSON",
+        help="draw --png from these earlier outputs (their rows in order) instead of flying",
+    )
     args = parser.parse_args(argv)
+    if args.redraw:
+        if args.png is None:
+            parser.error("--redraw needs --png")
+        docs = [json.loads(f.read_text()) for f in args.redraw]
+        draw([r for d in docs for r in d["rows"]], docs[0]["separation_m"], args.png)
+        return 0
     sets = dict(args.set or [])
     separation_m = float(sets.get("safety.separation_m", 0.3))
     configs = configurations(args.scenarios, args.noise, sets, args.kill_at)
     flown = fly_grid("bench.safety", fly, configs, sorted(args.seeds), args.jobs)
     rows = [summarise(c, runs, separation_m) for c, runs in zip(configs, flown, strict=True)]
     print(json.dumps({"bench": "safety", "separation_m": separation_m, "rows": rows}, indent=1))
+    if args.png is not None:
+        draw(rows, separation_m, args.png)
     return 0
 
 
