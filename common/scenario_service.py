@@ -27,7 +27,8 @@ def new_run_nonce() -> str:
 def serve_scenario(session: zenoh.Session, keys: Keys, scenario: scn.Scenario, nonce: str) -> zenoh.Queryable:
     """Answer every query on ``formation/<run>/scenario`` with ``scenario`` and the flight's
     ``nonce``; undeclare when done."""
-    body = wire.encode_document("scenario", {"scenario": scn.to_dict(scenario), "run_nonce": nonce})
+    reply = {"scenario": scn.to_dict(scenario), "run_nonce": nonce}
+    body = wire.encode_document("scenario", reply, run=nonce)
     return session.declare_queryable(keys.scenario, lambda q: q.reply(keys.scenario, body))
 
 

@@ -293,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     u.add_argument("--run", help="run name (default: <scenario>-<timestamp>)")
     u.add_argument("--out", default="runs", help="output directory; files go to OUT/<run>/")
-    u.add_argument("--port", type=int, help="TCP port of the hub on 127.0.0.1 (default: a free one)")
+    u.add_argument("--port", type=int, help="port of the hub on 127.0.0.1 (TLS; default: a free one)")
     u.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock at dt")
     u.add_argument(
         "--live", action="store_true", help="serve the flight to Foxglove as it flies (ws://127.0.0.1:PORT)"

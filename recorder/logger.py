@@ -505,7 +505,7 @@ def record_run(
     feed.pump(final=True)
     doc = rec.metrics(run)
     write_outputs(run_dir, doc, rec)
-    pub_metrics.put(wire.encode_document("metrics", doc))
+    pub_metrics.put(wire.encode_document("metrics", doc, run=ctx.run_nonce))
     if rec.end is not None:
         flight.write("metrics", None, rec.end.step * scenario.time.dt_s, json_safe(doc))
     print(rmse_table(doc, title=f"run {run}: scenario {scenario.name}, noise {scenario.noise.kind}"))

@@ -401,9 +401,11 @@ Codec = (
 
 
 # -- the envelope --------------------------------------------------------------------------
-def encode_document(kind: str, body: dict[str, Any]) -> bytes:
-    """A free-form document (scenario reply, metrics) wrapped with the schema version."""
-    return msgpack.packb({"v": SCHEMA_VERSION, "kind": kind, "body": body}, use_bin_type=True)
+def encode_document(kind: str, body: dict[str, Any], run: str = "") -> bytes:
+    """A free-form document (scenario reply, metrics) wrapped with the schema version and,
+    when given, the flight ``run`` it belongs to, as every message is."""
+    head: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": kind} | ({"run": run} if run else {})
+    return msgpack.packb(head | {"body": body}, use_bin_type=True)
 
 
 def decode_document(payload: bytes, kind: str) -> dict[str, Any]:

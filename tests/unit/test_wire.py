@@ -289,3 +289,14 @@ def test_a_plan_following_a_malformed_claim_is_a_bad_field(follows) -> None:
     with pytest.raises(wire.WireError) as err:
         wire.decode(msgpack.packb(raw), wire.PlanBroadcast, EXPECT, "f1")
     assert err.value.reason == "bad_field" and str(err.value) == "bad_field: follows"
+
+
+def test_a_document_carries_its_flight_as_every_message_does() -> None:
+    import msgpack
+
+    payload = wire.encode_document("metrics", {"tracking_rmse_m": 0.05}, run="0123456789abcdef")
+    raw = msgpack.unpackb(payload)
+    assert raw["v"] == wire.SCHEMA_VERSION and raw["kind"] == "metrics" and raw["run"] == "0123456789abcdef"
+    assert wire.decode_document(payload, "metrics") == {"tracking_rmse_m": 0.05}
+    with pytest.raises(wire.WireError, match="wrong_kind"):
+        wire.decode_document(payload, "scenario")
