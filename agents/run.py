@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import zenoh
@@ -120,8 +121,6 @@ class AgentProcess:
         self._sent: dict[tuple[int, bool], bytes] = {}
         self._sent_lock = threading.Lock()
         ctx.hold(ctx.session.declare_queryable(ctx.keys.plans_held(agent), self._on_plan_query))
-        self.plans_asked = 0
-        self.plans_recovered = 0
         self.pub_control = ctx.publisher(ctx.keys.of(wire.Control, agent))
         self.pub_estimate = ctx.publisher(ctx.keys.of(wire.EstimateReport, agent))
         lk = scenario.links
@@ -131,9 +130,8 @@ class AgentProcess:
         # handover adds subscriptions, and a source heard since step s is waited for from
         # step s + 2 on, when its step s plan is sure to have been sent after we subscribed.
         self._heard_since: dict[str, int] = {}
-        self.stale_plans = 0
-        self.steps_done = 0
-        self.failures = 0
+        self.counts = Counters()
+        """steps, fallbacks, stale_plans, plans_asked, plans_recovered (Zenoh's threads too)."""
         self.cpu = CpuMeter()
         self._last_step = -1
         self._start()
@@ -221,7 +219,7 @@ class AgentProcess:
             ask=lambda missing: self._ask(missing, step),
         )
         # a plan older than step k-1 (lost or late): flown aged, and counted
-        self.stale_plans += sum(1 for m in chosen.values() if m.step < step - 1)
+        self.counts.add("stale_plans", sum(1 for m in chosen.values() if m.step < step - 1))
         return {s: Plan(m.agent, m.step, m.states, m.position_sigma_m) for s, m in chosen.items()}
 
     def _decide(self, m: wire.Measurement, plans: dict[str, Plan]) -> Decision:
@@ -275,9 +273,9 @@ class AgentProcess:
         # for the record only: not on any critical path
         self.sent.counting("estimate", self.pub_estimate.put)(self.ctx.encode(report))
         if not res.success:
-            self.failures += 1
+            self.counts.add("fallbacks")
             self.log.warning("step %d: %s", step, res.status)
-        self.steps_done += 1
+        self.counts.add("steps")
 
     def _broadcast(self, step: int, states: np.ndarray, *, prior: bool, sigma_m: float = 0.0) -> None:
         """Publish a plan (with our position's standard deviation ``sigma_m``, m), and keep it
@@ -362,7 +360,7 @@ class AgentProcess:
         """Ask each source still ``missing`` at ``step`` for its plans again (the answers
         come to :meth:`_on_plan_reply`, through the same checks as a broadcast one)."""
         for source in missing:
-            self.plans_asked += 1
+            self.counts.add("plans_asked")
             key = self.ctx.keys.plans_held(source)
             self.ctx.session.get(f"{key}?step={step}", self._on_plan_reply, timeout=ASK_TIMEOUT_S)
 
@@ -380,7 +378,7 @@ class AgentProcess:
 
     def _on_plan_reply(self, reply: zenoh.Reply) -> None:
         if reply.ok is not None and self._on_plan(reply.ok):
-            self.plans_recovered += 1
+            self.counts.add("plans_recovered")
 
     def _on_event(self, msg: wire.Event) -> None:
         if msg.event == "end":
@@ -396,13 +394,51 @@ class AgentProcess:
             self.aborted = reason
             self.ended.set()
 
-    def summary(self) -> str:
+    def stats(self) -> AgentStats:
+        """What this agent has counted so far."""
+        c = self.counts.snapshot()
+        steps = c.get("steps", 0)
+        return AgentStats(
+            steps=steps,
+            cpu=self.cpu.summary(steps),
+            fallbacks=c.get("fallbacks", 0),
+            stale_plans=c.get("stale_plans", 0),
+            plans_asked=c.get("plans_asked", 0),
+            plans_recovered=c.get("plans_recovered", 0),
+            lost=self.link.dropped,
+            fast_failures=self.ctl.fast_failures,
+            rejected=self.rejects.counts(),
+            sent=self.sent.snapshot(),
+        )
+
+
+@dataclass(frozen=True)
+class AgentStats:
+    """An agent's counts over its flight: what its last log line says."""
+
+    steps: int
+    cpu: str
+    """CPU time per step, as CpuMeter.summary puts it."""
+    fallbacks: int
+    """Solves that failed: the safe control flown."""
+    stale_plans: int
+    """Plans flown older than the step before (lost or late, aged by their delay)."""
+    plans_asked: int
+    plans_recovered: int
+    """Plans asked for again, and those the answers brought."""
+    lost: int
+    """Messages the lossy link dropped (links.drop_probability)."""
+    fast_failures: int
+    """Fast-method solves taken over by Ipopt."""
+    rejected: dict[str, int]
+    sent: dict[str, int]
+
+    def __str__(self) -> str:
         return (
-            f"{self.steps_done} steps ({self.cpu.summary(self.steps_done)}), {self.failures} solver "
-            f"fallbacks, {self.stale_plans} stale plans, {self.plans_asked} plans asked for again "
-            f"({self.plans_recovered} recovered), {self.link.dropped} messages lost, "
-            f"{self.ctl.fast_failures} fast-method solves taken over by Ipopt, "
-            f"rejected {self.rejects.counts() or 'none'}, sent {self.sent.snapshot()}"
+            f"{self.steps} steps ({self.cpu}), {self.fallbacks} solver fallbacks, {self.stale_plans} "
+            f"stale plans, {self.plans_asked} plans asked for again ({self.plans_recovered} recovered), "
+            f"{self.lost} messages lost, {self.fast_failures} fast-method solves taken over by Ipopt, "
+            f"rejected {self.rejected or 'none'}, sent {self.sent}"
         )
 
 
@@ -429,7 +465,7 @@ def fly(
     proc.run()
     if proc.aborted is not None:
         raise MissionAborted(proc.aborted)
-    ctx.log.info("done: %s", proc.summary())
+    ctx.log.info("done: %s", proc.stats())
     # the logger goes last (LINGER_S): whatever stops a mission at its first exit spares it
     if not proc.presence.wait_gone(names.LOGGER, LINGER_S, ctx.stop) and not ctx.stop.is_set():
         ctx.log.info("the logger is still here after %.0f s; leaving", LINGER_S)

@@ -112,9 +112,9 @@ class PlantProcess:
         ctx.on_close(self.link.close)
         self.pub_truth = {a: ctx.publisher(keys.of(wire.Truth, a)) for a in self.agents}
         self.pub_event = ctx.publisher(keys.event)
-        self.sent = {kind: Counters() for kind in ("measurement", "truth")}
-        """Per kind, messages put by agent: the end event reports them (the logger's check)."""
-        self.events_sent = 0
+        self.sent = {kind: Counters() for kind in ("measurement", "truth", "event")}
+        """Per kind, messages put by source (an agent; the plant for events): the end event
+        reports them (the logger's check)."""
         ctx.token(keys.alive(names.PLANT))
         self.plant = Plant(scenario)
         self.misses = dict.fromkeys(self.agents, 0)
@@ -155,7 +155,7 @@ class PlantProcess:
         returns the number of steps flown."""
         steps, dt = self.ctx.scenario.time.steps, self.ctx.scenario.time.dt_s
         self.pub_event.put(self.ctx.encode(wire.Event("start", 0, {"steps": steps, "dt_s": dt})))
-        self.events_sent += 1
+        self.sent["event"].add(names.PLANT)
         self.log.info(
             "start: %d steps of %.3f s, %s", steps, dt, "real time" if self.realtime else "lockstep"
         )
@@ -266,9 +266,10 @@ class PlantProcess:
             "step_ms": timing_summary(self.step_s),
             "bus_overhead_ms": timing_summary(self.overhead_s),
             "measurements_dropped": self.link.dropped,
+            # this end event included
             "sent": {
-                **{kind: counts.snapshot() for kind, counts in self.sent.items()},
-                "event": {names.PLANT: self.events_sent + 1},  # this one included
+                kind: c.snapshot(plus=names.PLANT if kind == "event" else None)
+                for kind, c in self.sent.items()
             },
         }
         self.pub_event.put(self.ctx.encode(wire.Event("end", k, detail)))

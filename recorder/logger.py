@@ -23,7 +23,7 @@ import numpy as np
 
 from common import names, wire
 from common import scenario as scn
-from common.bus import Keys, add_bus_arguments
+from common.bus import add_bus_arguments
 from common.errors import MissionAborted
 from common.lifecycle import CpuMeter
 from common.liveliness import LiveSet
@@ -31,12 +31,11 @@ from common.model import NU, NX, POSITION
 from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.scenario_cli import add_scenario_arguments
-from common.succession import Claim, ClaimBook, stands
-from common.throttle import LogThrottle, held_note
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
 from recorder.flight_log import FlightLog, claim_run_dir, json_safe
+from recorder.lead_record import LeadRecord
 from recorder.live_view import DEFAULT_PORT, LiveView
-from recorder.metrics import score_scenario, score_with_handovers
+from recorder.metrics import FlightRecord, flight_metrics
 from recorder.scene import TRAIL_STEPS, StepView
 from recorder.tables import rmse_table
 
@@ -92,15 +91,20 @@ class Recorder:
         self.ended = threading.Event()
         self.aborted: str | None = None
         self.watch = watch or PlantWatch(scenario.runtime.start_timeout_s)
-        self.handovers: list[dict[str, Any]] = []
-        self._leader = Claim(0, scenario.leader)
         self._last_truth_step = 0
         self.presence: Presence | None = None
         """Who is alive, to check leadership claims against: the Presence that calls
         :meth:`on_presence`, made once this recorder exists."""
-        self.ignored_claims = 0
-        self._book = ClaimBook(scenario.succession())
-        self._throttle = LogThrottle()
+        self.lead = LeadRecord(
+            scenario,
+            log,
+            self.rejects,
+            step_now=lambda: self._last_truth_step,
+            alive=lambda: self.presence.alive() if self.presence is not None else frozenset(),
+            ended=lambda: self.end is not None,
+            flight=flight,
+        )
+        """Who led: the handovers the leadership tokens tell of."""
 
     def record(self, msg: wire.Message) -> None:
         """An admitted message (Zenoh's thread): stored for the metrics, and logged."""
@@ -157,85 +161,12 @@ class Recorder:
                 gone = not arrived
         return gone
 
-    def leader_at(self, step: int) -> str:
-        """Who led at ``step`` (the last handover at or before it); call under the lock."""
-        leader = self.scenario.leader
-        for h in self.handovers:
-            if h["step"] <= step:
-                leader = h["leader"]
-        return leader
-
     def abort_if_lost(self) -> None:
         """End the recording if the mission is lost (the plant aborted, or left for good)."""
         reason = self.watch.lost()
         if reason is not None and self.end is None and self.aborted is None:
             self.aborted = reason
             self.ended.set()
-
-    def on_leader(self, key: str, alive: bool, keys: Keys) -> None:
-        """A claim to lead came (``alive``) or went: record a handover (with its term) when it
-        stands by the rule of common/succession.py; ignore and count one that does not (each
-        once).  (A claim going is no handover: the successor's claim is.)"""
-        claim = keys.claim_of(key)
-        if claim is None or claim.agent not in self.scenario.agents.ids:
-            if alive:  # once: its going is no second message
-                self.rejects.reject("leader", wire.WireError("malformed_key", key))
-            return
-        with self.lock:
-            consider = self._book.claim_changed(claim, alive)
-        if consider:
-            self._consider_claim(claim)
-
-    def leader_term(self) -> int:
-        """The term of the leader this recorder holds (what its mirrors ask about)."""
-        with self.lock:
-            return self._leader.term
-
-    def on_vote(self, key: str, alive: bool, keys: Keys) -> None:
-        """A vacancy vote came or went: a claim that came before its votes may stand now."""
-        vote = keys.vote_of(key)
-        if vote is None or vote.agent not in self.scenario.agents.ids:
-            if alive:  # once: its going is no second message
-                self.rejects.reject("vote", wire.WireError("malformed_key", key))
-            return
-        with self.lock:
-            waiting = self._book.vote_changed(vote, alive, self._leader)
-        for claim in waiting:
-            if self._consider_claim(claim):
-                break
-
-    def _consider_claim(self, claim: Claim) -> bool:
-        alive = self.presence.alive() if self.presence is not None else frozenset()
-        with self.lock:
-            if claim == self._leader or claim not in self._book.live:
-                return claim == self._leader
-            succession = self.scenario.succession()
-            taken = self.end is None and stands(claim, self._leader, succession, alive, self._book.votes)
-            first_ignored = not taken and self._book.ignore(claim)
-            if taken:
-                self._leader = claim
-                step = self._last_truth_step
-                record = {"step": step, "t_s": step * self.scenario.time.dt_s, "leader": claim.agent}
-                self.handovers.append(record | {"term": claim.term})
-            elif first_ignored:
-                self.ignored_claims += 1
-            current = self._leader
-        if not taken:
-            if first_ignored and (held := self._throttle.due(claim.agent)) is not None:
-                self.log.warning(
-                    "ignoring %s's claim to lead (term %d): %s leads (term %d)%s",
-                    claim.agent,
-                    claim.term,
-                    current.agent,
-                    current.term,
-                    held_note(held),
-                )
-            return False
-        self.log.info("handover at step %d: %s leads (term %d)", step, claim.agent, claim.term)
-        if self.flight is not None:
-            event = wire.Event("handover", step, {"leader": claim.agent, "term": claim.term})
-            self.flight.write_message(event, self.scenario.time.dt_s)
-        return True
 
     def _message_record(self) -> dict[str, Any]:
         """``messages`` {kind: {source: {sent, recorded}}}: what each sender says it sent (the
@@ -299,51 +230,29 @@ class Recorder:
             time.sleep(quiet_s)
 
     def metrics(self, run: str) -> dict[str, Any]:
-        sc = self.scenario
+        """The metrics document of what was recorded (docs/protocol.md)."""
+        return flight_metrics(self.scenario, run, self.snapshot())
+
+    def snapshot(self) -> FlightRecord:
+        """What was recorded, taken at once under the lock."""
+        steps = self.scenario.time.steps
         with self.lock:
-            announced = self.end.step if self.end is not None else sc.time.steps
-            done = min(announced, self._complete_steps())
-            extra = {
-                "noise": sc.noise.kind,
-                "seed": sc.seed,
-                "steps_completed": int(announced),
-                "steps_scored": int(done),
-                "solver_fallbacks": {a: len(f) for a, f in self.fallbacks.items()},
-                "failsafe_steps": {a: int(f[:announced].sum()) for a, f in self.failsafe.items()},
-                "missing_truth": {
-                    a: int(np.isnan(s[1 : announced + 1, 0]).sum()) for a, s in self.states.items()
-                },
-            }
-            if self.end is not None:
-                extra["wall_s"] = self.end.detail.get("wall_s")
-                extra["plant_rejected_messages"] = self.end.detail.get("rejected", {})
-                extra["step_ms"] = self.end.detail.get("step_ms", {})
-                extra["bus_overhead_ms"] = self.end.detail.get("bus_overhead_ms", {})
-                # of the failsafe steps, those flown as hover (the agent's last plan used up)
-                extra["hover_steps"] = self.end.detail.get("hover_steps", {})
-            extra.update(self._message_record())
-            extra["handovers"] = list(self.handovers)
-            extra["suspects"] = {a: dict(found) for a, found in self.suspects.items()}
-            extra["ignored_leader_claims"] = self.ignored_claims
-            states = {a: s[: done + 1] for a, s in self.states.items()}
-            doc = score_scenario(
-                sc,
-                run=run,
-                states=states,
+            announced = self.end.step if self.end is not None else steps
+            return FlightRecord(
+                states={a: s.copy() for a, s in self.states.items()},
+                failsafe={a: f.copy() for a, f in self.failsafe.items()},
                 solve_s={a: [v for _, v in sorted(d.items())] for a, d in self.solve_s.items()},
-                deadline_misses={a: int(f[:announced].sum()) for a, f in self.failsafe.items()},
-                rejected_messages=self.rejects.counts(),
-                extra=extra,
+                fallbacks={a: len(f) for a, f in self.fallbacks.items()},
+                end=dict(self.end.detail) if self.end is not None else None,
+                announced=int(announced),
+                complete=min(int(announced), self._complete_steps()),
+                messages=self._message_record(),
+                handovers=self.lead.handovers,
+                leader=self.lead.leader.agent,
+                suspects={a: dict(found) for a, found in self.suspects.items()},
+                ignored_claims=self.lead.ignored_claims,
+                rejected=self.rejects.counts(),
             )
-            # who led and who flew at each step: a gone agent's pairs are not scored while it is gone
-            leader_at = [sc.leader] * done
-            for h in self.handovers:
-                leader_at[h["step"] :] = [h["leader"]] * (done - h["step"])
-            excluded = {a: f[:done] for a, f in self.failsafe.items()}
-            if done:
-                doc.update(score_with_handovers(sc, states, leader_at, excluded))
-            doc["leader"] = self._leader.agent
-            return doc
 
 
 SCENE_LAG_STEPS = 1200
@@ -387,7 +296,7 @@ class SceneFeed:
                 step=k,
                 t_s=k * rec.scenario.time.dt_s,
                 truth=truth,
-                leader=rec.leader_at(k),
+                leader=rec.lead.leader_at(k),
                 failsafe=frozenset(a for a in truth if interval and rec.failsafe[a][k]),
                 departed=frozenset(a for a in truth if rec.departed_at(a, k)),
                 plans={a: p for a in truth if (p := rec.plans[a].pop(k, None)) is not None},
@@ -472,18 +381,18 @@ def record_run(
     votes = LiveSet(
         ctx.session,
         keys.votes,
-        lambda key, alive: rec.on_vote(key, alive, keys),
+        lambda key, alive: rec.lead.on_vote(key, alive, keys),
         log=log,
-        scopes=lambda: keys.vote_scopes(rec.leader_term()),
+        scopes=lambda: keys.vote_scopes(rec.lead.term()),
     )
     ctx.on_close(votes.close)
     # with the history: a claim declared before this subscriber (a forged one, before the start) counts too
     claims = LiveSet(
         ctx.session,
         keys.leaders,
-        lambda key, alive: rec.on_leader(key, alive, keys),
+        lambda key, alive: rec.lead.on_leader(key, alive, keys),
         log=log,
-        scopes=lambda: keys.claim_scopes(rec.leader_term()),
+        scopes=lambda: keys.claim_scopes(rec.lead.term()),
     )
     ctx.on_close(claims.close)
     pub_metrics = ctx.publisher(keys.metrics)

@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -26,10 +28,19 @@ def tracking_rmse(leader_positions: np.ndarray, reference_positions: np.ndarray)
     return float(np.sqrt(np.mean(np.sum(err * err, axis=-1))))
 
 
+def pair_name(a: str, b: str, order: Sequence[str]) -> str:
+    """A pair's key, ``"a-b"`` with a before b in ``order`` (the scenario's agents): the same
+    pair gets the same key whoever leads the formation it is an edge of."""
+    first, second = sorted((a, b), key=list(order).index)
+    return f"{first}-{second}"
+
+
 def distance_errors(positions: dict[str, np.ndarray], formation: Formation) -> dict[str, np.ndarray]:
-    """Per edge, ``||Gamma_a - Gamma_b|| - d_ab`` at each sample (m), shape (K,)."""
+    """Per edge (:func:`pair_name` in ``positions``' order), ``||Gamma_a - Gamma_b|| - d_ab``
+    at each sample (m), shape (K,)."""
     return {
-        e.name: np.linalg.norm(positions[e.a] - positions[e.b], axis=-1) - e.distance_m
+        pair_name(e.a, e.b, list(positions)): np.linalg.norm(positions[e.a] - positions[e.b], axis=-1)
+        - e.distance_m
         for e in formation.edges
     }
 
@@ -46,7 +57,7 @@ def formation_rmse(
     errors = distance_errors(positions, formation)
     out = {}
     for f in followers:
-        mine = [errors[e.name] for e in formation.edges if f in (e.a, e.b)]
+        mine = [errors[pair_name(e.a, e.b, list(positions))] for e in formation.edges if f in (e.a, e.b)]
         stacked = np.concatenate(mine) if mine else np.zeros(1)
         out[f] = float(np.sqrt(np.mean(stacked * stacked)))
     return out
@@ -190,15 +201,94 @@ def score_with_handovers(
             if excluded[e.a][k] or excluded[e.b][k]:
                 continue
             err = float(np.linalg.norm(pos[e.a][k] - pos[e.b][k]) - e.distance_m)
-            pairs.setdefault(e.name, []).append(err * err)
+            pairs.setdefault(pair_name(e.a, e.b, scenario.agents.ids), []).append(err * err)
             for agent in (e.a, e.b):
                 if agent != lead:
                     sq[agent].append(err * err)
     e2 = np.sum(np.square(lead_err), axis=1) if lead_err else np.array([np.nan])
-    every_pair = {e.name for lead in set(leader_at) for e in scenario.formation_geometry(lead).edges}
+    every_pair = {
+        pair_name(e.a, e.b, scenario.agents.ids)
+        for lead in set(leader_at)
+        for e in scenario.formation_geometry(lead).edges
+    }
     return {
         "tracking_rmse_m": float(np.sqrt(np.mean(e2))),
         "formation_rmse_m": {a: float(np.sqrt(np.mean(v))) for a, v in sq.items() if v},
         "pair_distance_rmse_m": {k: float(np.sqrt(np.mean(v))) for k, v in pairs.items()},
         "pair_steps_scored": {k: len(pairs.get(k, ())) for k in sorted(every_pair)},
     }
+
+
+@dataclass(frozen=True)
+class FlightRecord:
+    """What a logger recorded of one flight (recorder.logger.Recorder.snapshot)."""
+
+    states: dict[str, np.ndarray]
+    """Per agent, true states (K + 1, 6), rows t_0 .. t_K; NaN where no truth came."""
+    failsafe: dict[str, np.ndarray]
+    """Per agent, (K,) bool: the interval flown on the failsafe."""
+    solve_s: dict[str, list[float]]
+    """Per agent, each step's solve wall time (s), in step order."""
+    fallbacks: dict[str, int]
+    """Per agent, solves that failed (the safe fallback flown)."""
+    end: dict[str, Any] | None
+    """The plant's end event's detail; None when none came."""
+    announced: int
+    """Steps the plant announced flown (K without an end event)."""
+    complete: int
+    """Steps from 1 on with every agent's truth in (at most ``announced``)."""
+    messages: dict[str, Any]
+    """``messages`` and ``lost_messages`` (what senders say they sent against the record)."""
+    handovers: list[dict[str, Any]]
+    """{step, t_s, leader, term} of each handover, in order."""
+    leader: str
+    """Who led at the end."""
+    suspects: dict[str, dict[str, int]]
+    ignored_claims: int
+    rejected: dict[str, int]
+    """The logger's rejected messages, ``kind:reason`` -> count."""
+
+
+def flight_metrics(scenario: Scenario, run: str, rec: FlightRecord) -> dict[str, Any]:
+    """The logger's metrics document (docs/protocol.md): the scores of the ``rec.complete``
+    steps fully recorded, tracking scored on whoever led and each pair on the steps both its
+    agents flew (an agent on the failsafe is gone), and the record's own figures."""
+    announced, done = rec.announced, rec.complete
+    extra: dict[str, Any] = {
+        "noise": scenario.noise.kind,
+        "seed": scenario.seed,
+        "steps_completed": announced,
+        "steps_scored": done,
+        "solver_fallbacks": dict(rec.fallbacks),
+        "failsafe_steps": {a: int(f[:announced].sum()) for a, f in rec.failsafe.items()},
+        "missing_truth": {a: int(np.isnan(s[1 : announced + 1, 0]).sum()) for a, s in rec.states.items()},
+    }
+    if rec.end is not None:
+        extra["wall_s"] = rec.end.get("wall_s")
+        extra["plant_rejected_messages"] = rec.end.get("rejected", {})
+        extra["step_ms"] = rec.end.get("step_ms", {})
+        extra["bus_overhead_ms"] = rec.end.get("bus_overhead_ms", {})
+        # of the failsafe steps, those flown as hover (the agent's last plan used up)
+        extra["hover_steps"] = rec.end.get("hover_steps", {})
+    extra.update(rec.messages)
+    extra["handovers"] = [dict(h) for h in rec.handovers]
+    extra["suspects"] = {a: dict(found) for a, found in rec.suspects.items()}
+    extra["ignored_leader_claims"] = rec.ignored_claims
+    states = {a: s[: done + 1] for a, s in rec.states.items()}
+    doc = score_scenario(
+        scenario,
+        run=run,
+        states=states,
+        solve_s=rec.solve_s,
+        deadline_misses={a: int(f[:announced].sum()) for a, f in rec.failsafe.items()},
+        rejected_messages=rec.rejected,
+        extra=extra,
+    )
+    if done:
+        leaders = [scenario.leader] * done
+        for h in rec.handovers:
+            leaders[h["step"] :] = [h["leader"]] * (done - h["step"])
+        excluded = {a: f[:done] for a, f in rec.failsafe.items()}
+        doc.update(score_with_handovers(scenario, states, leaders[:done], excluded))
+    doc["leader"] = rec.leader
+    return doc
