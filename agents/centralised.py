@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from agents import cost_terms as terms
+from agents import problem
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
 from common.model import ATTITUDE, DPHI, NU, NX, PHI, POSITION, VY, VZ, continuous_model, discretise
@@ -66,31 +67,34 @@ class CentralisedOCP:
         sc, n, m = self.scenario, self.n, self.model
         geometry = sc.formation_geometry()
         cost = sc.cost
-        ad, bd, cd = ca.DM(m.Ad), ca.DM(m.Bd), ca.DM(m.cd)
         dt = m.dt_s
-        xs = {a: ca.SX.sym(f"x_{a}", NX, n + 1) for a in self.ids}
-        vs = {a: ca.SX.sym(f"v_{a}", NU, n) for a in self.ids}
+        trajs = {a: problem.trajectory(f"_{a}", n, self.params) for a in self.ids}
+        xs = {a: t.x for a, t in trajs.items()}
+        vs = {a: t.v for a, t in trajs.items()}
         x0 = {a: ca.SX.sym(f"x0_{a}", NX) for a in self.ids}
         ref = ca.SX.sym("ref", NX, n + 1)
         g, j = [], 0
         for a in self.ids:
-            x, u = xs[a], ca.diag(ca.DM(self._scale)) @ vs[a]
-            g.append(x[:, 0] - x0[a])
-            g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd) for k in range(n)]
+            x, u = xs[a], trajs[a].u
+            g += problem.dynamics(trajs[a], x0[a], m)
             j += terms.control(u, self._hover, cost.r_diag, dt)
             j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
         lead = xs[sc.leader]
         j += terms.tracking(lead[list(POSITION), 1:], ref[list(POSITION), 1:], cost.q_diag, dt)
         j += terms.terminal(lead[:, n], ref[:, n], cost.p_diag)
+        for term in problem.extra_terms(cost.terms, True, trajs[sc.leader], ref, dt):
+            j += term.value.value
         for f in sc.followers:
             off = geometry.offset(f)
             slot_pos = lead[list(POSITION), :] + ca.DM(off).reshape((2, 1)) @ ca.DM.ones(1, n + 1)
             pos_f = xs[f][list(POSITION), :]
             j += terms.slot(pos_f[:, 1:], slot_pos[:, 1:], cost.slot_weight, dt)
             slot = ca.vertcat(
-                slot_pos[0, n], lead[VY, n], slot_pos[1, n], lead[VZ, n], lead[PHI, n], lead[DPHI, n]
+                slot_pos[0, :], lead[VY, :], slot_pos[1, :], lead[VZ, :], lead[PHI, :], lead[DPHI, :]
             )
-            j += terms.terminal(xs[f][:, n], slot, cost.p_diag)
+            j += terms.terminal(xs[f][:, n], slot[:, n], cost.p_diag)
+            for term in problem.extra_terms(cost.terms, False, trajs[f], slot, dt):
+                j += term.value.value
             for nbr, d in geometry.neighbours(f).items():
                 j += terms.distance(pos_f[:, 1:], xs[nbr][list(POSITION), 1:], d, cost.beta, dt)
         pairs = [(a, b) for i, a in enumerate(self.ids) for b in self.ids[i + 1 :]]
@@ -124,12 +128,10 @@ class CentralisedOCP:
         self._nxs = NX * (n + 1)
         n_rows = len(g_sep) * n
         self._n_g = na * self._nxs + n_rows
-        lower = np.tile([0.0, -1.0], n)
+        lbv, ubv = problem.scaled_input_bounds(n, agents=na)
         soft = self._n_sep
-        self._lbx = np.concatenate([np.full(na * self._nxs, -np.inf), np.tile(lower, na), np.zeros(soft)])
-        self._ubx = np.concatenate(
-            [np.full(na * self._nxs, np.inf), np.ones(na * NU * n), np.full(soft, np.inf)]
-        )
+        self._lbx = np.concatenate([np.full(na * self._nxs, -np.inf), lbv, np.zeros(soft)])
+        self._ubx = np.concatenate([np.full(na * self._nxs, np.inf), ubv, np.full(soft, np.inf)])
         self._lbg = np.zeros(self._n_g)
         self._ubg = np.concatenate([np.zeros(na * self._nxs), np.full(n_rows, np.inf)])
 

@@ -12,6 +12,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from agents.problem import CostTerm, TermValue, Trajectory
+from common.model import VY, VZ
+from common.scenario import CostTermSpec
+
 DIST_EPS_M2 = 1e-12
 """Keeps the distance's gradient finite when two planned positions coincide (m^2)."""
 
@@ -71,3 +75,16 @@ def terminal(x_n: ca.SX, target: ca.SX, p_diag: tuple[float, ...]) -> ca.SX:
     """(x_N - x_target)' P (x_N - x_target)."""
     e = x_n - target
     return ca.dot(e, ca.DM(np.diag(p_diag)) @ e)
+
+
+def velocity_term(spec: CostTermSpec) -> CostTerm:
+    """The built-in ``cost.terms`` kind ``velocity``: ``weight dt sum_k ||v_k - v_ref,k||^2``
+    over k = 1 .. N, v = (vy, vz) in m/s against the reference's (the leader's reference, a
+    follower's slot): it damps the swarm's speed errors (weight in s/m^2)."""
+    weight = spec.weight
+
+    def term(trajectory: Trajectory, reference: ca.SX, dt_s: float) -> TermValue:
+        err = trajectory.x[[VY, VZ], 1:] - reference[[VY, VZ], 1:]
+        return TermValue(dt_s * weight * ca.sumsqr(err), ca.sqrt(dt_s * weight) * ca.vec(err))
+
+    return term

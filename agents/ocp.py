@@ -40,6 +40,7 @@ import casadi as ca
 import numpy as np
 
 from agents import cost_terms as terms
+from agents import problem
 from agents.compiled import CompileError, compiled_nlpsol
 from agents.condensed import CondensedQP
 from agents.gauss_newton import GaussNewtonQP
@@ -50,6 +51,11 @@ from agents.solver_call import SolverCall
 from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario import CostSpec, SafetySpec, SolverSpec
+
+QP_METHODS = frozenset({"piqp", "daqp"})
+"""The leader's methods that solve QPs only: every term must be quadratic."""
+GENERAL_METHODS = frozenset({"ipopt", "sqp"})
+"""The methods that take any smooth cost (a plug-in method's needs are its own)."""
 
 
 @dataclass(frozen=True)
@@ -142,19 +148,16 @@ class AgentOCP:
         compile_missing: bool,
     ) -> None:
         n, nb, no = shape.horizon_steps, shape.n_neighbours, shape.n_others
-        x = ca.SX.sym("x", NX, n + 1)
-        v = ca.SX.sym("v", NU, n)  # inputs scaled by their bounds
+        traj = problem.trajectory("", n, self.params)
+        x, v, u = traj.x, traj.v, traj.u
         x0 = ca.SX.sym("x0", NX)
         ref = ca.SX.sym("ref", NX, n + 1)
         nbr = ca.SX.sym("nbr", 2 * nb, n + 1)
         w = ca.SX.sym("w", NX, n)
         nbw = ca.SX.sym("nbw", nb)  # 1 for a neighbour whose plan is known, 0 to drop its term
-        u = ca.diag(ca.DM(self._scale)) @ v
-        ad, bd, cd, ed = (ca.DM(m) for m in (model.Ad, model.Bd, model.cd, model.Ed))
         dt = model.dt_s
 
-        g = [x[:, 0] - x0]
-        g += [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd + ed @ w[:, k]) for k in range(n)]
+        g = problem.dynamics(traj, x0, model, w)
 
         j = terms.control(u, self._hover, cost.r_diag, dt)
         j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
@@ -173,6 +176,24 @@ class AgentOCP:
         terminal = terms.terminal(x[:, n], ref[:, n], cost.p_diag)
         j += terminal
         j_quadratic += terminal
+        method = solver.leader_method if shape.leader else solver.follower_method
+        general = []  # terms from outside neither quadratic nor least squares: Ipopt's and sqp's only
+        nonquadratic = False
+        for term in problem.extra_terms(cost.terms, shape.leader, traj, ref, dt):
+            j += term.value.value
+            if problem.is_quadratic(term.value.value, ca.veccat(x, v)):
+                j_quadratic += term.value.value
+                continue
+            nonquadratic = True
+            if method in QP_METHODS:
+                raise problem.refuse(term.path, term.kind, method, "is not quadratic")
+            if problem.has_residuals(term, v):
+                residuals.append(term.value.residuals)
+            else:
+                general.append(term)
+                if method not in GENERAL_METHODS:
+                    why = "is neither quadratic nor least squares of the states"
+                    raise problem.refuse(term.path, term.kind, method, why)
         # the soft roll bound |phi| <= roll_bound + s, s >= 0 penalised (attitude-bound scenario)
         self._n_slack = n if cost.roll_bound_rad > 0 else 0
         s = ca.SX.sym("s", self._n_slack)
@@ -195,7 +216,7 @@ class AgentOCP:
 
         dec = ca.veccat(x, v, s, s_sep)
         par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb)
-        quadratic = shape.leader
+        quadratic = shape.leader and not nonquadratic  # Ipopt then takes the Hessian as constant
         opts = ipopt_options(
             max_iter=solver.max_iter,
             tol=solver.tol,
@@ -209,9 +230,11 @@ class AgentOCP:
         """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
         if no:
             j_quadratic += terms.slack(s_sep, self._safety.penalty, 1.0)
-        self.least_squares = {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
+        self.least_squares = (
+            None if general else {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
+        )
         """``f`` split as ``quadratic + sumsqr(residuals)`` (without a soft roll bound's slack,
-        with the separation's)."""
+        with the separation's); None when a term from outside has no such form."""
         nlp = ca.nlpsol("ocp", "ipopt", self.problem_dict, opts)
         if solver.compiled:
             try:
@@ -219,7 +242,7 @@ class AgentOCP:
             except CompileError as exc:  # the VM gives the same solutions, only no faster
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
         self._call = SolverCall(nlp)
-        self.method = solver.leader_method if shape.leader else solver.follower_method
+        self.method = method
         self._fast = (
             None
             if self.method == "ipopt"
@@ -231,11 +254,7 @@ class AgentOCP:
         self._n_dyn = NX * (n + 1)
         self._n_g = self._n_dyn + 2 * self._n_slack + no * n
         self._n_par = par.numel()
-        lower = np.zeros(NU)
-        lower[0] = 0.0  # rotors cannot pull: thrust >= 0 N
-        lower[1] = -1.0
-        lbv = np.tile(lower, n)
-        ubv = np.ones(NU * n)
+        lbv, ubv = problem.scaled_input_bounds(n)
         inf = np.full(NX * (n + 1), np.inf)
         n_soft = self._n_slack + no
         self._lbx = np.concatenate([-inf, lbv, np.zeros(n_soft)])

@@ -21,6 +21,10 @@ a scenario imports no solver.  What each kind's entry must be (its protocol):
   :class:`~agents.ocp.SolveMethod`): ``solve`` is called like CasADi's nlpsol; the
   leader's problem is a QP, a follower's is not (its distance terms), hence two groups.
   ``ipopt`` is every role's reference method and fallback, built by the OCP itself.
+- ``quad_formation.cost_terms``: ``factory(spec) -> term`` with ``spec`` the
+  ``[[cost.terms]]`` table (common/scenario.py :class:`~common.scenario.CostTermSpec`) and
+  ``term(trajectory, reference, dt_s) -> TermValue`` (agents/problem.py
+  :class:`~agents.problem.CostTerm`), added to every agent's OCP of its roles.
 
 Instances need no registry: ``AgentController(..., estimator=...)`` takes one directly.
 """
@@ -103,6 +107,11 @@ LEADER_METHODS = Registry(
     "leader method",
     GROUP_PREFIX + "leader_methods",
     (("ipopt", None), ("piqp", "agents.ocp:piqp_method"), ("daqp", "agents.ocp:daqp_method")),
+)
+COST_TERMS = Registry(
+    "cost term",
+    GROUP_PREFIX + "cost_terms",
+    (("velocity", "agents.cost_terms:velocity_term"),),
 )
 FOLLOWER_METHODS = Registry(
     "follower method",

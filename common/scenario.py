@@ -18,7 +18,15 @@ import numpy as np
 from common.formation import Formation
 from common.formation import build as build_formation
 from common.model import DPHI, NX, PHI, POSITION, STATE_NAMES, QuadrotorParams, Y, Z
-from common.plugins import ESTIMATORS, FOLLOWER_METHODS, FORMATIONS, LEADER_METHODS, Registry, UnknownPlugin
+from common.plugins import (
+    COST_TERMS,
+    ESTIMATORS,
+    FOLLOWER_METHODS,
+    FORMATIONS,
+    LEADER_METHODS,
+    Registry,
+    UnknownPlugin,
+)
 from common.reference import SineReference
 from common.sensors import RelativeSensor, Sensor, SensorModel
 
@@ -167,6 +175,25 @@ class NoiseSpec:
 
 
 @dataclass(frozen=True)
+class CostTermSpec:
+    """One more cost term in the agents' OCPs (``[[cost.terms]]``): a registered ``kind``
+    (common/plugins.py ``quad_formation.cost_terms``; built in: ``velocity``) and its numbers."""
+
+    kind: str = ""
+    weight: float = 1.0
+    """The term's weight (its unit is the term's: ``velocity``, s/m^2 over the horizon)."""
+    values: tuple[float, ...] = ()
+    """Any further numbers the term reads (its documentation says which)."""
+    roles: str = "all"
+    """Whose OCPs it is in: all | leader | followers."""
+
+    def validate(self, path: str) -> None:
+        _registered(f"{path}.kind", self.kind, COST_TERMS)
+        _non_negative(f"{path}.weight", self.weight)
+        _one_of(f"{path}.roles", self.roles, ("all", "leader", "followers"))
+
+
+@dataclass(frozen=True)
 class CostSpec:
     """Weights of each agent's OCP (paper, Table II)."""
 
@@ -189,6 +216,8 @@ class CostSpec:
     """Every agent's running weight on roll phi (1/rad^2) and roll rate phi' (s^2/rad^2):
     not in Table II (0, 0 is its literal cost); a small roll-rate weight damps the lateral
     loop under noise (docs/architecture.md)."""
+    terms: tuple[CostTermSpec, ...] = ()
+    """More terms, from outside (agents/problem.py), in every agent's OCP of their roles."""
 
     def validate(self, path: str) -> None:
         for name, n in (("q_diag", 2), ("r_diag", 2), ("p_diag", NX), ("attitude_diag", 2)):

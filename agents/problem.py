@@ -1,0 +1,128 @@
+"""What every agent's problem is made of, built in one place: its trajectory over the
+horizon as CasADi symbols, the dynamics rows, the input bounds, and the cost terms added
+from outside (``cost.terms``, common/plugins.py ``quad_formation.cost_terms``).
+
+agents/ocp.py (each agent's own OCP, for every solve method) and agents/centralised.py
+(the joint problem) build from these, so a term added here reaches both, and through the
+OCP every method that can take it: a term whose cost is quadratic in the decision
+variables goes to every method; one given as least squares of the states (``residuals``)
+to every method but the leader's QP ones (piqp, daqp); any other to Ipopt and ``sqp`` only.
+A method that cannot take a term says so when the OCP is built, in one line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+
+from common.model import NU, NX, DiscreteModel, QuadrotorParams
+from common.plugins import COST_TERMS
+from common.scenario import CostTermSpec, ScenarioError
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One agent's decision variables over ``n`` intervals."""
+
+    x: ca.SX
+    """States (NX, n + 1): (y m, vy m/s, z m, vz m/s, phi rad, phi' rad/s), column k at t_k."""
+    v: ca.SX
+    """Inputs scaled by their bounds (NU, n), what the solver sees (O(1) numbers)."""
+    u: ca.SX
+    """Inputs (NU, n): thrust u1 (N) and torque u2 (N m) over [t_k, t_k+1)."""
+
+    @property
+    def n(self) -> int:
+        return int(self.v.shape[1])
+
+
+def trajectory(name: str, n: int, params: QuadrotorParams) -> Trajectory:
+    """Fresh symbols ``x<name>`` and ``v<name>`` for ``n`` intervals."""
+    x = ca.SX.sym(f"x{name}", NX, n + 1)
+    v = ca.SX.sym(f"v{name}", NU, n)
+    return Trajectory(x, v, ca.diag(ca.DM(params.input_bounds)) @ v)
+
+
+def dynamics(traj: Trajectory, x0: ca.SX, model: DiscreteModel, w: ca.SX | None = None) -> list[ca.SX]:
+    """The equality rows (each = 0): the start at ``x0``, then the exact ZOH model step by
+    step, ``x_k+1 = Ad x_k + Bd u_k + cd (+ Ed w_k)`` with ``w`` a disturbance preview (NX, n)."""
+    ad, bd, cd = ca.DM(model.Ad), ca.DM(model.Bd), ca.DM(model.cd)
+    x, u = traj.x, traj.u
+    rows = [x[:, 0] - x0]
+    if w is None:
+        return rows + [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd) for k in range(traj.n)]
+    ed = ca.DM(model.Ed)
+    return rows + [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd + ed @ w[:, k]) for k in range(traj.n)]
+
+
+def scaled_input_bounds(n: int, agents: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of ``agents`` trajectories' scaled inputs, interval by interval: thrust
+    in [0, 1] of u1_max (rotors cannot pull), torque in [-1, 1] of u2_max."""
+    return np.tile([0.0, -1.0], n * agents), np.ones(NU * n * agents)
+
+
+# -- cost terms from outside ----------------------------------------------------------------
+@dataclass(frozen=True)
+class TermValue:
+    """A cost term's contribution: ``value``, and where it has one its least-squares form
+    (``value == sumsqr(residuals)``, the residuals of the states and parameters alone), which
+    Gauss-Newton needs of a term that is not quadratic."""
+
+    value: ca.SX
+    residuals: ca.SX | None = None
+
+
+class CostTerm(Protocol):
+    """A running or terminal cost on one agent's trajectory.  ``reference`` (NX, n + 1) is
+    what the agent steers to: the leader's reference states, a follower's slot states."""
+
+    def __call__(self, trajectory: Trajectory, reference: ca.SX, dt_s: float) -> TermValue: ...
+
+
+class CostTermFactory(Protocol):
+    """A ``quad_formation.cost_terms`` entry: the term a ``[[cost.terms]]`` table asks for."""
+
+    def __call__(self, spec: CostTermSpec) -> CostTerm: ...
+
+
+@dataclass(frozen=True)
+class ExtraTerm:
+    """A term of ``cost.terms`` built for one agent: where it came from and what it gives."""
+
+    path: str
+    """Its scenario path, ``cost.terms[i]`` (what an error names)."""
+    kind: str
+    value: TermValue
+
+
+def extra_terms(
+    specs: tuple[CostTermSpec, ...], leader: bool, traj: Trajectory, reference: ca.SX, dt_s: float
+) -> list[ExtraTerm]:
+    """The ``cost.terms`` that apply to this role (``roles``: all, leader, followers), built."""
+    out = []
+    for i, spec in enumerate(specs):
+        if spec.roles == ("followers" if leader else "leader"):
+            continue
+        factory: CostTermFactory = COST_TERMS.load(spec.kind)
+        out.append(ExtraTerm(f"cost.terms[{i}]", spec.kind, factory(spec)(traj, reference, dt_s)))
+    return out
+
+
+def is_quadratic(expr: ca.SX, decision: ca.SX) -> bool:
+    """Whether ``expr``'s Hessian in ``decision`` is constant (a QP's cost term)."""
+    return not ca.depends_on(ca.hessian(expr, decision)[0], decision)
+
+
+def has_residuals(term: ExtraTerm, inputs: ca.SX) -> bool:
+    """Whether the term's least-squares form is one Gauss-Newton takes: of the states and
+    parameters alone, not of ``inputs``."""
+    r = term.value.residuals
+    return r is not None and not ca.depends_on(r, inputs)
+
+
+def refuse(path: str, kind: str, method: str, why: str) -> ScenarioError:
+    """The one line a method that cannot take a term says."""
+    return ScenarioError(path, f"cost term {kind!r} {why}: method {method!r} cannot take it (use 'ipopt')")
