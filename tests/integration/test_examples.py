@@ -82,3 +82,38 @@ def test_the_column_flown_distributed_equals_the_single_process_flight(
     assert doc["tracking_rmse_m"] == pytest.approx(alone["tracking_rmse_m"], rel=1e-9)
     for pair, value in alone["formation_rmse_m"].items():
         assert doc["formation_rmse_m"][pair] == pytest.approx(value, rel=1e-9)
+
+
+CRUISE = 'cost.terms=[{kind = "cruise_speed", weight = 2.0, values = [0.3], roles = "followers"}]'
+
+
+def test_the_cruise_speed_term_reaches_ipopt_and_gauss_newton_and_daqp_refuses_it(
+    extras: dict[str, str], tmp_path: Path
+) -> None:
+    """The term (least squares, not quadratic) moves the followers' flight; Gauss-Newton
+    flies it as Ipopt does; on the leader (``roles = "all"``) DAQP refuses it in one line."""
+    plain = _sim(extras, tmp_path / "plain.json")
+    ipopt = _sim(extras, tmp_path / "ipopt.json", "--set", CRUISE)
+    gn = _sim(extras, tmp_path / "gn.json", "--set", CRUISE, "--set", 'solver.follower_method="gn"')
+    assert abs(ipopt["formation_rmse_m"]["f1"] - plain["formation_rmse_m"]["f1"]) > 1e-4
+    for f, value in ipopt["formation_rmse_m"].items():
+        assert gn["formation_rmse_m"][f] == pytest.approx(value, abs=1e-4), f
+    on_all = CRUISE.replace('"followers"', '"all"')
+    cmd = [
+        sys.executable,
+        "-m",
+        "mission.cli",
+        "sim",
+        *FLAGS,
+        "--set",
+        on_all,
+        "--set",
+        'solver.leader_method="daqp"',
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=extras)
+    assert done.returncode == 2, done.stderr
+    assert (
+        "cost.terms[0]: cost term 'cruise_speed' is not quadratic: method 'daqp' cannot take it"
+        in done.stderr
+    )
+    assert "Traceback" not in done.stderr
