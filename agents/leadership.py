@@ -27,7 +27,7 @@ from common import wire
 from common.bus import Keys
 from common.liveliness import LiveSet
 from common.presence import Presence
-from common.succession import Claim, ClaimBook, Vote, admissible, better, next_claim, quorum, stands
+from common.succession import Claim, ClaimBook, Vote, admissible, better, next_claim, quorum, screened, stands
 from common.throttle import LogThrottle, held_note
 
 VOTE_GRACE_S = 2.0
@@ -263,10 +263,8 @@ class Leadership:
             self._my_votes[term] = token
 
     def _vote_changed(self, key: str, alive: bool) -> None:
-        vote = self._keys.vote_of(key)
-        if vote is None or vote.agent not in self._succession:
-            if alive:  # once: its going is no second message
-                self._reject("vote", wire.WireError("malformed_key", key))
+        vote = screened(self._keys.vote_of(key), key, alive, self._succession, self._reject, "vote")
+        if vote is None:
             return
         with self._lock:
             waiting = self._book.vote_changed(vote, alive, self._current)
@@ -275,10 +273,8 @@ class Leadership:
                 break
 
     def _claim_changed(self, key: str, alive: bool) -> None:
-        claim = self._keys.claim_of(key)
-        if claim is None or claim.agent not in self._succession:
-            if alive:  # once: its going is no second message
-                self._reject("leader", wire.WireError("malformed_key", key))
+        claim = screened(self._keys.claim_of(key), key, alive, self._succession, self._reject, "leader")
+        if claim is None:
             return
         with self._lock:
             consider = self._book.claim_changed(claim, alive)

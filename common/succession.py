@@ -29,8 +29,11 @@ The rule (docs/architecture.md, "Leadership"):
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
+from typing import TypeVar
+
+from common.wire.codecs import WireError
 
 
 @dataclass(frozen=True, order=False)
@@ -160,3 +163,24 @@ class ClaimBook:
             return False
         self.ignored.add(claim)
         return True
+
+
+TokenT = TypeVar("TokenT", "Claim", "Vote")
+
+
+def screened(
+    token: TokenT | None,
+    key: str,
+    alive: bool,
+    agents: Collection[str],
+    reject: Callable[[str, WireError], None],
+    where: str,
+) -> TokenT | None:
+    """``token`` (a claim or vote parsed from ``key``) if it names one of ``agents``; else
+    None, and the key rejected as ``malformed_key`` under ``where`` once: when it comes
+    (``alive``), not again when it goes."""
+    if token is not None and token.agent in agents:
+        return token
+    if alive:
+        reject(where, WireError("malformed_key", key))
+    return None

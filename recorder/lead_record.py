@@ -11,7 +11,7 @@ from typing import Any
 from common import scenario as scn
 from common import wire
 from common.bus import Keys
-from common.succession import Claim, ClaimBook, stands
+from common.succession import Claim, ClaimBook, screened, stands
 from common.throttle import LogThrottle, held_note
 from recorder.flight_log import FlightLog
 
@@ -74,10 +74,9 @@ class LeadRecord:
         """A claim to lead came (``alive``) or went: record a handover (with its term) when it
         stands by the rule of common/succession.py; ignore and count one that does not (each
         once).  (A claim going is no handover: the successor's claim is.)"""
-        claim = keys.claim_of(key)
-        if claim is None or claim.agent not in self.scenario.agents.ids:
-            if alive:  # once: its going is no second message
-                self.rejects.reject("leader", wire.WireError("malformed_key", key))
+        agents, reject = self.scenario.agents.ids, self.rejects.reject
+        claim = screened(keys.claim_of(key), key, alive, agents, reject, "leader")
+        if claim is None:
             return
         with self._lock:
             consider = self._book.claim_changed(claim, alive)
@@ -86,10 +85,8 @@ class LeadRecord:
 
     def on_vote(self, key: str, alive: bool, keys: Keys) -> None:
         """A vacancy vote came or went: a claim that came before its votes may stand now."""
-        vote = keys.vote_of(key)
-        if vote is None or vote.agent not in self.scenario.agents.ids:
-            if alive:  # once: its going is no second message
-                self.rejects.reject("vote", wire.WireError("malformed_key", key))
+        vote = screened(keys.vote_of(key), key, alive, self.scenario.agents.ids, self.rejects.reject, "vote")
+        if vote is None:
             return
         with self._lock:
             waiting = self._book.vote_changed(vote, alive, self._leader)
