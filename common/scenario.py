@@ -539,7 +539,7 @@ class SafetySpec:
     and paper.toml's, about twice a Crazyflie-class vehicle's 0.13 m span); 0 leaves the
     separation constraint out, and with it the other agents' plans an agent needs
     (``--separation 0``: the paper's problem as published)."""
-    confidence_sigmas: float = 4.5
+    confidence_sigmas: float = 4.0
     """The constraint is tightened by this many standard deviations of the two agents'
     combined position uncertainty along the separating normal (their filters' covariances,
     each broadcast with its plan): a chance constraint."""
