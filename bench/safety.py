@@ -198,7 +198,7 @@ def draw(rows: list[dict[str, Any]], separation_m: float, path: Path) -> None:
     ax.set_ylim(bottom=0)
     ax.set_title("Least separation over seeds (python -m bench.safety): a dot per seed; red: constraint off")
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
