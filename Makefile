@@ -32,8 +32,9 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
+## the suite on both cores (pytest-xdist): every test holds under the other's load
 test: lint
-	$(VENV)/bin/pytest
+	$(VENV)/bin/pytest -n 2
 
 bench: $(STAMP)
 	$(PY) -m bench.ocp
