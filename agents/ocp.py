@@ -52,11 +52,6 @@ from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorPar
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario import CostSpec, SafetySpec, SolverSpec
 
-QP_METHODS = frozenset({"piqp", "daqp"})
-"""The leader's methods that solve QPs only: every term must be quadratic."""
-GENERAL_METHODS = frozenset({"ipopt", "sqp"})
-"""The methods that take any smooth cost (a plug-in method's needs are its own)."""
-
 
 @dataclass(frozen=True)
 class SolveResult:
@@ -177,23 +172,15 @@ class AgentOCP:
         j += terminal
         j_quadratic += terminal
         method = solver.leader_method if shape.leader else solver.follower_method
-        general = []  # terms from outside neither quadratic nor least squares: Ipopt's and sqp's only
-        nonquadratic = False
+        forms = set()  # of the terms from outside
         for term in problem.extra_terms(cost.terms, shape.leader, traj, ref, dt):
             j += term.value.value
-            if problem.is_quadratic(term.value.value, ca.veccat(x, v)):
+            kind = problem.form(term, ca.veccat(x, v), v, method)
+            forms.add(kind)
+            if kind == "quadratic":
                 j_quadratic += term.value.value
-                continue
-            nonquadratic = True
-            if method in QP_METHODS:
-                raise problem.refuse(term.path, term.kind, method, "is not quadratic")
-            if problem.has_residuals(term, v):
+            elif kind == "least_squares":
                 residuals.append(term.value.residuals)
-            else:
-                general.append(term)
-                if method not in GENERAL_METHODS:
-                    why = "is neither quadratic nor least squares of the states"
-                    raise problem.refuse(term.path, term.kind, method, why)
         # the soft roll bound |phi| <= roll_bound + s, s >= 0 penalised (attitude-bound scenario)
         self._n_slack = n if cost.roll_bound_rad > 0 else 0
         s = ca.SX.sym("s", self._n_slack)
@@ -216,7 +203,7 @@ class AgentOCP:
 
         dec = ca.veccat(x, v, s, s_sep)
         par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb)
-        quadratic = shape.leader and not nonquadratic  # Ipopt then takes the Hessian as constant
+        quadratic = shape.leader and forms <= {"quadratic"}  # Ipopt then takes the Hessian as constant
         opts = ipopt_options(
             max_iter=solver.max_iter,
             tol=solver.tol,
@@ -231,7 +218,7 @@ class AgentOCP:
         if no:
             j_quadratic += terms.slack(s_sep, self._safety.penalty, 1.0)
         self.least_squares = (
-            None if general else {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
+            None if "general" in forms else {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
         )
         """``f`` split as ``quadratic + sumsqr(residuals)`` (without a soft roll bound's slack,
         with the separation's); None when a term from outside has no such form."""

@@ -111,18 +111,29 @@ def extra_terms(
     return out
 
 
-def is_quadratic(expr: ca.SX, decision: ca.SX) -> bool:
-    """Whether ``expr``'s Hessian in ``decision`` is constant (a QP's cost term)."""
-    return not ca.depends_on(ca.hessian(expr, decision)[0], decision)
+QP_METHODS = frozenset({"piqp", "daqp"})
+"""The leader's methods that solve QPs only: every term must be quadratic."""
+GENERAL_METHODS = frozenset({"ipopt", "sqp"})
+"""The methods that take any smooth cost (a plug-in method's needs are its own)."""
 
 
-def has_residuals(term: ExtraTerm, inputs: ca.SX) -> bool:
-    """Whether the term's least-squares form is one Gauss-Newton takes: of the states and
-    parameters alone, not of ``inputs``."""
-    r = term.value.residuals
-    return r is not None and not ca.depends_on(r, inputs)
+def form(term: ExtraTerm, decision: ca.SX, inputs: ca.SX, method: str) -> str:
+    """``"quadratic"`` (constant Hessian in ``decision``), ``"least_squares"`` (residuals of
+    the states and parameters alone, not of ``inputs``) or ``"general"``; a ScenarioError,
+    one line, if ``method`` cannot take a term of that form."""
+    value, residuals = term.value.value, term.value.residuals
+    if not ca.depends_on(ca.hessian(value, decision)[0], decision):
+        return "quadratic"
+    if method in QP_METHODS:
+        raise _refuse(term, method, "is not quadratic")
+    if residuals is not None and not ca.depends_on(residuals, inputs):
+        return "least_squares"
+    if method not in GENERAL_METHODS:
+        raise _refuse(term, method, "is neither quadratic nor least squares of the states")
+    return "general"
 
 
-def refuse(path: str, kind: str, method: str, why: str) -> ScenarioError:
-    """The one line a method that cannot take a term says."""
-    return ScenarioError(path, f"cost term {kind!r} {why}: method {method!r} cannot take it (use 'ipopt')")
+def _refuse(term: ExtraTerm, method: str, why: str) -> ScenarioError:
+    return ScenarioError(
+        term.path, f"cost term {term.kind!r} {why}: method {method!r} cannot take it (use 'ipopt')"
+    )
