@@ -67,7 +67,6 @@ class AgentProcess:
         self.log = ctx.log
         self.agent = agent
         self.faults = faults
-        self.fail_steps = faults.fail_steps
         dt = ctx.scenario.time.dt_s
         self.lie = None if faults.lie is None else PlanLie(*faults.lie, dt_s=dt, agent=agent)
         """Fault injection: the plans we broadcast are moved (a compromised agent)."""
@@ -223,7 +222,7 @@ class AgentProcess:
         return {s: Plan(m.agent, m.step, m.states, m.position_sigma_m) for s, m in chosen.items()}
 
     def _decide(self, m: wire.Measurement, plans: dict[str, Plan]) -> Decision:
-        if m.step in self.fail_steps:
+        if m.step in self.faults.fail_steps:
             return self._injected_failure(m)
         return self.ctl.step(m.step, plans)
 
@@ -384,7 +383,7 @@ class AgentProcess:
         if msg.event == "end":
             self.leadership.freeze()
             self.ended.set()
-        elif msg is not None:
+        else:
             self.watch.event(msg)
             self._abort_if_lost()
 
