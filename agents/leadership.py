@@ -27,8 +27,19 @@ from common import wire
 from common.bus import Keys
 from common.liveliness import LiveSet
 from common.presence import Presence
-from common.succession import Claim, ClaimBook, Vote, admissible, better, next_claim, quorum, screened, stands
-from common.throttle import LogThrottle, held_note
+from common.succession import (
+    Claim,
+    ClaimBook,
+    TokenJudge,
+    Vote,
+    admissible,
+    better,
+    log_ignored,
+    next_claim,
+    quorum,
+    stands,
+)
+from common.throttle import LogThrottle
 
 VOTE_GRACE_S = 2.0
 """How long a vacancy vote outlives its leader's return (s): longer than a claim made with it
@@ -72,6 +83,9 @@ class Leadership:
         self._frozen = False
         self._settled = False
         self.ignored_claims = 0
+        self._judge = TokenJudge(
+            self._book, self._lock, succession, self._reject, lambda: self._current, self._consider
+        )
         # votes first: a claim's votes are then mostly in before the claim itself
         self._vote_tokens = LiveSet(
             session, keys.votes, self._vote_changed, log=log, scopes=lambda: keys.vote_scopes(self._term())
@@ -263,23 +277,10 @@ class Leadership:
             self._my_votes[term] = token
 
     def _vote_changed(self, key: str, alive: bool) -> None:
-        vote = screened(self._keys.vote_of(key), key, alive, self._succession, self._reject, "vote")
-        if vote is None:
-            return
-        with self._lock:
-            waiting = self._book.vote_changed(vote, alive, self._current)
-        for claim in waiting:
-            if self._consider(claim):
-                break
+        self._judge.vote_changed(self._keys.vote_of(key), key, alive)
 
     def _claim_changed(self, key: str, alive: bool) -> None:
-        claim = screened(self._keys.claim_of(key), key, alive, self._succession, self._reject, "leader")
-        if claim is None:
-            return
-        with self._lock:
-            consider = self._book.claim_changed(claim, alive)
-        if consider:
-            self._consider(claim)
+        self._judge.claim_changed(self._keys.claim_of(key), key, alive)
 
     def _consider(self, claim: Claim) -> bool:
         """Take ``claim`` if the rule lets it stand (True), else ignore it (counted once)."""
@@ -310,15 +311,8 @@ class Leadership:
             current = self._current
         if taken:
             self._taken(claim, stale, own, changed=changed)
-        elif first_ignored and (held := self._throttle.due(claim.agent)) is not None:
-            self._log.warning(
-                "ignoring %s's claim to lead (term %d): %s leads (term %d)%s",
-                claim.agent,
-                claim.term,
-                current.agent,
-                current.term,
-                held_note(held),
-            )
+        elif first_ignored:
+            log_ignored(self._log, self._throttle, claim, current)
         return taken
 
     def close(self) -> None:

@@ -29,10 +29,13 @@ The rule (docs/architecture.md, "Leadership"):
 
 from __future__ import annotations
 
+import logging
+import threading
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
 from typing import TypeVar
 
+from common.throttle import LogThrottle, held_note
 from common.wire.codecs import WireError
 
 
@@ -184,3 +187,56 @@ def screened(
     if alive:
         reject(where, WireError("malformed_key", key))
     return None
+
+
+@dataclass(frozen=True)
+class TokenJudge:
+    """What a view of the lead (an agent's, the logger's) does with its liveliness mirrors'
+    changes: each claim or vote :func:`screened`, kept in the view's ``book`` under its
+    ``lock``, and each claim that may stand now put to the view's ``consider`` (which says
+    whether it took it), outside the lock."""
+
+    book: ClaimBook
+    lock: threading.Lock
+    agents: Collection[str]
+    reject: Callable[[str, WireError], None]
+    current: Callable[[], Claim]
+    """The claim the view follows now; called with ``lock`` held."""
+    consider: Callable[[Claim], bool]
+
+    def vote_changed(self, vote: Vote | None, key: str, alive: bool) -> None:
+        """A vacancy vote (parsed from ``key``) came or went: a claim that came before its
+        votes may stand now."""
+        vote = screened(vote, key, alive, self.agents, self.reject, "vote")
+        if vote is None:
+            return
+        with self.lock:
+            waiting = self.book.vote_changed(vote, alive, self.current())
+        for claim in waiting:
+            if self.consider(claim):
+                break
+
+    def claim_changed(self, claim: Claim | None, key: str, alive: bool) -> None:
+        """A claim to lead (parsed from ``key``) came or went."""
+        claim = screened(claim, key, alive, self.agents, self.reject, "leader")
+        if claim is None:
+            return
+        with self.lock:
+            again = self.book.claim_changed(claim, alive)
+        if again:
+            self.consider(claim)
+
+
+def log_ignored(log: logging.Logger, throttle: LogThrottle, claim: Claim, current: Claim) -> None:
+    """Warn that ``claim`` is ignored while ``current`` leads: once per claimant and
+    ``throttle`` interval, with how many were held back since."""
+    held = throttle.due(claim.agent)
+    if held is not None:
+        log.warning(
+            "ignoring %s's claim to lead (term %d): %s leads (term %d)%s",
+            claim.agent,
+            claim.term,
+            current.agent,
+            current.term,
+            held_note(held),
+        )

@@ -11,9 +11,10 @@ from typing import Any
 from common import scenario as scn
 from common import wire
 from common.bus import Keys
-from common.succession import Claim, ClaimBook, screened, stands
-from common.throttle import LogThrottle, held_note
+from common.succession import Claim, ClaimBook, TokenJudge, log_ignored, stands
+from common.throttle import LogThrottle
 from recorder.flight_log import FlightLog
+from recorder.metrics import leader_at
 
 
 class LeadRecord:
@@ -46,6 +47,9 @@ class LeadRecord:
         self._throttle = LogThrottle()
         self.ignored_claims = 0
         """Claims that did not stand by the rule, each counted once."""
+        self._judge = TokenJudge(
+            self._book, self._lock, scenario.agents.ids, rejects.reject, lambda: self._leader, self._consider
+        )
 
     @property
     def handovers(self) -> list[dict[str, Any]]:
@@ -64,35 +68,17 @@ class LeadRecord:
 
     def leader_at(self, step: int) -> str:
         """Who led at ``step``: the last handover at or before it."""
-        leader = self.scenario.leader
-        for h in self.handovers:
-            if h["step"] <= step:
-                leader = h["leader"]
-        return leader
+        return leader_at(self.handovers, self.scenario.leader, step)
 
     def on_leader(self, key: str, alive: bool, keys: Keys) -> None:
         """A claim to lead came (``alive``) or went: record a handover (with its term) when it
         stands by the rule of common/succession.py; ignore and count one that does not (each
         once).  (A claim going is no handover: the successor's claim is.)"""
-        agents, reject = self.scenario.agents.ids, self.rejects.reject
-        claim = screened(keys.claim_of(key), key, alive, agents, reject, "leader")
-        if claim is None:
-            return
-        with self._lock:
-            consider = self._book.claim_changed(claim, alive)
-        if consider:
-            self._consider(claim)
+        self._judge.claim_changed(keys.claim_of(key), key, alive)
 
     def on_vote(self, key: str, alive: bool, keys: Keys) -> None:
         """A vacancy vote came or went: a claim that came before its votes may stand now."""
-        vote = screened(keys.vote_of(key), key, alive, self.scenario.agents.ids, self.rejects.reject, "vote")
-        if vote is None:
-            return
-        with self._lock:
-            waiting = self._book.vote_changed(vote, alive, self._leader)
-        for claim in waiting:
-            if self._consider(claim):
-                break
+        self._judge.vote_changed(keys.vote_of(key), key, alive)
 
     def _consider(self, claim: Claim) -> bool:
         alive = self._alive()
@@ -111,15 +97,8 @@ class LeadRecord:
                 self.ignored_claims += 1
             current = self._leader
         if not taken:
-            if first_ignored and (held := self._throttle.due(claim.agent)) is not None:
-                self.log.warning(
-                    "ignoring %s's claim to lead (term %d): %s leads (term %d)%s",
-                    claim.agent,
-                    claim.term,
-                    current.agent,
-                    current.term,
-                    held_note(held),
-                )
+            if first_ignored:
+                log_ignored(self.log, self._throttle, claim, current)
             return False
         self.log.info("handover at step %d: %s leads (term %d)", step, claim.agent, claim.term)
         if self.flight is not None:

@@ -219,6 +219,16 @@ def score_with_handovers(
     }
 
 
+def leader_at(handovers: list[dict[str, Any]], first: str, step: int) -> str:
+    """Who led at ``step``: ``first``, or the agent of the last of ``handovers`` ({step,
+    leader, ...}, in order) at or before it."""
+    leader = first
+    for h in handovers:
+        if h["step"] <= step:
+            leader = h["leader"]
+    return leader
+
+
 @dataclass(frozen=True)
 class FlightRecord:
     """What a logger recorded of one flight (recorder.logger.Recorder.snapshot)."""
@@ -285,10 +295,8 @@ def flight_metrics(scenario: Scenario, run: str, rec: FlightRecord) -> dict[str,
         extra=extra,
     )
     if done:
-        leaders = [scenario.leader] * done
-        for h in rec.handovers:
-            leaders[h["step"] :] = [h["leader"]] * (done - h["step"])
+        leaders = [leader_at(rec.handovers, scenario.leader, k) for k in range(done)]
         excluded = {a: f[:done] for a, f in rec.failsafe.items()}
-        doc.update(score_with_handovers(scenario, states, leaders[:done], excluded))
+        doc.update(score_with_handovers(scenario, states, leaders, excluded))
     doc["leader"] = rec.leader
     return doc
