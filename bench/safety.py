@@ -73,6 +73,18 @@ def recovery_s(scenario: scn.Scenario, states: dict[str, np.ndarray], at_s: floa
     return float((last_bad - start) * dt)
 
 
+def _figures(doc: dict[str, Any], seed: int, solver_failures: int) -> dict[str, Any]:
+    """A flight's figures every configuration reports, from its metrics document."""
+    return {
+        "seed": seed,
+        "min_separation_m": doc["min_separation_m"],
+        "tracking_rmse_m": doc["tracking_rmse_m"],
+        "pair_distance_rmse_m": doc["pair_distance_rmse_m"],
+        "solver_failures": solver_failures,
+        "suspects": sum(len(found) for found in doc["suspects"].values()),
+    }
+
+
 def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
     """One seed of one configuration: its figures."""
     if config["scenario"] in DISTRIBUTED:
@@ -82,12 +94,7 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
     result = run_closed_loop(scenario)
     doc = closed_loop_metrics(scenario, result, run=f"safety-{seed}")
     return {
-        "seed": seed,
-        "min_separation_m": doc["min_separation_m"],
-        "tracking_rmse_m": doc["tracking_rmse_m"],
-        "pair_distance_rmse_m": doc["pair_distance_rmse_m"],
-        "solver_failures": int(sum(result.failures.values())),
-        "suspects": sum(len(found) for found in doc["suspects"].values()),
+        **_figures(doc, seed, int(sum(result.failures.values()))),
         "recovery_s": [recovery_s(scenario, result.states, c.at_s) for c in scenario.formation.changes],
         "obstacle_clearance_m": min(doc.get("obstacle_clearance_m", {}).values(), default=float("nan")),
     }
@@ -104,12 +111,7 @@ def fly_mission(config: dict[str, Any], seed: int) -> dict[str, Any]:
             scenario.agents.ids, flags, Path(out), f"killed-{seed}", extra_args=crash
         )
     return {
-        "seed": seed,
-        "min_separation_m": doc["min_separation_m"],
-        "tracking_rmse_m": doc["tracking_rmse_m"],
-        "pair_distance_rmse_m": doc["pair_distance_rmse_m"],
-        "solver_failures": int(sum(doc["solver_fallbacks"].values())),
-        "suspects": sum(len(found) for found in doc["suspects"].values()),
+        **_figures(doc, seed, int(sum(doc["solver_fallbacks"].values()))),
         "recovery_s": [],
         "obstacle_clearance_m": float("nan"),
         "handovers": doc["handovers"],
