@@ -32,9 +32,8 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
-## the suite on both cores (pytest-xdist): every test holds under the other's load
 test: lint
-	$(VENV)/bin/pytest -n 2
+	$(VENV)/bin/pytest
 
 bench: $(STAMP)
 	$(PY) -m bench.ocp
