@@ -366,6 +366,7 @@ class AgentProcess:
     def _on_plan_query(self, query: zenoh.Query) -> None:
         """A neighbour asks for what it needs at ``step``: our solved plan of step - 1 and
         any prior plan of ``step`` (what PlanBook.ready takes)."""
+        self.counts.add("plan_queries")
         try:
             step = int(query.parameters.get("step") or "")
         except ValueError:
@@ -404,6 +405,7 @@ class AgentProcess:
             stale_plans=c.get("stale_plans", 0),
             plans_asked=c.get("plans_asked", 0),
             plans_recovered=c.get("plans_recovered", 0),
+            plan_queries=c.get("plan_queries", 0),
             lost=self.link.dropped,
             fast_failures=self.ctl.fast_failures,
             rejected=self.rejects.counts(),
@@ -425,6 +427,8 @@ class AgentStats:
     plans_asked: int
     plans_recovered: int
     """Plans asked for again, and those the answers brought."""
+    plan_queries: int
+    """Queries of the plans we hold that reached us (common/query_limits.py bounds them per source)."""
     lost: int
     """Messages the lossy link dropped (links.drop_probability)."""
     fast_failures: int
@@ -436,6 +440,7 @@ class AgentStats:
         return (
             f"{self.steps} steps ({self.cpu}), {self.fallbacks} solver fallbacks, {self.stale_plans} "
             f"stale plans, {self.plans_asked} plans asked for again ({self.plans_recovered} recovered), "
+            f"{self.plan_queries} queries of our plans heard, "
             f"{self.lost} messages lost, {self.fast_failures} fast-method solves taken over by Ipopt, "
             f"rejected {self.rejected or 'none'}, sent {self.sent}"
         )

@@ -5,9 +5,14 @@ fast as it can for the whole flight, alternated, over mutual TLS.
 Prints one JSON document: per variant the step medians of each run, their median, the
 ratio to the clean median, and each run's fail-safe ticks per agent.  Run:
 ``.venv/bin/python -m bench.flood [--runs 3] [--topology peer|router] [--duration 40]
-[--realtime] [--fast]``.  The attack variants are ``random-id`` (the copy under a session
-id of its own: access control drops every put) and ``bound-id`` (under f2's own bound id:
-no link while f2 is in the mesh), both connecting 4 s after the mission's processes start;
+[--realtime] [--fast] [--variants clean,ask-scenario,...]``.  The attack variants are
+``random-id`` (the copy under a session id of its own: access control drops every put)
+and ``bound-id`` (under f2's own bound id: no link while f2 is in the mesh),
+both connecting 4 s after the mission's processes start;
+``ask-scenario`` and ``ask-plans`` are query floods, 1,000 a second through the flight: a
+viewer (the observer's certificate) asking the plant's ``scenario``, and a compromised agent
+(``f3``: in the deployment, not flying, its own certificate and bound id) asking
+``plans/leader``, both limited per source in Zenoh (common/query_limits.py);
 ``busy-core`` is a clean flight beside a busy loop that takes a core, as the flooder does:
 what a real-time flight under the flood is to be compared with (``--realtime``: the plant
 ticks on the wall clock, so a late control is a fail-safe tick; ``--fast``: the leader's
@@ -28,7 +33,9 @@ from common.bus import endpoint
 from common.pki import make_pki, session_id
 from mission.launcher import ProcessSpec, run_mission
 
-VARIANTS = ("clean", "busy-core", "random-id", "bound-id")
+VARIANTS = ("clean", "busy-core", "random-id", "bound-id", "ask-scenario", "ask-plans")
+ASKER = "f3"
+"""The compromised agent of ``ask-plans``: in the deployment (its certificate and id), not flying."""
 BUSY_LOOP = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass"
 
 
@@ -39,18 +46,32 @@ def attacker(pki: Path, variant: str, run: str, seconds: float, report: Path):
     if variant == "busy-core":
         loop = (sys.executable, "-c", BUSY_LOOP.format(s=seconds))
         return lambda port: [ProcessSpec("busy-core", loop, background=True)]
-    zid = session_id(pki / "f2" / "f2.pem") if variant == "bound-id" else "a77ac4e5"
-    own = pki / "f2"  # the stolen directory: f2's certificate and key
-    creds = ["--ca", str(own / "ca.pem"), "--cert", str(own / "f2.pem"), "--key", str(own / "f2.key")]
+    who = {"ask-scenario": "observer", "ask-plans": ASKER}.get(variant, "f2")
+    own = pki / who  # the stolen directory: its certificate and key
+    creds = ["--ca", str(own / "ca.pem"), "--cert", str(own / f"{who}.pem"), "--key", str(own / f"{who}.key")]
+    if variant == "ask-scenario":
+        attack = ("--ask", "scenario", "--rate", "1000")
+    elif variant == "ask-plans":
+        attack = ("--zid", session_id(own / f"{who}.pem"), "--ask", "plans/leader?step=1", "--rate", "1000")
+    else:
+        zid = session_id(own / "f2.pem") if variant == "bound-id" else "a77ac4e5"
+        # once f2 is in the mesh: a copy under f2's id that came first would be f2 (and f2
+        # locked out), which is the certificate's theft, not a flood beside it
+        attack = ("--zid", zid, "--flood", "f2", "--after", "4")
 
     def specs(port: int) -> list[ProcessSpec]:
         argv = (sys.executable, "-m", "lab.attacker", endpoint("127.0.0.1", port), run, str(seconds))
-        # once f2 is in the mesh: a copy under f2's id that came first would be f2 (and f2
-        # locked out), which is the certificate's theft, not a flood beside it
-        flags = (str(report), *creds, "--zid", zid, "--flood", "f2", "--after", "4")
-        return [ProcessSpec("attacker", argv + flags, background=True)]
+        return [ProcessSpec("attacker", (*argv, str(report), *creds, *attack), background=True)]
 
     return specs
+
+
+def _variants(text: str) -> tuple[str, ...]:
+    chosen = tuple(v.strip() for v in text.split(",") if v.strip())
+    unknown = [v for v in chosen if v not in VARIANTS]
+    if unknown or not chosen:
+        raise argparse.ArgumentTypeError(f"unknown variant(s) {unknown}: choose from {', '.join(VARIANTS)}")
+    return chosen
 
 
 def main() -> None:
@@ -62,18 +83,22 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=40.0, help="simulated seconds a mission flies")
     parser.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock")
     parser.add_argument("--fast", action="store_true", help="the leader's daqp and the followers' gn")
+    parser.add_argument(
+        "--variants", type=_variants, default=VARIANTS, help=f"comma-separated, from {','.join(VARIANTS)}"
+    )
     args = parser.parse_args()
+    variants = args.variants
     flags = ("--scenario", str(scn.DEFAULT_SCENARIO), "--duration", str(args.duration))
     flags += ("--leader-method", "daqp", "--follower-method", "gn") if args.fast else ()
-    failsafe: dict[str, list[dict]] = {v: [] for v in VARIANTS}
+    failsafe: dict[str, list[dict]] = {v: [] for v in variants}
     scenario = scn.load()
-    medians: dict[str, list[float]] = {v: [] for v in VARIANTS}
-    attacks: dict[str, list[dict]] = {v: [] for v in VARIANTS[1:]}
+    medians: dict[str, list[float]] = {v: [] for v in variants}
+    attacks: dict[str, list[dict]] = {v: [] for v in variants if v != "clean"}
     with tempfile.TemporaryDirectory() as tmp:
         pki = Path(tmp) / "pki"
-        make_pki(pki, scenario.agents.ids)
+        make_pki(pki, (*scenario.agents.ids, ASKER))
         for i in range(args.runs):
-            for variant in VARIANTS:
+            for variant in variants:
                 run = f"flood-{variant}-{i}"
                 report = Path(tmp) / f"{run}.json"
                 codes, doc, _ = run_mission(
@@ -97,7 +122,7 @@ def main() -> None:
                 )
                 if report.exists():
                     attacks[variant].append(json.loads(report.read_text()))
-    clean = statistics.median(medians["clean"])
+    clean = statistics.median(medians["clean"]) if medians.get("clean") else float("nan")
     out = {
         "bench": "flood",
         "topology": args.topology,
@@ -106,7 +131,7 @@ def main() -> None:
         "fast": args.fast,
         "failsafe_steps": failsafe,
         "step_median_ms": {v: {"runs": m, "median": statistics.median(m)} for v, m in medians.items()},
-        "ratio_to_clean": {v: statistics.median(medians[v]) / clean for v in VARIANTS[1:]},
+        "ratio_to_clean": {v: statistics.median(medians[v]) / clean for v in variants if v != "clean"},
         "attacker": attacks,
     }
     print(json.dumps(out, indent=1))

@@ -25,6 +25,7 @@ import zenoh
 from common.acl import access_control
 from common.errors import SetupError
 from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir, tls_config
+from common.query_limits import query_limits
 from common.succession import Claim, Vote
 from common.wire import KINDS
 
@@ -113,6 +114,8 @@ class BusConfig:
                 self.tls.agents, behind_router=self.mode == "client", session_ids=dict(self.tls.session_ids)
             )
             conf.insert_json5("access_control", json.dumps(acl))
+            if self.mode != "client":  # a client's one link is its router's, which limits each source
+                conf.insert_json5("downsampling", json.dumps(query_limits(self.tls.agents)))
         for key, value in self.zenoh_settings:
             try:
                 conf.insert_json5(key, value)

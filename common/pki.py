@@ -7,7 +7,7 @@
     <identity>/<identity>.pem      the identity's certificate
     <identity>/<identity>.key      its key (0600, in a 0700 directory)
     <identity>/deployment.json     the agent ids and every bound identity's session id
-    router/router.json5            the router's session id and access control (zenohd -c)
+    router/router.json5            the router's session id, access control and query limits (zenohd -c)
 
 A process is handed its own directory (``--pki pki/leader``, a compose volume
 ``./pki/leader:/pki``), or the deployment's root, from which it reads only its own
@@ -55,6 +55,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from common import names
 from common.acl import access_control
 from common.errors import SetupError
+from common.query_limits import query_limits
 
 PKI_ENV = "QUAD_FORMATION_PKI"
 DEFAULT_PKI_DIR = Path("pki")
@@ -442,7 +443,8 @@ def write_router_config(directory: Path) -> Path:
     /pki/router.json5``, docker-compose; one file, so no argument of the container's
     command holds a space for an unquoted ``$@`` to split): its bound session id, its
     listener, mutual TLS with its certificate, multicast scouting off, and the deployment's
-    access control with every identity's session id.  Those depend on the certificates, so
+    access control with every identity's session id, and the query limits per client
+    (common/query_limits.py).  Those depend on the certificates, so
     they are made with them, never copied into a file of the repository."""
     agents, bound = deployment(directory)
     mounted = Credentials(
@@ -458,6 +460,7 @@ def write_router_config(directory: Path) -> Path:
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"link": {"tls": tls_config(mounted)}},
         "access_control": access_control(agents, session_ids=bound),
+        "downsampling": query_limits(agents),
     }
     path = directory / ROUTER_CONFIG
     _write_atomic(path, (json.dumps(config, indent=1) + "\n").encode(), 0o644)

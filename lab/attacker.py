@@ -13,7 +13,9 @@ an agent it holds that agent's certificate (f2's, in the tests), copied from it:
 random session id, or with ``--zid`` the id the certificate is bound to.
 ``--flood AGENT`` instead puts well-formed plans on ``plan/AGENT`` as fast as it can for
 ``SECONDS`` (steps far behind, about the flight's and far ahead, none of them the genuine
-agent's), the flood an insider with that agent's certificate can make.
+agent's), the flood an insider with that agent's certificate can make.  ``--ask KEY``
+instead asks ``formation/RUN/KEY`` (``scenario``, ``plans/leader?step=5``) ``--rate`` times a
+second for ``SECONDS`` and counts the answers: a query flood (common/query_limits.py).
 """
 
 from __future__ import annotations
@@ -143,6 +145,30 @@ def flood(session: zenoh.Session, run: str, agent: str, seconds: float, report: 
     pub.undeclare()
 
 
+def ask(session: zenoh.Session, selector: str, seconds: float, rate_hz: float, report: dict) -> None:
+    """Ask ``selector`` ``rate_hz`` times a second for ``seconds``; count the queries and
+    the replies that came back (each within 1 s)."""
+    answers = [0]
+
+    def answered(reply: zenoh.Reply) -> None:
+        if reply.ok is not None:
+            answers[0] += 1
+
+    t0 = time.monotonic()
+    try:
+        while (now := time.monotonic()) < t0 + seconds:
+            due = int((now - t0) * rate_hz) + 1
+            for _ in range(due - report["asked"]):
+                session.get(selector, answered, timeout=1.0)
+                report["asked"] += 1
+            time.sleep(min(0.001, 1.0 / rate_hz))
+        time.sleep(1.0)  # the last replies
+    except KeyboardInterrupt:  # stopped with the mission (SIGINT): report what it did
+        pass
+    report["answered"] = answers[0]
+    report["ask_s"] = time.monotonic() - t0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("endpoint")
@@ -161,6 +187,8 @@ def main() -> None:
     parser.add_argument("--after", type=float, default=0.0, metavar="S", help="connect only after S s")
     parser.add_argument("--zid", help="the Zenoh session id to claim (default: a random one)")
     parser.add_argument("--flood", metavar="AGENT", help="only flood plan/AGENT as fast as possible")
+    parser.add_argument("--ask", metavar="KEY", help="only ask formation/RUN/KEY, --rate times a second")
+    parser.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="with --ask (default 1000)")
     args = parser.parse_args()
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
@@ -186,6 +214,11 @@ def main() -> None:
             t0 = time.monotonic()
             flood(session, args.run, args.flood, args.seconds, report)
             report["rate_per_s"] = report["sent"] / (time.monotonic() - t0)
+            _leave(session, report, args.report)
+            return
+        if args.ask:
+            report["asked"] = 0
+            ask(session, f"formation/{args.run}/{args.ask}", args.seconds, args.rate, report)
             _leave(session, report, args.report)
             return
         got: list[str] = []

@@ -164,12 +164,14 @@ def test_formation_pki_writes_the_routers_access_control_with_every_bound_sessio
 
     from common.acl import access_control
     from common.pki import ROUTER_CONFIG, Credentials, make_pki, session_id
+    from common.query_limits import query_limits
 
     agents = scn.load().agents.ids
     make_pki(tmp_path, agents, hosts=("zenoh",))
     config = json.loads((tmp_path / "router" / ROUTER_CONFIG).read_text())
     router = Credentials.of("router", tmp_path / "router")
-    assert set(config) == {"id", "mode", "listen", "scouting", "transport", "access_control"}
+    assert set(config) == {"id", "mode", "listen", "scouting", "transport", "access_control", "downsampling"}
+    assert config["downsampling"] == query_limits(agents)  # queries limited per client
     assert config["id"] == session_id(tmp_path / "router" / "router.pem") == router.session_id
     subjects = {s["id"]: s for s in config["access_control"]["subjects"]}
     assert set(subjects) == {"plant", "logger", "observer", *agents}

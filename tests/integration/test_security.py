@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -425,3 +426,51 @@ def test_a_session_holding_f2s_id_under_another_certificate_is_named_by_the_plan
     assert line in run.log("plant") and "start timeout: f2 never joined (" in run.log("plant"), run.log(
         "plant"
     )
+
+
+def test_a_query_flood_is_limited_per_source_in_zenoh_and_changes_nothing(
+    spawn, unhurried: Path, tmp_path: Path
+) -> None:
+    """Two sessions allowed to ask, each asking 1,000 times a second through the flight: a
+    viewer (the observer's certificate) asks the plant's ``scenario``, a compromised agent
+    (f3's certificate and bound id: in the deployment, not flying) asks the leader's
+    ``plans/leader``.  Zenoh's ingress limit (common/query_limits.py) lets through at most
+    one query per source per interval, so the plant answers the viewer at most 10 times a
+    second and the leader hears at most 20 of f3's queries a second (beside its neighbours'
+    own, which come on their own links); the flight equals a clean run to 1e-9."""
+    from common.query_limits import PLAN_QUERIES_HZ, SCENARIO_QUERIES_HZ
+
+    reports = {who: tmp_path / f"{who}.json" for who in ("observer", "f3")}
+    procs: list[subprocess.Popen] = []
+
+    def creds(who: str) -> list[str]:
+        own = pki_dir() / who
+        flags = ["--ca", str(own / "ca.pem"), "--cert", str(own / f"{who}.pem")]
+        flags += ["--key", str(own / f"{who}.key")]
+        return flags + (["--zid", session_id(own / f"{who}.pem")] if who != "observer" else [])
+
+    def attack(mission, port: int, run: str) -> None:
+        asks = {"observer": "scenario", "f3": "plans/leader?step=1"}
+        for who, report in reports.items():
+            cmd = [sys.executable, *ATTACKER, f"tls/127.0.0.1:{port}", run, "5", str(report)]
+            procs.append(subprocess.Popen([*cmd, *creds(who), "--ask", asks[who], "--rate", "1000"]))
+        _start_under_attack(port, run)
+
+    try:
+        run = spawn("peer", OVERRIDES, during=attack, scenario_file=unhurried)
+        for p in procs:
+            p.wait(60)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    viewer, agent = (json.loads(reports[who].read_text()) for who in ("observer", "f3"))
+    for outcome in (viewer, agent):
+        assert outcome["session"] and outcome["asked"] > 1000, outcome
+    # at most one per interval, the first of the run's intervals included
+    assert 0 < viewer["answered"] <= SCENARIO_QUERIES_HZ * viewer["ask_s"] + 1, viewer
+    heard = int(re.search(r"(\d+) queries of our plans heard", run.log("leader")).group(1))
+    genuine = sum(int(re.search(r"(\d+) plans asked for again", run.log(f)).group(1)) for f in ("f1", "f2"))
+    assert 0 < heard <= PLAN_QUERIES_HZ * agent["ask_s"] + 1 + genuine, (heard, genuine, agent)
+    _assert_clean(run, unhurried)

@@ -49,3 +49,26 @@ def test_an_unknown_key_or_a_bad_file_is_one_clear_error(tmp_path: Path) -> None
     bad.write_text("{ not json")
     with pytest.raises(ValueError, match="not a Zenoh config"):
         BusConfig(zenoh_file=str(bad)).zenoh_config()
+
+
+def test_queries_are_limited_per_source_by_peers_and_routers_never_by_a_client(
+    deployment_pki: Path,
+) -> None:
+    """A peer's and a router's links are each one source; a client's one link is its
+    router's, which carries every source's queries (and limits them itself)."""
+    from common.pki import Credentials
+    from common.query_limits import query_limits
+
+    creds = Credentials.of("f1", deployment_pki)
+    for mode, limited in (("peer", True), ("router", True), ("client", False)):
+        connect = ("tls/127.0.0.1:7447",) if mode == "client" else ()
+        conf = BusConfig(mode=mode, connect=connect, tls=creds).zenoh_config()
+        got = [
+            {k: v for k, v in item.items() if v is not None}
+            for item in json.loads(conf.get_json("downsampling"))
+        ]
+        assert got == (query_limits(creds.agents) if limited else []), mode
+    rules = query_limits(("leader", "f1"))[0]
+    assert rules["flows"] == ["ingress"] and rules["messages"] == ["query"]  # pushes never
+    keys = [r["key_expr"] for r in rules["rules"]]
+    assert keys == ["formation/*/scenario", "formation/*/plans/leader", "formation/*/plans/f1"]
