@@ -32,6 +32,7 @@ from common import scenario as scn
 from common.bus import add_bus_arguments
 from common.counters import Counters
 from common.errors import MissionAborted
+from common.history import SentHistory
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.plan import Plan
@@ -122,6 +123,10 @@ class AgentProcess:
         ctx.hold(ctx.session.declare_queryable(ctx.keys.plans_held(agent), self._on_plan_query))
         self.pub_control = ctx.publisher(ctx.keys.of(wire.Control, agent))
         self.pub_estimate = ctx.publisher(ctx.keys.of(wire.EstimateReport, agent))
+        self.history = SentHistory()
+        """What we put, for the recorder to ask again for what it missed (common/history.py)."""
+        for kind in (wire.PlanBroadcast, wire.Control, wire.EstimateReport):
+            ctx.serve_history(self.history, kind, agent)
         lk = scenario.links
         self.link = LossyLink(lk.drop_probability, lk.delay_ms, scenario.seed, agent)
         ctx.on_close(self.link.close)
@@ -254,7 +259,10 @@ class AgentProcess:
         control = wire.Control(
             self.agent, step, decision.control, res.solve_s, res.iterations, res.success, ahead
         )
-        self.link.put(self.sent.counting("control", self.pub_control.put), self.ctx.encode(control))
+        put = self.history.keeping(
+            "control", self.agent, step, self.sent.counting("control", self.pub_control.put)
+        )
+        self.link.put(put, self.ctx.encode(control))
         est = self.ctl.estimate
         t_s = step * self.ctx.scenario.time.dt_s
         for suspect in self.ctl.take_new_suspects():
@@ -270,7 +278,8 @@ class AgentProcess:
             self.agent, step, t_s, est.state, est.covariance_diag, est.innovation, suspects, sent
         )
         # for the record only: not on any critical path
-        self.sent.counting("estimate", self.pub_estimate.put)(self.ctx.encode(report))
+        put = self.sent.counting("estimate", self.pub_estimate.put)
+        self.history.keeping("estimate", self.agent, step, put)(self.ctx.encode(report))
         if not res.success:
             self.counts.add("fallbacks")
             self.log.warning("step %d: %s", step, res.status)
@@ -286,7 +295,8 @@ class AgentProcess:
             self._sent[(step, prior)] = payload
             for old in [k for k in self._sent if k[0] < step - KEEP_STEPS]:
                 del self._sent[old]
-        self.link.put(self.sent.counting("plan", self.pub_plan.put), payload)
+        put = self.sent.counting("plan", self.pub_plan.put)
+        self.link.put(put if prior else self.history.keeping("plan", self.agent, step, put), payload)
 
     # -- joining, resuming, handover ------------------------------------------------------
     def _announce_prior(self, m: wire.Measurement) -> None:
@@ -361,7 +371,13 @@ class AgentProcess:
         for source in missing:
             self.counts.add("plans_asked")
             key = self.ctx.keys.plans_held(source)
-            self.ctx.session.get(f"{key}?step={step}", self._on_plan_reply, timeout=ASK_TIMEOUT_S)
+            # both plans come on the one key: Zenoh's default consolidation would keep one
+            self.ctx.session.get(
+                f"{key}?step={step}",
+                self._on_plan_reply,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=ASK_TIMEOUT_S,
+            )
 
     def _on_plan_query(self, query: zenoh.Query) -> None:
         """A neighbour asks for what it needs at ``step``: our solved plan of step - 1 and

@@ -5,13 +5,16 @@ certificate common name (its identity, common/pki.py).  The rules are generated 
 the deployment's identities (``formation pki`` writes them to ``acl.json`` beside the
 certificates, so every process and the router load the same rules, never hand-copied):
 
-- plant: puts ``measurement/*``, ``truth/*``, ``event``; serves and answers ``scenario``;
+- plant: puts ``measurement/*``, ``truth/*``, ``event``; serves and answers ``scenario`` and
+  ``history/truth/*``, ``history/measurement/*`` (what it put, common/history.py);
   token ``alive/plant``; is sent ``control/*``.
 - agent X: puts ``plan/X``, ``control/X``, ``estimate/X``; tokens ``alive/X``, ``leader/X/<term>``,
   ``vote/X/<term>`` (its vacancy votes, common/succession.py);
-  asks ``scenario`` and ``plans/*``; serves and answers ``plans/X`` (the plans it holds); is sent
+  asks ``scenario`` and ``plans/*``; serves and answers ``plans/X`` (the plans it holds) and
+  ``history/*/X`` (what it put); is sent
   ``measurement/X``, ``plan/*``, ``event``.
-- logger: puts ``metrics``; token ``alive/logger``; asks ``scenario``; is sent everything.
+- logger: puts ``metrics``; token ``alive/logger``; asks ``scenario`` and ``history/**``; is
+  sent everything.
 - observer: token ``alive/observer``; asks ``scenario``; is sent everything.
 
 A single-session identity (every one but the observer, common/pki.py) is matched by its
@@ -120,14 +123,25 @@ def access_control(
         ]
         if ident == names.PLANT:
             ids.append(
-                rule(f"{ident}:scenario", ["declare_queryable", "reply"], "ingress", _keys("scenario"))
+                rule(
+                    f"{ident}:scenario",
+                    ["declare_queryable", "reply"],
+                    "ingress",
+                    _keys("scenario", "history/truth/*", "history/measurement/*"),
+                )
             )
         else:
             asks = _keys("scenario", *(("plans/*",) if ident in agents else ()))
+            asks += _keys("history/**") if ident == names.LOGGER else []  # what it missed
             ids.append(rule(f"{ident}:ask", ["query"], "ingress", asks))
         if ident in agents:  # its own plans, asked for again by a neighbour that lost one
             ids.append(
-                rule(f"{ident}:plans", ["declare_queryable", "reply"], "ingress", _keys(f"plans/{ident}"))
+                rule(
+                    f"{ident}:plans",
+                    ["declare_queryable", "reply"],
+                    "ingress",
+                    _keys(f"plans/{ident}", f"history/*/{ident}"),
+                )
             )
         policies.append({"rules": [r for r in ids if r is not None], "subjects": [ident]})
     subjects = [_subject(ident, session_ids) for ident in identities]

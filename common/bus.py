@@ -24,6 +24,7 @@ import zenoh
 
 from common.acl import access_control
 from common.errors import SetupError
+from common.history import history_key
 from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir, tls_config
 from common.query_limits import query_limits
 from common.succession import Claim, Vote
@@ -147,6 +148,11 @@ class Keys:
         of its own, not ``plan/f1``, since a queryable on the key a session publishes on
         cost every put about 0.4 ms a step (bench/mission.py)."""
         return f"{self.prefix}/plans/{agent}"
+
+    def history(self, kind: type, source: str) -> str:
+        """Where ``source`` answers for what it put of class ``kind`` (common/history.py;
+        ``source`` ``*``: every agent's, as the plant answers)."""
+        return history_key(self.prefix, KINDS.of(kind).name, source)
 
     def every(self, kind: type) -> str:
         """Every agent's messages of class ``kind`` (``control/*``)."""

@@ -23,6 +23,7 @@ from common import scenario as scn
 from common import wire
 from common.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
 from common.errors import USAGE_EXIT, SetupError
+from common.history import SentHistory
 from common.lifecycle import setup_logging, stop_on_signals
 from common.receiver import Receiver
 from common.scenario_cli import overrides_from_args
@@ -129,6 +130,14 @@ class ProcessContext:
 
     def publisher(self, key: str) -> zenoh.Publisher:
         return self.hold(self.session.declare_publisher(key))
+
+    def serve_history(self, history: SentHistory, kind: type, source: str) -> None:
+        """Answer for what ``history`` holds of ``source``'s messages of class ``kind``
+        (``source`` ``*``: every agent's) on ``history/<kind>/<source>``."""
+        name = wire.KINDS.of(kind).name
+        self.hold(
+            self.session.declare_queryable(self.keys.history(kind, source), lambda q: history.answer(q, name))
+        )
 
     def token(self, key: str) -> zenoh.LivelinessToken:
         return self.hold(self.session.liveliness().declare_token(key))

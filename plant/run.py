@@ -19,6 +19,7 @@ from common import names, wire
 from common.bus import DEFAULT_ENDPOINT, Impostor, add_bus_arguments, impostors
 from common.counters import Counters
 from common.errors import MissionAborted
+from common.history import SentHistory
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.presence import LINGER_S, Presence
@@ -113,6 +114,10 @@ class PlantProcess:
         self.pub_truth = {a: ctx.publisher(keys.of(wire.Truth, a)) for a in self.agents}
         self.pub_event = ctx.publisher(keys.event)
         self.sent = {kind: Counters() for kind in ("measurement", "truth", "event")}
+        self.history = SentHistory()
+        """What we put, for the recorder to ask again for what it missed (common/history.py)."""
+        for kind in (wire.Measurement, wire.Truth):
+            ctx.serve_history(self.history, kind, "*")
         """Per kind, messages put by source (an agent; the plant for events): the end event
         reports them (the logger's check)."""
         ctx.token(keys.alive(names.PLANT))
@@ -124,7 +129,7 @@ class PlantProcess:
         self.last_plans = LastPlans()
         self.step_s: list[float] = []
         self.overhead_s: list[float] = []
-        self._pending_truth: list[tuple[str, bytes]] = []  # of the step just flown, not yet sent
+        self._pending_truth: list[tuple[str, int, bytes]] = []  # of the step just flown, not yet sent
 
     def _presence_changed(self, name: str, arrived: bool) -> None:
         self.log.info("%s %s", name, "joined" if arrived else "left")
@@ -201,6 +206,7 @@ class PlantProcess:
                 a, k, self.plant.t_s, observed, measured[a], deadline_s, held_s, relative[a]
             )
             put = self.sent["measurement"].counting(a, self.pub_measurement[a].put)
+            put = self.history.keeping("measurement", a, k, put)
             self.link.put(put, self.ctx.encode(msg))
         published = time.monotonic()
         # the previous step's truth only after the measurements: the agents wait for those
@@ -243,6 +249,7 @@ class PlantProcess:
         self._pending_truth = [
             (
                 a,
+                k + 1,
                 self.ctx.encode(
                     wire.Truth(a, k + 1, self.plant.t_s, truth[a], self.plant.applied[a], a not in got)
                 ),
@@ -251,9 +258,10 @@ class PlantProcess:
         ]
 
     def _publish_truth(self) -> None:
-        for a, payload in self._pending_truth:
+        for a, step, payload in self._pending_truth:
             self.pub_truth[a].put(payload)
             self.sent["truth"].add(a)
+            self.history.keep("truth", a, step, payload)
         self._pending_truth = []
 
     def _announce_end(self, k: int, elapsed_s: float, cpu: CpuMeter) -> None:

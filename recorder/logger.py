@@ -16,20 +16,25 @@ import sys
 import threading
 import time
 from collections import Counter, defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import numpy as np
+import zenoh
 
 from common import names, wire
 from common import scenario as scn
 from common.bus import add_bus_arguments
 from common.errors import MissionAborted
+from common.history import format_steps, parse_steps
 from common.lifecycle import CpuMeter
 from common.liveliness import LiveSet
 from common.model import NU, NX, POSITION
 from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
+from common.receiver import Receiver
 from common.scenario_cli import add_scenario_arguments
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
 from recorder.flight_log import FlightLog, claim_run_dir, json_safe
@@ -38,6 +43,11 @@ from recorder.live_view import DEFAULT_PORT, LiveView
 from recorder.metrics import FlightRecord, flight_metrics
 from recorder.scene import TRAIL_STEPS, StepView
 from recorder.tables import rmse_table
+
+KEPT = ("truth", "measurement", "plan", "control", "estimate")
+"""The kinds whose senders keep what they put, by step, and answer for it (common/history.py)."""
+RECOVER_TIMEOUT_S = 2.0
+"""How long the logger waits for the senders' answers about what it missed (s)."""
 
 
 class Recorder:
@@ -66,6 +76,10 @@ class Recorder:
         self.received = 0
         self.got: dict[str, Counter[str]] = defaultdict(Counter)
         """Kind -> source (the agent of the stream; the plant for events) -> messages recorded."""
+        self.seen: dict[tuple[str, str], set[int]] = defaultdict(set)
+        """(kind, agent) -> the steps recorded of each stream a sender keeps (common/history.py)."""
+        self.recovered: dict[str, Counter[str]] = defaultdict(Counter)
+        """Kind -> agent -> messages recorded from the senders' histories, asked for at the end."""
         self._agent_sent: dict[str, dict[str, int]] = {}  # agent -> kind -> sent, its newest estimate's
         self._sent_step: dict[str, int] = {}
         """Messages recorded so far (the end waits for them to stop coming)."""
@@ -118,6 +132,8 @@ class Recorder:
         with self.lock:
             self.received += 1
             self.got[kind][getattr(msg, "agent", names.PLANT)] += 1
+            if kind in KEPT and not getattr(msg, "prior", False):
+                self.seen[(kind, msg.agent)].add(msg.step)
             if isinstance(msg, wire.Truth):
                 self._last_truth_step = max(self._last_truth_step, msg.step)
             if isinstance(msg, wire.Truth) and 1 <= msg.step <= steps:
@@ -171,8 +187,9 @@ class Recorder:
     def _message_record(self) -> dict[str, Any]:
         """``messages`` {kind: {source: {sent, recorded}}}: what each sender says it sent (the
         plant in its end event, an agent in its newest estimate) against what this logger
-        recorded; ``lost_messages`` {kind: {source: n}}: the shortfall, where there is one.
-        Call with the lock held."""
+        recorded; ``lost_messages`` {kind: {source: n}}: the shortfall, where there is one;
+        ``recovered_messages`` {kind: {source: n}}: of those recorded, what the senders'
+        histories answered with at the end (common/history.py).  Call with the lock held."""
         sent: dict[str, dict[str, int]] = defaultdict(dict)
         if self.end is not None:
             plant_sent = self.end.detail.get("sent", {})
@@ -193,7 +210,8 @@ class Recorder:
                 messages[kind][source] = {"sent": n_sent, "recorded": n_got}
                 if n_sent is not None and n_sent > n_got:
                     lost.setdefault(kind, {})[source] = n_sent - n_got
-        return {"messages": messages, "lost_messages": lost}
+        recovered = {k: dict(sorted(by.items())) for k, by in sorted(self.recovered.items())}
+        return {"messages": messages, "lost_messages": lost, "recovered_messages": recovered}
 
     def sync_if_due(self) -> None:
         """Flush and fsync the flight log once per simulated second of truth received.
@@ -228,6 +246,27 @@ class Recorder:
                 return
             seen = self.received
             time.sleep(quiet_s)
+
+    def missing(self, steps: int) -> dict[tuple[str, str], list[int]]:
+        """(kind, agent) -> the steps of a ``steps``-step flight not recorded, of each stream
+        its sender keeps: truth 1..steps, the rest 0..steps-1 (an agent that never sent a
+        step, having joined late or gone, simply has nothing to answer)."""
+        out: dict[tuple[str, str], list[int]] = {}
+        with self.lock:
+            for kind in KEPT:
+                first = 1 if kind == "truth" else 0
+                for agent in self.scenario.agents.ids:
+                    have = self.seen.get((kind, agent), set())
+                    gaps = [k for k in range(first, steps + first) if k not in have]
+                    if gaps:
+                        out[(kind, agent)] = gaps
+        return out
+
+    def record_recovered(self, msg: wire.Message) -> None:
+        """A message a sender's history answered with (Zenoh's thread): recorded, and counted."""
+        self.record(msg)
+        with self.lock:
+            self.recovered[wire.KINDS.of(type(msg)).name][getattr(msg, "agent", names.PLANT)] += 1
 
     def metrics(self, run: str) -> dict[str, Any]:
         """The metrics document of what was recorded (docs/protocol.md)."""
@@ -337,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
         build_parser(),
         lambda _a: names.LOGGER,
         lambda ctx, a: record_run(
-            ctx, Path(a.out), a.live_port if a.live else None, a.live_host, a.live_wait_s
+            ctx, Path(a.out), a.live_port if a.live else None, a.live_host, a.live_wait_s, a.miss_steps
         ),
         argv,
     )
@@ -349,11 +388,13 @@ def record_run(
     live_port: int | None = None,
     live_host: str = "127.0.0.1",
     live_wait_s: float = 0.0,
+    miss_steps: frozenset[int] = frozenset(),
 ) -> int:
     """The logger's process body: record until the end, then score and write the outputs;
     with ``live_port``, serve the flight to Foxglove as it flies (recorder/live_view.py), after
     waiting up to ``live_wait_s`` (s) for a viewer to subscribe before saying it is here
-    (the plant starts once it is)."""
+    (the plant starts once it is); ``miss_steps``: steps whose messages are lost on their
+    way in (fault injection, ``--miss-steps``)."""
     scenario, keys, log, run = ctx.scenario, ctx.keys, ctx.log, ctx.bus.run
     run_dir = claim_run_dir(out, run)
     if run_dir != out / run:
@@ -377,7 +418,8 @@ def record_run(
     receiver = ctx.receiver(rec.expect, rec.rejects)
     for kind in wire.KINDS:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
-        ctx.subscribe(key, receiver.callback(kind.cls, rec.record, rec.gate if kind.from_agent else None))
+        on_sample = receiver.callback(kind.cls, rec.record, rec.gate if kind.from_agent else None)
+        ctx.subscribe(key, on_sample if not miss_steps else _missing(on_sample, miss_steps))
     votes = LiveSet(
         ctx.session,
         keys.votes,
@@ -411,6 +453,7 @@ def record_run(
     in_flight, flown_s = cpu.summary(steps), time.process_time()  # the mission's share, before the files
     if rec.end is not None:
         rec.drain(rec.end.step)  # the last steps' messages may still be in flight behind the end
+        recover(ctx, rec, receiver, rec.end.step)
     feed.pump(final=True)
     doc = rec.metrics(run)
     write_outputs(run_dir, doc, rec)
@@ -425,6 +468,44 @@ def record_run(
         time.process_time() - flown_s,
     )
     return 0 if rec.end is not None else 1
+
+
+def recover(ctx: ProcessContext, rec: Recorder, receiver: Receiver, steps: int) -> None:
+    """Ask each sender for the steps of its streams the record is missing (common/history.py),
+    all at once, and record the answers through the same checks as a broadcast."""
+    gaps = rec.missing(steps)
+    if not gaps:
+        return
+    asked = sum(len(v) for v in gaps.values())
+    pending = []
+    for (kind, agent), missed in gaps.items():
+        cls = wire.KINDS.named(kind).cls
+        selector = f"{ctx.keys.history(cls, agent)}?steps={format_steps(missed)}"
+        # every reply comes on the one key asked: Zenoh's default consolidation keeps one
+        replies = ctx.session.get(
+            selector, consolidation=zenoh.ConsolidationMode.NONE, timeout=RECOVER_TIMEOUT_S
+        )
+        pending.append((cls, replies))
+    for cls, replies in pending:
+        for reply in replies:
+            if reply.ok is not None and (msg := receiver.take(reply.ok, cls, rec.gate)) is not None:
+                rec.record_recovered(msg)
+    got = sum(sum(by.values()) for by in rec.recovered.values())
+    ctx.log.info("asked the senders again for %d messages the record missed: %d came", asked, got)
+
+
+def _missing(
+    on_sample: Callable[[zenoh.Sample], None], steps: frozenset[int]
+) -> Callable[[zenoh.Sample], None]:
+    """``on_sample``, except that every message of ``steps`` is lost on its way in (fault
+    injection: what recovery from the senders' histories is tested against)."""
+
+    def lossy(sample: zenoh.Sample) -> None:
+        body = msgpack.unpackb(sample.payload.to_bytes())
+        if not (isinstance(body, dict) and body.get("step") in steps):
+            on_sample(sample)
+
+    return lossy
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -449,8 +530,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="with --live: wait this long (s) for a viewer before the mission may start",
     )
+    parser.add_argument(
+        "--miss-steps",
+        type=_step_set,
+        default=frozenset(),
+        metavar="STEPS",
+        help="fault injection: lose every message of these steps on its way in (45-47,111)",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
+
+
+def _step_set(text: str) -> frozenset[int]:
+    steps = parse_steps(text)
+    if not steps:
+        raise argparse.ArgumentTypeError(f"not steps like 45-47,111: {text!r}")
+    return frozenset(steps)
 
 
 if __name__ == "__main__":

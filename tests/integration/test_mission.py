@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import msgpack
@@ -27,6 +28,7 @@ from common.pki import Credentials, pki_dir
 from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import Mission, free_port, mission_commands
+from recorder.flight_log import read_log
 from tests.integration.conftest import kill_at_step, observer, signal_at_step
 
 pytestmark = pytest.mark.integration
@@ -35,6 +37,9 @@ CASES = [
     ("peer", "none", ()),
     ("router", "both", ("--seed", "7")),
 ]
+MISSED = "10-14,30"
+"""In the router case the logger loses every message of these steps on its way in
+(``--miss-steps``) and asks the senders' histories for them at the end (common/history.py)."""
 
 
 def _no_survivors(run) -> None:
@@ -47,7 +52,8 @@ def _no_survivors(run) -> None:
 def test_lockstep_mission_equals_single_process(
     spawn, unhurried: Path, topology: str, noise: str, extra: tuple
 ) -> None:
-    run = spawn(topology, ("--noise", noise, *extra), scenario_file=unhurried)
+    missing = {"logger": ("--miss-steps", MISSED)} if topology == "router" else None
+    run = spawn(topology, ("--noise", noise, *extra), scenario_file=unhurried, extra_args=missing)
     assert all(code == 0 for name, code in run.codes.items() if name != "router"), run.codes
     _no_survivors(run)
     scenario = scn.load(
@@ -72,6 +78,13 @@ def test_lockstep_mission_equals_single_process(
     for agent in scenario.agents.ids:  # a prior plan, then one a step
         assert doc["messages"]["plan"][agent] == {"sent": 201, "recorded": 201}, agent
     assert doc["messages"]["event"]["plant"] == {"sent": 2, "recorded": 2}  # start, end
+    # what the logger lost on the way in, each sender's history answered for, through the router
+    kept = ("control", "estimate", "measurement", "plan", "truth")
+    recovered = {k: dict.fromkeys(scenario.agents.ids, 6) for k in kept} if missing else {}
+    assert doc["recovered_messages"] == recovered
+    topics = Counter(topic for topic, _, _ in read_log(run.run_dir / "flight.mcap").messages)
+    for agent in scenario.agents.ids:
+        assert [topics[f"/{k}/{agent}"] for k in kept] == [200, 200, 200, 201, 200], agent
     # every process says what it cost a step (bench/mission.py reads it); the logger's is its
     # flight's, its files written after the end are logged apart
     cpu = CpuMeter.per_process(run.run_dir / "logs")
