@@ -32,8 +32,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
+## one worker per core (pytest-xdist): the tests hold whatever the load, so the suite may be its own
+TEST_WORKERS ?= 2
 test: lint
-	$(VENV)/bin/pytest
+	$(VENV)/bin/pytest -n $(TEST_WORKERS)
 
 bench: $(STAMP)
 	$(PY) -m bench.ocp
