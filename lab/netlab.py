@@ -8,8 +8,9 @@ It re-runs itself inside ``unshare --user --map-root-user --net --mount --pid --
 per host (``plant``, holding the plant and the logger, and one per agent), each with one
 veth onto the bridge and an address 10.77.0.N/24, and starts each process of the mission
 on its host with the ordinary commands (``python -m agents.run --id leader ...``) over
-mutual TLS.  ``--cut f2:3:2`` takes f2's link down 3 s after the start for 2 s (a
-partition that heals); ``--forever leader:3`` cuts the leader's link for good; ``--link '*:10:0.05'`` gives
+mutual TLS.  ``--cut f2:3:2`` takes f2's link down 3 s after the flight's first step for
+2 s (a partition that heals); ``--forever leader:3`` cuts the leader's link for good
+(``--forever f2:0``: at the launch, before anything has joined); ``--link '*:10:0.05'`` gives
 every agent's link 10 ms of delay and 5 % loss each way from the start.  Each host's link
 runs through a userspace emulator (lab/link.py: this kernel has no netem).  When the
 mission ends (or on any error) every process is stopped and the namespaces go with the
@@ -67,8 +68,11 @@ class LinkSpec:
 
 @dataclass(frozen=True)
 class Cut:
-    """Host ``host``'s link goes down ``at_s`` (s) after the mission's processes start, for
-    ``for_s`` (s; None: for good)."""
+    """Host ``host``'s link goes down ``at_s`` (s) after the flight's first step, for
+    ``for_s`` (s; None: for good); ``at_s`` 0: at the launch, before anything has joined
+    (a host cut before the start).  Timed from the first step, not the launch, since a
+    loaded machine can take longer than a few seconds to start the processes: a cut timed
+    from the launch would then fall before the flight it is meant to cut."""
 
     host: str
     at_s: float
@@ -197,9 +201,11 @@ def run_inside(args: argparse.Namespace) -> int:
     make_pki(pki, agents, hosts=tuple(hosts.values()))
     extra = (*(("--scenario", args.scenario) if args.scenario else ()), *args.plant_args)
     specs = lab_specs(agents, hosts, out, pki, extra, args.lease_ms)
+    # (clock, s on that clock, host, up): "launch" for a cut at 0 and its heal, else "flight"
     events = sorted(
-        [(c.at_s, c.host, False) for c in args.cuts]
-        + [(c.at_s + c.for_s, c.host, True) for c in args.cuts if c.for_s is not None],
+        [(_clock(c), c.at_s, c.host, False) for c in args.cuts]
+        + [(_clock(c), c.at_s + c.for_s, c.host, True) for c in args.cuts if c.for_s is not None],
+        key=lambda e: (e[0] != "launch", e[1]),
     )
     log: list[dict] = []
     mission = Mission(specs, out / "lab" / "logs", PORT, hub_host=hosts["plant"])
@@ -212,16 +218,21 @@ def run_inside(args: argparse.Namespace) -> int:
                 if name not in exited and proc.poll() is not None:
                     exited[name] = round(time.monotonic() - t0, 3)
 
+        flight_t0: float | None = None
         while any(mission.procs[n].poll() is None for n in ("plant", "logger")):
             note_exits()
             now = time.monotonic() - t0
-            while events and events[0][0] <= now:
-                _, host, up = events.pop(0)
+            if flight_t0 is None and _flight_started(out / "lab" / "logs" / "plant.log"):
+                flight_t0 = time.monotonic()
+            clocks = {"launch": now, "flight": None if flight_t0 is None else time.monotonic() - flight_t0}
+            while events and (on := clocks[events[0][0]]) is not None and events[0][1] <= on:
+                _, _, host, up = events.pop(0)
                 set_link(links, host, up)
                 # wall time too: the processes' logs are stamped with it
                 log.append(
                     {
                         "t_s": round(now, 3),
+                        "flight_s": None if clocks["flight"] is None else round(clocks["flight"], 3),
                         "wall_s": time.time(),
                         "host": host,
                         "link": "up" if up else "down",
@@ -247,6 +258,18 @@ def run_inside(args: argparse.Namespace) -> int:
     )
     print(json.dumps(codes))
     return 0 if codes.get("plant") == 0 and codes.get("logger") == 0 else 1
+
+
+def _clock(cut: Cut) -> str:
+    return "launch" if cut.at_s == 0 else "flight"
+
+
+def _flight_started(plant_log: Path) -> bool:
+    """Whether the plant has logged its first step's ``start:`` line."""
+    try:
+        return " plant INFO start: " in plant_log.read_text(errors="replace")
+    except OSError:
+        return False
 
 
 def main(argv: list[str] | None = None) -> int:
