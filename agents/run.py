@@ -32,7 +32,7 @@ from common import scenario as scn
 from common.bus import add_bus_arguments
 from common.counters import Counters
 from common.errors import MissionAborted
-from common.history import SentHistory
+from common.history import SentHistory, steps_arg
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.plan import Plan
@@ -526,7 +526,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_bus_arguments(parser)
     parser.add_argument(
         "--fail-solves",
-        type=parse_steps,
+        type=steps_arg,
         default=frozenset(),
         metavar="STEPS",
         help="fault injection: treat the solves of these steps as failed, e.g. 50-52,80",
@@ -558,18 +558,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
-
-
-def parse_steps(text: str) -> frozenset[int]:
-    """``"50-52,80"`` -> {50, 51, 52, 80}."""
-    steps: set[int] = set()
-    try:
-        for part in filter(None, text.split(",")):
-            lo, _, hi = part.partition("-")
-            steps.update(range(int(lo), int(hi or lo) + 1))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a list of steps like 50-52,80: {text!r}") from None
-    return frozenset(steps)
 
 
 if __name__ == "__main__":

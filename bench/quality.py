@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.run import parse_steps
 from common import scenario as scn
+from common.history import steps_arg
 from common.model import PHI, POSITION
 from common.scenario_cli import setting
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--seeds", type=parse_steps, default=frozenset(range(10)), help="e.g. 0-9 or 20-39")
+    parser.add_argument("--seeds", type=steps_arg, default=frozenset(range(10)), help="e.g. 0-9 or 20-39")
     parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS), default=sorted(SCENARIOS))
     parser.add_argument("--noise", nargs="+", choices=NOISE, default=list(NOISE))
     parser.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(ESTIMATORS))

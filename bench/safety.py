@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.run import parse_steps
 from bench.quality import NOISE, SCENARIOS, band, fly_grid
 from common import scenario as scn
+from common.history import steps_arg
 from common.model import POSITION
 from common.scenario_cli import setting, setting_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--seeds", type=parse_steps, default=frozenset(range(10)), help="e.g. 0-9 or 0-39")
+    parser.add_argument("--seeds", type=steps_arg, default=frozenset(range(10)), help="e.g. 0-9 or 0-39")
     parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS), default=["paper"])
     parser.add_argument("--noise", nargs="+", choices=NOISE, default=list(NOISE))
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (the machine has 2 cores)")

@@ -17,6 +17,7 @@ Kept: the plant's ``truth`` and ``measurement`` of each agent, an agent's ``cont
 
 from __future__ import annotations
 
+import argparse
 import threading
 from collections.abc import Callable, Iterable
 
@@ -89,6 +90,15 @@ def parse_steps(text: str) -> list[int]:
             return []
         steps.extend(range(lo, hi + 1))
     return steps
+
+
+def steps_arg(text: str) -> frozenset[int]:
+    """The steps of a command-line flag (``--fail-solves 50-52,80``), as :func:`parse_steps`
+    reads them; anything else is one line for argparse."""
+    steps = parse_steps(text)
+    if not steps:
+        raise argparse.ArgumentTypeError(f"not a list of steps like 50-52,80: {text!r}")
+    return frozenset(steps)
 
 
 def format_steps(steps: Iterable[int]) -> str:

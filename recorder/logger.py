@@ -28,7 +28,7 @@ from common import names, wire
 from common import scenario as scn
 from common.bus import add_bus_arguments
 from common.errors import MissionAborted
-from common.history import format_steps, parse_steps
+from common.history import format_steps, steps_arg
 from common.lifecycle import CpuMeter
 from common.liveliness import LiveSet
 from common.model import NU, NX, POSITION
@@ -532,20 +532,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--miss-steps",
-        type=_step_set,
+        type=steps_arg,
         default=frozenset(),
         metavar="STEPS",
         help="fault injection: lose every message of these steps on its way in (45-47,111)",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
-
-
-def _step_set(text: str) -> frozenset[int]:
-    steps = parse_steps(text)
-    if not steps:
-        raise argparse.ArgumentTypeError(f"not steps like 45-47,111: {text!r}")
-    return frozenset(steps)
 
 
 if __name__ == "__main__":

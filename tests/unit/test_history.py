@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import logging
 
 import pytest
@@ -9,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from common import scenario as scn
-from common.history import MAX_ASKED, SentHistory, format_steps, parse_steps
+from common.history import MAX_ASKED, SentHistory, format_steps, parse_steps, steps_arg
 from recorder.logger import KEPT, Recorder
 
 
@@ -76,3 +77,10 @@ def test_the_recorder_asks_for_every_step_it_has_not_recorded_of_each_kept_strea
     assert len(gaps) == len(KEPT) * len(scenario.agents.ids) - 1
     assert all(steps == [3, 4] for steps in gaps.values())
     assert rec.missing(12)[("truth", "leader")] == [3, 4, 11, 12]  # truth is of steps 1..K
+
+
+def test_a_flag_of_steps_reads_the_same_syntax_and_refuses_the_rest_in_one_line() -> None:
+    assert steps_arg("50-52,80") == frozenset({50, 51, 52, 80})
+    for text in ("", "x", "3-1", "5,"):
+        with pytest.raises(argparse.ArgumentTypeError, match="not a list of steps like 50-52,80"):
+            steps_arg(text)
