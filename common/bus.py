@@ -24,7 +24,6 @@ import zenoh
 
 from common.acl import access_control
 from common.errors import SetupError
-from common.history import history_key
 from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir, tls_config
 from common.query_limits import query_limits
 from common.succession import Claim, Vote
@@ -152,7 +151,7 @@ class Keys:
     def history(self, kind: type, source: str) -> str:
         """Where ``source`` answers for what it put of class ``kind`` (common/history.py;
         ``source`` ``*``: every agent's, as the plant answers)."""
-        return history_key(self.prefix, KINDS.of(kind).name, source)
+        return f"{self.prefix}/history/{KINDS.of(kind).name}/{source}"
 
     def every(self, kind: type) -> str:
         """Every agent's messages of class ``kind`` (``control/*``)."""

@@ -72,11 +72,6 @@ class SentHistory:
             query.reply(query.key_expr, payload)
 
 
-def history_key(prefix: str, kind: str, source: str) -> str:
-    """``formation/<run>/history/<kind>/<source>`` (``source`` may be ``*``)."""
-    return f"{prefix}/history/{kind}/{source}"
-
-
 def parse_steps(text: str) -> list[int]:
     """``"45-47,111"`` -> [45, 46, 47, 111]; anything else (not ASCII digits, a reversed
     range, more than :data:`MAX_ASKED` steps) -> [] (a question no one answers)."""

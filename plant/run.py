@@ -114,12 +114,12 @@ class PlantProcess:
         self.pub_truth = {a: ctx.publisher(keys.of(wire.Truth, a)) for a in self.agents}
         self.pub_event = ctx.publisher(keys.event)
         self.sent = {kind: Counters() for kind in ("measurement", "truth", "event")}
+        """Per kind, messages put by source (an agent; the plant for events): the end event
+        reports them (the logger's check)."""
         self.history = SentHistory()
         """What we put, for the recorder to ask again for what it missed (common/history.py)."""
         for kind in (wire.Measurement, wire.Truth):
             ctx.serve_history(self.history, kind, "*")
-        """Per kind, messages put by source (an agent; the plant for events): the end event
-        reports them (the logger's check)."""
         ctx.token(keys.alive(names.PLANT))
         self.plant = Plant(scenario)
         self.misses = dict.fromkeys(self.agents, 0)
