@@ -486,12 +486,27 @@ def recover(ctx: ProcessContext, rec: Recorder, receiver: Receiver, steps: int) 
             selector, consolidation=zenoh.ConsolidationMode.NONE, timeout=RECOVER_TIMEOUT_S
         )
         pending.append((cls, replies))
+    # an answer whose broadcast came in meanwhile (a late one) is refused as a duplicate, as
+    # it should be, but it is no bad message: only the answers' other refusals are counted
+    answers = _AnswerRejects(rec.rejects)
+    taker = Receiver(receiver.keys, receiver.expect, answers)
     for cls, replies in pending:
         for reply in replies:
-            if reply.ok is not None and (msg := receiver.take(reply.ok, cls, rec.gate)) is not None:
+            if reply.ok is not None and (msg := taker.take(reply.ok, cls, rec.gate)) is not None:
                 rec.record_recovered(msg)
     got = sum(sum(by.values()) for by in rec.recovered.values())
     ctx.log.info("asked the senders again for %d messages the record missed: %d came", asked, got)
+
+
+class _AnswerRejects:
+    """The logger's RejectCounter for the senders' answers, less their duplicates."""
+
+    def __init__(self, rejects: wire.RejectCounter) -> None:
+        self._rejects = rejects
+
+    def reject(self, where: str, error: wire.WireError) -> None:
+        if error.reason != "duplicate":
+            self._rejects.reject(where, error)
 
 
 def _missing(
