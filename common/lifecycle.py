@@ -75,3 +75,13 @@ def stop_on_signals() -> threading.Event:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
+
+
+def ignore_stop_signals() -> None:
+    """For a process whose work is done and whose sessions are closed: a SIGINT or SIGTERM
+    from now on is met by the exit already under way.  Python's finalisation puts the
+    default action back for a signal it handles, so a SIGTERM in the last moments (Compose
+    stopping everything as the logger exits) killed a finished agent with -15; an ignored
+    signal stays ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)

@@ -24,7 +24,7 @@ from common import wire
 from common.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
 from common.errors import USAGE_EXIT, SetupError
 from common.history import SentHistory
-from common.lifecycle import setup_logging, stop_on_signals
+from common.lifecycle import ignore_stop_signals, setup_logging, stop_on_signals
 from common.receiver import Receiver
 from common.scenario_cli import overrides_from_args
 from common.scenario_service import fetch_scenario, new_run_nonce
@@ -94,7 +94,9 @@ def process_main(
             check=None if check is None else (lambda scenario: check(args, scenario)),
         )
 
-    return cli_exit_code(prog, start)
+    code = cli_exit_code(prog, start)
+    ignore_stop_signals()
+    return code
 
 
 @dataclass
