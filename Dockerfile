@@ -21,5 +21,11 @@ COPY scenarios /app/scenarios
 WORKDIR /app
 # the scenarios beside the package, where common.scenario looks for paper.toml
 RUN ln -s /app/scenarios "$(/opt/venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/scenarios"
+# the user every command runs as (mission/container.py picks it, then drops root)
+RUN groupadd --gid 10001 formation \
+ && useradd --uid 10001 --gid 10001 --no-create-home --home-dir /nonexistent --shell /usr/sbin/nologin formation
 ENV PATH="/opt/venv/bin:${PATH}" PYTHONUNBUFFERED=1
+# Started as root only to hand /pki (the pki service's) and /runs to that user; the command
+# itself never runs as root
+ENTRYPOINT ["formation-entrypoint"]
 CMD ["formation", "--help"]

@@ -12,7 +12,7 @@ x-role: &role
     pki:
       condition: service_completed_successfully
     zenoh:
-      condition: service_started
+      condition: service_healthy
 
 services:
   pki:
@@ -33,6 +33,12 @@ services:
     volumes:
       - ./pki/router:/pki:ro
     command: ["-c", "/pki/router.json5"]
+    healthcheck:
+      test: ["CMD-SHELL", "nc -z 127.0.0.1 7447 || python3 -c \"import socket; socket.create_connection(('127.0.0.1', 7447), 2)\""]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+      start_period: 30s
 
   plant:
     <<: *role

@@ -26,6 +26,28 @@ AFTER_PKI = [
 ]
 
 
+ROUTER_HEALTHCHECK = [
+    "CMD-SHELL",
+    "nc -z 127.0.0.1 7447 || python3 -c \"import socket; socket.create_connection(('127.0.0.1', 7447), 2)\"",
+]
+"""The router is healthy once its port takes a connection: busybox's ``nc`` in the official
+image (Alpine), Python in an image built on ours (the stand-in); a probe is a TCP connect
+only, the TLS handshake never begins."""
+
+
+def router_health() -> list[str]:
+    """The zenoh service's healthcheck: a probe every 2 s (the services start at the first
+    that holds), failures counted only after 30 s of start."""
+    return [
+        "    healthcheck:",
+        f"      test: {json.dumps(ROUTER_HEALTHCHECK)}",
+        "      interval: 2s",
+        "      timeout: 3s",
+        "      retries: 15",
+        "      start_period: 30s",
+    ]
+
+
 def own_pki(identity: str) -> str:
     """The volume of ``identity``'s own certificates' directory (common/pki.py), read-only."""
     return f"./pki/{identity}:{PKI_IN_CONTAINER}:ro"
@@ -86,7 +108,7 @@ def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), r
         "  build: .",
         *AFTER_PKI,
         "    zenoh:",
-        "      condition: service_started",
+        "      condition: service_healthy",
         "",
         "services:",
         f"  {PKI_SERVICE}:",
@@ -107,6 +129,7 @@ def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), r
         "    volumes:",
         f"      - {own_pki(names.ROUTER)}",
         f"    command: {json.dumps(router_cmd)}",
+        *router_health(),
     ]
     for spec in specs:
         if spec.name == names.ROUTER:

@@ -75,8 +75,29 @@ def test_roles_mount_scenario_read_only_and_runs_volume(compose: dict) -> None:
         if name in ("zenoh", "pki"):
             continue
         assert "./scenarios:/scenarios:ro" in svc["volumes"] and "runs:/runs" in svc["volumes"]
-        assert svc["depends_on"] == after_pki | {"zenoh": {"condition": "service_started"}}
+        assert svc["depends_on"] == after_pki | {"zenoh": {"condition": "service_healthy"}}
     assert compose["services"]["zenoh"]["depends_on"] == after_pki
+
+
+@pytest.mark.parametrize("listening", [True, False])
+def test_the_routers_healthcheck_holds_exactly_while_its_port_takes_connections(
+    compose: dict, listening: bool
+) -> None:
+    """The probe as the engine runs it (``CMD-SHELL``: ``/bin/sh -c``), on a free port in
+    place of 7447; without busybox's nc here it takes its Python branch, the stand-in's."""
+    import socket
+
+    kind, probe = compose["services"]["zenoh"]["healthcheck"]["test"]
+    assert kind == "CMD-SHELL" and probe.count("7447") == 2
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        port = server.getsockname()[1]
+        if listening:
+            server.listen()
+        else:
+            server.close()
+        done = subprocess.run(["sh", "-c", probe.replace("7447", str(port))], capture_output=True, timeout=30)
+    assert (done.returncode == 0) == listening, done
 
 
 def test_the_pki_service_makes_every_directory_the_others_mount(compose: dict, tmp_path: Path) -> None:
@@ -120,6 +141,11 @@ def test_the_image_ships_the_package_and_its_runtime_dependencies_only() -> None
     assert "pip install --no-cache-dir --quiet ." in text and "[dev]" not in text
     assert text.count("FROM ") == 2 and "COPY --from=build /opt/venv /opt/venv" in text
     assert "COPY scenarios /app/scenarios" in text
+    # every command goes through the entrypoint, which drops root (tests/unit/test_container.py)
+    from mission.container import IMAGE_UID
+
+    assert 'ENTRYPOINT ["formation-entrypoint"]' in text
+    assert f"useradd --uid {IMAGE_UID} --gid {IMAGE_UID}" in text and f"groupadd --gid {IMAGE_UID}" in text
     ignored = set((ROOT / ".dockerignore").read_text().split())
     assert {".venv", "runs", "pki", ".git"} <= ignored
 
