@@ -12,7 +12,7 @@ x-role: &role
     pki:
       condition: service_completed_successfully
     zenoh:
-      condition: service_healthy
+      condition: service_started
 
 services:
   pki:

@@ -32,7 +32,8 @@ ROUTER_HEALTHCHECK = [
 ]
 """The router is healthy once its port takes a connection: busybox's ``nc`` in the official
 image (Alpine), Python in an image built on ours (the stand-in); a probe is a TCP connect
-only, the TLS handshake never begins."""
+only, the TLS handshake never begins.  For ``docker compose ps`` and ``up --wait``; the
+mission services do not wait on it (see the role's ``depends_on``)."""
 
 
 def router_health() -> list[str]:
@@ -108,7 +109,9 @@ def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), r
         "  build: .",
         *AFTER_PKI,
         "    zenoh:",
-        "      condition: service_healthy",
+        # not service_healthy: podman without systemd never runs a healthcheck, so Compose
+        # would wait for ever; each process waits for the router itself (60 s, one line)
+        "      condition: service_started",
         "",
         "services:",
         f"  {PKI_SERVICE}:",

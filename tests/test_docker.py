@@ -75,7 +75,7 @@ def test_roles_mount_scenario_read_only_and_runs_volume(compose: dict) -> None:
         if name in ("zenoh", "pki"):
             continue
         assert "./scenarios:/scenarios:ro" in svc["volumes"] and "runs:/runs" in svc["volumes"]
-        assert svc["depends_on"] == after_pki | {"zenoh": {"condition": "service_healthy"}}
+        assert svc["depends_on"] == after_pki | {"zenoh": {"condition": "service_started"}}
     assert compose["services"]["zenoh"]["depends_on"] == after_pki
 
 
