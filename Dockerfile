@@ -10,10 +10,12 @@ COPY plant ./plant
 COPY recorder ./recorder
 COPY mission ./mission
 COPY lab ./lab
+COPY docker/slim_venv.py /tmp/
 RUN python -m venv /opt/venv \
  && /opt/venv/bin/pip install --no-cache-dir --quiet --upgrade pip \
  && /opt/venv/bin/pip install --no-cache-dir --quiet . \
- && find /opt/venv -name __pycache__ -prune -exec rm -rf {} +
+ && find /opt/venv -name __pycache__ -prune -exec rm -rf {} + \
+ && python /tmp/slim_venv.py /opt/venv
 
 FROM python:3.11-slim
 COPY --from=build /opt/venv /opt/venv
