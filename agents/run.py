@@ -44,6 +44,12 @@ from common.succession import Claim, Vote
 MEASUREMENT_QUEUE = 64
 ASK_TIMEOUT_S = 1.0
 """How long an answer to a plan asked for again is awaited (s)."""
+ON_THE_STEP = zenoh.CongestionControl.DROP
+"""How a query for plans, and its answer, meet a full transmission queue: dropped after
+the transport's wait_before_drop (1 ms).  Zenoh sends queries and replies with Block by
+default, which waits up to wait_before_close (5 s) for room: the question is asked on the
+step's own thread, so a queue filled towards a neighbour gone silent would hold the step.
+A dropped question is a plan flown without, as one lost on the way."""
 PLANS_AHEAD = MEASUREMENT_QUEUE
 """Steps a neighbour's plan may be ahead of our newest measurement: one in lockstep, more
 in real time when our reading of the plant's link lags (a stall), never more than the
@@ -377,6 +383,7 @@ class AgentProcess:
                 self._on_plan_reply,
                 consolidation=zenoh.ConsolidationMode.NONE,
                 timeout=ASK_TIMEOUT_S,
+                congestion_control=ON_THE_STEP,
             )
 
     def _on_plan_query(self, query: zenoh.Query) -> None:
@@ -390,7 +397,7 @@ class AgentProcess:
         with self._sent_lock:
             payloads = [self._sent.get((step - 1, False)), self._sent.get((step, True))]
         for payload in filter(None, payloads):
-            query.reply(query.key_expr, payload)
+            query.reply(query.key_expr, payload, congestion_control=ON_THE_STEP)
 
     def _on_plan_reply(self, reply: zenoh.Reply) -> None:
         if reply.ok is not None and self._on_plan(reply.ok):

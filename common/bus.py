@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import json
 import logging
+import os
 import socket
 import time
 from collections.abc import Callable, Iterator
@@ -239,6 +240,18 @@ def direct(callback: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
     return zenoh.handlers.Callback(callback, indirect=False)
 
 
+ZENOH_RUNTIME = "(rx: (worker_threads: 4), tx: (worker_threads: 2), net: (worker_threads: 2))"
+"""Zenoh's thread pools (its ``ZENOH_RUNTIME`` variable; one set in the environment wins):
+twice its defaults of 2 receiving, 1 sending and 1 network thread.  With the defaults, a
+peer whose link to f2 closed on lease expiry while f2 was cut off heard nothing from
+anyone (no Python thread busy, the main loop waiting for a measurement the plant had
+sent) until about 1 s after f2's link was back: the network lab's 20 cuts of f2 in real
+time cost the leader about 40 fail-safe ticks in 6 of 8 flights; with these, 0-2 ticks in
+5 of 5 (docs/reliability.md).  Suspected, not seen (py-spy cannot unwind Zenoh's library):
+the close runs on one of these threads and waits on the unreachable socket (10 s
+SO_LINGER in zenoh-link-tls).  Read once, when the first session opens."""
+
+
 @contextlib.contextmanager
 def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
     """A Zenoh session for a ``with`` block, always closed at its end.
@@ -248,6 +261,7 @@ def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
     that times out (a link too lossy to say goodbye on) is one warning, not a traceback:
     the process is leaving anyway.
     """
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     try:
         session = zenoh.open(config.zenoh_config())
     except zenoh.ZError as exc:

@@ -72,3 +72,43 @@ def test_queries_are_limited_per_source_by_peers_and_routers_never_by_a_client(
     assert rules["flows"] == ["ingress"] and rules["messages"] == ["query"]  # pushes never
     keys = [r["key_expr"] for r in rules["rules"]]
     assert keys == ["formation/*/scenario", "formation/*/plans/leader", "formation/*/plans/f1"]
+
+
+_POOLS = """
+import collections, os, sys, time
+from common.bus import BusConfig, open_session
+port = sys.argv[1]
+listen = BusConfig(mode="peer", connect=(), listen=(f"tcp/127.0.0.1:{port}",), run="pools")
+dial = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run="pools")
+with open_session(listen), open_session(dial):
+    time.sleep(0.5)
+    names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
+    pools = collections.Counter(n.rstrip("0123456789-") for n in names)
+    print(pools["rx"], pools["tx"])
+"""
+
+
+@pytest.mark.parametrize(("env", "expected"), [(None, "4 2"), ("(rx: (worker_threads: 3))", "3 1")])
+def test_zenohs_thread_pools_are_ours_unless_the_environment_sets_them(
+    env: str | None, expected: str
+) -> None:
+    """Two linked sessions in a fresh interpreter (Zenoh's pools are made once a process):
+    4 receiving and 2 sending threads (common.bus.ZENOH_RUNTIME), or what ZENOH_RUNTIME says."""
+    import os
+    import subprocess
+    import sys
+
+    from mission.launcher import free_port
+
+    environ = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if env is not None:
+        environ["ZENOH_RUNTIME"] = env
+    done = subprocess.run(
+        [sys.executable, "-c", _POOLS, str(free_port())],
+        env=environ,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == expected
