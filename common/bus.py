@@ -246,8 +246,8 @@ twice its defaults of 2 receiving, 1 sending and 1 network thread.  With the def
 peer whose link to f2 closed on lease expiry while f2 was cut off heard nothing from
 anyone (no Python thread busy, the main loop waiting for a measurement the plant had
 sent) until about 1 s after f2's link was back: the network lab's 20 cuts of f2 in real
-time cost the leader about 40 fail-safe ticks in 6 of 8 flights; with these, 0-2 ticks in
-5 of 5 (docs/reliability.md).  Suspected, not seen (py-spy cannot unwind Zenoh's library):
+time cost the leader 40 fail-safe ticks or more in 6 of 7 flights; with these, 0-2 ticks in
+8 of 8 (docs/reliability.md).  Suspected, not seen (py-spy cannot unwind Zenoh's library):
 the close runs on one of these threads and waits on the unreachable socket (10 s
 SO_LINGER in zenoh-link-tls).  Read once, when the first session opens."""
 
