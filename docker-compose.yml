@@ -30,6 +30,8 @@ services:
       pki:
         condition: service_completed_successfully
     restart: on-failure
+    environment:
+      ZENOH_RUNTIME: "(rx: (worker_threads: 4), tx: (worker_threads: 2), net: (worker_threads: 2))"
     volumes:
       - ./pki/router:/pki:ro
     command: ["-c", "/pki/router.json5"]

@@ -9,6 +9,7 @@ import json
 from importlib.metadata import version
 
 from common import names
+from common.bus import ZENOH_RUNTIME
 from common.pki import ROUTER_CONFIG, ROUTER_MOUNT
 from mission.launcher import host_commands, hosts_of, mission_commands
 
@@ -129,6 +130,9 @@ def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), r
         # an engine that starts it before the pki service has written its config (podman-
         # compose 1.0 keeps the order of depends_on, not its conditions) gets it back up
         "    restart: on-failure",
+        # the thread pools every process of ours opens its sessions with (common/bus.py)
+        "    environment:",
+        f"      ZENOH_RUNTIME: {json.dumps(ZENOH_RUNTIME)}",
         "    volumes:",
         f"      - {own_pki(names.ROUTER)}",
         f"    command: {json.dumps(router_cmd)}",

@@ -64,9 +64,13 @@ def test_every_command_is_a_real_entry_point(compose: dict) -> None:
 
 
 def test_router_image_pinned_to_installed_zenoh(compose: dict) -> None:
+    from common.bus import ZENOH_RUNTIME
+
     image = compose["services"]["zenoh"]["image"]
     assert image == f"eclipse/zenoh:{version('eclipse-zenoh')}"
     assert compose["services"]["zenoh"]["ports"] == ["7447:7447"]
+    # zenohd runs Zenoh's own runtime: it is given the thread pools our processes take
+    assert compose["services"]["zenoh"]["environment"] == {"ZENOH_RUNTIME": ZENOH_RUNTIME}
 
 
 def test_roles_mount_scenario_read_only_and_runs_volume(compose: dict) -> None:
