@@ -32,12 +32,14 @@ def link_duplicates(root: Path) -> int:
     relative symlink to the first in path order; returns the bytes saved."""
     by_size: dict[int, list[Path]] = defaultdict(list)
     for path in sorted(root.rglob("*")):
-        if path.is_file() and not path.is_symlink() and path.stat().st_size >= MIN_BYTES:
-            by_size[path.stat().st_size].append(path)
+        if path.is_file() and not path.is_symlink() and (size := path.stat().st_size) >= MIN_BYTES:
+            by_size[size].append(path)
     saved = 0
     for size, paths in by_size.items():
+        if len(paths) < 2:
+            continue  # a size nobody else has: no copy, no digest to take
         by_digest: dict[str, list[Path]] = defaultdict(list)
-        for path in paths if len(paths) > 1 else ():
+        for path in paths:
             by_digest[_digest(path)].append(path)
         for keep, *copies in by_digest.values():
             for copy in copies:

@@ -63,17 +63,19 @@ def writable(path: Path) -> bool:
     return path.is_dir() and not os.statvfs(path).f_flag & os.ST_RDONLY
 
 
-def hand_over(path: Path, user: RunAs) -> int:
+def hand_over(path: Path, user: RunAs) -> None:
     """Make ``path`` and everything under it ``user``'s (symlinks themselves, not their
-    targets); returns how many entries changed owner."""
-    changed = 0
+    targets), each entry looked at once."""
+
+    def own(entry: str) -> None:
+        st = os.lstat(entry)
+        if (st.st_uid, st.st_gid) != (user.uid, user.gid):
+            os.lchown(entry, user.uid, user.gid)
+
+    own(str(path))
     for root, dirs, files in os.walk(path):
-        for entry in (root, *(os.path.join(root, n) for n in (*dirs, *files))):
-            st = os.lstat(entry)
-            if (st.st_uid, st.st_gid) != (user.uid, user.gid):
-                os.lchown(entry, user.uid, user.gid)
-                changed += 1
-    return changed
+        for name in (*dirs, *files):
+            own(os.path.join(root, name))
 
 
 def drop_root(user: RunAs) -> None:
