@@ -17,6 +17,7 @@ import numpy as np
 from agents import separation
 from agents.estimator import Estimate, Estimator, build_estimator
 from agents.ocp import AgentOCP, OcpShape, SolveResult
+from common.hold import Hold
 from common.model import POSITION, continuous_model, discretise, hover_rollout
 from common.plan import Plan, aged, prior_plan
 from common.scenario import Scenario
@@ -67,6 +68,7 @@ class AgentController:
         self.params = scenario.vehicle.params()
         # Plans are predicted with the nominal model: the agent does not know the noise.
         self.model = discretise(continuous_model(self.params), self.dt_s)
+        self._hold = Hold(self.params, self.dt_s)  # what the plant flies once our plan is used up
         self._reference = scenario.reference.trajectory()
         self._warm = warm_start
         self._roles: dict[str, Role] = {}
@@ -182,19 +184,24 @@ class AgentController:
         self.watch = self._new_watch()
 
     def observe(
-        self, step: int, reading: np.ndarray, relative: dict[str, np.ndarray] | None = None
+        self,
+        step: int,
+        reading: np.ndarray,
+        relative: dict[str, np.ndarray] | None = None,
+        flown: bool = True,
     ) -> Estimate:
         """Estimate the state at ``step`` from the sensors' ``reading`` (m,) and the control
         applied since the last step observed (over any steps missed in between, what the
         plant flies then: the plan's later inputs, then hover);
         ``relative`` holds the relative sensor's (range m, bearing rad) to each other agent
-        it reads at ``step`` (checked against their plans when the step is solved)."""
+        it reads at ``step`` (checked against their plans when the step is solved);
+        ``flown`` False: the plant says it did not have the last control by its tick."""
         self._relative = dict(relative or {})
         if self._observed_step is None and step > 0:
             self.estimator.restart(reading)  # joining in flight: no prior but the reading
         gap = 1 if self._observed_step is None else step - self._observed_step
         self.estimate = self.estimator.step(
-            reading, self._applied, gap, self.params.hover_input, later=self._later
+            reading, self._applied, gap, self._hold, later=self._later, flown=flown
         )
         self._observed_step = step
         return self.estimate
@@ -253,17 +260,32 @@ class AgentController:
             reference[:, list(POSITION)] += self.role.offset
         else:
             reference = hover_rollout(self.model, x, self.horizon_steps)
-        known = [plans.get(n) for n in self.neighbours]
-        nbr = np.zeros((len(known), self.horizon_steps + 1, 2))
-        suspects = self.watch.suspects
-        for i, (name, plan) in enumerate(zip(self.neighbours, known, strict=True)):
-            held = self.watch.sensed(name, step, self.horizon_steps + 1) if name in suspects else None
-            if held is not None:  # a suspect's plan is not believed: its sensed track
-                nbr[i] = held[0]
-            elif plan is not None:
-                nbr[i] = aged(plan, step, self.model)[:, list(POSITION)]
-        weights = np.array([p is not None for p in known], dtype=float)
+        nbr, weights = self.neighbour_tracks(step, plans)
         return self.ocp.solve(x, reference, nbr, disturbance=w, neighbour_weights=weights, separation=sep)
+
+    def neighbour_tracks(self, step: int, plans: dict[str, Plan]) -> tuple[np.ndarray, np.ndarray]:
+        """Where each neighbour will be over the horizon (n, N+1, 2) (m), and 1 for those
+        whose distance term is flown, 0 for those left out.
+
+        Its plan, aged; a suspect's (whose plan is not believed) or a silent one's (its plan
+        more than ``separation.STALE_STEPS`` steps too old) sensed track instead, and
+        without one its term is left out: a silent neighbour's plan, extended under hover
+        from where it ended, is a ghost its vehicle does not fly (the plant holds it,
+        common/hold.py), and a follower that keeps its distance to the ghost is led off.
+        """
+        rows = self.horizon_steps + 1
+        nbr = np.zeros((len(self.neighbours), rows, 2))
+        weights = np.zeros(len(self.neighbours))
+        suspects = self.watch.suspects
+        for i, name in enumerate(self.neighbours):
+            plan = plans.get(name)
+            silent = plan is not None and step - plan.step - 1 > separation.STALE_STEPS
+            held = self.watch.sensed(name, step, rows) if name in suspects or silent else None
+            if held is not None:
+                nbr[i], weights[i] = held[0], 1.0
+            elif plan is not None and not silent:
+                nbr[i], weights[i] = aged(plan, step, self.model)[:, list(POSITION)], 1.0
+        return nbr, weights
 
     def _half_planes(self, step: int, x: np.ndarray, plans: dict[str, Plan]) -> separation.HalfPlanes | None:
         """The separating half-planes against every other agent (None without separation):

@@ -20,7 +20,15 @@ from typing import Protocol
 
 import numpy as np
 
-from common.model import NX, PROCESS_NOISE_ROWS, DiscreteModel, continuous_model, discretise
+from common.hold import Hold
+from common.model import (
+    NX,
+    PROCESS_NOISE_ROWS,
+    DiscreteModel,
+    QuadrotorParams,
+    continuous_model,
+    discretise,
+)
 from common.plugins import ESTIMATORS
 from common.scenario import Scenario
 from common.sensors import SensorModel
@@ -41,13 +49,17 @@ class Estimator(Protocol):
         y: np.ndarray,
         applied: np.ndarray | None,
         intervals: int = 1,
-        hover: np.ndarray | None = None,
+        hold: Hold | None = None,
         later: np.ndarray | None = None,
+        flown: bool = True,
     ) -> Estimate:
         """Update with reading ``y`` (m,) (SensorModel's rows, their units) taken ``intervals``
         control intervals after the last one; ``applied`` (2,) (N, N m) was flown over the
         first of them, the plan's ``later`` rows (rows, 2) over the rest while they last,
-        then ``hover`` (what the plant flies on missed ticks)."""
+        then the vehicle's ``hold`` (what the plant flies on missed ticks, common/hold.py,
+        of the state predicted).  ``flown`` False: the plant
+        is not known to have flown ``applied`` (its control was not in by the tick); the
+        inputs over the rest of a stall are never known."""
         ...
 
 
@@ -78,7 +90,12 @@ class KalmanFilter:
 
     With ``disturbance_cov`` it also estimates a slowly varying acceleration bias d on the
     rate rows (a random walk entering like the paper's w): the offset-free MPC estimator,
-    whose d the OCP then plans with; it absorbs a plant that departs from the model."""
+    whose d the OCP then plans with; it absorbs a plant that departs from the model.
+
+    With ``input_cov`` an interval whose input is not known to be the one assumed (a
+    control that missed its tick, a stall) adds ``B input_cov B'`` to the prediction's
+    covariance: without it a wrong roll torque over a stall leaves a roll-rate error the
+    filter, sure of its model, takes seconds to believe the IMU about."""
 
     def __init__(
         self,
@@ -89,11 +106,14 @@ class KalmanFilter:
         x0: np.ndarray,
         p0: np.ndarray | None = None,
         disturbance_cov: np.ndarray | None = None,
+        input_cov: np.ndarray | None = None,
     ) -> None:
         """``process_cov`` (6, 6) is the covariance of ``Ed w`` over one interval,
         ``measurement_cov`` (m, m) of v; ``x0`` the prior state of the first step and ``p0``
         its covariance (default: the filter's steady-state predicted covariance);
-        ``disturbance_cov`` (3, 3) the bias's random-walk covariance per interval."""
+        ``disturbance_cov`` (3, 3) the bias's random-walk covariance per interval;
+        ``input_cov`` (2, 2) of the flown input about the assumed one (N^2, N^2 m^2) over an
+        interval whose input is not known."""
         self.model = model
         self.sensors = sensors
         nd = 0 if disturbance_cov is None else len(PROCESS_NOISE_ROWS)
@@ -112,6 +132,9 @@ class KalmanFilter:
         if nd:
             self.Q[NX:, NX:] = disturbance_cov
         self.R = np.asarray(measurement_cov, dtype=float)
+        u_cov = np.zeros((self.B.shape[1],) * 2) if input_cov is None else np.asarray(input_cov, dtype=float)
+        self.Q_input = self.B @ u_cov @ self.B.T
+        """What an interval of unknown input adds to the predicted covariance, (n, n)."""
         self._prior_x = np.concatenate([np.asarray(x0, dtype=float), np.zeros(nd)])
         self._prior_p = self.steady_state_prediction() if p0 is None else np.asarray(p0, dtype=float)
         self.x: np.ndarray | None = None
@@ -157,22 +180,28 @@ class KalmanFilter:
         y: np.ndarray,
         applied: np.ndarray | None,
         intervals: int = 1,
-        hover: np.ndarray | None = None,
+        hold: Hold | None = None,
         later: np.ndarray | None = None,
+        flown: bool = True,
     ) -> Estimate:
         """Update with reading ``y`` (m,) taken ``intervals`` control intervals after the last
         one, ``applied`` (2,) (N, N m) having been applied over the first of them and, over
         the rest (a stall), the plan's ``later`` inputs (rows, 2) while they last, then
-        ``hover``: what the plant flies on missed ticks; the first call starts from the prior."""
+        ``hold`` of the predicted state: what the plant flies on missed ticks; the first
+        call starts from the prior.
+        ``flown`` False: ``applied`` may not have been flown; every interval of a stall after
+        the first is taken as unknown too (``input_cov``)."""
         if self.x is None:
             x_pred, p_pred = self._prior_x, self._prior_p
         else:
             x_pred, p_pred = self.x, self.P
             later = np.zeros((0, 2)) if later is None else later
             for i in range(intervals):
-                u = input_over(i, applied, later, hover)
+                u = input_over(i, applied, later, hold, x_pred[:NX])
                 x_pred = self.A @ x_pred + self.B @ u + self.c
                 p_pred = self.A @ p_pred @ self.A.T + self.Q
+                if i > 0 or not flown:
+                    p_pred = p_pred + self.Q_input
         innovation = np.asarray(y, dtype=float) - self.C @ x_pred
         k = self.gain(p_pred)
         self.x = x_pred + k @ innovation
@@ -203,22 +232,24 @@ class IdentityEstimator:
         y: np.ndarray,
         applied: np.ndarray | None,
         intervals: int = 1,
-        hover: np.ndarray | None = None,
+        hold: Hold | None = None,
         later: np.ndarray | None = None,
+        flown: bool = True,
     ) -> Estimate:
         state = np.asarray(y, dtype=float)[self._order]
         return Estimate(state, self._var.copy(), np.zeros(len(self._order)))
 
 
 def input_over(
-    i: int, applied: np.ndarray | None, later: np.ndarray, hover: np.ndarray | None
+    i: int, applied: np.ndarray | None, later: np.ndarray, hold: Hold | None, x: np.ndarray
 ) -> np.ndarray | None:
-    """The input (2,) (N, N m) the plant flew over the i-th interval since the last reading:
-    ``applied`` first, then the plan's ``later`` rows while they last, then ``hover``
-    (plant/failsafe.py's rule); for an estimator predicting over a stall."""
-    if i == 0 or hover is None:
+    """The input (2,) (N, N m) the plant flew over the i-th interval since the last reading,
+    from state ``x`` (6,): ``applied`` first, then the plan's ``later`` rows while they
+    last, then the vehicle's ``hold`` (plant/failsafe.py's rule); for an estimator
+    predicting over a stall."""
+    if i == 0 or hold is None:
         return applied
-    return later[i - 1] if i - 1 < len(later) else hover
+    return later[i - 1] if i - 1 < len(later) else hold(x)
 
 
 def filter_covariances(scenario: Scenario, model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
@@ -255,4 +286,12 @@ def kalman_filter(scenario: Scenario, x0: np.ndarray) -> KalmanFilter:
     q, r = filter_covariances(scenario, model)
     sigma_d = scenario.estimator.disturbance_sigma
     d_cov = np.eye(len(PROCESS_NOISE_ROWS)) * sigma_d**2 if sigma_d > 0 else None
-    return KalmanFilter(model, sensors, q, r, x0, disturbance_cov=d_cov)
+    return KalmanFilter(model, sensors, q, r, x0, disturbance_cov=d_cov, input_cov=unknown_input_cov(params))
+
+
+def unknown_input_cov(params: QuadrotorParams) -> np.ndarray:
+    """The covariance (2, 2) (N^2, N^2 m^2) of an input not known to have been flown: any
+    input of the actuators' range, uniformly (thrust in [0, u1_max], torque in
+    [-u2_max, u2_max]), about the one assumed: a variance of (half the range)^2 / 3 each."""
+    half_range = np.array([params.thrust_max_n / 2, params.torque_max_n_m])
+    return np.diag(half_range**2 / 3)

@@ -182,7 +182,7 @@ class AgentProcess:
                 self._crash(m.step)
             self.cpu.start()
             cutoff = self.budget.cutoff(m.step, arrived, m.deadline_s, m.held_s)
-            self.ctl.observe(m.step, m.values, m.relative)
+            self.ctl.observe(m.step, m.values, m.relative, flown=m.held_s >= 0)
             if m.step != self._last_step + 1 or self._last_step < 0:
                 self._announce_prior(m)
             wait_s = min(self._plan_wait(m.step), max(0.0, cutoff - time.monotonic()))

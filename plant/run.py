@@ -40,6 +40,9 @@ class ControlInbox:
         self.controls: dict[str, wire.Control] = {}
         self.arrived: dict[str, float] = {}
         """Monotonic time (s) each control of the current step arrived."""
+        self.open = False
+        """Whether the current step still takes controls (from ``begin`` until ``collect``
+        returns: one that comes after is late, though of the current step)."""
         self.late: dict[str, wire.Control] = {}
         """Each agent's newest control that came after its tick: its input is not flown, its
         plan is (the fail-safe flies its later inputs, plant/failsafe.py)."""
@@ -48,8 +51,8 @@ class ControlInbox:
     def on_control(self, msg: wire.Control) -> None:
         """An admitted control (Zenoh's thread): kept for its step, or as late, or refused."""
         with self.cond:
-            if msg.step != self.step:
-                if msg.step < self.step and msg.step > getattr(self.late.get(msg.agent), "step", -1):
+            if msg.step != self.step or not self.open:
+                if msg.step <= self.step and msg.step > getattr(self.late.get(msg.agent), "step", -1):
                     self.late[msg.agent] = msg
                 self._rejects.reject("control", wire.WireError("stale_step", f"{msg.step} at {self.step}"))
                 return
@@ -69,6 +72,7 @@ class ControlInbox:
         """Start collecting ``step``; returns when each control of the step before arrived."""
         with self.cond:
             self.step = step
+            self.open = True
             self.controls = {}
             arrived, self.arrived = self.arrived, {}
             return arrived
@@ -86,6 +90,7 @@ class ControlInbox:
                 lambda: all(a in self.controls or not presence.is_alive(a) for a in agents),
                 timeout=max(0.0, until - time.monotonic()),
             )
+            self.open = False
             return dict(self.controls)
 
 

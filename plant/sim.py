@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.hold import Hold
 from common.model import (
     DPHI,
     NX,
@@ -89,6 +90,8 @@ class Plant:
         self.k = 0
         self._lower = np.array([0.0, -self.params.torque_max_n_m])
         self._upper = self.params.input_bounds
+        self.hold = Hold(self.params, scenario.time.dt_s)
+        """What a vehicle flies without an input (its flight controller's hold)."""
         self.applied: dict[str, np.ndarray] = {}
         """The saturated input each agent got over the last interval (N, N m)."""
 
@@ -125,15 +128,16 @@ class Plant:
         return np.clip(u, self._lower, self._upper)
 
     def step(self, controls: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Apply each agent's control over one interval; a missing agent gets hover.
+        """Apply each agent's control over one interval; a missing agent flies its own
+        hold (common/hold.py: level, stop).
 
         Returns the true states at the new step ``k``; ``applied`` holds the inputs used.
         """
         spec = self.scenario.noise
-        hover = self.params.hover_input
         for agent, x in self.states.items():
             w = process_sample(self._noise[agent].process, spec)
-            u = self.saturate(np.asarray(controls.get(agent, hover), dtype=float))
+            u = controls[agent] if agent in controls else self.hold(x)
+            u = self.saturate(np.asarray(u, dtype=float))
             self.applied[agent] = u
             w_on = w if spec.process else None
             if self.nonlinear:

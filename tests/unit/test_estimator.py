@@ -83,7 +83,7 @@ def test_estimation_error_stays_within_its_predicted_covariance() -> None:
             plant = Plant(sc)
             kf = build_estimator(sc, sc.initial_states()["leader"])
             for _ in range(steps):
-                plant.step({})  # hover, with process noise
+                plant.step({a: hover for a in s.agents.ids})  # hover, with process noise
                 est = kf.step(plant.measure()["leader"], hover)
             e = plant.states["leader"] - est.state
             nees += float(e @ np.linalg.solve(kf.P, e))
@@ -184,3 +184,49 @@ def test_a_constant_acceleration_bias_is_estimated_and_absorbed() -> None:
         else:
             assert est.disturbance is None
     assert position_error[0.01] < 0.1 < position_error[0.0], position_error
+
+
+def _after_a_wrong_torque(flown: bool, stall: int) -> float:
+    """The roll-rate error (rad/s) 10 readings after the plant flew full torque where the
+    filter assumed none: over one interval (``stall`` 1) or over a stall of ``stall``
+    intervals, the filter told (``flown`` False) or not that its input was not flown."""
+    s = scn.load()  # the paper's noise; the IMU reads roll and roll rate
+    params = s.vehicle.params()
+    plant = Plant(s)
+    kf = build_estimator(s, s.initial_states()["f1"])
+    hover, wrong = params.hover_input, params.hover_input + np.array([0.0, params.torque_max_n_m])
+    for _ in range(100):  # settled: the filter is sure of its model
+        kf.step(plant.measure()["f1"], hover)
+        plant.step({a: hover for a in s.agents.ids})
+    for _ in range(stall):
+        plant.step({a: wrong for a in s.agents.ids})
+    est = kf.step(plant.measure()["f1"], hover, stall, None, later=np.tile(hover, (stall, 1)), flown=flown)
+    for _ in range(10):
+        plant.step({a: hover for a in s.agents.ids})
+        est = kf.step(plant.measure()["f1"], hover)
+    return abs(est.state[5] - plant.states["f1"][5])
+
+
+def test_an_input_not_known_to_be_flown_widens_the_prediction_and_the_imu_is_believed() -> None:
+    """A control that missed its tick, or a stall: the filter does not know what the plant
+    flew, and says so (KalmanFilter's input_cov), so the next readings correct it at once."""
+    told = _after_a_wrong_torque(flown=False, stall=1)
+    untold = _after_a_wrong_torque(flown=True, stall=1)
+    full = 0.05 * np.pi / 10  # what one interval of full torque does to the roll rate
+    assert untold > 0.8 * full  # sure of its model, it barely believes the gyro (sigma 0.02 rad/s)
+    assert told < untold / 3  # down to what 10 gyro readings can tell
+    assert _after_a_wrong_torque(flown=True, stall=20) < 0.05 * 20 * full  # a stall is never known
+
+
+def test_an_input_known_to_be_flown_changes_nothing() -> None:
+    s = scn.load()
+    x0 = s.initial_states()["f1"]
+    with_cov, without = build_estimator(s, x0), build_estimator(s, x0)
+    without.Q_input = np.zeros_like(without.Q_input)
+    rng = np.random.default_rng(4)
+    u = s.vehicle.params().hover_input
+    for _ in range(30):
+        y = s.sensor_model().C @ x0 + 0.1 * rng.standard_normal(len(s.sensor_model().observed))
+        a, b = with_cov.step(y, u), without.step(y, u)
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.covariance_diag, b.covariance_diag)

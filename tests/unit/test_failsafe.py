@@ -3,16 +3,22 @@ predicting over missed ticks with the same inputs."""
 
 from __future__ import annotations
 
+import logging
+import time
+
 import numpy as np
 
 from agents.estimator import input_over
 from common import wire
+from common.hold import Hold
+from common.model import QuadrotorParams
 from plant.failsafe import LastPlans
+from plant.run import ControlInbox
 
 
-def _control(step: int, rows: int) -> wire.Control:
+def _control(step: int, rows: int, agent: str = "f1") -> wire.Control:
     ahead = np.column_stack([np.arange(rows) + step + 1.0, -np.arange(rows) - step - 1.0])
-    return wire.Control("f1", step, np.array([float(step), -float(step)]), 0.001, 3, True, ahead)
+    return wire.Control(agent, step, np.array([float(step), -float(step)]), 0.001, 3, True, ahead)
 
 
 def test_a_missed_tick_flies_the_next_input_of_the_last_plan_then_hover() -> None:
@@ -37,7 +43,32 @@ def test_an_older_control_never_replaces_a_newer_plan() -> None:
 
 
 def test_the_estimator_predicts_over_a_gap_with_what_the_plant_flew() -> None:
-    applied, hover = np.array([0.3, 0.0]), np.array([0.27, 0.0])
+    applied = np.array([0.3, 0.0])
     later = np.array([[0.31, 0.001], [0.32, 0.002]])
-    got = [input_over(i, applied, later, hover) for i in range(4)]
-    np.testing.assert_array_equal(np.array(got), [applied, later[0], later[1], hover])
+    hold = Hold(QuadrotorParams(), 0.05)
+    x = np.array([1.0, 0.4, 1.0, -0.2, 0.1, 0.05])  # moving, tilted: the hold brakes and levels
+    got = [input_over(i, applied, later, hold, x) for i in range(4)]
+    np.testing.assert_array_equal(np.array(got), [applied, later[0], later[1], hold(x)])
+
+
+class _AllAlive:
+    """Presence as the inbox reads it: every agent live."""
+
+    def is_alive(self, name: str) -> bool:
+        return True
+
+
+def test_a_control_that_comes_after_its_tick_is_late_though_its_step_is_still_current() -> None:
+    """Between the tick (``collect`` returning) and the next step's ``begin``, a control of
+    the current step is not flown: it is kept as late (its plan is flown) and the agent is
+    not told the plant had it (``arrived``: the measurement's held_s)."""
+    rejects = wire.RejectCounter(logging.getLogger("test"))
+    inbox = ControlInbox(rejects)
+    inbox.begin(10)
+    inbox.on_control(_control(10, 29, "f1"))
+    got = inbox.collect(_AllAlive(), ("f1", "f2"), until=time.monotonic() + 0.05)
+    assert set(got) == {"f1"}
+    inbox.on_control(_control(10, 29, "f2"))  # after the tick
+    assert [c.agent for c in inbox.take_late()] == ["f2"]
+    assert set(inbox.begin(11)) == {"f1"}
+    assert rejects.counts() == {"control:stale_step": 1}

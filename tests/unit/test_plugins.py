@@ -119,9 +119,9 @@ class _Counting:
     def restart(self, y: np.ndarray) -> None:
         self.inner.restart(y)
 
-    def step(self, y, applied, intervals=1, hover=None, later=None) -> Estimate:
+    def step(self, y, applied, intervals=1, hold=None, later=None, flown=True) -> Estimate:
         self.steps += 1
-        return self.inner.step(y, applied, intervals, hover, later)
+        return self.inner.step(y, applied, intervals, hold, later, flown)
 
 
 def test_a_controller_observes_with_an_estimator_handed_in(paper: scn.Scenario) -> None:

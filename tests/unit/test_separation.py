@@ -12,6 +12,7 @@ from agents.controller import AgentController
 from agents.faults import PlanLie
 from common import scenario as scn
 from common.model import POSITION
+from common.plan import aged, prior_plan
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from recorder.metrics import pair_min_separation, separation_figures
 
@@ -203,3 +204,25 @@ def test_every_agent_keeps_clear_of_the_pillar() -> None:
     assert min(doc["obstacle_clearance_m"].values()) >= 0.15, doc["obstacle_clearance_m"]
     free = dataclasses.replace(sc, safety=dataclasses.replace(sc.safety, obstacle_clearance_m=0.0))
     assert separation.obstacle_half_planes(np.zeros((3, 2)), 0.0, free.safety, 0.0).bounds.shape == (1, 3)
+
+
+def test_a_silent_neighbours_plan_is_no_track_for_the_distance_term() -> None:
+    """A neighbour whose plan is more than STALE_STEPS older than the Jacobi scheme's k-1
+    is silent: its plan, extended under hover past its end, is a ghost (the plant holds the
+    vehicle, common/hold.py), so without a sensed track its distance term is left out."""
+    sc = scn.load()
+    ctl = AgentController(sc, "f1")
+    x0 = sc.initial_states()
+    ctl.observe(0, sc.sensor_model().C @ x0["f1"])
+    k = 20
+    fresh = {a: prior_plan(a, k - 1, x0[a], ctl.model, sc.time.horizon_steps) for a in ctl.plan_sources}
+    nbr, weights = ctl.neighbour_tracks(k, fresh)
+    assert weights.tolist() == [1.0, 1.0]
+    i = list(ctl.neighbours).index("f2")
+    np.testing.assert_allclose(nbr[i], aged(fresh["f2"], k, ctl.model)[:, list(POSITION)])
+    old = k - 2 - separation.STALE_STEPS
+    for age, kept in ((k - 1 - separation.STALE_STEPS, 1.0), (old, 0.0)):
+        plans = fresh | {"f2": prior_plan("f2", age, x0["f2"], ctl.model, sc.time.horizon_steps)}
+        nbr, weights = ctl.neighbour_tracks(k, plans)
+        assert weights[i] == kept, age
+        assert weights[1 - i] == 1.0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.estimator import Estimate, input_over, kalman_filter
+from common.hold import Hold
 from common.model import NX
 from common.scenario import Scenario
 
@@ -41,18 +42,19 @@ class FixedGainObserver:
         y: np.ndarray,
         applied: np.ndarray | None,
         intervals: int = 1,
-        hover: np.ndarray | None = None,
+        hold: Hold | None = None,
         later: np.ndarray | None = None,
+        flown: bool = True,
     ) -> Estimate:
-        """Predict over ``intervals`` (applied, then the plan's later rows, then hover), then
-        correct with reading ``y`` (m,)."""
+        """Predict over ``intervals`` (applied, then the plan's later rows, then the hold), then
+        correct with reading ``y`` (m,); a fixed gain, so ``flown`` changes nothing."""
         if self.x is None:
             x = self._x0
         else:
             x = self.x
             rows = np.zeros((0, 2)) if later is None else later
             for i in range(intervals):
-                x = self.A @ x + self.B @ input_over(i, applied, rows, hover) + self.c
+                x = self.A @ x + self.B @ input_over(i, applied, rows, hold, x) + self.c
         innovation = np.asarray(y, dtype=float) - self.C @ x
         self.x = x + self.L @ innovation
         return Estimate(self.x.copy(), self._var.copy(), innovation)
