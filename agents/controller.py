@@ -279,7 +279,7 @@ class AgentController:
         suspects = self.watch.suspects
         for i, name in enumerate(self.neighbours):
             plan = plans.get(name)
-            silent = plan is not None and step - plan.step - 1 > separation.STALE_STEPS
+            silent = plan is not None and separation.is_silent(plan.step, step)
             held = self.watch.sensed(name, step, rows) if name in suspects or silent else None
             if held is not None:
                 nbr[i], weights[i] = held[0], 1.0
@@ -309,7 +309,7 @@ class AgentController:
         silent = {
             a
             for a in self._others
-            if a not in predicted or step - self._last_plans[a].step - 1 > separation.STALE_STEPS
+            if a not in predicted or separation.is_silent(self._last_plans[a].step, step)
         }
         # only what an agent says now is checked: a silent one (a wreck) claims nothing
         self.new_suspects += self.watch.update(

@@ -48,6 +48,11 @@ KKT_TOL = 1e-8
 """Tolerance of the check of each QP's answer (stationarity, relative to its gradient)."""
 MERIT_MIN = 1.0
 """The least weight of the rows' violation in the merit (cost units per unit of the rows)."""
+ROW_TOL = 1e-6
+"""A row violated by less than this (its units: m for a separating half-plane) counts as
+met in the merit: DAQP's own primal tolerance, so a QP step cannot be asked to remove it.
+Counted, it made the line search fail at the optimum (a violation of 1e-6 times a weight
+of 200 taken for a decrease the step could not deliver), and Ipopt was called for nothing."""
 
 
 class GaussNewtonQP:
@@ -273,9 +278,10 @@ class _Rows:
         self.weight = max(self.weight, 2.0 * float(np.max(np.abs(self.lam), initial=0.0)))
 
     def merit(self, v: np.ndarray) -> float:
-        """The weighted violation of the rows at inputs ``v``."""
+        """The weighted violation of the rows at inputs ``v``, beyond ROW_TOL."""
         g = self.a @ v + self.a0
-        return self.weight * float(np.sum(np.maximum(self.lower - g, 0.0) + np.maximum(g - self.upper, 0.0)))
+        over = np.maximum(self.lower - g - ROW_TOL, 0.0) + np.maximum(g - self.upper - ROW_TOL, 0.0)
+        return self.weight * float(np.sum(over))
 
 
 def box_qp_optimal(h: np.ndarray, g: np.ndarray, d: np.ndarray, lam: np.ndarray) -> bool:

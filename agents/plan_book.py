@@ -47,6 +47,14 @@ class PlanBook:
             prior = self._prior.get(source)
             return (step - 1) in self._solved.get(source, {}) or (prior is not None and prior.step == step)
 
+    def newest_step(self, source: str) -> int | None:
+        """The step of the newest plan of ``source`` here (solved or prior), None if none."""
+        with self._cond:
+            steps = [*self._solved.get(source, {})]
+            if source in self._prior:
+                steps.append(self._prior[source].step)
+            return max(steps, default=None)
+
     def select(self, source: str, step: int) -> PlanBroadcast | None:
         """The latest solved plan before ``step``, else the latest prior not after it."""
         with self._cond:

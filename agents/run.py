@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
+from agents import separation
 from agents.controller import AgentController, Decision
 from agents.faults import NO_FAULTS, Faults, LeadClaim, PlanLie, parse_claim, parse_crash, parse_lie
 from agents.leadership import Leadership
@@ -333,12 +334,18 @@ class AgentProcess:
                 self._heard_since[src] = step
 
     def _awaited(self, source: str, step: int) -> bool:
-        """Whether the loop waits for ``source``'s plan at ``step`` (live and heard long enough).
+        """Whether the loop waits for ``source``'s plan at ``step``: live, heard long enough,
+        and not silent (its newest plan more than ``separation.STALE_STEPS`` older than
+        step k-1: its link is out, though its lease still runs; waiting for it each step
+        would leave no time for a slow solve).  Its plans are used when they come.
         At step 0 every source is: the plant started only once it saw every agent, though
         our own link to one may still be coming up (seen over lossy links, where a TLS
         handshake takes seconds: its prior plan is then waited for, not flown without)."""
         if step == 0:
             return True
+        newest = self.book.newest_step(source)
+        if newest is not None and separation.is_silent(newest, step):
+            return False
         return self._heard_since.get(source, step) < step - 1 and self.presence.is_alive(source)
 
     # -- callbacks (Zenoh's threads) ------------------------------------------------------

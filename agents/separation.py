@@ -42,6 +42,7 @@ TRACK_ALPHA, TRACK_BETA = 0.4, 0.02
 STALE_STEPS = 2
 """A plan this many steps older than the Jacobi scheme's k-1 marks its agent silent: it is
 then avoided where the relative sensor sees it, when it does."""
+
 COINCIDENT_M = 1e-6
 """Below this linearisation distance (m) the normal is taken along +z (any unit vector is
 a valid separating direction; +z is deterministic)."""
@@ -60,6 +61,13 @@ class HalfPlanes:
     def active_rows(self) -> int:
         """How many rows are posed (not left out as far away)."""
         return int(np.count_nonzero(np.any(self.normals != 0.0, axis=-1)))
+
+
+def is_silent(plan_step: int, step: int) -> bool:
+    """Whether an agent whose newest plan is of ``plan_step`` is silent at ``step``: that
+    plan is more than STALE_STEPS older than the Jacobi scheme's k-1 (its link is out, or
+    it is gone, though its lease may still run)."""
+    return step - 1 - plan_step > STALE_STEPS
 
 
 def none(others: int, steps: int) -> HalfPlanes:

@@ -144,3 +144,13 @@ def test_without_an_answer_the_wait_still_ends_at_its_timeout() -> None:
         ask_every_s=0.1,
     )
     assert got == {} and 2 <= len(asked) <= 3
+
+
+def test_the_newest_step_of_a_source_counts_solved_and_prior_plans() -> None:
+    book = PlanBook()
+    assert book.newest_step("f2") is None
+    book.add(_plan("f2", 7))
+    book.add(_plan("f2", 5))
+    assert book.newest_step("f2") == 7
+    book.add(_plan("f2", 9, prior=True))  # announced on resuming after a stall
+    assert book.newest_step("f2") == 9

@@ -226,3 +226,10 @@ def test_a_silent_neighbours_plan_is_no_track_for_the_distance_term() -> None:
         nbr, weights = ctl.neighbour_tracks(k, plans)
         assert weights[i] == kept, age
         assert weights[1 - i] == 1.0
+
+
+def test_an_agent_is_silent_once_its_newest_plan_is_stale_steps_older_than_k_minus_1() -> None:
+    k = 50
+    assert not separation.is_silent(k - 1, k)  # the Jacobi scheme's own
+    assert not separation.is_silent(k - 1 - separation.STALE_STEPS, k)
+    assert separation.is_silent(k - 2 - separation.STALE_STEPS, k)
