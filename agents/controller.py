@@ -10,6 +10,7 @@ what makes the distributed run reproduce the single-process one bit for bit.
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 
 import numpy as np
@@ -156,6 +157,20 @@ class AgentController:
         return sum(r.ocp.fast_failures for r in self._roles.values())
 
     @property
+    def fast_capped(self) -> int:
+        """Fast solves stopped at their iteration cap and flown as they were, Ipopt being
+        too slow for the tick (AgentOCP.solve_problem)."""
+        return sum(r.ocp.fast_capped for r in self._roles.values())
+
+    @property
+    def fast_failure_statuses(self) -> dict[str, int]:
+        """Of :attr:`fast_failures`, how many by the fast method's return status."""
+        total: collections.Counter[str] = collections.Counter()
+        for r in self._roles.values():
+            total.update(r.ocp.fast_failure_statuses)
+        return dict(total)
+
+    @property
     def plan_sources(self) -> tuple[str, ...]:
         """Agents whose plans this controller needs: its neighbours, for a follower the
         leader, and with separation every other agent."""
@@ -227,15 +242,16 @@ class AgentController:
         """The plan announced before the first solve (own estimate propagated under hover)."""
         return prior_plan(self.agent, step, self.state, self.model, self.horizon_steps, self.position_sigma_m)
 
-    def step(self, step: int, plans: dict[str, Plan]) -> Decision:
-        """Solve step ``step`` from the last estimate and the latest ``plans`` of the sources.
+    def step(self, step: int, plans: dict[str, Plan], solve_by: float | None = None) -> Decision:
+        """Solve step ``step`` from the last estimate and the latest ``plans`` of the sources,
+        the answer needed by ``solve_by`` (monotonic s; AgentOCP.solve_problem).
 
         A source missing from ``plans`` is flown without: a missing neighbour's distance term
         is switched off, and without the leader's plan a follower holds its own course
         (its state propagated under hover is its reference).
         """
         self._follow_formation(step)
-        return self._decided(step, self._solve(step, self.state, plans, self.estimate.disturbance))
+        return self._decided(step, self._solve(step, self.state, plans, self.estimate.disturbance, solve_by))
 
     def _decided(self, step: int, result: SolveResult) -> Decision:
         self._applied = result.control
@@ -245,7 +261,12 @@ class AgentController:
         return Decision(control=result.control, plan=plan, result=result)
 
     def _solve(
-        self, step: int, x: np.ndarray, plans: dict[str, Plan], disturbance: np.ndarray | None = None
+        self,
+        step: int,
+        x: np.ndarray,
+        plans: dict[str, Plan],
+        disturbance: np.ndarray | None = None,
+        solve_by: float | None = None,
     ) -> SolveResult:
         """The OCP of the current role from state ``x`` (6,), planning with the estimated
         ``disturbance`` (6,) held over the horizon when the estimator has one."""
@@ -253,7 +274,8 @@ class AgentController:
         sep = self._half_planes(step, x, plans)
         if self.is_leader:
             t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
-            return self.ocp.solve(x, self._reference.state(t), disturbance=w, separation=sep)
+            ref = self._reference.state(t)
+            return self.ocp.solve(x, ref, disturbance=w, separation=sep, solve_by=solve_by)
         leader_plan = plans.get(self.leader)
         if leader_plan is not None:
             reference = aged(leader_plan, step, self.model).copy()
@@ -261,7 +283,9 @@ class AgentController:
         else:
             reference = hover_rollout(self.model, x, self.horizon_steps)
         nbr, weights = self.neighbour_tracks(step, plans)
-        return self.ocp.solve(x, reference, nbr, disturbance=w, neighbour_weights=weights, separation=sep)
+        return self.ocp.solve(
+            x, reference, nbr, disturbance=w, neighbour_weights=weights, separation=sep, solve_by=solve_by
+        )
 
     def neighbour_tracks(self, step: int, plans: dict[str, Plan]) -> tuple[np.ndarray, np.ndarray]:
         """Where each neighbour will be over the horizon (n, N+1, 2) (m), and 1 for those

@@ -164,6 +164,7 @@ class GaussNewtonQP:
             "success": status == "Solve_Succeeded",
             "iter_count": iterations,
             "return_status": status,
+            "feasible": rows is None or rows.violation(v) == 0.0,
         }
         v = np.clip(v, lb, ub)  # a QP's step may overshoot a bound by its tolerance
         if rows is None:
@@ -279,9 +280,13 @@ class _Rows:
 
     def merit(self, v: np.ndarray) -> float:
         """The weighted violation of the rows at inputs ``v``, beyond ROW_TOL."""
+        return self.weight * self.violation(v)
+
+    def violation(self, v: np.ndarray) -> float:
+        """The rows' total violation at inputs ``v`` beyond ROW_TOL (their units)."""
         g = self.a @ v + self.a0
         over = np.maximum(self.lower - g - ROW_TOL, 0.0) + np.maximum(g - self.upper - ROW_TOL, 0.0)
-        return self.weight * float(np.sum(over))
+        return float(np.sum(over))
 
 
 def box_qp_optimal(h: np.ndarray, g: np.ndarray, d: np.ndarray, lam: np.ndarray) -> bool:

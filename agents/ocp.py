@@ -31,7 +31,9 @@ with the hover input u_h = (m g, 0).  The choices behind it are in docs/architec
 
 from __future__ import annotations
 
+import collections
 import logging
+import math
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -128,6 +130,11 @@ class AgentOCP:
         self._last: dict[str, np.ndarray] | None = None
         self._fallback_age = 0
         self.fast_failures = 0
+        self.fast_failure_statuses: collections.Counter[str] = collections.Counter()
+        """Why the fast method failed, by its return status."""
+        self.fast_capped = 0
+        """Fast solves stopped at their iteration cap and flown as they were (solve_by)."""
+        self._takeover_s: collections.deque[float] = collections.deque(maxlen=TAKEOVER_WINDOW)
         """Solves the fast method failed and Ipopt took over."""
         self.record: list[dict[str, np.ndarray]] | None = None
         """When a list: every solve's arguments are appended (bench/ocp.py --record)."""
@@ -266,13 +273,15 @@ class AgentOCP:
         disturbance: np.ndarray | None = None,
         neighbour_weights: np.ndarray | None = None,
         separation: HalfPlanes | None = None,
+        solve_by: float | None = None,
     ) -> SolveResult:
         """Solve from state ``x0`` (6,) against ``reference`` (N+1, 6).
 
         ``neighbours`` (n, N+1, 2) are the neighbours' predicted positions (m), and
         ``neighbour_weights`` (n,) scale their distance terms (0 for an unknown neighbour);
         ``disturbance`` (N, 6) a known w; ``separation`` the half-planes against the other
-        agents (M, N) (None: none posed).  Never raises on a solver failure: the result then
+        agents (M, N) (None: none posed); ``solve_by`` (monotonic s) when the answer is
+        needed (:meth:`solve_problem`).  Never raises on a solver failure: the result then
         carries the safe control (shifted previous plan, else hover) and ``success=False``.
         """
         n, nb = self.shape.horizon_steps, self.shape.n_neighbours
@@ -318,18 +327,30 @@ class AgentOCP:
         }
         if self.record is not None:
             self.record.append({k: v.copy() for k, v in args.items()})
-        return self.solve_problem(args)
+        return self.solve_problem(args, solve_by)
 
-    def solve_problem(self, args: dict[str, np.ndarray]) -> SolveResult:
+    def solve_problem(self, args: dict[str, np.ndarray], solve_by: float | None = None) -> SolveResult:
         """Solve the problem given as the solver's arguments (``x0`` the initial guess,
         ``p`` the parameters, bounds and multipliers: what :meth:`solve` builds, and
-        :attr:`record` keeps) by this OCP's method, Ipopt when the fast method fails."""
+        :attr:`record` keeps) by this OCP's method, Ipopt when the fast method fails.
+
+        With ``solve_by`` (monotonic s), a fast method stopped at its iteration cap whose
+        iterate is feasible is flown as it is when Ipopt would not be done by then (its
+        slowest recent takeover, as measured; before any, it is taken not to be): each of
+        its iterations lowered the merit from the warm start, as a real-time iteration does,
+        and the tick is kept; counted in :attr:`fast_capped`."""
         sol, stats, elapsed = self._run(self._fast or self._call, args)
         status = str(stats.get("return_status", "unknown"))
-        if self._fast is not None and not _succeeded(stats, sol):
+        if self._fast is not None and not _succeeded(stats, sol) and self._fly_capped(stats, sol, solve_by):
+            self.fast_capped += 1
+            stats = {**stats, "success": True}
+            status = f"{self.method}: {status}, flown (Ipopt could not make the tick)"
+        elif self._fast is not None and not _succeeded(stats, sol):
             self.fast_failures += 1
+            self.fast_failure_statuses[status] += 1
             sol, stats, more = self._run(self._call, args)
             elapsed += more
+            self._takeover_s.append(more)
             status = f"{self.method} failed ({status}); ipopt: {stats.get('return_status', 'unknown')}"
         iterations = int(stats.get("iter_count", -1))
         z = sol["x"]
@@ -358,6 +379,15 @@ class AgentOCP:
         sol = call(**args)
         elapsed = time.perf_counter() - start
         return sol, call.stats(), elapsed
+
+    def _fly_capped(self, stats: dict, sol: dict[str, np.ndarray], solve_by: float | None) -> bool:
+        """Whether a fast solve that failed is flown as it is (:meth:`solve_problem`)."""
+        if solve_by is None or stats.get("return_status") != "Maximum_Iterations_Exceeded":
+            return False
+        if not (stats.get("feasible", False) and np.all(np.isfinite(sol["x"]))):
+            return False
+        ipopt_s = max(self._takeover_s, default=math.inf)
+        return time.monotonic() + ipopt_s > solve_by
 
     def tight_reference(self) -> SolverCall:
         """Ipopt on this problem at tol 1e-12 with ``bound_relax_factor`` 0 and a cold start:
@@ -474,6 +504,8 @@ def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
     return bool(stats.get("success", False)) and bool(np.all(np.isfinite(sol["x"])))
 
 
+TAKEOVER_WINDOW = 20
+"""Ipopt takeovers whose times (s) are kept: the slowest is what one is expected to cost."""
 SQP_MAX_ITER = 20
 """Iterations the follower's SQP (or Gauss-Newton) may take before Ipopt takes over."""
 GN_TOL = 1e-4

@@ -190,7 +190,7 @@ class AgentProcess:
             plans = self._gather_plans(m.step, wait_s)
             gathered = time.monotonic()
             self._follow_leader(m.step)
-            decision = self._decide(m, plans)
+            decision = self._decide(m, plans, self.budget.publish_by(arrived, m.deadline_s))
             self._publish(m.step, decision)
             published = time.monotonic()
             self.budget.published(m.step, published, published - gathered)
@@ -233,10 +233,10 @@ class AgentProcess:
         self.counts.add("stale_plans", sum(1 for m in chosen.values() if m.step < step - 1))
         return {s: Plan(m.agent, m.step, m.states, m.position_sigma_m) for s, m in chosen.items()}
 
-    def _decide(self, m: wire.Measurement, plans: dict[str, Plan]) -> Decision:
+    def _decide(self, m: wire.Measurement, plans: dict[str, Plan], solve_by: float) -> Decision:
         if m.step in self.faults.fail_steps:
             return self._injected_failure(m)
-        return self.ctl.step(m.step, plans)
+        return self.ctl.step(m.step, plans, solve_by)
 
     def _injected_failure(self, m: wire.Measurement) -> Decision:
         """Fault injection: the step's solve is treated as failed, the safe control flown."""
@@ -438,6 +438,8 @@ class AgentProcess:
             plan_queries=c.get("plan_queries", 0),
             lost=self.link.dropped,
             fast_failures=self.ctl.fast_failures,
+            fast_failure_statuses=self.ctl.fast_failure_statuses,
+            fast_capped=self.ctl.fast_capped,
             rejected=self.rejects.counts(),
             sent=self.sent.snapshot(),
         )
@@ -463,6 +465,10 @@ class AgentStats:
     """Messages the lossy link dropped (links.drop_probability)."""
     fast_failures: int
     """Fast-method solves taken over by Ipopt."""
+    fast_failure_statuses: dict[str, int]
+    """Of those, how many by the fast method's return status."""
+    fast_capped: int
+    """Fast solves stopped at their iteration cap and flown, Ipopt too slow for the tick."""
     rejected: dict[str, int]
     sent: dict[str, int]
 
@@ -471,7 +477,9 @@ class AgentStats:
             f"{self.steps} steps ({self.cpu}), {self.fallbacks} solver fallbacks, {self.stale_plans} "
             f"stale plans, {self.plans_asked} plans asked for again ({self.plans_recovered} recovered), "
             f"{self.plan_queries} queries of our plans heard, "
-            f"{self.lost} messages lost, {self.fast_failures} fast-method solves taken over by Ipopt, "
+            f"{self.lost} messages lost, {self.fast_failures} fast-method solves taken over by Ipopt"
+            f"{f' {self.fast_failure_statuses}' if self.fast_failure_statuses else ''}, "
+            f"{self.fast_capped} flown at their iteration cap (Ipopt too slow for the tick), "
             f"rejected {self.rejected or 'none'}, sent {self.sent}"
         )
 

@@ -62,3 +62,9 @@ class StepBudget:
             if rtt >= 0:  # a negative one is a mismatched pair (a resumed stall): ignored
                 self._rtt_s.append(rtt)
         return arrived_s + max(0.0, deadline_s - self.rtt_s - self.work_s - self.margin_s)
+
+    def publish_by(self, arrived_s: float, deadline_s: float) -> float:
+        """The latest moment (monotonic s) this step's control can be published and still
+        make the plant's deadline, its measurement having arrived at ``arrived_s`` (after
+        :meth:`cutoff` has taken the step's round trip)."""
+        return arrived_s + deadline_s - self.rtt_s - self.margin_s

@@ -3,6 +3,8 @@ tight Ipopt on problems recorded from a closed loop, and their fallback to Ipopt
 
 from __future__ import annotations
 
+import time
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -181,3 +183,21 @@ def test_a_row_violated_within_daqps_tolerance_counts_as_met_in_the_merit() -> N
     rows.weight = 200.0
     assert rows.merit(np.array([-0.5 * ROW_TOL, 1.0 + 0.9 * ROW_TOL])) == 0.0
     assert rows.merit(np.array([-3 * ROW_TOL, 0.5])) == pytest.approx(200.0 * 2 * ROW_TOL)
+
+
+def test_a_fast_solve_at_its_cap_is_flown_only_when_ipopt_could_not_make_the_tick() -> None:
+    """gn stopped at its iteration cap (here 1), its iterate feasible: flown as it is when the
+    answer is due before Ipopt could give it (a real-time tick), else Ipopt takes over."""
+    scenario = scn.load(overrides={"solver.follower_method": "gn", "solver.max_iter": 1, **ON})
+    _, controllers = _record({"solver.follower_method": "gn", **ON})
+    args = controllers["f1"].ocp.record[25]
+    ocp = AgentController(scenario, "f1").ocp
+    capped = ocp.solve_problem(args, solve_by=time.monotonic())  # Ipopt not timed yet: too slow
+    assert capped.success and "flown" in capped.status
+    assert (ocp.fast_capped, ocp.fast_failures) == (1, 0)
+    bounds = scenario.vehicle.params().input_bounds
+    assert np.all(np.abs(capped.inputs[:, 1]) <= bounds[1] * (1 + 1e-9))
+    ocp.solve_problem(args)  # no deadline (lockstep): Ipopt takes over
+    assert (ocp.fast_capped, ocp.fast_failures) == (1, 1)
+    ocp.solve_problem(args, solve_by=time.monotonic() + 60.0)  # Ipopt, now timed, makes it
+    assert (ocp.fast_capped, ocp.fast_failures) == (1, 2)

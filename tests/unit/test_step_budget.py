@@ -47,3 +47,10 @@ def test_a_late_step_never_gets_a_negative_wait() -> None:
     budget = StepBudget(margin_s=0.0)
     budget.published(0, at_s=0.0, work_s=0.040)
     assert budget.cutoff(1, arrived_s=0.06, deadline_s=0.03, held_s=0.0) == pytest.approx(0.06)
+
+
+def test_the_latest_moment_to_publish_is_the_deadline_less_the_round_trip() -> None:
+    budget = StepBudget(margin_s=0.002)
+    budget.published(9, at_s=100.0, work_s=0.004)
+    budget.cutoff(10, arrived_s=100.030, deadline_s=0.040, held_s=0.010)  # round trip 20 ms
+    assert budget.publish_by(100.030, 0.040) == pytest.approx(100.030 + 0.040 - 0.020 - 0.002)
