@@ -158,8 +158,8 @@ class AgentController:
 
     @property
     def fast_capped(self) -> int:
-        """Fast solves stopped at their iteration cap and flown as they were, Ipopt being
-        too slow for the tick (AgentOCP.solve_problem)."""
+        """Fast solves stopped short of convergence and flown as they were, Ipopt being too
+        slow for the tick (AgentOCP.solve_problem)."""
         return sum(r.ocp.fast_capped for r in self._roles.values())
 
     @property

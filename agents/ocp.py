@@ -133,7 +133,7 @@ class AgentOCP:
         self.fast_failure_statuses: collections.Counter[str] = collections.Counter()
         """Why the fast method failed, by its return status."""
         self.fast_capped = 0
-        """Fast solves stopped at their iteration cap and flown as they were (solve_by)."""
+        """Fast solves stopped short of convergence and flown as they were (solve_by)."""
         self._takeover_s: collections.deque[float] = collections.deque(maxlen=TAKEOVER_WINDOW)
         """Solves the fast method failed and Ipopt took over."""
         self.record: list[dict[str, np.ndarray]] | None = None
@@ -334,11 +334,12 @@ class AgentOCP:
         ``p`` the parameters, bounds and multipliers: what :meth:`solve` builds, and
         :attr:`record` keeps) by this OCP's method, Ipopt when the fast method fails.
 
-        With ``solve_by`` (monotonic s), a fast method stopped at its iteration cap whose
-        iterate is feasible is flown as it is when Ipopt would not be done by then (its
-        slowest recent takeover, as measured; before any, it is taken not to be): each of
-        its iterations lowered the merit from the warm start, as a real-time iteration does,
-        and the tick is kept; counted in :attr:`fast_capped`."""
+        With ``solve_by`` (monotonic s), a fast method stopped short of convergence (at its
+        iteration cap, or its line search finding no further decrease) whose iterate is
+        feasible is flown as it is when Ipopt would not be done by then (its slowest recent
+        takeover, as measured; before any, it is taken not to be): each iteration it kept
+        lowered the merit from the warm start, as a real-time iteration does, and the tick
+        is kept; counted in :attr:`fast_capped`."""
         sol, stats, elapsed = self._run(self._fast or self._call, args)
         status = str(stats.get("return_status", "unknown"))
         if self._fast is not None and not _succeeded(stats, sol) and self._fly_capped(stats, sol, solve_by):
@@ -382,7 +383,7 @@ class AgentOCP:
 
     def _fly_capped(self, stats: dict, sol: dict[str, np.ndarray], solve_by: float | None) -> bool:
         """Whether a fast solve that failed is flown as it is (:meth:`solve_problem`)."""
-        if solve_by is None or stats.get("return_status") != "Maximum_Iterations_Exceeded":
+        if solve_by is None or stats.get("return_status") not in STOPPED_SHORT:
             return False
         if not (stats.get("feasible", False) and np.all(np.isfinite(sol["x"]))):
             return False
@@ -504,6 +505,8 @@ def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
     return bool(stats.get("success", False)) and bool(np.all(np.isfinite(sol["x"])))
 
 
+STOPPED_SHORT = ("Maximum_Iterations_Exceeded", "Line_Search_Failed")
+"""A fast method's statuses whose iterate, when feasible, is the warm start improved."""
 TAKEOVER_WINDOW = 20
 """Ipopt takeovers whose times (s) are kept: the slowest is what one is expected to cost."""
 SQP_MAX_ITER = 20

@@ -468,7 +468,7 @@ class AgentStats:
     fast_failure_statuses: dict[str, int]
     """Of those, how many by the fast method's return status."""
     fast_capped: int
-    """Fast solves stopped at their iteration cap and flown, Ipopt too slow for the tick."""
+    """Fast solves stopped short of convergence and flown, Ipopt too slow for the tick."""
     rejected: dict[str, int]
     sent: dict[str, int]
 
@@ -479,7 +479,7 @@ class AgentStats:
             f"{self.plan_queries} queries of our plans heard, "
             f"{self.lost} messages lost, {self.fast_failures} fast-method solves taken over by Ipopt"
             f"{f' {self.fast_failure_statuses}' if self.fast_failure_statuses else ''}, "
-            f"{self.fast_capped} flown at their iteration cap (Ipopt too slow for the tick), "
+            f"{self.fast_capped} flown short of convergence (Ipopt too slow for the tick), "
             f"rejected {self.rejected or 'none'}, sent {self.sent}"
         )
 
