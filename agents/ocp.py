@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import math
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -130,12 +129,14 @@ class AgentOCP:
         self._last: dict[str, np.ndarray] | None = None
         self._fallback_age = 0
         self.fast_failures = 0
+        """Solves the fast method failed and Ipopt took over."""
         self.fast_failure_statuses: collections.Counter[str] = collections.Counter()
         """Why the fast method failed, by its return status."""
         self.fast_capped = 0
         """Fast solves stopped short of convergence and flown as they were (solve_by)."""
         self._takeover_s: collections.deque[float] = collections.deque(maxlen=TAKEOVER_WINDOW)
-        """Solves the fast method failed and Ipopt took over."""
+        """Ipopt's recent takeover times (s)."""
+        self._ipopt_cap_s = solver.max_wall_time_s
         self.record: list[dict[str, np.ndarray]] | None = None
         """When a list: every solve's arguments are appended (bench/ocp.py --record)."""
 
@@ -337,7 +338,7 @@ class AgentOCP:
         With ``solve_by`` (monotonic s), a fast method stopped short of convergence (at its
         iteration cap, or its line search finding no further decrease) whose iterate is
         feasible is flown as it is when Ipopt would not be done by then (its slowest recent
-        takeover, as measured; before any, it is taken not to be): each iteration it kept
+        takeover, as measured; before any, its wall-time cap): each iteration it kept
         lowered the merit from the warm start, as a real-time iteration does, and the tick
         is kept; counted in :attr:`fast_capped`."""
         sol, stats, elapsed = self._run(self._fast or self._call, args)
@@ -387,8 +388,8 @@ class AgentOCP:
             return False
         if not (stats.get("feasible", False) and np.all(np.isfinite(sol["x"]))):
             return False
-        ipopt_s = max(self._takeover_s, default=math.inf)
-        return time.monotonic() + ipopt_s > solve_by
+        expected = max(self._takeover_s, default=self._ipopt_cap_s)
+        return time.monotonic() + expected > solve_by
 
     def tight_reference(self) -> SolverCall:
         """Ipopt on this problem at tol 1e-12 with ``bound_relax_factor`` 0 and a cold start:
