@@ -322,12 +322,15 @@ def _reachable(ep: str, timeout_s: float = 2.0) -> bool:
         return False
 
 
-def wait_listening(ep: str, timeout_s: float) -> bool:
-    """Wait until a tcp endpoint accepts connections; False after ``timeout_s``."""
+def wait_listening(ep: str, timeout_s: float, alive: Callable[[], bool] | None = None) -> bool:
+    """Wait until a tcp endpoint accepts connections; False after ``timeout_s``, or as
+    soon as ``alive()`` says the process that would listen is gone."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if _reachable(ep, timeout_s=0.5):
             return True
+        if alive is not None and not alive():
+            return False
         time.sleep(0.02)
     return False
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import os
 import signal
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from common import names
 from common.bus import endpoint, wait_listening
+from common.errors import SetupError
 from recorder.flight_log import holds_flight
 
 TOPOLOGIES = ("peer", "router")
@@ -138,12 +140,22 @@ class Mission:
             # the hub (router or plant) must listen before the rest connect
             # (a TCP accept: TLS listens on TCP too)
             tcp = endpoint(self.hub_host, self.port, secure=False)
-            hub_down = spec is self.specs[0] and not wait_listening(tcp, 30)
-            if hub_down:
-                raise RuntimeError(f"{spec.name} did not listen on port {self.port}; see its log")
+            alive = functools.partial(_running, self.procs[spec.name])
+            if spec is self.specs[0] and not wait_listening(tcp, 30, alive):
+                self.stop(grace_s=1.0)
+                raise SetupError(self._hub_down(spec.name))
             if spec.name in self.gates:
                 self.gates[spec.name]()
         return self
+
+    def _hub_down(self, name: str) -> str:
+        """One line on why the hub never listened: its exit and its log's last line."""
+        log = self.log_dir / f"{name}.log"
+        lines = log.read_text(errors="replace").strip().splitlines() if log.exists() else []
+        last = lines[-1] if lines else "(its log is empty)"
+        code = self.procs[name].returncode
+        how = f"exited {code}" if code is not None and code >= 0 else "never listened"
+        return f"{name} {how} before listening on port {self.port}: {last} ({log})"
 
     def wait(self, timeout_s: float, on_tick=None) -> dict[str, int | None]:
         """Wait until every process but the background ones (the router) has exited;
@@ -185,6 +197,10 @@ class Mission:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _running(p: subprocess.Popen) -> bool:
+    return p.poll() is None
 
 
 def _signal_group(p: subprocess.Popen, sig: int) -> None:
