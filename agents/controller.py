@@ -154,7 +154,7 @@ class AgentController:
     def fast_failures(self) -> int:
         """Solves whose fast method (solver.leader_method / follower_method) failed and Ipopt
         took over, over every role flown."""
-        return sum(r.ocp.fast_failures for r in self._roles.values())
+        return sum(self.fast_failure_statuses.values())
 
     @property
     def fast_capped(self) -> int:
@@ -207,7 +207,7 @@ class AgentController:
     ) -> Estimate:
         """Estimate the state at ``step`` from the sensors' ``reading`` (m,) and the control
         applied since the last step observed (over any steps missed in between, what the
-        plant flies then: the plan's later inputs, then hover);
+        plant flies then: the plan's later inputs, then the vehicle's hold);
         ``relative`` holds the relative sensor's (range m, bearing rad) to each other agent
         it reads at ``step`` (checked against their plans when the step is solved);
         ``flown`` False: the plant says it did not have the last control by its tick."""

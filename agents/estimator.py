@@ -56,10 +56,10 @@ class Estimator(Protocol):
         """Update with reading ``y`` (m,) (SensorModel's rows, their units) taken ``intervals``
         control intervals after the last one; ``applied`` (2,) (N, N m) was flown over the
         first of them, the plan's ``later`` rows (rows, 2) over the rest while they last,
-        then the vehicle's ``hold`` (what the plant flies on missed ticks, common/hold.py,
-        of the state predicted).  ``flown`` False: the plant
-        is not known to have flown ``applied`` (its control was not in by the tick); the
-        inputs over the rest of a stall are never known."""
+        then the vehicle's ``hold`` of the state predicted (what the plant flies on missed
+        ticks, common/hold.py).  ``flown`` False: the plant is not known to have flown
+        ``applied`` (its control was not in by the tick); the inputs over the rest of a
+        stall are never known."""
         ...
 
 

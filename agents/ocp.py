@@ -128,10 +128,8 @@ class AgentOCP:
         self._build(model, cost, shape, solver, dist, compile_missing)
         self._last: dict[str, np.ndarray] | None = None
         self._fallback_age = 0
-        self.fast_failures = 0
-        """Solves the fast method failed and Ipopt took over."""
         self.fast_failure_statuses: collections.Counter[str] = collections.Counter()
-        """Why the fast method failed, by its return status."""
+        """Solves the fast method failed and Ipopt took over, by the fast method's status."""
         self.fast_capped = 0
         """Fast solves stopped short of convergence and flown as they were (solve_by)."""
         self._takeover_s: collections.deque[float] = collections.deque(maxlen=TAKEOVER_WINDOW)
@@ -343,17 +341,17 @@ class AgentOCP:
         is kept; counted in :attr:`fast_capped`."""
         sol, stats, elapsed = self._run(self._fast or self._call, args)
         status = str(stats.get("return_status", "unknown"))
-        if self._fast is not None and not _succeeded(stats, sol) and self._fly_capped(stats, sol, solve_by):
-            self.fast_capped += 1
-            stats = {**stats, "success": True}
-            status = f"{self.method}: {status}, flown (Ipopt could not make the tick)"
-        elif self._fast is not None and not _succeeded(stats, sol):
-            self.fast_failures += 1
-            self.fast_failure_statuses[status] += 1
-            sol, stats, more = self._run(self._call, args)
-            elapsed += more
-            self._takeover_s.append(more)
-            status = f"{self.method} failed ({status}); ipopt: {stats.get('return_status', 'unknown')}"
+        if self._fast is not None and not _succeeded(stats, sol):
+            if self._fly_capped(stats, sol, solve_by):
+                self.fast_capped += 1
+                stats = {**stats, "success": True}
+                status = f"{self.method}: {status}, flown (Ipopt could not make the tick)"
+            else:
+                self.fast_failure_statuses[status] += 1
+                sol, stats, more = self._run(self._call, args)
+                elapsed += more
+                self._takeover_s.append(more)
+                status = f"{self.method} failed ({status}); ipopt: {stats.get('return_status', 'unknown')}"
         iterations = int(stats.get("iter_count", -1))
         z = sol["x"]
         if not _succeeded(stats, sol):
@@ -381,6 +379,11 @@ class AgentOCP:
         sol = call(**args)
         elapsed = time.perf_counter() - start
         return sol, call.stats(), elapsed
+
+    @property
+    def fast_failures(self) -> int:
+        """Solves the fast method failed and Ipopt took over."""
+        return sum(self.fast_failure_statuses.values())
 
     def _fly_capped(self, stats: dict, sol: dict[str, np.ndarray], solve_by: float | None) -> bool:
         """Whether a fast solve that failed is flown as it is (:meth:`solve_problem`)."""

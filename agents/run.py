@@ -437,7 +437,6 @@ class AgentProcess:
             plans_recovered=c.get("plans_recovered", 0),
             plan_queries=c.get("plan_queries", 0),
             lost=self.link.dropped,
-            fast_failures=self.ctl.fast_failures,
             fast_failure_statuses=self.ctl.fast_failure_statuses,
             fast_capped=self.ctl.fast_capped,
             rejected=self.rejects.counts(),
@@ -463,14 +462,16 @@ class AgentStats:
     """Queries of the plans we hold that reached us (common/query_limits.py bounds them per source)."""
     lost: int
     """Messages the lossy link dropped (links.drop_probability)."""
-    fast_failures: int
-    """Fast-method solves taken over by Ipopt."""
     fast_failure_statuses: dict[str, int]
-    """Of those, how many by the fast method's return status."""
+    """Fast-method solves taken over by Ipopt, by the fast method's return status."""
     fast_capped: int
     """Fast solves stopped short of convergence and flown, Ipopt too slow for the tick."""
     rejected: dict[str, int]
     sent: dict[str, int]
+
+    @property
+    def fast_failures(self) -> int:
+        return sum(self.fast_failure_statuses.values())
 
     def __str__(self) -> str:
         return (

@@ -42,7 +42,6 @@ TRACK_ALPHA, TRACK_BETA = 0.4, 0.02
 STALE_STEPS = 2
 """A plan this many steps older than the Jacobi scheme's k-1 marks its agent silent: it is
 then avoided where the relative sensor sees it, when it does."""
-
 COINCIDENT_M = 1e-6
 """Below this linearisation distance (m) the normal is taken along +z (any unit vector is
 a valid separating direction; +z is deterministic)."""

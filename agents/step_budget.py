@@ -61,7 +61,7 @@ class StepBudget:
             rtt = arrived_s - self._published[1] - held_s
             if rtt >= 0:  # a negative one is a mismatched pair (a resumed stall): ignored
                 self._rtt_s.append(rtt)
-        return arrived_s + max(0.0, deadline_s - self.rtt_s - self.work_s - self.margin_s)
+        return max(arrived_s, self.publish_by(arrived_s, deadline_s) - self.work_s)
 
     def publish_by(self, arrived_s: float, deadline_s: float) -> float:
         """The latest moment (monotonic s) this step's control can be published and still

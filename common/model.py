@@ -69,7 +69,8 @@ class QuadrotorParams:
 
     @property
     def hover_input(self) -> np.ndarray:
-        """The hover input [m g, 0] (N, N m): the failsafe."""
+        """The hover input [m g, 0] (N, N m): equilibrium at rest (common/hold.py is the
+        vehicle's hold once no plan is left)."""
         return np.array([self.hover_thrust_n, 0.0])
 
     @property

@@ -130,7 +130,7 @@ class PlantProcess:
         self.misses = dict.fromkeys(self.agents, 0)
         self.named_impostors: list[Impostor] = []
         self.hovered = dict.fromkeys(self.agents, 0)
-        """Missed ticks flown as hover: the agent's last plan was used up (or never came)."""
+        """Missed ticks flown on the vehicle's hold: the agent's last plan was used up (or never came)."""
         self.last_plans = LastPlans()
         self.step_s: list[float] = []
         self.overhead_s: list[float] = []
@@ -249,7 +249,7 @@ class PlantProcess:
             elif (planned := self.last_plans.planned(a, k)) is not None:
                 inputs[a] = planned
             else:
-                self.hovered[a] += 1  # the plant flies hover for an agent without an input
+                self.hovered[a] += 1  # no input: the plant flies the vehicle's hold
         truth = self.plant.step(inputs)
         self._pending_truth = [
             (
