@@ -273,9 +273,23 @@ def _kill_and_restart_f1(mission, port: int, run: str) -> None:
 # lockstep mission runs several times faster than real time: fly long enough to see it back.
 LONG = ("--noise", "none", "--duration", "40")
 
+# The formation hovers in place for the restart test.  How far it moves while f1 is away
+# is the reference's speed times how long the new process takes to start, i.e. the load of
+# the machine; and how soon f1 re-forms grows with that distance (under the paper's torque
+# bound a follower 1 m off its slot takes longer than 15 s, 2 m off it diverges:
+# docs/reliability.md).  Hovering, f1 is held where it was, so the claims below hold
+# however long the restart takes.
+HOVERING = (
+    *LONG,
+    "--set",
+    "reference.y_speed_m_s=0",
+    "--set",
+    "reference.z_amplitude_m=0",
+)
 
-def test_restarted_follower_rejoins_and_the_formation_reforms(spawn) -> None:
-    run = spawn("peer", LONG, during=_kill_and_restart_f1)
+
+def test_restarted_follower_rejoins_and_the_formation_keeps_its_shape(spawn) -> None:
+    run = spawn("peer", HOVERING, during=_kill_and_restart_f1)
     assert run.codes["f1"] == -signal.SIGKILL
     assert all(c == 0 for n, c in run.codes.items() if n != "f1"), run.codes
     log = run.log("f1-restarted")
@@ -284,13 +298,20 @@ def test_restarted_follower_rejoins_and_the_formation_reforms(spawn) -> None:
         failsafe = data["failsafe_f1"]
         states = {a: data[f"states_{a}"] for a in ("leader", "f1", "f2")}
     gone = int(np.argmax(failsafe))
-    assert 40 <= gone < joined and failsafe[gone:joined].all()  # hovered while it was gone
+    assert 40 <= gone < joined and failsafe[gone:joined].all()  # held while it was gone
     assert not failsafe[joined + 3 :].any()  # and flies again within 3 steps of its return
-    # the formation re-forms: f1's distance errors under 0.05 m within 2 s (40 steps)
-    settle = joined + 40
-    for other in ("leader", "f2"):
-        gaps = np.linalg.norm(states["f1"][settle:, [0, 2]] - states[other][settle:, [0, 2]], axis=1)
-        assert np.max(np.abs(gaps - 0.5)) < 0.05, other
+
+    def worst_gap_error(steps: slice) -> float:
+        """f1's largest distance error (m) to the leader and f2 over ``steps``."""
+        pos = {a: states[a][steps][:, [0, 2]] for a in states}
+        return max(
+            float(np.max(np.abs(np.linalg.norm(pos["f1"] - pos[o], axis=1) - 0.5))) for o in ("leader", "f2")
+        )
+
+    # held in its slot while it was gone (under 1 mm; flown, 5e-5 m), and the formation
+    # keeps its shape through the return: a fresh estimator and a cold OCP must not kick it
+    assert worst_gap_error(slice(gone, joined)) < 1e-3
+    assert worst_gap_error(slice(joined, None)) < 1e-3
 
 
 def _hang_f1(mission, port: int, run: str) -> None:
