@@ -91,6 +91,7 @@ def run_closed_loop(
     on_step: Callable[[int, int, dict[str, Decision]], None] | None = None,
     controllers: dict[str, AgentController] | None = None,
     broadcast: Callable[[int, Plan], Plan] | None = None,
+    initial_states: dict[str, np.ndarray] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for its duration with every agent in this process.
 
@@ -98,9 +99,10 @@ def run_closed_loop(
     ``controllers`` (agent -> AgentController of this scenario) are flown instead of new ones
     (a caller that inspects them: bench/ocp.py records their problems); ``broadcast(k, plan)``
     is what the others receive of each agent's plan of step k (fault injection: a neighbour
-    that lies about where it will be; None: the plan itself).
+    that lies about where it will be; None: the plan itself); ``initial_states`` where the
+    agents start (None: the scenario's places, see :class:`plant.sim.Plant`).
     """
-    plant = Plant(scenario)
+    plant = Plant(scenario, initial_states)
     ids = scenario.agents.ids
     if controllers is None:
         controllers = {a: AgentController(scenario, a, warm_start=warm_start) for a in ids}

@@ -77,7 +77,9 @@ def nonlinear_step(
 class Plant:
     """The simulated world of one mission.  ``measure`` then ``step``, once per interval."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, initial_states: dict[str, np.ndarray] | None = None) -> None:
+        """``initial_states``: each agent's state at t = 0 (m, m/s, rad, rad/s); None: the
+        scenario's (the leader on its reference, the followers in their slots)."""
         self.scenario = scenario
         self.params = scenario.vehicle.params()
         self.gain = np.diag(scenario.noise.process_gain_diag)
@@ -85,7 +87,10 @@ class Plant:
         self.nonlinear = scenario.plant.model == "nonlinear"
         self.sensors: SensorModel = scenario.sensor_model()
         self.relative = scenario.relative_sensor()
-        self.states = {a: x.copy() for a, x in scenario.initial_states().items()}
+        start = scenario.initial_states() if initial_states is None else initial_states
+        if set(start) != set(scenario.agents.ids):
+            raise ValueError(f"initial_states: expected {sorted(scenario.agents.ids)}, got {sorted(start)}")
+        self.states = {a: np.array(start[a], dtype=float).reshape(NX) for a in scenario.agents.ids}
         self._noise = noise_streams(scenario.seed, scenario.agents.ids)
         self.k = 0
         self._lower = np.array([0.0, -self.params.torque_max_n_m])

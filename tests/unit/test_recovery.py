@@ -1,0 +1,46 @@
+"""Coming back to its place from a displaced start (bench/recovery.py), in one process."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.recovery import fly_displaced, place_error, settle_time_s
+from common import scenario as scn
+from plant.sim import Plant
+
+
+def test_settle_time_is_from_the_last_sample_outside_the_band() -> None:
+    t = np.arange(5) * 0.05
+    assert settle_time_s(np.array([0.2, 0.04, 0.06, 0.01, 0.0]), t, 0.05) == pytest.approx(0.15)
+    assert settle_time_s(np.zeros(5), t, 0.05) == 0.0
+    assert settle_time_s(np.array([0.0, 0.0, 0.0, 0.0, 0.1]), t, 0.05) is None  # ends outside
+
+
+def test_a_follower_a_quarter_metre_behind_its_slot_is_back_within_two_seconds() -> None:
+    """The paper's loop from 0.25 m behind f1's slot: back under 0.05 m at 1.15 s (the
+    noise-free loop is deterministic; 2 s leaves room for another machine's rounding)."""
+    s = scn.load(overrides={"noise.kind": "none", "time.duration_s": 4.0})
+    row = fly_displaced(s, "f1", "y", 0.25, 0.05)
+    assert row["settle_s"] is not None and row["settle_s"] < 2.0, row
+    assert row["worst_m"] < 0.3, row  # no overshoot past where it started (0.227 m)
+
+
+def test_in_place_every_error_is_zero() -> None:
+    s = scn.load(overrides={"noise.kind": "none"})
+    states = {a: np.tile(x, (3, 1)) for a, x in s.initial_states().items()}
+    for agent in s.agents.ids[1:]:
+        np.testing.assert_allclose(place_error(s, states, agent, np.zeros(3)), 0.0, atol=1e-12)
+    np.testing.assert_allclose(place_error(s, states, s.leader, np.zeros(3)), 0.0, atol=1e-12)
+
+
+def test_a_plant_starts_where_it_is_told_and_refuses_a_missing_agent() -> None:
+    s = scn.load(overrides={"noise.kind": "none"})
+    start = s.initial_states()
+    start["f1"] = start["f1"] + np.array([-1.0, 0, 0, 0, 0, 0])
+    plant = Plant(s, start)
+    assert list(plant.states) == list(s.agents.ids)
+    np.testing.assert_array_equal(plant.states["f1"], start["f1"])
+    del start["f2"]
+    with pytest.raises(ValueError, match="initial_states"):
+        Plant(s, start)
