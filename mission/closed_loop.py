@@ -104,8 +104,11 @@ def run_closed_loop(
     """
     plant = Plant(scenario, initial_states)
     ids = scenario.agents.ids
-    if controllers is None:
-        controllers = {a: AgentController(scenario, a, warm_start=warm_start) for a in ids}
+    if controllers is None:  # each estimator starts where its vehicle does
+        controllers = {
+            a: AgentController(scenario, a, warm_start, build_estimator(scenario, plant.states[a]))
+            for a in ids
+        }
     for c in controllers.values():
         c.warm_up()  # as the agent processes do: the first Ipopt call is the slow one
     trace = _Trace(scenario, plant)

@@ -7,6 +7,7 @@ import pytest
 
 from bench.recovery import fly_displaced, place_error, settle_time_s
 from common import scenario as scn
+from mission.closed_loop import run_closed_loop
 from plant.sim import Plant
 
 
@@ -44,3 +45,13 @@ def test_a_plant_starts_where_it_is_told_and_refuses_a_missing_agent() -> None:
     del start["f2"]
     with pytest.raises(ValueError, match="initial_states"):
         Plant(s, start)
+
+
+def test_a_displaced_start_is_where_each_agent_believes_it_starts() -> None:
+    """The closed loop's estimators start from the plant's initial states, not the places."""
+    s = scn.load(overrides={"noise.kind": "none", "time.duration_s": 0.1})
+    start = s.initial_states()
+    start["f1"] = start["f1"] + np.array([-2.0, 0, 0.5, 0, 0, 0])
+    result = run_closed_loop(s, initial_states=start)
+    np.testing.assert_allclose(result.states["f1"][0], start["f1"])
+    np.testing.assert_allclose(result.estimates["f1"][0], start["f1"], atol=1e-9)
