@@ -2,10 +2,12 @@
 attraction of the receding-horizon loop, measured.
 
 For each displacement ``d`` (m), one agent starts ``d`` off its place along y (behind it)
-or z (below it), at the formation's velocity, and the others on theirs; ``formation sim``'s
-closed loop (every agent in this process, noise off, so one flight per displacement says
-it all) flies it.  The leader's error is its distance from the reference, a follower's
-its worst distance error to its formation neighbours.  Per displacement it reports:
+or z (below it), at the formation's velocity (``--at-rest``: hovering still, as its
+vehicle's hold leaves it), and the others on theirs.  ``formation sim``'s closed loop
+(every agent in this process, each estimator started at the truth, noise off, so one
+flight per displacement says it all) flies it.  The leader's error is its distance from
+the reference, a follower's its worst distance error to its formation neighbours.  Per
+displacement it reports:
 
 - ``settle_s``: from when the displaced agent's error stays under ``--within`` (s after
   the start; null: it never does within the flight);
@@ -18,7 +20,7 @@ left it, behind a formation that flew on at the reference's speed (docs/reliabil
 
 Prints one JSON document to stdout.
 Run: ``.venv/bin/python -m bench.recovery [--scenario FILE] [--agent f1] [--axis y]
-[--offsets 0.25,0.5,1,2,4] [--duration 20]``.
+[--offsets 0.25,0.5,1,2,4] [--duration 20] [--at-rest]``.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from common import scenario as scn
-from common.model import PHI, POSITION, Y, Z
+from common.model import PHI, POSITION, VY, VZ, Y, Z
 from mission.closed_loop import run_closed_loop
 
 WITHIN_M = 0.05
@@ -64,12 +66,15 @@ def settle_time_s(error_m: np.ndarray, times_s: np.ndarray, within_m: float) -> 
 
 
 def fly_displaced(
-    scenario: scn.Scenario, agent: str, axis: str, offset_m: float, within_m: float
+    scenario: scn.Scenario, agent: str, axis: str, offset_m: float, within_m: float, at_rest: bool = False
 ) -> dict[str, Any]:
-    """One flight with ``agent`` started ``offset_m`` behind (y) or below (z) its place."""
+    """One flight with ``agent`` started ``offset_m`` behind (y) or below (z) its place, at
+    the formation's velocity or (``at_rest``) hovering still, as its vehicle's hold leaves it."""
     start = scenario.initial_states()
     start[agent] = start[agent].copy()
     start[agent][AXES[axis]] -= offset_m
+    if at_rest:
+        start[agent][[VY, VZ]] = 0.0
     result = run_closed_loop(scenario, initial_states=start)
     error = place_error(scenario, result.states, agent, result.times_s)
     return {
@@ -91,6 +96,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--duration", type=float, default=20.0, help="flight length (s, default %(default)s)")
     parser.add_argument("--within", type=float, default=WITHIN_M, help="back in place under this (m)")
+    parser.add_argument(
+        "--at-rest",
+        action="store_true",
+        help="start it hovering still (a held vehicle), not at the formation's speed",
+    )
     args = parser.parse_args(argv)
     try:
         offsets = [float(x) for x in args.offsets.split(",")]
@@ -101,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--agent: {args.agent!r} is not one of {list(scenario.agents.ids)}")
     rows = []
     for d in offsets:
-        rows.append(fly_displaced(scenario, args.agent, args.axis, d, args.within))
+        rows.append(fly_displaced(scenario, args.agent, args.axis, d, args.within, args.at_rest))
         print(
             f"offset {d} m: settle {rows[-1]['settle_s']} s, worst {rows[-1]['worst_m']:.3g} m",
             file=sys.stderr,
@@ -110,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         "scenario": scenario.name,
         "agent": args.agent,
         "axis": args.axis,
+        "at_rest": args.at_rest,
         "duration_s": args.duration,
         "within_m": args.within,
         "rows": rows,
