@@ -276,7 +276,7 @@ LONG = ("--noise", "none", "--duration", "40")
 # The formation hovers in place for the restart test.  How far it moves while f1 is away
 # is the reference's speed times how long the new process takes to start, i.e. the load of
 # the machine; and how soon f1 re-forms grows with that distance (under the paper's torque
-# bound a follower 1 m off its slot takes longer than 15 s, 2 m off it diverges:
+# bound a follower held still 3 m behind its slot is back in 7 s, 4 m behind it diverges:
 # docs/reliability.md).  Hovering, f1 is held where it was, so the claims below hold
 # however long the restart takes.
 HOVERING = (

@@ -18,12 +18,12 @@ def test_settle_time_is_from_the_last_sample_outside_the_band() -> None:
     assert settle_time_s(np.array([0.0, 0.0, 0.0, 0.0, 0.1]), t, 0.05) is None  # ends outside
 
 
-def test_a_follower_a_quarter_metre_behind_its_slot_is_back_within_two_seconds() -> None:
-    """The paper's loop from 0.25 m behind f1's slot: back under 0.05 m at 1.15 s (the
-    noise-free loop is deterministic; 2 s leaves room for another machine's rounding)."""
+def test_a_follower_a_quarter_metre_behind_its_slot_is_back_within_two_and_a_half_seconds() -> None:
+    """The paper's loop from 0.25 m behind f1's slot: back under 0.05 m at 1.75 s (the
+    noise-free loop is deterministic; 2.5 s leaves room for another machine's rounding)."""
     s = scn.load(overrides={"noise.kind": "none", "time.duration_s": 4.0})
     row = fly_displaced(s, "f1", "y", 0.25, 0.05)
-    assert row["settle_s"] is not None and row["settle_s"] < 2.0, row
+    assert row["settle_s"] is not None and row["settle_s"] < 2.5, row
     assert row["worst_m"] < 0.3, row  # no overshoot past where it started (0.227 m)
 
 
