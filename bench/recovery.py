@@ -36,6 +36,7 @@ import numpy as np
 from common import scenario as scn
 from common.model import PHI, POSITION, VY, VZ, Y, Z
 from mission.closed_loop import run_closed_loop
+from recorder.metrics import distance_errors, pair_name
 
 WITHIN_M = 0.05
 """An agent is back in its place once its error stays under this (m)."""
@@ -51,9 +52,10 @@ def place_error(
     pos = {a: x[:, list(POSITION)] for a, x in states.items()}
     if agent == scenario.leader:
         return np.linalg.norm(pos[agent] - scenario.reference.trajectory().position(times_s), axis=1)
-    wanted = scenario.formation_geometry().neighbours(agent)
-    gaps = [np.abs(np.linalg.norm(pos[agent] - pos[j], axis=1) - d) for j, d in wanted.items()]
-    return np.max(gaps, axis=0)
+    geometry = scenario.formation_geometry()
+    errors = distance_errors(pos, geometry)
+    mine = [errors[pair_name(e.a, e.b, list(pos))] for e in geometry.edges if agent in (e.a, e.b)]
+    return np.max(np.abs(mine), axis=0)
 
 
 def settle_time_s(error_m: np.ndarray, times_s: np.ndarray, within_m: float) -> float | None:
@@ -105,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         offsets = [float(x) for x in args.offsets.split(",")]
         scenario = scn.load(args.scenario, {"noise.kind": "none", "time.duration_s": args.duration})
-    except (ValueError, scn.ScenarioError) as exc:
+    except ValueError as exc:  # a ScenarioError is one, naming the field
         parser.error(str(exc))
     if args.agent not in scenario.agents.ids:
         parser.error(f"--agent: {args.agent!r} is not one of {list(scenario.agents.ids)}")
