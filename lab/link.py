@@ -9,8 +9,12 @@ would be on the wire.
 
     python -m lab.link IF_A IF_B CONTROL_FILE
 
-``CONTROL_FILE`` holds ``{"delay_ms": D, "loss": P, "up": true}`` and is re-read every
-50 ms, so a test changes a link mid-flight by rewriting it (``netlab.set_link``).
+``CONTROL_FILE`` holds ``{"delay_ms": D, "loss": P, "up": true, "version": V}`` and is
+re-read every 10 ms, so a test changes a link mid-flight by rewriting it
+(``netlab.set_link``).  Once the forwarder acts under a state it writes its version to
+``CONTROL_FILE.applied``: whoever changed the link knows when the change is in force (the
+lab holds the flight until then).  A cut also loses the frames still in the delay queue,
+as a cut wire does.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import heapq
 import json
+import os
 import select
 import socket
 import sys
@@ -31,30 +36,55 @@ ETH_P_ALL = 0x0003
 SOL_PACKET = 263
 PACKET_VNET_HDR = 15
 FRAME_MAX = 65536 + 10
+REREAD_S = 0.01
+"""How often the forwarder re-reads its control file (s)."""
 
 
 @dataclass(frozen=True)
 class LinkState:
-    """What the link does now: one-way delay (ms), loss probability, up or cut."""
+    """What the link does now: one-way delay (ms), loss probability, up or cut; ``version``
+    counts the changes (the forwarder acknowledges each)."""
 
     delay_ms: float = 0.0
     loss: float = 0.0
     up: bool = True
+    version: int = 0
 
     @staticmethod
     def read(path: Path) -> LinkState:
         try:
             doc = json.loads(path.read_text())
             return LinkState(
-                float(doc.get("delay_ms", 0.0)), float(doc.get("loss", 0.0)), bool(doc.get("up", True))
+                float(doc.get("delay_ms", 0.0)),
+                float(doc.get("loss", 0.0)),
+                bool(doc.get("up", True)),
+                int(doc.get("version", 0)),
             )
         except (OSError, ValueError, TypeError):
             return LinkState()
 
     def write(self, path: Path) -> None:
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"delay_ms": self.delay_ms, "loss": self.loss, "up": self.up}))
-        tmp.replace(path)  # atomic: the forwarder never reads half a file
+        doc = {"delay_ms": self.delay_ms, "loss": self.loss, "up": self.up, "version": self.version}
+        _write_atomic(path, json.dumps(doc))
+
+
+def applied_path(control: Path) -> Path:
+    """Where the forwarder of ``control`` writes the version it acts under."""
+    return control.with_name(control.name + ".applied")
+
+
+def applied_version(control: Path) -> int | None:
+    """The version of the state the forwarder acts under, None before it has started."""
+    try:
+        return int(applied_path(control).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)  # atomic: a reader never reads half a file
 
 
 def _socket(interface: str) -> socket.socket:
@@ -71,15 +101,21 @@ def forward(a: str, b: str, control: Path, seed: int = 0) -> None:
     other = {a: socks[b], b: socks[a]}
     rng = {a: np.random.default_rng([seed, 1]), b: np.random.default_rng([seed, 2])}
     state, read_at = LinkState.read(control), time.monotonic()
+    _write_atomic(applied_path(control), str(state.version))
     queue: list[tuple[float, int, socket.socket, bytes]] = []  # (due, order, out, frame)
     order = 0
     by_fd = {s.fileno(): name for name, s in socks.items()}
     while True:
         now = time.monotonic()
-        if now - read_at > 0.05:
-            state, read_at = LinkState.read(control), now
-        timeout = max(0.0, queue[0][0] - now) if queue else 0.05
-        ready, _, _ = select.select(list(socks.values()), [], [], min(timeout, 0.05))
+        if now - read_at > REREAD_S:
+            new, read_at = LinkState.read(control), now
+            if new.version != state.version:
+                if not new.up:
+                    queue.clear()  # in flight on a wire that is cut: lost
+                state = new
+                _write_atomic(applied_path(control), str(state.version))
+        timeout = max(0.0, queue[0][0] - now) if queue else REREAD_S
+        ready, _, _ = select.select(list(socks.values()), [], [], min(timeout, REREAD_S))
         for sock in ready:
             name = by_fd[sock.fileno()]
             while True:

@@ -8,10 +8,13 @@ It re-runs itself inside ``unshare --user --map-root-user --net --mount --pid --
 per host (``plant``, holding the plant and the logger, and one per agent), each with one
 veth onto the bridge and an address 10.77.0.N/24, and starts each process of the mission
 on its host with the ordinary commands (``python -m agents.run --id leader ...``) over
-mutual TLS.  ``--cut f2:3:2`` takes f2's link down 3 s after the flight's first step for
-2 s (a partition that heals); ``--forever leader:3`` cuts the leader's link for good
-(``--forever f2:0``: at the launch, before anything has joined); ``--link '*:10:0.05'`` gives
-every agent's link 10 ms of delay and 5 % loss each way from the start.  Each host's link
+mutual TLS.  ``--cut f2:3:2`` takes f2's link down at the flight's step 3 / dt for 2 s (a
+partition that heals: lab/schedule.py says exactly what the length means in lockstep);
+``--forever leader:3`` cuts the leader's link for good (``--forever f2:0``: at the launch,
+before anything has joined); ``--link '*:10:0.05'`` gives every agent's link 10 ms of delay
+and 5 % loss each way from the start.  Every change is made in flight time: the plant
+holds at the step it is due (plant/step_gate.py) until the change is in force, so it takes
+effect at that step whatever the machine's speed; netlab.json records the step.  Each host's link
 runs through a userspace emulator (lab/link.py: this kernel has no netem).  When the
 mission ends (or on any error) every process is stopped and the namespaces go with the
 lab's PID namespace: nothing is left behind.
@@ -26,8 +29,10 @@ with one line and exit 2 (:func:`available` says why; tests skip with that line)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -36,9 +41,13 @@ from pathlib import Path
 
 from common import scenario as scn
 from common.errors import SetupError
+from common.history import format_steps
 from common.pki import make_pki
-from lab.link import LinkState
+from common.scenario_cli import add_scenario_arguments, scenario_from_args
+from lab.link import LinkState, applied_version
+from lab.schedule import Change, Conductor, hold_steps, schedule
 from mission.launcher import LAB_PORT, LAB_SUBNET, Mission, ProcessSpec, host_commands, hosts_of
+from plant.step_gate import held_path, release
 
 SUBNET = LAB_SUBNET
 BRIDGE = "lab0"
@@ -68,11 +77,10 @@ class LinkSpec:
 
 @dataclass(frozen=True)
 class Cut:
-    """Host ``host``'s link goes down ``at_s`` (s) after the flight's first step, for
-    ``for_s`` (s; None: for good); ``at_s`` 0: at the launch, before anything has joined
-    (a host cut before the start).  Timed from the first step, not the launch, since a
-    loaded machine can take longer than a few seconds to start the processes: a cut timed
-    from the launch would then fall before the flight it is meant to cut."""
+    """Host ``host``'s link goes down at flight time ``at_s`` (s), for ``for_s`` (s; None:
+    for good); ``at_s`` 0: at the launch, before anything has joined (a host cut before
+    the start).  In flight time, the step each change takes effect at, never a wall-clock
+    delay (lab/schedule.py)."""
 
     host: str
     at_s: float
@@ -82,14 +90,14 @@ class Cut:
     def parse(text: str, forever: bool = False) -> Cut:
         parts = text.split(":")
         try:
-            if forever and len(parts) == 2:
+            if forever and len(parts) == 2 and float(parts[1]) >= 0:
                 return Cut(parts[0], float(parts[1]), None)
-            if not forever and len(parts) == 3:
+            if not forever and len(parts) == 3 and float(parts[1]) >= 0 and float(parts[2]) > 0:
                 return Cut(parts[0], float(parts[1]), float(parts[2]))
         except ValueError:
             pass
         form = "HOST:AT_S" if forever else "HOST:AT_S:FOR_S"
-        raise argparse.ArgumentTypeError(f"{text!r}: expected {form}")
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {form} (AT_S >= 0, FOR_S > 0)")
 
 
 def available() -> str | None:
@@ -159,14 +167,25 @@ def build(hosts: dict[str, str], links: Path, initial: dict[str, LinkState]) -> 
             str(len(forwarders)),
         ]
         forwarders.append(subprocess.Popen(cmd))
+    for name in hosts:  # each link as asked before anything starts on it
+        set_link(links, name, initial.get(name, LinkState()).up)
     return forwarders
 
 
-def set_link(links: Path, host: str, up: bool) -> None:
-    """Cut a host's link or heal it (both directions), keeping its delay and loss."""
+def set_link(links: Path, host: str, up: bool, timeout_s: float = 10.0) -> None:
+    """Cut a host's link or heal it (both directions), keeping its delay and loss; returns
+    once its emulator acts under the change (lab/link.py acknowledges each version)."""
     path = links / f"{host}.json"
     state = LinkState.read(path)
-    LinkState(state.delay_ms, state.loss, up).write(path)
+    changed = LinkState(state.delay_ms, state.loss, up, state.version + 1)
+    changed.write(path)
+    deadline = time.monotonic() + timeout_s
+    while applied_version(path) != changed.version:
+        if time.monotonic() > deadline:
+            raise SetupError(
+                f"network lab: {host}'s link emulator did not take the change in {timeout_s:.0f} s"
+            )
+        time.sleep(0.001)
 
 
 def lab_specs(
@@ -184,65 +203,85 @@ def lab_specs(
     ]
 
 
+def flight_scenario(scenario: str | None, plant_args: list[str]) -> scn.Scenario:
+    """The scenario the plant will fly: the file and the scenario flags among ``plant_args``."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    add_scenario_arguments(parser)
+    known, _rest = parser.parse_known_args([*(("--scenario", scenario) if scenario else ()), *plant_args])
+    return scenario_from_args(known)
+
+
 def run_inside(args: argparse.Namespace) -> int:
     """The lab itself (in its namespaces): build, fly, cut and heal on schedule, tear down."""
     check_isolated(args.outer_netns)
-    agents = (scn.load(Path(args.scenario)) if args.scenario else scn.load()).agents.ids
+    flight = flight_scenario(args.scenario, args.plant_args)
+    agents = flight.agents.ids
     hosts = hosts_of(agents)
     out = Path(args.out)
     links = out / "lab" / "links"
+    holds_dir = out / "lab" / "holds"
+    shutil.rmtree(holds_dir, ignore_errors=True)  # a release left by an earlier run is none of this one's
+    holds_dir.mkdir(parents=True)
     initial = {}
     for spec in args.links:
         for host in agents if spec.host == "*" else (spec.host,):
             initial[host] = LinkState(spec.delay_ms, spec.loss)
+    try:
+        changes = schedule([(c.host, c.at_s, c.for_s) for c in args.cuts], flight.time.dt_s)
+    except ValueError as exc:
+        raise SetupError(f"network lab: {exc}") from None
+    paced = flight.time.steps if args.step_delay_ms > 0 else None
+    conductor = Conductor(changes, hold_steps(changes, paced), args.step_delay_ms / 1e3)
+    for i in conductor.at_launch():  # down before anything starts: nothing ever joins through it
+        host = changes[i].host
+        initial[host] = dataclasses.replace(initial.get(host, LinkState()), up=False)
     forwarders = build(hosts, links, initial)
     check_isolated(args.outer_netns)
     pki = out / "pki"
     make_pki(pki, agents, hosts=tuple(hosts.values()))
     extra = (*(("--scenario", args.scenario) if args.scenario else ()), *args.plant_args)
+    if conductor.holds:
+        longest = max((c.after_cut_s for c in changes), default=0.0)
+        extra += ("--hold-at", format_steps(conductor.holds), "--hold-dir", str(holds_dir))
+        extra += ("--hold-timeout-s", str(longest + 60.0))
     specs = lab_specs(agents, hosts, out, pki, extra, args.lease_ms)
-    # (clock, s on that clock, host, up): "launch" for a cut at 0 and its heal, else "flight"
-    events = sorted(
-        [(_clock(c), c.at_s, c.host, False) for c in args.cuts]
-        + [(_clock(c), c.at_s + c.for_s, c.host, True) for c in args.cuts if c.for_s is not None],
-        key=lambda e: (e[0] != "launch", e[1]),
-    )
     log: list[dict] = []
     mission = Mission(specs, out / "lab" / "logs", PORT, hub_host=hosts["plant"])
     exited: dict[str, float] = {}
     with mission:
         t0 = time.monotonic()
+        for i in conductor.at_launch():
+            conductor.made(i, t0)
+            log.append(_record(changes[i], t0, t0, flight.time.dt_s, None))
+        held: tuple[int, float] | None = None  # (step, monotonic s it was seen held)
 
         def note_exits() -> None:
             for name, proc in mission.procs.items():
                 if name not in exited and proc.poll() is not None:
                     exited[name] = round(time.monotonic() - t0, 3)
 
-        flight_t0: float | None = None
         while any(mission.procs[n].poll() is None for n in ("plant", "logger")):
             note_exits()
-            now = time.monotonic() - t0
-            if flight_t0 is None and _flight_started(out / "lab" / "logs" / "plant.log"):
-                flight_t0 = time.monotonic()
-            clocks = {"launch": now, "flight": None if flight_t0 is None else time.monotonic() - flight_t0}
-            while events and (on := clocks[events[0][0]]) is not None and events[0][1] <= on:
-                _, _, host, up = events.pop(0)
-                set_link(links, host, up)
-                # wall time too: the processes' logs are stamped with it
-                log.append(
-                    {
-                        "t_s": round(now, 3),
-                        "flight_s": None if clocks["flight"] is None else round(clocks["flight"], 3),
-                        "wall_s": time.time(),
-                        "host": host,
-                        "link": "up" if up else "down",
-                    }
-                )
-                print(f"netlab: {host} link {'up' if up else 'down'} at {now:.2f} s", file=sys.stderr)
-            if now > args.timeout:
+            now = time.monotonic()
+            step = conductor.next_hold()
+            if held is None and step is not None and held_path(holds_dir, step).exists():
+                held = (step, now)
+            for i in conductor.due(now, *(held or (None, None))):
+                set_link(links, changes[i].host, changes[i].up)
+                made = time.monotonic()
+                conductor.made(i, made)
+                cut_at = None if changes[i].cut_index is None else conductor.done[changes[i].cut_index]
+                log.append(_record(changes[i], made, t0, flight.time.dt_s, cut_at))
+                print(f"netlab: {_said(log[-1])}", file=sys.stderr)
+            if held is not None and conductor.may_release(held[0], time.monotonic(), held[1]):
+                release(holds_dir, held[0])
+                conductor.released(held[0])
+                held = None
+            if now - t0 > args.timeout:
                 print("netlab: the mission did not end in time", file=sys.stderr)
                 break
-            time.sleep(0.02)
+            # quick while the plant may be held (each poll is a step's latency), idle otherwise
+            time.sleep(0.001 if step is not None else 0.02)
         # the agents' own ends: each exits by itself, or is stopped after --linger
         linger_until = time.monotonic() + args.linger
         while time.monotonic() < linger_until and any(p.poll() is None for p in mission.procs.values()):
@@ -253,23 +292,42 @@ def run_inside(args: argparse.Namespace) -> int:
     for f in forwarders:
         f.kill()
         f.wait()
+    missed = [c for i, c in enumerate(changes) if i not in conductor.done]
     (out / "lab" / "netlab.json").write_text(
-        json.dumps({"hosts": hosts, "links": log, "codes": codes, "exited_s": exited}, indent=1)
+        json.dumps(
+            {
+                "hosts": hosts,
+                "dt_s": flight.time.dt_s,
+                "step_delay_ms": args.step_delay_ms,
+                "links": log,
+                "not_made": [dataclasses.asdict(c) for c in missed],
+                "codes": codes,
+                "exited_s": exited,
+            },
+            indent=1,
+        )
     )
     print(json.dumps(codes))
     return 0 if codes.get("plant") == 0 and codes.get("logger") == 0 else 1
 
 
-def _clock(cut: Cut) -> str:
-    return "launch" if cut.at_s == 0 else "flight"
+def _record(change: Change, made_s: float, t0: float, dt_s: float, cut_at_s: float | None) -> dict:
+    """A change as netlab.json keeps it: the step it took effect at (None: at the launch,
+    before the flight) and when on each clock (the processes' logs are stamped with wall time)."""
+    return {
+        "step": change.step,
+        "flight_s": None if change.step is None else round(change.step * dt_s, 6),
+        "t_s": round(made_s - t0, 3),
+        "wall_s": time.time(),
+        "host": change.host,
+        "link": "up" if change.up else "down",
+        "cut_wall_s": None if cut_at_s is None else round(made_s - cut_at_s, 3),
+    }
 
 
-def _flight_started(plant_log: Path) -> bool:
-    """Whether the plant has logged its first step's ``start:`` line."""
-    try:
-        return " plant INFO start: " in plant_log.read_text(errors="replace")
-    except OSError:
-        return False
+def _said(record: dict) -> str:
+    when = "at the launch" if record["step"] is None else f"at step {record['step']}"
+    return f"{record['host']} link {record['link']} {when} ({record['t_s']:.2f} s after the launch)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -311,6 +369,14 @@ def main(argv: list[str] | None = None) -> int:
         "--lease-ms",
         type=int,
         help="every process's Zenoh transport lease (ms): how soon a cut host is declared gone",
+    )
+    parser.add_argument(
+        "--step-delay-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="testing: hold the plant this long at every step, so a lockstep flight flies slower "
+        "than the machine would (the schedule holds at any pace)",
     )
     parser.add_argument("--outer-netns", help=argparse.SUPPRESS)
     parser.add_argument(

@@ -14,12 +14,13 @@ import argparse
 import sys
 import threading
 import time
+from pathlib import Path
 
 from common import names, wire
 from common.bus import DEFAULT_ENDPOINT, Impostor, add_bus_arguments, impostors
 from common.counters import Counters
-from common.errors import MissionAborted
-from common.history import SentHistory
+from common.errors import MissionAborted, SetupError
+from common.history import SentHistory, steps_arg
 from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.presence import LINGER_S, Presence
@@ -29,6 +30,7 @@ from common.scenario_service import serve_scenario
 from common.timing import timing_summary
 from plant.failsafe import LastPlans
 from plant.sim import Plant
+from plant.step_gate import StepGate
 
 
 class ControlInbox:
@@ -98,11 +100,13 @@ class PlantProcess:
     """The glue between the simulated world (plant.sim.Plant) and the bus; :meth:`run` is
     the lockstep (or real-time) clock."""
 
-    def __init__(self, ctx: ProcessContext, realtime: bool) -> None:
+    def __init__(self, ctx: ProcessContext, realtime: bool, gate: StepGate | None = None) -> None:
         scenario, keys = ctx.scenario, ctx.keys
         self.ctx = ctx
         self.log = ctx.log
         self.realtime = realtime
+        self.gate = gate
+        """Steps held at for an outside party (the network lab's link changes, plant/step_gate.py)."""
         self.agents = scenario.agents.ids
         self.rejects = wire.RejectCounter(ctx.log)
         self.inbox = ControlInbox(self.rejects)
@@ -135,6 +139,8 @@ class PlantProcess:
         self.step_s: list[float] = []
         self.overhead_s: list[float] = []
         self._pending_truth: list[tuple[str, int, bytes]] = []  # of the step just flown, not yet sent
+        self.held_s = 0.0
+        """Wall time (s) the flight stood at the gate's steps."""
 
     def _presence_changed(self, name: str, arrived: bool) -> None:
         self.log.info("%s %s", name, "joined" if arrived else "left")
@@ -178,6 +184,9 @@ class PlantProcess:
                 # the clock runs from the first step's controls: step 0 is the arming step,
                 # awaited like lockstep (first solves, prior plans), then the tick runs
                 t0 = time.monotonic() - dt
+            held_s = self._hold(k)
+            if self.realtime:
+                t0 += held_s  # the tick clock stands while the flight is held
             until = self._deadline(k, t0)
             published = self._measure(k, until)
             self._integrate(k, self._collect(k, published, until))
@@ -189,6 +198,18 @@ class PlantProcess:
         self._publish_truth()
         self._announce_end(k, time.monotonic() - t0, cpu)
         return k
+
+    def _hold(self, k: int) -> float:
+        """Hold at step ``k`` if the gate says so; returns how long (s)."""
+        held = None if self.gate is None else self.gate.hold(k, self.ctx.stop)
+        if held is None:
+            return 0.0
+        self.held_s += held
+        if self.gate.released(k):
+            self.log.debug("held at step %d for %.3f s", k, held)
+        elif not self.ctx.stop.is_set():
+            self.log.warning("held at step %d: no release in %.0f s, flying on", k, held)
+        return held
 
     def _deadline(self, k: int, t0: float) -> float | None:
         """When (monotonic s) the plant stops waiting for step ``k``'s controls; None:
@@ -287,11 +308,15 @@ class PlantProcess:
         }
         self.pub_event.put(self.ctx.encode(wire.Event("end", k, detail)))
         rtf = k * self.ctx.scenario.time.dt_s / max(elapsed_s, 1e-9)
+        held = (
+            "" if self.gate is None else f", {self.held_s:.2f} s of it held at {len(self.gate.steps)} steps"
+        )
         self.log.info(
-            "end after %d steps in %.2f s (%.1fx real time, %s), misses %s",
+            "end after %d steps in %.2f s (%.1fx real time%s, %s), misses %s",
             k,
             elapsed_s,
             rtf,
+            held,
             cpu.summary(k),
             self.misses,
         )
@@ -310,9 +335,15 @@ class PlantProcess:
         self.presence.wait_gone(name, timeout_s, self.ctx.stop)
 
 
-def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tuple[str, ...] = ()) -> int:
+def fly(
+    ctx: ProcessContext,
+    realtime: bool,
+    wait_for_logger: bool,
+    wait_for: tuple[str, ...] = (),
+    gate: StepGate | None = None,
+) -> int:
     """The plant's process body: wait for everyone, fly the mission, announce its end."""
-    proc = PlantProcess(ctx, realtime)
+    proc = PlantProcess(ctx, realtime, gate)
     needed = set(ctx.scenario.agents.ids) | ({names.LOGGER} if wait_for_logger else set()) | set(wait_for)
     if not proc.wait_for(needed):
         if ctx.stop.is_set():
@@ -332,12 +363,15 @@ def fly(ctx: ProcessContext, realtime: bool, wait_for_logger: bool, wait_for: tu
 def main(argv: list[str] | None = None) -> int:
     """``python -m plant.run``: serve the scenario and fly it once every participant is there."""
     return process_main(
-        "plant.run", build_parser(), lambda _a: names.PLANT, _fly_from_args, argv, serves=True
+        "plant.run", build_parser(), lambda _a: names.PLANT, _fly_from_args, argv, serves=True, check=_check
     )
 
 
 def _fly_from_args(ctx: ProcessContext, args: argparse.Namespace) -> int:
-    return fly(ctx, args.realtime, not args.no_logger, tuple(args.wait_for))
+    gate = None
+    if args.hold_at:
+        gate = StepGate(Path(args.hold_dir), args.hold_at, args.hold_timeout_s)
+    return fly(ctx, args.realtime, not args.no_logger, tuple(args.wait_for), gate)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -360,7 +394,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="also wait for this liveliness name before step 0 (an observer, a test harness)",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    lab = parser.add_argument_group(
+        "holding the flight (the network lab, tests)",
+        "before the measurements of each step of --hold-at, write DIR/K.held and wait for "
+        "DIR/K.go: an outside party acts at an exact step of the flight (plant/step_gate.py)",
+    )
+    lab.add_argument(
+        "--hold-at", type=steps_arg, metavar="STEPS", help="steps to hold at, e.g. 100,140 or 0-399"
+    )
+    lab.add_argument("--hold-dir", metavar="DIR", help="where the hold files are (required with --hold-at)")
+    lab.add_argument(
+        "--hold-timeout-s", type=float, default=300.0, metavar="S", help="fly on after holding this long"
+    )
     return parser
+
+
+def _check(args: argparse.Namespace, _scenario: object) -> None:
+    if args.hold_at and not args.hold_dir:
+        raise SetupError("--hold-at needs --hold-dir DIR")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from common import scenario as scn
@@ -29,11 +30,25 @@ under its localisation noise, separation on (m): `python -m bench.safety --seeds
 its localisation row (docs/results.md, "Separation over seeds")."""
 
 
-def _lab(out: Path, *cuts: str, scenario: Path | None = None, flight=FLIGHT) -> tuple[int, dict, dict]:
+PACES = {
+    # as fast as this machine flies the mission: the fast solve methods, no hold but the cuts'
+    # (a 20 s flight in about 1.5 s on an idle 2-core machine)
+    "fast": ((), ("--leader-method", "daqp", "--follower-method", "gn")),
+    # Ipopt, and every step held 20 ms more (the lab's test knob, lab/netlab.py)
+    "slow": (("--step-delay-ms", "20"), ()),
+}
+"""Each pace: (the lab's flags, the plant's).  A change is made in flight time, so the
+partition tests pass at either pace: the machine's speed must never decide them."""
+
+
+def _lab(
+    out: Path, *cuts: str, scenario: Path | None = None, flight=FLIGHT, pace: str = "fast"
+) -> tuple[int, dict, dict]:
     """Fly the lab mission: (lab exit code, metrics document or {}, the lab's record)."""
-    cmd = [sys.executable, "-m", "lab.netlab", "--out", str(out), "--timeout", "120", *cuts]
+    lab_flags, plant_flags = PACES[pace]
+    cmd = [sys.executable, "-m", "lab.netlab", "--out", str(out), "--timeout", "120", *lab_flags, *cuts]
     cmd += ["--scenario", str(scenario)] if scenario else []
-    done = subprocess.run([*cmd, "--", *flight], capture_output=True, text=True, timeout=240)
+    done = subprocess.run([*cmd, "--", *flight, *plant_flags], capture_output=True, text=True, timeout=240)
     metrics = out / "lab" / "metrics.json"
     doc = json.loads(metrics.read_text()) if metrics.exists() else {}
     record = json.loads((out / "lab" / "netlab.json").read_text())
@@ -47,8 +62,29 @@ def _log(out: Path, name: str) -> str:
     return (out / "lab" / "logs" / f"{name}.log").read_text()
 
 
+def _failsafe_steps(out: Path, agent: str) -> np.ndarray:
+    """The steps at which the plant flew ``agent`` on its fail-safe (no control of its own)."""
+    with np.load(out / "lab" / "trajectories.npz") as data:
+        return np.flatnonzero(data[f"failsafe_{agent}"])
+
+
+def _assert_cut_at(out: Path, record: dict, host: str, cut: int, heal: int | None, for_s: float) -> None:
+    """The lab made the cut at step ``cut`` and the heal at step ``heal`` (None: none), the
+    heal no sooner than ``for_s`` of wall clock after the cut (lab/schedule.py), and the
+    flight shows it: the host flies on its fail-safe from the cut's step on (its
+    measurements no longer reach it), within one step."""
+    made = [(x["host"], x["link"], x["step"]) for x in record["links"]]
+    assert made == [(host, "down", cut), *([(host, "up", heal)] if heal is not None else [])], record
+    assert record["not_made"] == [], record
+    if heal is not None:
+        assert record["links"][1]["cut_wall_s"] >= for_s, record
+    first = int(_failsafe_steps(out, host)[0])
+    assert abs(first - cut) <= 1, (first, cut)
+
+
 @needs_lab
-def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Path) -> None:
+@pytest.mark.parametrize("pace", PACES)
+def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Path, pace: str) -> None:
     """f2 cut for 2 s: alone it has no quorum and claims nothing; after the heal it flies
     on under the same leader (term 0 throughout), and the tracking RMSE is within 1.5x of
     the top of the uncut flights' band (under the paper's noise: a step the cut delays past
@@ -56,9 +92,9 @@ def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Pat
     leader's going is Zenoh's: mostly while cut, after f1's (no quorum); once in CI only
     after the heal, when f1 was back, and on a loaded machine before f1's, which it then
     never heard of (f1 next, never itself, until the leader's return a moment later)."""
-    code, doc, record = _lab(tmp_path, "--cut", "f2:5:2", flight=("--duration", str(DURATION_S)))
+    code, doc, record = _lab(tmp_path, "--cut", "f2:5:2", flight=("--duration", str(DURATION_S)), pace=pace)
     assert code == 0 and set(record["codes"].values()) == {0}, record
-    assert [x["link"] for x in record["links"]] == ["down", "up"]
+    _assert_cut_at(tmp_path, record, "f2", 100, 140, 2.0)
     assert doc["handovers"] == [] and doc["leader"] == "leader" and doc["ignored_leader_claims"] == 0
     f2 = _log(tmp_path, "f2")
     assert "leading the formation" not in f2, f2  # cut off, it never claimed
@@ -90,12 +126,14 @@ def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Pat
 
 
 @needs_lab
-def test_a_leader_cut_off_and_healed_steps_down_to_the_majoritys_leader(tmp_path: Path) -> None:
+@pytest.mark.parametrize("pace", PACES)
+def test_a_leader_cut_off_and_healed_steps_down_to_the_majoritys_leader(tmp_path: Path, pace: str) -> None:
     """The leader cut for 2 s: f1 and f2 (two of three) pass the lead to f1 for term 1;
     when the link heals the old leader sees the later term of its successor, withdraws
     its claim and flies on as a follower: one handover, one leader after it."""
-    code, doc, record = _lab(tmp_path, "--cut", "leader:5:2")
+    code, doc, record = _lab(tmp_path, "--cut", "leader:5:2", pace=pace)
     assert code == 0 and set(record["codes"].values()) == {0}, record
+    _assert_cut_at(tmp_path, record, "leader", 100, 140, 2.0)
     assert [(h["leader"], h["term"]) for h in doc["handovers"]] == [("f1", 1)]
     assert doc["steps_completed"] == STEPS and doc["leader"] == "f1"
     assert "withdrawing my claim: f1 leads (term 1)" in _log(tmp_path, "leader")
@@ -103,13 +141,15 @@ def test_a_leader_cut_off_and_healed_steps_down_to_the_majoritys_leader(tmp_path
 
 
 @needs_lab
+@pytest.mark.parametrize("pace", PACES)
 def test_a_leader_cut_for_good_is_replaced_within_half_a_second_and_the_mission_completes(
-    tmp_path: Path,
+    tmp_path: Path, pace: str
 ) -> None:
     """How soon the cut is seen is the transport lease (docs/deploy.md): with a 300 ms
     lease f1 leads within 0.5 s of the cut (with the default 1 s, about 1.0 s)."""
-    code, doc, record = _lab(tmp_path, "--forever", "leader:5", "--lease-ms", "300")
+    code, doc, record = _lab(tmp_path, "--forever", "leader:5", "--lease-ms", "300", pace=pace)
     assert code == 0, record
+    _assert_cut_at(tmp_path, record, "leader", 100, None, 0.0)
     assert [(h["leader"], h["term"]) for h in doc["handovers"]] == [("f1", 1)]
     assert doc["steps_completed"] == STEPS and doc["failsafe_steps"]["f1"] <= 10
     (cut,) = [e["wall_s"] for e in record["links"] if e["link"] == "down"]
@@ -139,6 +179,8 @@ def test_a_host_cut_before_the_start_stops_the_rest_with_one_line(tmp_path: Path
     quick.write_text(text.replace("start_timeout_s = 60.0", "start_timeout_s = 10.0"))
     code, doc, record = _lab(tmp_path / "lab", "--forever", "f2:0", scenario=quick)
     assert code == 1 and doc == {}
+    # down from the launch: before any step (there is none)
+    assert [(x["host"], x["link"], x["step"]) for x in record["links"]] == [("f2", "down", None)], record
     stayed = ("plant", "logger", "leader", "f1")
     assert {n: record["codes"][n] for n in stayed} == dict.fromkeys(stayed, 2), record
     for name in ("logger", "leader", "f1"):  # one line each
