@@ -5,20 +5,28 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import threading
+import subprocess
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import msgpack
 import numpy as np
 import pytest
 
 from common import names
 from common import scenario as scn
 from common.bus import BusConfig, Keys, endpoint, open_session
+from common.history import format_steps
 from common.pki import Credentials, pki_dir
 from mission.launcher import Mission, free_port, mission_commands, with_args
+from plant.step_gate import held_path, release
+
+StepAction = Callable[[Mission, int, str], None]
+"""What a test does at a step of the flight: (the mission, its port, its run name)."""
+
+HOLD_WAIT_S = 120.0
+"""The longest a test waits for the plant to reach a held step (s): a bound, not a timing."""
 
 
 @dataclass
@@ -59,27 +67,60 @@ def observer(port: int, run: str, insecure: bool = False):
             t.undeclare()
 
 
-def kill_at_step(process: str, step: int):
-    """A ``during`` hook for ``spawn``: SIGKILL ``process`` once the leader's truth reaches ``step``."""
-    return signal_at_step(process, step, signal.SIGKILL)
+def send(process: str, sig: int = signal.SIGKILL) -> StepAction:
+    """An ``at_steps`` action for ``spawn``: send ``sig`` to ``process`` (SIGKILL: and wait
+    for its end, so the step flies without it)."""
 
-
-def signal_at_step(process: str, step: int, sig: int):
-    """A ``during`` hook for ``spawn``: send ``sig`` to ``process`` at the leader's step ``step``."""
-
-    def during(mission: Mission, port: int, run: str) -> None:
-        seen = threading.Event()
-        with observer(port, run) as (session, ready):
-            sub = session.declare_subscriber(
-                f"formation/{run}/truth/leader",
-                lambda s: seen.set() if msgpack.unpackb(s.payload.to_bytes())["step"] >= step else None,
-            )
-            ready()
-            assert seen.wait(60), f"the mission never reached step {step}"
-            sub.undeclare()
+    def action(mission: Mission, _port: int, _run: str) -> None:
         mission.procs[process].send_signal(sig)
+        if sig == signal.SIGKILL:
+            mission.procs[process].wait(10)
 
-    return during
+    return action
+
+
+def kill_at_step(process: str, step: int) -> dict[int, StepAction]:
+    """``spawn``'s ``at_steps``: SIGKILL ``process`` while the plant holds at ``step``."""
+    return {step: send(process)}
+
+
+def relaunch(process: str, as_name: str, ready_line: str = "ready as ") -> StepAction:
+    """An ``at_steps`` action: start ``process`` again with its very command (log
+    ``<as_name>.log``) and return once it logs ``ready_line`` (it has joined the mesh and
+    waits for the plant's next measurement)."""
+
+    def action(mission: Mission, _port: int, _run: str) -> None:
+        spec = next(s for s in mission.specs if s.name == process)
+        path = mission.log_dir / f"{as_name}.log"
+        log = open(path, "wb")  # noqa: SIM115 - closed by Mission.stop
+        mission._files.append(log)
+        proc = subprocess.Popen(spec.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        mission.procs[as_name] = proc
+        wait_for_line(path, ready_line, proc)
+
+    return action
+
+
+def wait_for_line(path: Path, line: str, proc: subprocess.Popen | None = None) -> None:
+    """Return once ``path`` holds ``line``; fails if ``proc`` ends first or after :data:`HOLD_WAIT_S`."""
+    deadline = time.monotonic() + HOLD_WAIT_S
+    while line not in (path.read_text(errors="replace") if path.exists() else ""):
+        assert proc is None or proc.poll() is None, f"{path.name}: exited {proc.poll()} before {line!r}"
+        assert time.monotonic() < deadline, f"{path.name}: no {line!r} in {HOLD_WAIT_S:.0f} s"
+        time.sleep(0.01)
+
+
+def _act_at_steps(mission: Mission, port: int, run: str, holds: Path, actions: dict[int, StepAction]) -> None:
+    """Each action while the plant holds at its step (plant/step_gate.py), then release it."""
+    for step in sorted(actions):
+        deadline = time.monotonic() + HOLD_WAIT_S
+        while not held_path(holds, step).exists():
+            plant = mission.procs[names.PLANT]
+            assert plant.poll() is None, f"the plant exited ({plant.poll()}) before step {step}"
+            assert time.monotonic() < deadline, f"the mission never reached step {step}"
+            time.sleep(0.005)
+        actions[step](mission, port, run)
+        release(holds, step)
 
 
 def _alive(pid: int) -> bool:
@@ -105,10 +146,15 @@ def spawn(tmp_path: Path) -> Iterator:
         insecure: bool = False,
         without: tuple[str, ...] = (),
         first: tuple[str, Callable[[int, str], None]] | None = None,
+        at_steps: dict[int, StepAction] | None = None,
+        after: StepAction | None = None,
     ) -> MissionRun:
         """``without``: processes not started (something else takes their place); ``first``:
         (a process, a gate): that process starts right after the plant and the logger, and
-        the rest once ``gate(port, run)`` returns."""
+        the rest once ``gate(port, run)`` returns; ``at_steps``: step -> what the test does
+        while the plant holds the flight at that step (after ``during``): a fault in flight
+        time, whatever the machine's speed; ``after``: what the test does once the last of
+        them is done, while the mission flies on."""
         port = free_port()
         run = f"it-{topology}-{port}"
         specs = mission_commands(
@@ -123,6 +169,16 @@ def spawn(tmp_path: Path) -> Iterator:
         extra = dict(extra_args or {})
         if during is not None:  # the plant starts only once the hook is listening
             extra["plant"] = (*extra.get("plant", ()), "--wait-for", OBSERVER)
+        holds = tmp_path / run / "holds"
+        if at_steps:
+            holds.mkdir(parents=True)
+            extra["plant"] = (
+                *extra.get("plant", ()),
+                "--hold-at",
+                format_steps(at_steps),
+                "--hold-dir",
+                str(holds),
+            )
         specs = [s for s in specs if s.name not in without]
         specs = with_args(specs, extra)
         gates = {}
@@ -136,6 +192,10 @@ def spawn(tmp_path: Path) -> Iterator:
         mission.__enter__()
         if during is not None:
             during(mission, port, run)
+        if at_steps:
+            _act_at_steps(mission, port, run, holds, at_steps)
+        if after is not None:
+            after(mission, port, run)
         mission.wait(timeout_s)
         codes = mission.stop()
         return MissionRun(codes, tmp_path / run, [p.pid for p in mission.procs.values()], port)

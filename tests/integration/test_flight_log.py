@@ -122,7 +122,7 @@ def test_the_log_holds_each_agents_estimate_and_honest_fixes(flown: Path) -> Non
 
 
 def test_sigkilled_logger_leaves_a_readable_log(spawn) -> None:
-    run = spawn("peer", ("--noise", "none"), during=kill_at_step("logger", 80))
+    run = spawn("peer", ("--noise", "none"), at_steps=kill_at_step("logger", 80))
     assert run.codes["logger"] == -signal.SIGKILL
     contents = read_log(run.run_dir / "flight.mcap")
     assert not contents.complete  # no summary: the logger never finished
@@ -131,6 +131,6 @@ def test_sigkilled_logger_leaves_a_readable_log(spawn) -> None:
         if topic.startswith("/truth/"):
             body = json.loads(data)
             truth_steps.setdefault(body["agent"], set()).add(body["step"])
-    # killed at step >= 80 with an fsync every simulated second (20 steps): 1..60 survive at least
+    # killed at step 80 with an fsync every simulated second (20 steps): 1..60 survive at least
     for agent in ("leader", "f1", "f2"):
         assert set(range(1, 61)) <= truth_steps[agent], agent

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import math
@@ -29,7 +30,7 @@ from common.presence import Presence
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import Mission, free_port, mission_commands
 from recorder.flight_log import read_log
-from tests.integration.conftest import kill_at_step, observer, signal_at_step
+from tests.integration.conftest import kill_at_step, observer, relaunch, send, wait_for_line
 
 pytestmark = pytest.mark.integration
 
@@ -215,12 +216,12 @@ def test_unknown_agent_id_exits_2() -> None:
 
 
 def test_killed_follower_gets_the_failsafe_and_the_others_fly_on(spawn) -> None:
-    run = spawn("peer", ("--noise", "none"), during=kill_at_step("f1", 40))
+    run = spawn("peer", ("--noise", "none"), at_steps=kill_at_step("f1", 40))
     assert run.codes["f1"] == -signal.SIGKILL
     assert all(code == 0 for name, code in run.codes.items() if name != "f1"), run.codes
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["steps"] == 200 and doc["steps_completed"] == 200
-    assert 100 < doc["failsafe_steps"]["f1"] < 161  # killed at step >= 40, hover from then on
+    assert doc["failsafe_steps"]["f1"] == 160  # killed before step 40, flown on its fail-safe from it
     assert doc["failsafe_steps"]["leader"] == doc["failsafe_steps"]["f2"] == 0
     assert doc["tracking_rmse_m"] < 1e-4  # the leader never waited on the dead follower
     assert "f1 left" in run.log("plant")
@@ -234,7 +235,7 @@ def test_with_the_separation_on_a_killed_followers_wreck_is_given_way(spawn) -> 
     """The same kill with ``--separation 0.3``: f2 keeps 0.3 m from the wreck (it glides on at
     its last velocity while the formation follows the sinusoid), at a small cost to its
     formation; the leader, with right of way, is not moved."""
-    run = spawn("peer", ("--noise", "none", "--separation", "0.3"), during=kill_at_step("f1", 40))
+    run = spawn("peer", ("--noise", "none", "--separation", "0.3"), at_steps=kill_at_step("f1", 40))
     assert all(code == 0 for name, code in run.codes.items() if name != "f1"), run.codes
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["steps_completed"] == 200 and doc["tracking_rmse_m"] < 1e-4
@@ -257,30 +258,16 @@ def test_a_leader_that_crashes_hands_over_and_its_wreck_is_given_way(spawn) -> N
     assert doc["min_separation_m"] >= 0.3, doc["pair_min_separation_m"]
 
 
-def _kill_and_restart_f1(mission, port: int, run: str) -> None:
-    """SIGKILL f1 at step 40, then start it again with the very same command."""
-    kill_at_step("f1", 40)(mission, port, run)
-    mission.procs["f1"].wait(10)
-    spec = next(s for s in mission.specs if s.name == "f1")
-    log = open(mission.log_dir / "f1-restarted.log", "wb")  # noqa: SIM115 - closed by Mission.stop
-    mission._files.append(log)
-    mission.procs["f1-restarted"] = subprocess.Popen(
-        spec.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-    )
-
-
-# A relaunched process needs a few seconds (imports, OCP build, Ipopt warm-up) while the
-# lockstep mission runs several times faster than real time: fly long enough to see it back.
-LONG = ("--noise", "none", "--duration", "40")
-
-# The formation hovers in place for the restart test.  How far it moves while f1 is away
-# is the reference's speed times how long the new process takes to start, i.e. the load of
-# the machine; and how soon f1 re-forms grows with that distance (under the paper's torque
-# bound a follower held still 3 m behind its slot is back in 7 s, 4 m behind it diverges:
-# docs/reliability.md).  Hovering, f1 is held where it was, so the claims below hold
-# however long the restart takes.
+# The formation hovers in place for the restart test: f1, gone from step 40 to step 60, is
+# held where it was, and the test is of its return, not of re-forming from a distance
+# (bench.recovery measures that).  The plant holds the flight while f1 is relaunched, so
+# how long a new process takes to start (imports, OCP build, Ipopt warm-up: the load of
+# the machine) never moves the step it comes back at.
 HOVERING = (
-    *LONG,
+    "--noise",
+    "none",
+    "--duration",
+    "10",
     "--set",
     "reference.y_speed_m_s=0",
     "--set",
@@ -289,16 +276,17 @@ HOVERING = (
 
 
 def test_restarted_follower_rejoins_and_the_formation_keeps_its_shape(spawn) -> None:
-    run = spawn("peer", HOVERING, during=_kill_and_restart_f1)
+    run = spawn("peer", HOVERING, at_steps={40: send("f1"), 60: relaunch("f1", "f1-restarted")})
     assert run.codes["f1"] == -signal.SIGKILL
     assert all(c == 0 for n, c in run.codes.items() if n != "f1"), run.codes
     log = run.log("f1-restarted")
     joined = int(log.split("joined the mission at step ")[1].split()[0])
+    assert joined == 60, log
     with np.load(run.run_dir / "trajectories.npz") as data:
         failsafe = data["failsafe_f1"]
         states = {a: data[f"states_{a}"] for a in ("leader", "f1", "f2")}
     gone = int(np.argmax(failsafe))
-    assert 40 <= gone < joined and failsafe[gone:joined].all()  # held while it was gone
+    assert gone == 40 and failsafe[gone:joined].all()  # held while it was gone
     assert not failsafe[joined + 3 :].any()  # and flies again within 3 steps of its return
 
     def worst_gap_error(steps: slice) -> float:
@@ -314,33 +302,45 @@ def test_restarted_follower_rejoins_and_the_formation_keeps_its_shape(spawn) -> 
     assert worst_gap_error(slice(joined, None)) < 1e-3
 
 
-def _hang_f1(mission, port: int, run: str) -> None:
-    """SIGSTOP f1 at step 40, time how soon the swarm sees it gone, SIGKILL it after the end."""
-    left = threading.Event()
-    tls = Credentials.of(names.OBSERVER, pki_dir())
-    bus = BusConfig(mode="peer", connect=(endpoint("127.0.0.1", port),), run=run, tls=tls)
-    with open_session(bus) as session:
+class _Hang:
+    """SIGSTOP f1 while the plant holds at step 40 (the flight then waits on an agent that is
+    hung, not gone), time how soon the swarm sees it gone, SIGKILL it once the mission is over."""
+
+    def __init__(self) -> None:
+        self.left = threading.Event()
+        self.held = contextlib.ExitStack()
+        self.stopped = 0.0
+
+    def stop(self, mission, port: int, run: str) -> None:
+        tls = Credentials.of(names.OBSERVER, pki_dir())
+        bus = BusConfig(mode="peer", connect=(endpoint("127.0.0.1", port),), run=run, tls=tls)
+        session = self.held.enter_context(open_session(bus))
         presence = Presence(
-            session, Keys(run), on_change=lambda n, up: left.set() if n == "f1" and not up else None
+            session, Keys(run), on_change=lambda n, up: self.left.set() if n == "f1" and not up else None
         )
-        signal_at_step("f1", 40, signal.SIGSTOP)(mission, port, run)
-        stopped = time.monotonic()
-        assert left.wait(30), "the hung agent was never declared gone"
-        detect_s = time.monotonic() - stopped
-        presence.undeclare()
-    (mission.log_dir / "hang.json").write_text(json.dumps({"detect_s": detect_s}))
-    mission.procs["plant"].wait(120)  # the mission goes on without it
-    mission.procs["f1"].send_signal(signal.SIGKILL)
+        self.held.callback(presence.undeclare)
+        assert presence.wait_for({"f1"}, 30), "the watcher never saw f1"  # a departure needs an arrival
+        mission.procs["f1"].send_signal(signal.SIGSTOP)
+        self.stopped = time.monotonic()
+
+    def then(self, mission, _port: int, _run: str) -> None:
+        with self.held:
+            assert self.left.wait(30), "the hung agent was never declared gone"
+            detect_s = time.monotonic() - self.stopped
+        (mission.log_dir / "hang.json").write_text(json.dumps({"detect_s": detect_s}))
+        mission.procs["plant"].wait(120)  # the mission goes on without it
+        mission.procs["f1"].send_signal(signal.SIGKILL)
 
 
 def test_hung_agent_gets_the_failsafe_and_the_lease_removes_it(spawn) -> None:
-    run = spawn("peer", ("--noise", "none"), during=_hang_f1)
+    hang = _Hang()
+    run = spawn("peer", ("--noise", "none"), at_steps={40: hang.stop}, after=hang.then)
     assert all(c == 0 for n, c in run.codes.items() if n != "f1"), run.codes
     detect_s = json.loads((run.run_dir / "logs" / "hang.json").read_text())["detect_s"]
     assert detect_s < 3.0  # lease 1 s (transport/link/tx/lease), with slack for a loaded machine
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     assert doc["steps_completed"] == 200
-    assert 100 < doc["failsafe_steps"]["f1"] < 161
+    assert doc["failsafe_steps"]["f1"] == 160  # hung before step 40: its fail-safe from then on
     assert doc["failsafe_steps"]["leader"] == doc["failsafe_steps"]["f2"] == 0
     assert "f1 left" in run.log("plant")
 
@@ -416,22 +416,25 @@ def test_bad_files_and_flags_are_one_line_and_exit_2(tmp_path, argv: tuple, need
     assert needle in out.stderr and "Traceback" not in out.stderr
 
 
-def _kill_and_restart_leader(mission, port: int, run: str) -> None:
-    """SIGKILL the leader at step 60; bring it back with the same command once f1 leads."""
-    kill_at_step("leader", 60)(mission, port, run)
+def _kill_leader(mission, _port: int, _run: str) -> None:
+    """SIGKILL the leader (while the plant holds at step 60), noting the wall time."""
+    send("leader")(mission, _port, _run)
     (mission.log_dir / "kill.json").write_text(json.dumps({"wall": time.time()}))
-    mission.procs["leader"].wait(10)
-    time.sleep(1.0)
-    spec = next(s for s in mission.specs if s.name == "leader")
-    log = open(mission.log_dir / "leader-restarted.log", "wb")  # noqa: SIM115 - closed by Mission.stop
-    mission._files.append(log)
-    mission.procs["leader-restarted"] = subprocess.Popen(
-        spec.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-    )
+
+
+def _relaunch_leader_once_f1_leads(mission, port: int, run: str) -> None:
+    """Once f1 leads (its claim comes from liveliness, while the flight is held), start the
+    old leader again with its very command; it joins as a follower."""
+    wait_for_line(mission.log_dir / "f1.log", "leading the formation (term 1)")
+    relaunch("leader", "leader-restarted", "ready as follower")(mission, port, run)
 
 
 def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spawn) -> None:
-    run = spawn("peer", LONG, during=_kill_and_restart_leader)
+    run = spawn(
+        "peer",
+        ("--noise", "none"),
+        at_steps={60: _kill_leader, 100: _relaunch_leader_once_f1_leads},
+    )
     assert run.codes["leader"] == -signal.SIGKILL
     assert all(c == 0 for n, c in run.codes.items() if n != "leader"), run.codes
     # f2 learns it from the leader's departure or from f1's claim, whichever comes first
@@ -440,8 +443,12 @@ def test_leader_dies_the_next_takes_over_and_the_old_one_rejoins_as_follower(spa
     back = run.log("leader-restarted")
     assert "f1 leads the formation" in back and "ready as follower" in back
     doc = json.loads((run.run_dir / "metrics.json").read_text())
-    assert doc["steps_completed"] == 800
-    assert [h["leader"] for h in doc["handovers"]] == ["f1"]
+    assert doc["steps_completed"] == 200
+    # f1 claims while the flight is held before step 60: the logger stamps the handover with
+    # the newest step it has the truth of (59), or 60 if the claim reaches it after that truth
+    assert [h["leader"] for h in doc["handovers"]] == ["f1"], doc["handovers"]
+    assert 59 <= doc["handovers"][0]["step"] <= 60, doc["handovers"]
+    assert "joined the mission at step 100" in back, back
     # the followers learn of the loss from liveliness within 0.5 s
     killed = json.loads((run.run_dir / "logs" / "kill.json").read_text())["wall"]
     line = next(x for x in run.log("f2").splitlines() if "leader left" in x or "f1 lead" in x)

@@ -75,7 +75,10 @@ def test_signal_to_up_stops_every_child(tmp_path: Path, sig: int) -> None:
         flight = tmp_path / run / "flight.mcap"
         while not flight.exists() and time.monotonic() < deadline:  # the logger is recording
             time.sleep(0.05)
-        time.sleep(1.0)
+        plant_log = tmp_path / run / "logs" / "plant.log"
+        while " plant INFO start: " not in _text(plant_log) and time.monotonic() < deadline:
+            time.sleep(0.05)  # the flight is under way: stopped mid-flight, not before it
+        assert " plant INFO start: " in _text(plant_log)
         signalled = time.monotonic()
         os.kill(proc.pid, sig)
         # up gives its children Mission.stop's grace, then kills what is left: it is gone by
@@ -94,6 +97,10 @@ def test_signal_to_up_stops_every_child(tmp_path: Path, sig: int) -> None:
             proc.wait()
         for pid in _pids_of_run(run):
             os.kill(pid, signal.SIGKILL)
+
+
+def _text(path: Path) -> str:
+    return path.read_text(errors="replace") if path.exists() else ""
 
 
 def test_up_compiled_fills_the_cache_first_and_agents_compile_nothing(tmp_path: Path) -> None:
