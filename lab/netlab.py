@@ -246,6 +246,7 @@ def run_inside(args: argparse.Namespace) -> int:
         extra += ("--hold-timeout-s", str(longest + 60.0))
     specs = lab_specs(agents, hosts, out, pki, extra, args.lease_ms)
     log: list[dict] = []
+    made_order: list[int] = []  # the change each record of ``log`` is of
     mission = Mission(specs, out / "lab" / "logs", PORT, hub_host=hosts["plant"])
     exited: dict[str, float] = {}
     with mission:
@@ -253,6 +254,7 @@ def run_inside(args: argparse.Namespace) -> int:
         for i in conductor.at_launch():
             conductor.made(i, t0)
             log.append(_record(changes[i], t0, t0, flight.time.dt_s, None))
+            made_order.append(i)
         held: tuple[int, float] | None = None  # (step, monotonic s it was seen held)
 
         def note_exits() -> None:
@@ -266,12 +268,17 @@ def run_inside(args: argparse.Namespace) -> int:
             step = conductor.next_hold()
             if held is None and step is not None and held_path(holds_dir, step).exists():
                 held = (step, now)
+            plant_log = out / "lab" / "logs" / "plant.log"
+            for host in list(conductor.awaited):
+                if plant_presence(plant_log, host) == "joined":
+                    conductor.back(host, now)
             for i in conductor.due(now, *(held or (None, None))):
                 set_link(links, changes[i].host, changes[i].up)
                 made = time.monotonic()
-                conductor.made(i, made)
+                conductor.made(i, made, host_gone=plant_presence(plant_log, changes[i].host) == "left")
                 cut_at = None if changes[i].cut_index is None else conductor.done[changes[i].cut_index]
                 log.append(_record(changes[i], made, t0, flight.time.dt_s, cut_at))
+                made_order.append(i)
                 print(f"netlab: {_said(log[-1])}", file=sys.stderr)
             if held is not None and conductor.may_release(held[0], time.monotonic(), held[1]):
                 release(holds_dir, held[0])
@@ -293,6 +300,10 @@ def run_inside(args: argparse.Namespace) -> int:
         f.kill()
         f.wait()
     missed = [c for i, c in enumerate(changes) if i not in conductor.done]
+    for record, i in zip(log, made_order, strict=True):
+        if changes[i].up:
+            back_s = conductor.rejoin_s.get(i)
+            record["back_after_s"] = None if back_s is None else round(back_s, 3)
     (out / "lab" / "netlab.json").write_text(
         json.dumps(
             {
@@ -323,6 +334,19 @@ def _record(change: Change, made_s: float, t0: float, dt_s: float, cut_at_s: flo
         "link": "up" if change.up else "down",
         "cut_wall_s": None if cut_at_s is None else round(made_s - cut_at_s, 3),
     }
+
+
+def plant_presence(plant_log: Path, host: str) -> str | None:
+    """The plant's last word on ``host``'s presence (its log's ``<host> joined`` / ``left``
+    lines: the plant's own view, from liveliness), None before any."""
+    try:
+        text = plant_log.read_text(errors="replace")
+    except OSError:
+        return None
+    joined, left = text.rfind(f" plant INFO {host} joined\n"), text.rfind(f" plant INFO {host} left\n")
+    if joined == left == -1:
+        return None
+    return "joined" if joined > left else "left"
 
 
 def _said(record: dict) -> str:

@@ -14,6 +14,10 @@ A cut ``HOST:AT_S:FOR_S`` means, in lockstep and in real time alike:
   heal step until then.  The flight sees a partition of ``FOR_S`` of flight time, the
   transport one of at least ``FOR_S`` of wall time (its leases and liveliness run on the
   wall clock; in real time the two are the same).
+- once healed, the flight goes on when the host is back in it: if the plant had declared
+  the host gone, it holds at the heal step until it sees the host again (the transport
+  reconnects on its own wall-clock schedule, which a fast lockstep flight would otherwise
+  outrun), at most :data:`REJOIN_TIMEOUT_S`.
 - ``AT_S`` 0 is the launch, before anything has joined (the flight cannot start without the
   host): the link is down from the start and a heal comes ``FOR_S`` of wall clock after the
   launch.
@@ -25,6 +29,9 @@ plant has reached and when, and says what to change and which holds to release.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+REJOIN_TIMEOUT_S = 30.0
+"""The longest the flight is held at a heal for the healed host to come back (s)."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +104,10 @@ class Conductor:
     def __post_init__(self) -> None:
         self.done: dict[int, float] = {}
         """Index of each change made -> wall time (s, monotonic) it took effect."""
+        self.awaited: dict[str, float] = {}
+        """Hosts healed while the plant counted them gone -> when the heal was made (s)."""
+        self.rejoin_s: dict[int, float | None] = {}
+        """Index of each heal -> how long after it the host was back (s); None: never gone."""
         self._next_hold = 0
 
     def at_launch(self) -> list[int]:
@@ -122,15 +133,31 @@ class Conductor:
             out.append(i)
         return out
 
-    def made(self, index: int, at_s: float) -> None:
-        """Change ``index`` took effect at wall time ``at_s`` (s, monotonic)."""
+    def made(self, index: int, at_s: float, host_gone: bool = False) -> None:
+        """Change ``index`` took effect at wall time ``at_s`` (s, monotonic); for a heal,
+        ``host_gone``: the plant counts the host gone (the flight then waits for it)."""
         self.done[index] = at_s
+        change = self.changes[index]
+        if change.up:
+            self.rejoin_s[index] = None
+            if host_gone:
+                self.awaited[change.host] = at_s
+
+    def back(self, host: str, at_s: float) -> None:
+        """The plant sees ``host`` again (at wall time ``at_s``, s)."""
+        if host in self.awaited:
+            healed_at = self.awaited.pop(host)
+            for i, c in enumerate(self.changes):
+                if c.up and c.host == host and self.done.get(i) == healed_at:
+                    self.rejoin_s[i] = at_s - healed_at
 
     def may_release(self, step: int, now_s: float, held_since_s: float) -> bool:
         """Whether the plant held at ``step`` since ``held_since_s`` may fly on: every
-        change of the step made and the pace's time served."""
+        change of the step made, every host it healed back (or given up on after
+        :data:`REJOIN_TIMEOUT_S`) and the pace's time served."""
         pending = any(c.step == step and i not in self.done for i, c in enumerate(self.changes))
-        return not pending and now_s - held_since_s >= self.pace_s
+        waiting = any(now_s - at < REJOIN_TIMEOUT_S for at in self.awaited.values())
+        return not pending and not waiting and now_s - held_since_s >= self.pace_s
 
     def released(self, step: int) -> None:
         """The hold at ``step`` was released."""

@@ -72,14 +72,17 @@ def _assert_cut_at(out: Path, record: dict, host: str, cut: int, heal: int | Non
     """The lab made the cut at step ``cut`` and the heal at step ``heal`` (None: none), the
     heal no sooner than ``for_s`` of wall clock after the cut (lab/schedule.py), and the
     flight shows it: the host flies on its fail-safe from the cut's step on (its
-    measurements no longer reach it), within one step."""
+    measurements no longer reach it), within one step, and after a heal, which the flight
+    is held at until the plant sees the host back, it flies again within three steps."""
     made = [(x["host"], x["link"], x["step"]) for x in record["links"]]
     assert made == [(host, "down", cut), *([(host, "up", heal)] if heal is not None else [])], record
     assert record["not_made"] == [], record
+    failsafe = _failsafe_steps(out, host)
+    assert abs(int(failsafe[0]) - cut) <= 1, (failsafe[0], cut)
     if heal is not None:
         assert record["links"][1]["cut_wall_s"] >= for_s, record
-    first = int(_failsafe_steps(out, host)[0])
-    assert abs(first - cut) <= 1, (first, cut)
+        assert record["links"][1]["back_after_s"] is not None, record  # the lease declared it gone
+        assert heal - 1 <= int(failsafe[-1]) <= heal + 3, (failsafe[-1], heal)
 
 
 @needs_lab

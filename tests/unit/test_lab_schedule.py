@@ -108,3 +108,25 @@ def test_a_hold_nobody_releases_ends_at_its_timeout_or_on_stop(tmp_path: Path) -
     assert not StepGate(tmp_path, frozenset({0})).released(0)
     stop.set()
     assert StepGate(tmp_path, frozenset({1}), timeout_s=30.0).hold(1, stop) < 1.0
+
+
+def test_a_heal_of_a_host_the_plant_counts_gone_holds_the_flight_until_it_is_back() -> None:
+    changes = schedule([("f2", 5.0, 2.0)], DT)
+    c = Conductor(changes, hold_steps(changes))
+    c.made(0, 10.0)
+    c.released(100)
+    c.made(1, 12.0, host_gone=True)
+    assert not c.may_release(140, 12.5, 12.0)  # healed, but f2 not yet back
+    c.back("f2", 13.0)
+    assert c.may_release(140, 13.0, 12.0) and c.rejoin_s == {1: 1.0}
+
+
+def test_a_host_that_never_comes_back_holds_the_flight_no_longer_than_the_rejoin_timeout() -> None:
+    from lab.schedule import REJOIN_TIMEOUT_S
+
+    changes = schedule([("f2", 5.0, 2.0)], DT)
+    c = Conductor(changes, hold_steps(changes))
+    c.made(0, 10.0)
+    c.made(1, 12.0, host_gone=True)
+    assert not c.may_release(140, 12.0 + REJOIN_TIMEOUT_S - 0.1, 12.0)
+    assert c.may_release(140, 12.0 + REJOIN_TIMEOUT_S, 12.0) and c.rejoin_s == {1: None}
