@@ -25,6 +25,7 @@ from agents import cost_terms as terms
 from agents import problem
 from agents.ipopt_options import ipopt_options
 from agents.solver_call import SolverCall
+from agents.terminal import terminal_weight
 from common.model import ATTITUDE, DPHI, NU, NX, PHI, POSITION, VY, VZ, continuous_model, discretise
 from common.scenario import Scenario, ScenarioError
 
@@ -81,7 +82,7 @@ class CentralisedOCP:
             j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
         lead = xs[sc.leader]
         j += terms.tracking(lead[list(POSITION), 1:], ref[list(POSITION), 1:], cost.q_diag, dt)
-        j += terms.terminal(lead[:, n], ref[:, n], cost.p_diag)
+        j += terms.terminal(lead[:, n], ref[:, n], terminal_weight(cost, m, True, 0, self.params))
         for term in problem.extra_terms(cost.terms, True, trajs[sc.leader], ref, dt):
             j += term.value.value
         for f in sc.followers:
@@ -92,7 +93,8 @@ class CentralisedOCP:
             slot = ca.vertcat(
                 slot_pos[0, :], lead[VY, :], slot_pos[1, :], lead[VZ, :], lead[PHI, :], lead[DPHI, :]
             )
-            j += terms.terminal(xs[f][:, n], slot[:, n], cost.p_diag)
+            p_f = terminal_weight(cost, m, False, len(geometry.neighbours(f)), self.params)
+            j += terms.terminal(xs[f][:, n], slot[:, n], p_f)
             for term in problem.extra_terms(cost.terms, False, trajs[f], slot, dt):
                 j += term.value.value
             for nbr, d in geometry.neighbours(f).items():

@@ -71,10 +71,10 @@ def slack(s: ca.SX, weight: float, dt_s: float) -> ca.SX:
     return dt_s * weight * (ca.sum1(s) + ca.sumsqr(s))
 
 
-def terminal(x_n: ca.SX, target: ca.SX, p_diag: tuple[float, ...]) -> ca.SX:
-    """(x_N - x_target)' P (x_N - x_target)."""
+def terminal(x_n: ca.SX, target: ca.SX, p: np.ndarray) -> ca.SX:
+    """(x_N - x_target)' P (x_N - x_target), ``p`` (6, 6) symmetric (agents/terminal.py)."""
     e = x_n - target
-    return ca.dot(e, ca.DM(np.diag(p_diag)) @ e)
+    return ca.dot(e, ca.DM(p) @ e)
 
 
 def velocity_term(spec: CostTermSpec) -> CostTerm:

@@ -23,7 +23,7 @@ Cost (running terms integrated with dt, as the paper's integral)::
              + (Gamma_k - Gamma_r,k)' Q (Gamma_k - Gamma_r,k)           (leader)
              + beta sum_j (d_j - ||Gamma_k - Gamma_j,k||)^2             (follower)
              + s ||Gamma_k - slot_k||^2 ]                              (follower, s >= 0)
-    + (x_N - ref_N)' P (x_N - ref_N)
+    + (x_N - ref_N)' P (x_N - ref_N)         (P: the LQR cost-to-go, agents/terminal.py)
     + w_sep sum_j (s_j + s_j^2)                                        (separation slack)
 
 with the hover input u_h = (m g, 0).  The choices behind it are in docs/architecture.md.
@@ -49,6 +49,7 @@ from agents.ipopt_options import ipopt_options
 from agents.separation import HalfPlanes
 from agents.separation import none as no_half_planes
 from agents.solver_call import SolverCall
+from agents.terminal import STOP_STATES, stoppable_limits, terminal_weight
 from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario import CostSpec, SafetySpec, SolverSpec
@@ -174,7 +175,9 @@ class AgentOCP:
             other, weight = nbr[2 * i : 2 * i + 2, 1:], cost.beta * nbw[i]
             j += terms.distance(pos, other, dist[i], weight, dt)
             residuals.append(terms.distance_residuals(pos, other, dist[i], weight, dt))
-        terminal = terms.terminal(x[:, n], ref[:, n], cost.p_diag)
+        self.terminal_weight = terminal_weight(cost, model, shape.leader, nb, self.params)
+        """P (6, 6) of the terminal cost (agents/terminal.py)."""
+        terminal = terms.terminal(x[:, n], ref[:, n], self.terminal_weight)
         j += terminal
         j_quadratic += terminal
         method = solver.leader_method if shape.leader else solver.follower_method
@@ -206,8 +209,21 @@ class AgentOCP:
                 cols = slice(i * n, (i + 1) * n)
                 g_sep.append((ca.sum1(sepn[:, cols] * pos) + s_sep[i] - sepb[cols].T).T)
         self._n_sep = no
+        # the stoppable terminal box: |x_N - ref_N| <= limit + s on (vy, vz, phi, phi'),
+        # s >= 0 penalised exactly (agents/terminal.py)
+        limits = stoppable_limits(cost, model, self.params, shape.leader, nb)
+        self.stop_limits = limits
+        """The stoppable terminal box's half-widths on (vy m/s, vz m/s, phi rad, phi' rad/s),
+        or None (agents/terminal.py)."""
+        self._n_stop = 0 if limits is None else len(STOP_STATES)
+        s_stop = ca.SX.sym("s_stop", self._n_stop)
+        g_stop = []
+        if self._n_stop:
+            e = x[list(STOP_STATES), n] - ref[list(STOP_STATES), n]
+            j += terms.slack(s_stop, cost.terminal_stop_weight, 1.0)
+            g_stop = [e - s_stop, -e - s_stop]
 
-        dec = ca.veccat(x, v, s, s_sep)
+        dec = ca.veccat(x, v, s, s_sep, s_stop)
         par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb)
         quadratic = shape.leader and forms <= {"quadratic"}  # Ipopt then takes the Hessian as constant
         opts = ipopt_options(
@@ -219,10 +235,12 @@ class AgentOCP:
             warm_start=self._warm,
         )
         self.ipopt_options = opts
-        self.problem_dict = {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll, *g_sep)}
+        self.problem_dict = {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll, *g_sep, *g_stop)}
         """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
         if no:
             j_quadratic += terms.slack(s_sep, self._safety.penalty, 1.0)
+        if self._n_stop:
+            j_quadratic += terms.slack(s_stop, cost.terminal_stop_weight, 1.0)
         self.least_squares = (
             None if "general" in forms else {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
         )
@@ -245,21 +263,28 @@ class AgentOCP:
         )
         self._n_dec = dec.numel()
         self._n_dyn = NX * (n + 1)
-        self._n_g = self._n_dyn + 2 * self._n_slack + no * n
+        ns_stop = self._n_stop
+        self._n_g = self._n_dyn + 2 * self._n_slack + no * n + 2 * ns_stop
         self._n_par = par.numel()
         lbv, ubv = problem.scaled_input_bounds(n)
         inf = np.full(NX * (n + 1), np.inf)
-        n_soft = self._n_slack + no
+        n_soft = self._n_slack + no + ns_stop
         self._lbx = np.concatenate([-inf, lbv, np.zeros(n_soft)])
         self._ubx = np.concatenate([inf, ubv, np.full(n_soft, np.inf)])
         self._lbg = np.concatenate(
-            [np.zeros(self._n_dyn), np.full(2 * self._n_slack, -np.inf), np.zeros(no * n)]
+            [
+                np.zeros(self._n_dyn),
+                np.full(2 * self._n_slack, -np.inf),
+                np.zeros(no * n),
+                np.full(2 * ns_stop, -np.inf),
+            ]
         )
         self._ubg = np.concatenate(
             [
                 np.zeros(self._n_dyn),
                 np.full(2 * self._n_slack, cost.roll_bound_rad),
                 np.full(no * n, np.inf),
+                np.tile(limits, 2) if ns_stop else np.zeros(0),
             ]
         )
 
@@ -439,7 +464,7 @@ class AgentOCP:
         return states, inputs
 
     def _pack(self, states: np.ndarray, inputs: np.ndarray, slack: np.ndarray | None = None) -> np.ndarray:
-        slack = np.zeros(self._n_slack + self._n_sep) if slack is None else slack
+        slack = np.zeros(self._n_slack + self._n_sep + self._n_stop) if slack is None else slack
         return np.concatenate([states.ravel(), (inputs / self._scale).ravel(), slack])
 
     def _initial_guess(self, x0: np.ndarray, reference: np.ndarray) -> dict[str, np.ndarray]:
@@ -473,11 +498,13 @@ class AgentOCP:
         )
         lam_g = self._last["lam_g"]
         roll_end = nxs + 2 * ns
+        sep_end = roll_end + no * n
         lam_g = np.concatenate(
             [
                 _shift_rows(lam_g[:nxs].reshape(n + 1, NX)).ravel(),
                 _shift_rows(lam_g[nxs:roll_end].reshape(n, 2)).ravel() if ns else np.zeros(0),
-                _shift_rows(lam_g[roll_end:].reshape(no, n).T).T.ravel() if no else np.zeros(0),
+                _shift_rows(lam_g[roll_end:sep_end].reshape(no, n).T).T.ravel() if no else np.zeros(0),
+                lam_g[sep_end:],  # the terminal box's: the window's end stays its end
             ]
         )
         return {"x": self._pack(states, inputs, slack), "lam_x": lam_x, "lam_g": lam_g}

@@ -35,6 +35,7 @@ import numpy as np
 
 from common import scenario as scn
 from common.model import PHI, POSITION, VY, VZ, Y, Z
+from common.scenario_cli import setting
 from mission.closed_loop import run_closed_loop
 from recorder.metrics import distance_errors, pair_name
 
@@ -103,10 +104,20 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="start it hovering still (a held vehicle), not at the formation's speed",
     )
+    parser.add_argument(
+        "--set",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="settings",
+        help="set any scenario key (as formation sim's --set), e.g. --set 'cost.terminal=\"diagonal\"'",
+    )
     args = parser.parse_args(argv)
     try:
         offsets = [float(x) for x in args.offsets.split(",")]
-        scenario = scn.load(args.scenario, {"noise.kind": "none", "time.duration_s": args.duration})
+        overrides = {"noise.kind": "none", "time.duration_s": args.duration, **dict(args.settings)}
+        scenario = scn.load(args.scenario, overrides)
     except ValueError as exc:  # a ScenarioError is one, naming the field
         parser.error(str(exc))
     if args.agent not in scenario.agents.ids:
@@ -125,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         "at_rest": args.at_rest,
         "duration_s": args.duration,
         "within_m": args.within,
+        "terminal": scenario.cost.terminal,
+        "settings": dict(args.settings),
         "rows": rows,
     }
     json.dump(doc, sys.stdout, indent=2)

@@ -33,6 +33,9 @@ from common.sensors import RelativeSensor, Sensor, SensorModel
 NOISE_KINDS = ("none", "process", "localisation", "both")
 SENSOR_SETS = ("fix_imu", "full_state", "custom")
 PLANT_MODELS = ("linear", "nonlinear")
+TERMINAL_KINDS = ("lqr", "diagonal")
+TERMINAL_SETS = ("stoppable", "none")
+"""``cost.terminal``: the LQR cost-to-go (agents/terminal.py), or Table II's diag(p_diag)."""
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
 TABLE2_SCENARIO = DEFAULT_SCENARIO.parent / "paper-table2.toml"
 """The paper's mission with Table II's cost taken literally (``formation paper`` flies it)."""
@@ -202,7 +205,24 @@ class CostSpec:
     r_diag: tuple[float, ...] = (1.0, 1.0)
     """Control weight R on (u1 - m g, u2) (1/N^2, 1/(N m)^2)."""
     p_diag: tuple[float, ...] = (1.0,) * NX
-    """Terminal weight P on the error to the reference (leader) or slot (follower) state."""
+    """Terminal weight P on the error to the reference (leader) or slot (follower) state,
+    when ``terminal`` is ``"diagonal"`` (Table II's P = I6)."""
+    terminal: str = "diagonal"
+    """The receding horizon's terminal weight: ``"lqr"``, the cost-to-go of the agent's own
+    unconstrained LQR (the discrete Riccati equation of its model and running cost,
+    agents/terminal.py), or ``"diagonal"``, diag(``p_diag``).  ``formation paper``'s
+    open-loop problem always takes Table II's diagonal P."""
+    terminal_reach_m: float = 10.0
+    """How far off its place (m, at rest) the bounded inputs must still bring an agent back
+    from: the stoppable terminal box comes from the LQR whose response from there stays
+    within the input bounds (agents/terminal.py); 0: no box, and the ``"lqr"`` terminal
+    weight takes Table II's R."""
+    terminal_set: str = "stoppable"
+    """``"stoppable"``: the window must end with speeds, roll and roll rate inside the box
+    the reach LQR's response passes through (soft, penalised exactly), from which the
+    bounded inputs can still stop; ``"none"``: no terminal constraint."""
+    terminal_stop_weight: float = 100.0
+    """Penalty on the stoppable box's slack: w (s + s^2) (per m/s, rad, rad/s)."""
     beta: float = 1.0
     """Follower's inter-agent distance penalty weight (1/m^2)."""
     slot_weight: float = 0.0
@@ -228,11 +248,16 @@ class CostSpec:
                 raise ScenarioError(f"{path}.{name}", f"weights must be >= 0, got {list(values)}")
         if any(v <= 0 for v in self.r_diag):
             raise ScenarioError(f"{path}.r_diag", f"R must be positive definite, got {list(self.r_diag)}")
+        for name, kinds in (("terminal", TERMINAL_KINDS), ("terminal_set", TERMINAL_SETS)):
+            if getattr(self, name) not in kinds:
+                raise ScenarioError(
+                    f"{path}.{name}", f"must be one of {list(kinds)}, got {getattr(self, name)!r}"
+                )
         _require(
             path,
             self,
-            positive=("roll_slack_weight",),
-            non_negative=("beta", "roll_bound_rad", "slot_weight"),
+            positive=("roll_slack_weight", "terminal_stop_weight"),
+            non_negative=("beta", "roll_bound_rad", "slot_weight", "terminal_reach_m"),
         )
 
 
@@ -776,13 +801,22 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
 
 
 def _check_separation_methods(scenario: Scenario) -> None:
-    """CasADi's sqpmethod stalls on the separation's soft rows (Search_Direction_Becomes_Too_Small
-    on recorded problems), so it flies only without them."""
-    if scenario.safety.enabled and scenario.solver.follower_method == "sqp":
+    """CasADi's sqpmethod stalls on soft rows (the separation's: Search_Direction_Becomes_Too_Small
+    on recorded problems; the stoppable terminal box's: fast failures on every problem), so
+    it flies only without them."""
+    if scenario.solver.follower_method != "sqp":
+        return
+    if scenario.safety.enabled:
         raise ScenarioError(
             "solver.follower_method",
             "'sqp' cannot keep the separation constraint (safety.separation_m = "
             f"{scenario.safety.separation_m}): use 'gn' or 'ipopt', or set safety.separation_m = 0",
+        )
+    if scenario.cost.terminal_set != "none":
+        raise ScenarioError(
+            "solver.follower_method",
+            f"'sqp' cannot keep the {scenario.cost.terminal_set} terminal box (cost.terminal_set): "
+            "use 'gn' or 'ipopt', or set cost.terminal_set = \"none\"",
         )
 
 

@@ -62,11 +62,11 @@ def solve_open_loop(
     x0 = scenario.initial_states()
     geometry = scenario.formation_geometry()
     w = disturbances or {}
+    # the paper's problem: Table II's P = I6 whatever the receding horizon's terminal weight
+    cost = dataclasses.replace(scenario.cost, terminal="diagonal")
     solves: dict[str, list[SolveResult]] = {a: [] for a in scenario.agents.ids}
     # Cold starts: each solve is a different problem, the warm start would only mislead Ipopt.
-    leader_ocp = AgentOCP(
-        model, params, scenario.cost, OcpShape(steps, 0, True), scenario.solver, warm_start=False
-    )
+    leader_ocp = AgentOCP(model, params, cost, OcpShape(steps, 0, True), scenario.solver, warm_start=False)
     t = np.arange(steps + 1) * scenario.time.dt_s
     lead = leader_ocp.solve(
         x0[scenario.leader], scenario.reference.trajectory().state(t), disturbance=w.get(scenario.leader)
@@ -82,7 +82,7 @@ def solve_open_loop(
         f: AgentOCP(
             model,
             params,
-            scenario.cost,
+            cost,
             OcpShape(steps, len(geometry.neighbours(f)), False),
             scenario.solver,
             tuple(geometry.neighbours(f).values()),

@@ -37,16 +37,21 @@ def recorded() -> tuple[scn.Scenario, dict[str, AgentController]]:
     return _record(ON)
 
 
+WITHOUT_SOFT_ROWS = {"safety.separation_m": 0.0, "cost.terminal_set": "none"}
+"""sqp flies only without soft rows: the separation's and the stoppable terminal box's
+(common/scenario.py)."""
+
+
 @pytest.fixture(scope="module")
 def recorded_without_separation() -> tuple[scn.Scenario, dict[str, AgentController]]:
-    """For sqp, which flies only without the separation rows (common/scenario.py)."""
-    return _record({"safety.separation_m": 0.0})
+    """For sqp, which flies only without soft rows (common/scenario.py)."""
+    return _record(WITHOUT_SOFT_ROWS)
 
 
 def _recorded_for(method: str, request: pytest.FixtureRequest) -> tuple[scn.Scenario, dict, dict]:
     """The recorded flight a follower method is tested on, and the overrides it flies with."""
     if method == "sqp":
-        return (*request.getfixturevalue("recorded_without_separation"), {"safety.separation_m": 0.0})
+        return (*request.getfixturevalue("recorded_without_separation"), WITHOUT_SOFT_ROWS)
     return (*request.getfixturevalue("recorded"), ON)
 
 

@@ -55,3 +55,23 @@ def test_a_displaced_start_is_where_each_agent_believes_it_starts() -> None:
     result = run_closed_loop(s, initial_states=start)
     np.testing.assert_allclose(result.states["f1"][0], start["f1"])
     np.testing.assert_allclose(result.estimates["f1"][0], start["f1"], atol=1e-9)
+
+
+@pytest.mark.parametrize("agent", ["leader", "f1"])
+def test_from_ten_metres_at_rest_every_agent_comes_back(agent: str) -> None:
+    """The widest recovery measured (docs/reliability.md, "Coming back from a distance"):
+    10 m behind its place, hovering still, under the paper's torque bound; the receding
+    horizon's LQR terminal weight (agents/terminal.py) brings it back under 0.05 m, where
+    Table II's P = I6 diverged to hundreds of metres (8.05-8.75 s measured; the fast
+    methods take the same problem)."""
+    s = scn.load(
+        overrides={
+            "noise.kind": "none",
+            "time.duration_s": 12.0,
+            "solver.leader_method": "daqp",
+            "solver.follower_method": "gn",
+        }
+    )
+    row = fly_displaced(s, agent, "y", 10.0, 0.05, at_rest=True)
+    assert row["settle_s"] is not None and row["settle_s"] < 11.0, row
+    assert row["worst_m"] < 10.5 and row["roll_max_rad"] < 0.5, row  # no overshoot, no tumbling
