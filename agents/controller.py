@@ -371,7 +371,9 @@ class AgentController:
             else hover_rollout(self.model, x, self.horizon_steps)
         )
         confidence = safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas
-        sep = separation.half_planes(own[rows][:, pos], others, sigma, 0.0, safety, confidence)
+        yields = [a not in suspects and a not in silent and self._outranks(a) for a in self._others]
+        radius = np.where(yields, safety.inner_m, np.inf) if safety.right_of_way else None
+        sep = separation.half_planes(own[rows][:, pos], others, sigma, 0.0, safety, confidence, radius)
         if not known.all():
             sep = separation.HalfPlanes(
                 np.where(known[:, None, None], sep.normals, 0.0),
@@ -382,6 +384,16 @@ class AgentController:
             own[rows][:, pos], own_sigma, safety, safety.confidence_sigmas
         )
         return separation.stacked(sep, walls)
+
+    def _outranks(self, other: str) -> bool:
+        """Whether this agent has priority over ``other``: the current leader first, then
+        the succession order (``agents.ids``)."""
+        leader, ids = self.role.leader, self.scenario.agents.ids
+
+        def rank(a: str) -> int:
+            return -1 if a == leader else ids.index(a)
+
+        return rank(self.agent) < rank(other)
 
     def take_new_suspects(self) -> list[str]:
         """The agents that became suspect since the last call (each reported once)."""

@@ -81,6 +81,7 @@ def half_planes(
     own_sigma_m: float,
     safety: SafetySpec,
     confidence_sigmas: float | None = None,
+    radius_m: np.ndarray | None = None,
 ) -> HalfPlanes:
     """The half-planes keeping ``own`` plan's positions clear of the ``others``'.
 
@@ -88,7 +89,9 @@ def half_planes(
     horizon steps 1..N; ``others`` (M, N, 2): the other agents' predicted positions at the
     same steps (m); ``other_sigma_m`` (M,): each one's position standard deviation (m);
     ``own_sigma_m``: the agent's own (m); ``confidence_sigmas`` the tightening (default
-    ``safety.confidence_sigmas``; the leader's is ``safety.leader_confidence_sigmas``).
+    ``safety.confidence_sigmas``; the leader's is ``safety.leader_confidence_sigmas``);
+    ``radius_m`` (M,): where given (finite), the distance kept from that other agent
+    instead of the tightened separation (right of way: ``safety.inner_m``).
     """
     own = np.asarray(own, dtype=float)
     others = np.asarray(others, dtype=float)
@@ -97,7 +100,11 @@ def half_planes(
         raise ValueError(f"own {own.shape} and others {others.shape}: expected (N, 2) and (M, N, 2)")
     sigma = np.sqrt(own_sigma_m**2 + np.asarray(other_sigma_m, dtype=float) ** 2)  # (M,)
     c = safety.confidence_sigmas if confidence_sigmas is None else confidence_sigmas
-    return _planes(own, others, safety.separation_m + c * sigma, safety)
+    radius = safety.separation_m + c * sigma
+    if radius_m is not None:
+        given = np.asarray(radius_m, dtype=float)
+        radius = np.where(np.isfinite(given), given, radius)
+    return _planes(own, others, radius, safety)
 
 
 def obstacle_half_planes(

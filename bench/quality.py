@@ -129,6 +129,7 @@ def summarise(config: dict[str, str], runs: list[dict[str, Any]]) -> dict[str, A
         "solve_ms": {"median": float(np.median(solve)), "p95": float(np.percentile(solve, 95))},
         "iterations_median": float(np.median(np.concatenate([r["iterations"] for r in runs]))),
         "per_seed_tracking_rmse_m": [r["tracking_rmse_m"] for r in runs],
+        "per_seed_min_separation_m": [r["min_separation_m"] for r in runs],
     }
 
 

@@ -60,10 +60,10 @@ def test_a_displaced_start_is_where_each_agent_believes_it_starts() -> None:
 @pytest.mark.parametrize("agent", ["leader", "f1"])
 def test_from_ten_metres_at_rest_every_agent_comes_back(agent: str) -> None:
     """The widest recovery measured (docs/reliability.md, "Coming back from a distance"):
-    10 m behind its place, hovering still, under the paper's torque bound; the receding
-    horizon's LQR terminal weight (agents/terminal.py) brings it back under 0.05 m, where
-    Table II's P = I6 diverged to hundreds of metres (8.05-8.75 s measured; the fast
-    methods take the same problem)."""
+    10 m behind its place, hovering still, under the paper's torque bound; the stoppable
+    terminal box (agents/terminal.py) brings it back under 0.05 m (bench.recovery with
+    Ipopt: the leader at 8.5 s, f1 at 7.15 s), where the window without it diverged to
+    hundreds of metres.  The fast methods take the same problem, in a fraction of the time."""
     s = scn.load(
         overrides={
             "noise.kind": "none",
