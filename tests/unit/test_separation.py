@@ -233,3 +233,34 @@ def test_an_agent_is_silent_once_its_newest_plan_is_stale_steps_older_than_k_min
     assert not separation.is_silent(k - 1, k)  # the Jacobi scheme's own
     assert not separation.is_silent(k - 1 - separation.STALE_STEPS, k)
     assert separation.is_silent(k - 2 - separation.STALE_STEPS, k)
+
+
+def test_a_given_radius_replaces_the_tightened_separation_for_its_agent_only() -> None:
+    """Right of way's rows: the other agent given a radius is kept at exactly that, the
+    rest at the separation tightened by their uncertainty."""
+    n = 4
+    own = np.column_stack([np.linspace(0.0, 0.3, n), np.zeros(n)])
+    others = np.stack([own + [0.2, 0.0], own + [0.0, 0.2]])  # both inside the activation band
+    sigma = np.array([0.05, 0.05])
+    given = separation.half_planes(own, others, sigma, 0.0, SAFETY, radius_m=np.array([0.15, np.inf]))
+    full = separation.half_planes(own, others, sigma, 0.0, SAFETY)
+    inner = separation.half_planes(
+        own, others, sigma, 0.0, dataclasses.replace(SAFETY, separation_m=0.15), confidence_sigmas=0.0
+    )
+    np.testing.assert_allclose(given.bounds[0], inner.bounds[0])
+    np.testing.assert_allclose(given.bounds[1], full.bounds[1])
+    assert np.all(given.bounds[0] < full.bounds[0])  # the higher one keeps less
+
+
+def test_priority_is_the_current_leader_first_then_the_succession_order() -> None:
+    s = scn.load(overrides={"safety.right_of_way": True})
+    leader, f1, f2 = (AgentController(s, a) for a in ("leader", "f1", "f2"))
+    assert leader._outranks("f1") and leader._outranks("f2") and f1._outranks("f2")
+    assert not f1._outranks("leader") and not f2._outranks("f1")
+    f2.set_leader("f2")  # after a handover the new leader has priority over everyone
+    assert f2._outranks("leader") and f2._outranks("f1")
+
+
+def test_an_inner_distance_beyond_the_separation_is_refused_naming_the_field() -> None:
+    with pytest.raises(scn.ScenarioError, match=r"safety\.inner_m"):
+        scn.load(overrides={"safety.right_of_way": True, "safety.inner_m": 0.5})
