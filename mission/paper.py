@@ -62,8 +62,9 @@ def solve_open_loop(
     x0 = scenario.initial_states()
     geometry = scenario.formation_geometry()
     w = disturbances or {}
-    # the paper's problem: Table II's P = I6 whatever the receding horizon's terminal weight
-    cost = dataclasses.replace(scenario.cost, terminal="diagonal")
+    # the paper's problem: Table II's P = I6 and no terminal box, whatever the receding
+    # horizon's terminal ingredient (agents/terminal.py)
+    cost = dataclasses.replace(scenario.cost, terminal="diagonal", terminal_set="none")
     solves: dict[str, list[SolveResult]] = {a: [] for a in scenario.agents.ids}
     # Cold starts: each solve is a different problem, the warm start would only mislead Ipopt.
     leader_ocp = AgentOCP(model, params, cost, OcpShape(steps, 0, True), scenario.solver, warm_start=False)

@@ -58,6 +58,17 @@ def test_paper_experiment_nominal_and_noisy() -> None:
     # the nominal plan replayed open loop drifts away: no feedback, no tracking
     assert result["process_noise_replayed"]["tracking_rmse_m"] > 1.0
     assert result["paper"]["nominal"]["leader"] == 1.18e-7
+    # our Table III as docs/results.md prints it (4 digits): the receding horizon's terminal
+    # ingredients (agents/terminal.py) never reach the paper's open-loop problem
+    ours = {
+        "nominal": (1.744e-5, 1.209e-5, 1.217e-5),
+        "process_noise": (9.636e-4, 7.973e-4, 9.911e-4),
+    }
+    for case, (leader, f1, f2) in ours.items():
+        doc = result[case]
+        assert doc["tracking_rmse_m"] == pytest.approx(leader, rel=5e-4), case
+        assert doc["formation_rmse_m"]["f1"] == pytest.approx(f1, rel=5e-4), case
+        assert doc["formation_rmse_m"]["f2"] == pytest.approx(f2, rel=5e-4), case
 
 
 def test_centralised_baseline_flies_the_same_mission(nominal: scn.Scenario) -> None:
