@@ -34,7 +34,7 @@ from agents.ocp import AgentOCP, fast_solver
 from agents.solver_call import SolverCall
 from common import scenario as scn
 from common.model import NU, NX
-from common.scenario_cli import setting
+from common.scenario_cli import add_set_argument
 from mission.closed_loop import run_closed_loop
 
 ROWS = [
@@ -56,18 +56,13 @@ def main() -> None:
     parser.add_argument("--record", action="store_true", help="time every method on recorded problems")
     parser.add_argument("--duration", type=float, default=20.0, help="--record: simulated s per loop")
     parser.add_argument("--noises", default="none,process,localisation", help="--record: noise kinds")
-    parser.add_argument(
-        "--set",
-        type=setting,
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a scenario override for every loop (a TOML value), e.g. --set safety.separation_m=0.3",
+    add_set_argument(
+        parser, "a scenario override for every loop (a TOML value), e.g. --set safety.separation_m=0.3"
     )
     args = parser.parse_args()
     if args.record:
         rows = [row for kind in args.noises.split(",") for row in record_and_compare(kind, args)]
-        doc = {"bench": "ocp-record", "seed": args.seed, "set": dict(args.set), "rows": rows}
+        doc = {"bench": "ocp-record", "seed": args.seed, "set": dict(args.settings), "rows": rows}
         print(json.dumps(doc, indent=1))
         return
     out = []
@@ -76,7 +71,7 @@ def main() -> None:
             "noise.kind": row["noise"],
             "seed": args.seed,
             "solver.compiled": row.get("compiled", False),
-            **dict(args.set),
+            **dict(args.settings),
         }
         scenario = scn.load(overrides=overrides)
         t0 = time.perf_counter()
@@ -107,7 +102,12 @@ def main() -> None:
 def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
     """One closed loop of ``noise`` flown by Ipopt, every agent's problems recorded; then
     each method on each recorded problem, interleaved."""
-    overrides = {"noise.kind": noise, "seed": args.seed, "time.duration_s": args.duration, **dict(args.set)}
+    overrides = {
+        "noise.kind": noise,
+        "seed": args.seed,
+        "time.duration_s": args.duration,
+        **dict(args.settings),
+    }
     scenario = scn.load(overrides=overrides)
     controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids}
     for c in controllers.values():

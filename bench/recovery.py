@@ -35,7 +35,7 @@ import numpy as np
 
 from common import scenario as scn
 from common.model import PHI, POSITION, VY, VZ, Y, Z
-from common.scenario_cli import setting
+from common.scenario_cli import add_set_argument
 from mission.closed_loop import run_closed_loop
 from recorder.metrics import distance_errors, pair_name
 
@@ -104,14 +104,8 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="start it hovering still (a held vehicle), not at the formation's speed",
     )
-    parser.add_argument(
-        "--set",
-        type=setting,
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        dest="settings",
-        help="set any scenario key (as formation sim's --set), e.g. --set 'cost.terminal=\"diagonal\"'",
+    add_set_argument(
+        parser, "set any scenario key (as formation sim's --set), e.g. --set 'cost.terminal_set=\"none\"'"
     )
     args = parser.parse_args(argv)
     try:

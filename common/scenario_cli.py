@@ -90,14 +90,16 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
             continue
         extra = {"choices": choices[flag]} if flag in choices else {}
         group.add_argument(flag, type=kind, help=text, **extra)
-    group.add_argument(
-        "--set",
-        type=setting,
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        dest="settings",
-        help="set any scenario key (dotted, a TOML value), e.g. --set safety.confidence_sigmas=3; repeatable",
+    add_set_argument(
+        group,
+        "set any scenario key (dotted, a TOML value), e.g. --set safety.confidence_sigmas=3; repeatable",
+    )
+
+
+def add_set_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup, text: str) -> None:
+    """``--set KEY=VALUE`` (repeatable, into ``args.settings`` as (key, value) pairs)."""
+    parser.add_argument(
+        "--set", type=setting, action="append", default=[], metavar="KEY=VALUE", dest="settings", help=text
     )
 
 
