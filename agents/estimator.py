@@ -28,6 +28,9 @@ from common.model import (
     QuadrotorParams,
     continuous_model,
     discretise,
+    expm,
+    nonlinear_jacobian,
+    nonlinear_step,
 )
 from common.plugins import ESTIMATORS
 from common.scenario import Scenario
@@ -162,6 +165,11 @@ class KalmanFilter:
         s = self.C @ p_pred @ self.C.T + self.R
         return np.linalg.solve(s.T, (p_pred @ self.C.T).T).T
 
+    def predict(self, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One interval's prediction of the (augmented) state ``x`` and its covariance ``p``
+        under input ``u`` (2,) (N, N m): the discrete model."""
+        return self.A @ x + self.B @ u + self.c, self.A @ p @ self.A.T + self.Q
+
     def restart(self, y: np.ndarray) -> None:
         """Joining in flight with no prior: measured states from the reading, the others 0
         with a wide prior (JOIN_SIGMA); the bias 0 with its steady-state spread."""
@@ -198,8 +206,7 @@ class KalmanFilter:
             later = np.zeros((0, 2)) if later is None else later
             for i in range(intervals):
                 u = input_over(i, applied, later, hold, x_pred[:NX])
-                x_pred = self.A @ x_pred + self.B @ u + self.c
-                p_pred = self.A @ p_pred @ self.A.T + self.Q
+                x_pred, p_pred = self.predict(x_pred, p_pred, u)
                 if i > 0 or not flown:
                     p_pred = p_pred + self.Q_input
         innovation = np.asarray(y, dtype=float) - self.C @ x_pred
@@ -212,6 +219,38 @@ class KalmanFilter:
             disturbance = np.zeros(NX)
             disturbance[list(PROCESS_NOISE_ROWS)] = self.x[NX:]
         return Estimate(self.x[:NX].copy(), np.diag(self.P)[:NX].copy(), innovation, disturbance)
+
+
+class ExtendedKalmanFilter(KalmanFilter):
+    """``estimator.kind = "ekf"``: the Kalman filter of the nonlinear planar quadrotor
+    (common/model.py's ``nonlinear_step``, the plant's own equations): each prediction
+    integrates the nonlinear model, and the covariance goes through its Jacobian at the
+    interval's midpoint, exp(J dt) with J = df/dx (thrust's direction turns with the roll:
+    the linear model misses g (1 - cos phi) in z and the sin's curvature in y, 0.48 m/s^2
+    at the attitude-bound scenario's pi/10).  The update, the bias and the stall handling
+    are the linear filter's."""
+
+    def __init__(self, params: QuadrotorParams, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.params = params
+
+    def predict(self, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        state = x[:NX]
+        x_next = x.copy()
+        x_next[:NX] = nonlinear_step(state, u, np.zeros(NX), self.params, self.model.dt_s)
+        if self.estimates_disturbance:  # the bias enters as in the linear filter
+            x_next[:NX] += self.A[:NX, NX:] @ x[NX:]
+        a = self.A.copy()
+        a[:NX, :NX] = self.transition(state, u)
+        return x_next, a @ p @ a.T + self.Q
+
+    def transition(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The state's transition matrix over one interval from ``x`` (6,) under ``u``:
+        exp(J dt), J the nonlinear model's Jacobian at the interval's midpoint (6, 6): the
+        roll turns over the interval, and the midpoint takes that to second order."""
+        dt = self.model.dt_s
+        midpoint = 0.5 * (x + nonlinear_step(x, u, np.zeros(NX), self.params, dt))
+        return expm(nonlinear_jacobian(midpoint, u, self.params) * dt)
 
 
 class IdentityEstimator:
@@ -287,6 +326,21 @@ def kalman_filter(scenario: Scenario, x0: np.ndarray) -> KalmanFilter:
     sigma_d = scenario.estimator.disturbance_sigma
     d_cov = np.eye(len(PROCESS_NOISE_ROWS)) * sigma_d**2 if sigma_d > 0 else None
     return KalmanFilter(model, sensors, q, r, x0, disturbance_cov=d_cov, input_cov=unknown_input_cov(params))
+
+
+def extended_kalman_filter(scenario: Scenario, x0: np.ndarray) -> ExtendedKalmanFilter:
+    """``estimator.kind = "ekf"``: :class:`ExtendedKalmanFilter`, covariances as the linear
+    filter's (the scenario's; the update's model is the same)."""
+    sensors = scenario.sensor_model()
+    params = scenario.vehicle.params()
+    gain = np.diag(scenario.noise.process_gain_diag)
+    model = discretise(continuous_model(params, gain), scenario.time.dt_s)
+    q, r = filter_covariances(scenario, model)
+    sigma_d = scenario.estimator.disturbance_sigma
+    d_cov = np.eye(len(PROCESS_NOISE_ROWS)) * sigma_d**2 if sigma_d > 0 else None
+    return ExtendedKalmanFilter(
+        params, model, sensors, q, r, x0, disturbance_cov=d_cov, input_cov=unknown_input_cov(params)
+    )
 
 
 def unknown_input_cov(params: QuadrotorParams) -> np.ndarray:

@@ -38,7 +38,8 @@ SCENARIOS = {
     "attitude-bound": scn.DEFAULT_SCENARIO.parent / "attitude-bound.toml",
 }
 NOISE = ("none", "process", "localisation", "both")
-ESTIMATORS = ("kalman", "none")
+ESTIMATORS = ("kalman", "ekf", "none")
+DEFAULT_ESTIMATORS = ("kalman", "none")
 PLANTS = ("linear", "nonlinear")
 RUNAWAY_M = 0.5
 
@@ -200,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=steps_arg, default=frozenset(range(10)), help="e.g. 0-9 or 20-39")
     parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS), default=sorted(SCENARIOS))
     parser.add_argument("--noise", nargs="+", choices=NOISE, default=list(NOISE))
-    parser.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(ESTIMATORS))
+    parser.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(DEFAULT_ESTIMATORS))
     parser.add_argument("--plants", nargs="+", choices=PLANTS, default=list(PLANTS))
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (the machine has 2 cores)")
     parser.add_argument(

@@ -210,3 +210,57 @@ def hover_rollout(model: DiscreteModel, x0: np.ndarray, steps: int) -> np.ndarra
     for k in range(steps):
         out[k + 1] = model.Ad @ out[k] + offset
     return out
+
+
+# -- the nonlinear planar quadrotor the linearisation came from ------------------------------
+RK4_SUBSTEPS = 10
+"""RK4 steps per control interval of the nonlinear plant (error < 1e-12 m over a step)."""
+
+
+def nonlinear_rates(x: np.ndarray, u: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """xdot of the planar quadrotor (no noise), (6,) in SI units."""
+    a = u[0] / params.mass_kg
+    xdot = np.empty(NX)
+    xdot[Y] = x[VY]
+    xdot[VY] = -a * np.sin(x[PHI])
+    xdot[Z] = x[VZ]
+    xdot[VZ] = a * np.cos(x[PHI]) - params.gravity_m_s2
+    xdot[PHI] = x[DPHI]
+    xdot[DPHI] = u[1] / params.ixx_kg_m2
+    return xdot
+
+
+def nonlinear_step(
+    x: np.ndarray,
+    u: np.ndarray,
+    kw: np.ndarray,
+    params: QuadrotorParams,
+    dt_s: float,
+    substeps: int = RK4_SUBSTEPS,
+) -> np.ndarray:
+    """The nonlinear state after ``dt_s`` (s) with ``u`` (2,) and the noise rates ``kw``
+    (6,, the paper's K w) held, by classical RK4 in ``substeps`` steps."""
+    h = dt_s / substeps
+
+    def f(s: np.ndarray) -> np.ndarray:
+        return nonlinear_rates(s, u, params) + kw
+
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def nonlinear_jacobian(x: np.ndarray, u: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """d(xdot)/dx of the planar quadrotor at ``x`` under ``u`` (6, 6): the thrust's
+    direction turns with the roll (the hover linearisation is its value at phi = 0,
+    u1 = m g)."""
+    a = u[0] / params.mass_kg
+    j = np.zeros((NX, NX))
+    j[Y, VY] = j[Z, VZ] = j[PHI, DPHI] = 1.0
+    j[VY, PHI] = -a * np.cos(x[PHI])
+    j[VZ, PHI] = -a * np.sin(x[PHI])
+    return j

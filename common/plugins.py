@@ -93,7 +93,11 @@ def _resolve(target: str) -> Any:
 ESTIMATORS = Registry(
     "estimator",
     GROUP_PREFIX + "estimators",
-    (("kalman", "agents.estimator:kalman_filter"), ("none", "agents.estimator:identity_estimator")),
+    (
+        ("kalman", "agents.estimator:kalman_filter"),
+        ("ekf", "agents.estimator:extended_kalman_filter"),
+        ("none", "agents.estimator:identity_estimator"),
+    ),
 )
 FORMATIONS = Registry(
     "formation",

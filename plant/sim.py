@@ -16,62 +16,16 @@ import numpy as np
 
 from common.hold import Hold
 from common.model import (
-    DPHI,
     NX,
-    PHI,
     POSITION,
-    VY,
-    VZ,
-    QuadrotorParams,
-    Y,
-    Z,
     continuous_model,
     discretise,
+    nonlinear_step,
     step,
 )
 from common.scenario import Scenario
 from common.sensors import SensorModel
 from plant.noise import noise_streams, process_sample
-
-RK4_SUBSTEPS = 10
-"""RK4 steps per control interval of the nonlinear plant (error < 1e-12 m over a step)."""
-
-
-def nonlinear_rates(x: np.ndarray, u: np.ndarray, params: QuadrotorParams) -> np.ndarray:
-    """xdot of the planar quadrotor (no noise), (6,) in SI units."""
-    a = u[0] / params.mass_kg
-    xdot = np.empty(NX)
-    xdot[Y] = x[VY]
-    xdot[VY] = -a * np.sin(x[PHI])
-    xdot[Z] = x[VZ]
-    xdot[VZ] = a * np.cos(x[PHI]) - params.gravity_m_s2
-    xdot[PHI] = x[DPHI]
-    xdot[DPHI] = u[1] / params.ixx_kg_m2
-    return xdot
-
-
-def nonlinear_step(
-    x: np.ndarray,
-    u: np.ndarray,
-    kw: np.ndarray,
-    params: QuadrotorParams,
-    dt_s: float,
-    substeps: int = RK4_SUBSTEPS,
-) -> np.ndarray:
-    """The nonlinear state after ``dt_s`` (s) with ``u`` (2,) and the noise rates ``kw``
-    (6,, the paper's K w) held, by classical RK4 in ``substeps`` steps."""
-    h = dt_s / substeps
-
-    def f(s: np.ndarray) -> np.ndarray:
-        return nonlinear_rates(s, u, params) + kw
-
-    for _ in range(substeps):
-        k1 = f(x)
-        k2 = f(x + 0.5 * h * k1)
-        k3 = f(x + 0.5 * h * k2)
-        k4 = f(x + h * k3)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return x
 
 
 class Plant:

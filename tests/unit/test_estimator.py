@@ -131,7 +131,7 @@ def test_identity_estimator_refuses_sensors_that_miss_states() -> None:
             "sensors.devices[1].states",
         ),
         ({"sensors.imu_sigma": [0.1]}, "sensors.imu_sigma"),
-        ({"estimator.kind": "ekf"}, "estimator.kind"),
+        ({"estimator.kind": "particle"}, "estimator.kind"),
         ({"estimator.q_scale": 0.0}, "estimator.q_scale"),
         ({"plant.model": "rigid"}, "plant.model"),
     ],
@@ -230,3 +230,57 @@ def test_an_input_known_to_be_flown_changes_nothing() -> None:
         a, b = with_cov.step(y, u), without.step(y, u)
     np.testing.assert_array_equal(a.state, b.state)
     np.testing.assert_array_equal(a.covariance_diag, b.covariance_diag)
+
+
+def test_the_nonlinear_jacobian_at_hover_is_the_linearisation() -> None:
+    from common.model import QuadrotorParams, continuous_model, nonlinear_jacobian
+
+    p = QuadrotorParams()
+    at_hover = nonlinear_jacobian(np.zeros(NX), p.hover_input, p)
+    np.testing.assert_allclose(at_hover, continuous_model(p).A, rtol=0, atol=1e-12)
+
+
+def test_the_ekf_predicts_the_nonlinear_vehicle_and_its_jacobian_matches_finite_differences() -> None:
+    """Its mean is the plant's own step; its covariance goes through exp(J dt), which is the
+    RK4 step's Jacobian to 2e-3 (central differences; J at the interval's midpoint)."""
+    from common.model import nonlinear_step
+
+    ab = scn.DEFAULT_SCENARIO.parent / "attitude-bound.toml"
+    s = scn.load(ab, {"estimator.kind": "ekf", "noise.kind": "none"})
+    params, dt = s.vehicle.params(), s.time.dt_s
+    ekf = build_estimator(s, s.initial_states()["f1"])
+    x = np.array([0.1, 0.4, 1.0, -0.2, 0.3, 0.5])
+    u = np.array([1.1 * params.hover_thrust_n, 1e-4])
+    n = len(ekf.A)
+    xa = np.concatenate([x, np.zeros(n - NX)])
+    x_next, _ = ekf.predict(xa, np.zeros((n, n)), u)
+    np.testing.assert_allclose(x_next[:NX], nonlinear_step(x, u, np.zeros(NX), params, dt), atol=1e-12)
+
+    def stepped(e: np.ndarray) -> np.ndarray:
+        return nonlinear_step(x + e, u, np.zeros(NX), params, dt)
+
+    h = 1e-6
+    fd = np.column_stack([(stepped(h * e) - stepped(-h * e)) / (2 * h) for e in np.eye(NX)])
+    np.testing.assert_allclose(ekf.transition(x, u), fd, atol=2e-3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_on_the_nonlinear_vehicle_the_ekf_estimates_where_the_linear_filter_cannot(seed: int) -> None:
+    """Attitude-bound, localisation noise, the nonlinear plant: the linear filter's model
+    misses g (1 - cos phi); the EKF's does not (bench.quality, seeds 0-9: 0.063 m against
+    0.211 m, median estimation error)."""
+    from common.model import POSITION
+    from mission.closed_loop import run_closed_loop
+
+    errors = {}
+    for kind in ("kalman", "ekf"):
+        s = scn.load(
+            scn.DEFAULT_SCENARIO.parent / "attitude-bound.toml",
+            {"estimator.kind": kind, "plant.model": "nonlinear", "seed": seed, "time.duration_s": 4.0},
+        )
+        r = run_closed_loop(s)
+        err = np.concatenate(
+            [r.estimates[a][:, list(POSITION)] - r.states[a][:-1, list(POSITION)] for a in s.agents.ids]
+        )
+        errors[kind] = float(np.sqrt(np.mean(err**2)))
+    assert errors["ekf"] < 0.6 * errors["kalman"], errors

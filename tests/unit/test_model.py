@@ -73,7 +73,7 @@ def test_bad_parameters_are_named() -> None:
 def test_nonlinear_plant_step_is_within_1e_9_of_the_exact_solution() -> None:
     """RK4 with the plant's substeps against the exact flow: with the roll held level the
     motion is a closed-form parabola; with the roll turning, a 4096-step reference."""
-    from plant.sim import nonlinear_step
+    from common.model import nonlinear_step
 
     p = QuadrotorParams()
     dt = 0.05
@@ -97,7 +97,7 @@ def test_nonlinear_plant_step_is_within_1e_9_of_the_exact_solution() -> None:
 def test_nonlinear_plant_agrees_with_the_linearisation_near_hover() -> None:
     """The linear model is the nonlinear one's first order: near hover they differ by
     second-order terms in the roll (the thrust's cos phi and sin phi - phi)."""
-    from plant.sim import nonlinear_step
+    from common.model import nonlinear_step
 
     p = QuadrotorParams()
     dt = 0.05

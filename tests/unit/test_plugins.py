@@ -22,7 +22,7 @@ from common.scenario_cli import add_scenario_arguments
 
 
 def test_the_built_in_names_in_their_order() -> None:
-    assert plugins.ESTIMATORS.names() == ("kalman", "none")
+    assert plugins.ESTIMATORS.names() == ("kalman", "ekf", "none")
     shapes = ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots")
     assert plugins.FORMATIONS.names() == shapes
     assert plugins.LEADER_METHODS.names() == ("ipopt", "piqp", "daqp")
