@@ -32,7 +32,7 @@ def test_the_built_in_names_in_their_order() -> None:
 @pytest.mark.parametrize(
     ("field", "value", "listed"),
     [
-        ("estimator.kind", "ukf", "registered: kalman, none"),
+        ("estimator.kind", "ukf", "registered: kalman, ekf, none"),
         ("formation.kind", "diamond", "registered: triangle, wedge"),
         ("solver.leader_method", "gn", "registered: ipopt, piqp, daqp"),
         ("solver.follower_method", "daqp", "registered: ipopt, sqp, gn"),
