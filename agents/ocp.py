@@ -253,6 +253,9 @@ class AgentOCP:
             except CompileError as exc:  # the VM gives the same solutions, only no faster
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
         self._call = SolverCall(nlp)
+        cold = {**opts, "ipopt": {**opts["ipopt"], "max_iter": solver.cold_max_iter}}
+        self._cold_call = SolverCall(ca.nlpsol("ocp_cold", "ipopt", self.problem_dict, cold))
+        """Ipopt with ``solver.cold_max_iter``: for a solve with no shifted plan to start from."""
         self.method = method
         self._fast = (
             None
@@ -364,7 +367,8 @@ class AgentOCP:
         takeover, as measured; before any, its wall-time cap): each iteration it kept
         lowered the merit from the warm start, as a real-time iteration does, and the tick
         is kept; counted in :attr:`fast_capped`."""
-        sol, stats, elapsed = self._run(self._fast or self._call, args)
+        ipopt = self._call if self._last is not None else self._cold_call
+        sol, stats, elapsed = self._run(self._fast or ipopt, args)
         status = str(stats.get("return_status", "unknown"))
         if self._fast is not None and not _succeeded(stats, sol):
             if self._fly_capped(stats, sol, solve_by):
@@ -373,7 +377,7 @@ class AgentOCP:
                 status = f"{self.method}: {status}, flown (Ipopt could not make the tick)"
             else:
                 self.fast_failure_statuses[status] += 1
-                sol, stats, more = self._run(self._call, args)
+                sol, stats, more = self._run(ipopt, args)
                 elapsed += more
                 self._takeover_s.append(more)
                 status = f"{self.method} failed ({status}); ipopt: {stats.get('return_status', 'unknown')}"

@@ -496,6 +496,11 @@ class SolverSpec:
     DAQP; not with a soft roll bound) or "sqp" (CasADi's sqpmethod, its QPs by PIQP), both
     warm-started from the shifted plan; Ipopt when the fast one fails, counted."""
     max_iter: int = 200
+    cold_max_iter: int = 1000
+    """Ipopt's iteration cap on a cold solve (an OCP's first, or its first after a reset: no
+    shifted plan to start from).  Far from its place the first solve needs more than a
+    warm one (attitude-bound f1 10 m off its slot: over 200), and a capped one flies the
+    fail-safe."""
     tol: float = 1e-8
     max_wall_time_s: float = 0.5
     """Time cap on one solve (s); past it the agent applies its safe control."""
@@ -508,8 +513,9 @@ class SolverSpec:
     def validate(self, path: str) -> None:
         _registered(f"{path}.leader_method", self.leader_method, LEADER_METHODS)
         _registered(f"{path}.follower_method", self.follower_method, FOLLOWER_METHODS)
-        if self.max_iter < 1:
-            raise ScenarioError(f"{path}.max_iter", f"must be >= 1, got {self.max_iter}")
+        for name in ("max_iter", "cold_max_iter"):
+            if getattr(self, name) < 1:
+                raise ScenarioError(f"{path}.{name}", f"must be >= 1, got {getattr(self, name)}")
         _require(path, self, positive=("tol", "max_wall_time_s"))
 
 
