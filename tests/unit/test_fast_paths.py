@@ -92,7 +92,7 @@ def test_a_failed_fast_solve_falls_back_to_ipopt_and_is_counted(request, method)
     """One iteration is not enough for the fast method (nor for Ipopt) from a cold start:
     Ipopt is tried after it, and then the safe control is flown, never an exception."""
     _, controllers, flown = _recorded_for(method, request)
-    overrides = {"solver.follower_method": method, "solver.max_iter": 1, **flown}
+    overrides = {"solver.follower_method": method, "solver.max_iter": 1, "solver.cold_max_iter": 1, **flown}
     fast = AgentController(scn.load(overrides=overrides), "f1").ocp
     last = controllers["f1"].ocp.record[-1]
     cold = last | {k: np.zeros_like(last[k]) for k in ("x0", "lam_x0", "lam_g0")}  # far from the optimum

@@ -105,7 +105,7 @@ def test_time_cap_gives_the_safe_control(nominal: scn.Scenario) -> None:
     params = nominal.vehicle.params()
     model = discretise(continuous_model(params), nominal.time.dt_s)
     n = nominal.time.horizon_steps
-    capped = dataclasses.replace(nominal.solver, max_iter=1)
+    capped = dataclasses.replace(nominal.solver, max_iter=1, cold_max_iter=1)  # warm and cold alike
     ocp = AgentOCP(model, params, nominal.cost, OcpShape(n, 2, False), capped, (0.5, 0.5), warm_start=False)
     x0 = nominal.initial_states()["f1"]
     ref = np.tile(x0, (n + 1, 1))
