@@ -27,6 +27,7 @@ from common.bus import BusConfig, Keys, endpoint, open_session
 from common.lifecycle import CpuMeter
 from common.pki import Credentials, pki_dir
 from common.presence import Presence
+from common.scenario_cli import setting_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import Mission, free_port, mission_commands
 from recorder.flight_log import read_log
@@ -41,6 +42,27 @@ CASES = [
 MISSED = "10-14,30"
 """In the router case the logger loses every message of these steps on its way in
 (``--miss-steps``) and asks the senders' histories for them at the end (common/history.py)."""
+
+
+NEW_OPTIONS = {
+    "estimator.kind": "ekf",
+    "plant.model": "nonlinear",
+    "safety.right_of_way": True,
+    "cost.terminal": "lqr",
+    "noise.kind": "both",
+    "seed": 7,
+}
+"""The options that are not the default (agents/estimator.py's EKF on the nonlinear plant,
+right of way, the LQR terminal weight), all at once."""
+
+
+def test_lockstep_mission_with_the_optional_ingredients_equals_single_process(spawn, unhurried: Path) -> None:
+    run = spawn("peer", setting_args(NEW_OPTIONS), scenario_file=unhurried)
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    scenario = scn.load(unhurried, overrides=NEW_OPTIONS)
+    reference = run_closed_loop(scenario)
+    for agent in scenario.agents.ids:
+        np.testing.assert_allclose(run.states(agent), reference.states[agent], rtol=0, atol=1e-9)
 
 
 def _no_survivors(run) -> None:
