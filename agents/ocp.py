@@ -23,8 +23,11 @@ Cost (running terms integrated with dt, as the paper's integral)::
              + (Gamma_k - Gamma_r,k)' Q (Gamma_k - Gamma_r,k)           (leader)
              + beta sum_j (d_j - ||Gamma_k - Gamma_j,k||)^2             (follower)
              + s ||Gamma_k - slot_k||^2 ]                              (follower, s >= 0)
-    + (x_N - ref_N)' P (x_N - ref_N)         (P: the LQR cost-to-go, agents/terminal.py)
+    + (x_N - ref_N)' P (x_N - ref_N)       (P: Table II's, or the LQR cost-to-go)
     + w_sep sum_j (s_j + s_j^2)                                        (separation slack)
+    + w_stop sum_i (s_i + s_i^2)     (|x_N - ref_N| <= box + s on vy, vz, phi, phi')
+
+the terminal weight and the stoppable box from agents/terminal.py.
 
 with the hover input u_h = (m g, 0).  The choices behind it are in docs/architecture.md.
 """
