@@ -315,32 +315,33 @@ def identity_estimator(scenario: Scenario, x0: np.ndarray) -> IdentityEstimator:
     return IdentityEstimator(scenario.sensor_model())
 
 
-def kalman_filter(scenario: Scenario, x0: np.ndarray) -> KalmanFilter:
-    """``estimator.kind = "kalman"``: the filter on the exact ZOH model, covariances from
-    the scenario (module docstring)."""
-    sensors = scenario.sensor_model()
+def _filter_arguments(scenario: Scenario, x0: np.ndarray) -> tuple[tuple, dict]:
+    """The arguments of :class:`KalmanFilter` the scenario implies: its exact ZOH model,
+    sensors and covariances (module docstring), the bias's and an unknown input's."""
     params = scenario.vehicle.params()
     gain = np.diag(scenario.noise.process_gain_diag)
     model = discretise(continuous_model(params, gain), scenario.time.dt_s)
     q, r = filter_covariances(scenario, model)
     sigma_d = scenario.estimator.disturbance_sigma
     d_cov = np.eye(len(PROCESS_NOISE_ROWS)) * sigma_d**2 if sigma_d > 0 else None
-    return KalmanFilter(model, sensors, q, r, x0, disturbance_cov=d_cov, input_cov=unknown_input_cov(params))
+    return (model, scenario.sensor_model(), q, r, x0), {
+        "disturbance_cov": d_cov,
+        "input_cov": unknown_input_cov(params),
+    }
+
+
+def kalman_filter(scenario: Scenario, x0: np.ndarray) -> KalmanFilter:
+    """``estimator.kind = "kalman"``: the filter on the exact ZOH model, covariances from
+    the scenario (module docstring)."""
+    args, kwargs = _filter_arguments(scenario, x0)
+    return KalmanFilter(*args, **kwargs)
 
 
 def extended_kalman_filter(scenario: Scenario, x0: np.ndarray) -> ExtendedKalmanFilter:
     """``estimator.kind = "ekf"``: :class:`ExtendedKalmanFilter`, covariances as the linear
     filter's (the scenario's; the update's model is the same)."""
-    sensors = scenario.sensor_model()
-    params = scenario.vehicle.params()
-    gain = np.diag(scenario.noise.process_gain_diag)
-    model = discretise(continuous_model(params, gain), scenario.time.dt_s)
-    q, r = filter_covariances(scenario, model)
-    sigma_d = scenario.estimator.disturbance_sigma
-    d_cov = np.eye(len(PROCESS_NOISE_ROWS)) * sigma_d**2 if sigma_d > 0 else None
-    return ExtendedKalmanFilter(
-        params, model, sensors, q, r, x0, disturbance_cov=d_cov, input_cov=unknown_input_cov(params)
-    )
+    args, kwargs = _filter_arguments(scenario, x0)
+    return ExtendedKalmanFilter(scenario.vehicle.params(), *args, **kwargs)
 
 
 def unknown_input_cov(params: QuadrotorParams) -> np.ndarray:
