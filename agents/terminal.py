@@ -104,19 +104,29 @@ RESPONSE_STEPS = 4000
 """How long the LQR's response is followed for its peak input (steps: 200 s at dt 50 ms)."""
 
 
-def peak_input(model: DiscreteModel, q: np.ndarray, r: np.ndarray, x0: np.ndarray, channel: int) -> float:
-    """The largest |u[channel]| (N or N m, about hover) of the LQR (q, r) flown from ``x0``."""
+def response(
+    model: DiscreteModel, q: np.ndarray, r: np.ndarray, x0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The LQR (q, r) flown from ``x0`` until it has settled (a millionth of where it
+    started) or for :data:`RESPONSE_STEPS`: its states (K, 6) and inputs about hover (K, 2)."""
     a, b = model.Ad, model.Bd
     k = lqr_gain(a, b, riccati(a, b, q, r), r)
     closed = a - b @ k
-    x, peak = np.asarray(x0, dtype=float), 0.0
+    x = np.asarray(x0, dtype=float)
     settled = 1e-6 * np.abs(x).max()
-    for _ in range(RESPONSE_STEPS):
-        peak = max(peak, abs(float(k[channel] @ x)))
+    states = [x]
+    for _ in range(RESPONSE_STEPS - 1):
         x = closed @ x
+        states.append(x)
         if np.abs(x).max() < settled:
             break
-    return peak
+    xs = np.array(states)
+    return xs, -xs @ k.T
+
+
+def peak_input(model: DiscreteModel, q: np.ndarray, r: np.ndarray, x0: np.ndarray, channel: int) -> float:
+    """The largest |u[channel]| (N or N m, about hover) of the LQR (q, r) flown from ``x0``."""
+    return float(np.abs(response(model, q, r, x0)[1][:, channel]).max())
 
 
 def reach_weights(
@@ -192,15 +202,9 @@ def stoppable_limits(
     if q[Y, Y] <= 0 or q[Z, Z] <= 0:
         return None
     r = reach_weights(model, q, r, input_margins(params), cost.terminal_reach_m)
-    a, b = model.Ad, model.Bd
-    closed = a - b @ lqr_gain(a, b, riccati(a, b, q, r), r)
     peak = np.zeros(NX)
     for axis in (Y, Z):
-        x = np.zeros(NX)
-        x[axis] = cost.terminal_reach_m
-        for _ in range(RESPONSE_STEPS):
-            peak = np.maximum(peak, np.abs(x))
-            x = closed @ x
-            if np.abs(x).max() < 1e-6 * cost.terminal_reach_m:
-                break
+        x0 = np.zeros(NX)
+        x0[axis] = cost.terminal_reach_m
+        peak = np.maximum(peak, np.abs(response(model, q, r, x0)[0]).max(axis=0))
     return peak[list(STOP_STATES)]
