@@ -24,9 +24,10 @@ import numpy as np
 from agents import cost_terms as terms
 from agents import problem
 from agents.ipopt_options import ipopt_options
+from agents.plan_model import plan_model
 from agents.solver_call import SolverCall
 from agents.terminal import terminal_weight
-from common.model import ATTITUDE, DPHI, NU, NX, PHI, POSITION, VY, VZ, continuous_model, discretise
+from common.model import ATTITUDE, DPHI, NU, NX, PHI, POSITION, VY, VZ
 from common.scenario import Scenario, ScenarioError
 
 
@@ -55,7 +56,8 @@ class CentralisedOCP:
         self.ids = scenario.agents.ids
         p = scenario.vehicle.params()
         self.params = p
-        self.model = discretise(continuous_model(p), scenario.time.dt_s)
+        self.plan = plan_model(scenario)
+        self.model = self.plan.linear
         self.n = scenario.time.horizon_steps
         self._warm = warm_start
         self._scale = p.input_bounds
@@ -77,7 +79,7 @@ class CentralisedOCP:
         g, j = [], 0
         for a in self.ids:
             x, u = xs[a], trajs[a].u
-            g += problem.dynamics(trajs[a], x0[a], m)
+            g += problem.dynamics(trajs[a], x0[a], self.plan)
             j += terms.control(u, self._hover, cost.r_diag, dt)
             j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
         lead = xs[sc.leader]
@@ -120,6 +122,7 @@ class CentralisedOCP:
             linear_solver=solver.linear_solver,
             quadratic=False,
             warm_start=self._warm,
+            linear_constraints=self.plan.is_linear,
         )
         if g_sep:  # the separation's rows are nonlinear: their Jacobian changes with the iterate
             opts["ipopt"]["jac_d_constant"] = "no"

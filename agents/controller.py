@@ -18,8 +18,9 @@ import numpy as np
 from agents import separation
 from agents.estimator import Estimate, Estimator, build_estimator
 from agents.ocp import AgentOCP, OcpShape, SolveResult
+from agents.plan_model import plan_model
 from common.hold import Hold
-from common.model import POSITION, continuous_model, discretise, hover_rollout
+from common.model import POSITION, hover_rollout
 from common.plan import Plan, aged, prior_plan
 from common.scenario import Scenario
 
@@ -68,7 +69,8 @@ class AgentController:
         self.dt_s = scenario.time.dt_s
         self.params = scenario.vehicle.params()
         # Plans are predicted with the nominal model: the agent does not know the noise.
-        self.model = discretise(continuous_model(self.params), self.dt_s)
+        self.plan_model = plan_model(scenario)
+        self.model = self.plan_model.linear
         self._hold = Hold(self.params, self.dt_s)  # what the plant flies once our plan is used up
         self._reference = scenario.reference.trajectory()
         self._warm = warm_start
@@ -116,6 +118,7 @@ class AgentController:
                 warm_start=self._warm,
                 compile_missing=not self._roles,  # the first role only: never compile in flight
                 safety=self.scenario.safety,
+                plan=self.plan_model,
             )
             self._roles[(leader, order)] = Role(leader, order, neighbours, geometry.offset(self.agent), ocp)
         return self._roles[(leader, order)]

@@ -13,6 +13,7 @@ def ipopt_options(
     linear_solver: str,
     quadratic: bool,
     warm_start: bool,
+    linear_constraints: bool = True,
 ) -> dict[str, Any]:
     """The ``nlpsol`` options dict for Ipopt.
 
@@ -20,8 +21,10 @@ def ipopt_options(
     ----------
     quadratic : bool
         The problem is a QP (the leader's): its Hessian is constant, so Ipopt evaluates it
-        once.  The constraints are the linear dynamics for every agent, so their Jacobian is
-        constant either way.
+        once.
+    linear_constraints : bool
+        Every constraint row is linear (the dynamics on the linear planning model): Ipopt
+        evaluates their Jacobian once.  False for the nonlinear planning model.
     warm_start : bool
         Start from the given primal and dual point instead of Ipopt's own initialisation.
     """
@@ -33,8 +36,8 @@ def ipopt_options(
         "acceptable_tol": float(tol) * 100,
         "max_wall_time": float(max_wall_time_s),
         "linear_solver": linear_solver,
-        "jac_c_constant": "yes",
-        "jac_d_constant": "yes",
+        "jac_c_constant": "yes" if linear_constraints else "no",
+        "jac_d_constant": "yes" if linear_constraints else "no",
         "hessian_constant": "yes" if quadratic else "no",
         "mu_strategy": "adaptive",
         # MUMPS's own row/column scaling (defaults 7 and 77) costs ~15-20 % of a warm solve

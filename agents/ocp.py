@@ -49,11 +49,13 @@ from agents.compiled import CompileError, compiled_nlpsol
 from agents.condensed import CondensedQP
 from agents.gauss_newton import GaussNewtonQP
 from agents.ipopt_options import ipopt_options
+from agents.plan_model import PlanModel
+from agents.rti import RealTimeIteration
 from agents.separation import HalfPlanes
 from agents.separation import none as no_half_planes
 from agents.solver_call import SolverCall
 from agents.terminal import STOP_STATES, stoppable_limits, terminal_weight
-from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams, rollout
+from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario import CostSpec, SafetySpec, SolverSpec
 
@@ -111,8 +113,11 @@ class AgentOCP:
         warm_start: bool = True,
         compile_missing: bool = True,
         safety: SafetySpec | None = None,
+        plan: PlanModel | None = None,
     ) -> None:
-        """``safety``: the separation's penalty (needed when ``shape.n_others`` > 0).
+        """``plan``: the model the problem plans on (default the linear ``model``,
+        agents/plan_model.py).  ``safety``: the separation's penalty (needed when
+        ``shape.n_others`` > 0).
         ``compile_missing``: with ``solver.compiled``, compile a problem not yet in the cache
         (seconds); False uses the VM for it instead (an OCP built in flight, at a handover)."""
         if len(neighbour_distances_m) != shape.n_neighbours:
@@ -122,6 +127,10 @@ class AgentOCP:
         self.shape = shape
         self.params = params
         self._model = model
+        self.plan = PlanModel(model, params) if plan is None else plan
+        """The model the problem plans on (agents/plan_model.py)."""
+        if self.plan.linear is not model:
+            raise ValueError("plan: must be built on the OCP's own linear model")
         self._warm = warm_start
         self._scale = params.input_bounds
         self._hover = params.hover_input
@@ -162,7 +171,7 @@ class AgentOCP:
         nbw = ca.SX.sym("nbw", nb)  # 1 for a neighbour whose plan is known, 0 to drop its term
         dt = model.dt_s
 
-        g = problem.dynamics(traj, x0, model, w)
+        g = problem.dynamics(traj, x0, self.plan, w)
 
         j = terms.control(u, self._hover, cost.r_diag, dt)
         j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
@@ -228,8 +237,11 @@ class AgentOCP:
 
         dec = ca.veccat(x, v, s, s_sep, s_stop)
         par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb)
-        quadratic = shape.leader and forms <= {"quadratic"}  # Ipopt then takes the Hessian as constant
+        linear = self.plan.is_linear
+        # Ipopt then takes the Hessian as constant
+        quadratic = shape.leader and forms <= {"quadratic"} and linear
         opts = ipopt_options(
+            linear_constraints=linear,
             max_iter=solver.max_iter,
             tol=solver.tol,
             max_wall_time_s=solver.max_wall_time_s,
@@ -371,9 +383,12 @@ class AgentOCP:
         lowered the merit from the warm start, as a real-time iteration does, and the tick
         is kept; counted in :attr:`fast_capped`."""
         ipopt = self._call if self._last is not None else self._cold_call
-        sol, stats, elapsed = self._run(self._fast or ipopt, args)
+        first = self._fast
+        if first is not None and self._last is None and getattr(first, "warm_only", False):
+            first = None  # a real-time iteration needs a plan to iterate on: Ipopt converges the first
+        sol, stats, elapsed = self._run(first or ipopt, args)
         status = str(stats.get("return_status", "unknown"))
-        if self._fast is not None and not _succeeded(stats, sol):
+        if first is not None and not _succeeded(stats, sol):
             if self._fly_capped(stats, sol, solve_by):
                 self.fast_capped += 1
                 stats = {**stats, "success": True}
@@ -488,7 +503,7 @@ class AgentOCP:
         ns, no = self._n_slack, self._n_sep
         states, inputs = self._unpack(self._last["x"])
         states = _shift_rows(states)
-        states[-1] = self._model.Ad @ states[-2] + self._model.Bd @ inputs[-1] + self._model.cd
+        states[-1] = self.plan.step(states[-2], inputs[-1])
         states[0] = x0
         inputs = _shift_rows(inputs)
         nxs, nus = self._n_dyn, self._n_dyn + NU * n
@@ -529,7 +544,7 @@ class AgentOCP:
             reason = f"{status}: hover failsafe"
         return SolveResult(
             control=inputs[0].copy(),
-            states=rollout(self._model, x0, inputs),
+            states=self.plan.rollout(x0, inputs),
             inputs=inputs,
             status=reason,
             success=False,
@@ -593,6 +608,14 @@ def gn_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict
     if least_squares is None:
         raise ValueError("the gn method needs the cost split into least squares")
     return GaussNewtonQP(problem, least_squares, n_dyn, min(int(solver.max_iter), SQP_MAX_ITER), GN_TOL)
+
+
+def rti_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None) -> Solve:
+    """The real-time iteration: one Gauss-Newton QP on the problem linearised along the
+    shifted plan, for either model (agents/rti.py)."""
+    if least_squares is None:
+        raise ValueError("the rti method needs the cost split into least squares")
+    return RealTimeIteration(problem, least_squares, n_dyn)
 
 
 def sqp_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None) -> Solve:

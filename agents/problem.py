@@ -18,7 +18,8 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from common.model import NU, NX, DiscreteModel, QuadrotorParams
+from agents.plan_model import PlanModel
+from common.model import NU, NX, QuadrotorParams
 from common.plugins import COST_TERMS
 from common.scenario import CostTermSpec, ScenarioError
 
@@ -46,16 +47,15 @@ def trajectory(name: str, n: int, params: QuadrotorParams) -> Trajectory:
     return Trajectory(x, v, ca.diag(ca.DM(params.input_bounds)) @ v)
 
 
-def dynamics(traj: Trajectory, x0: ca.SX, model: DiscreteModel, w: ca.SX | None = None) -> list[ca.SX]:
-    """The equality rows (each = 0): the start at ``x0``, then the exact ZOH model step by
-    step, ``x_k+1 = Ad x_k + Bd u_k + cd (+ Ed w_k)`` with ``w`` a disturbance preview (NX, n)."""
-    ad, bd, cd = ca.DM(model.Ad), ca.DM(model.Bd), ca.DM(model.cd)
+def dynamics(traj: Trajectory, x0: ca.SX, plan: PlanModel, w: ca.SX | None = None) -> list[ca.SX]:
+    """The equality rows (each = 0): the start at ``x0``, then the planning model step by
+    step (agents/plan_model.py), ``x_k+1 = F(x_k, u_k, w_k)`` with ``w`` a disturbance
+    preview (NX, n): on the linear model ``Ad x_k + Bd u_k + cd + Ed w_k``."""
     x, u = traj.x, traj.u
     rows = [x[:, 0] - x0]
-    if w is None:
-        return rows + [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd) for k in range(traj.n)]
-    ed = ca.DM(model.Ed)
-    return rows + [x[:, k + 1] - (ad @ x[:, k] + bd @ u[:, k] + cd + ed @ w[:, k]) for k in range(traj.n)]
+    return rows + [
+        x[:, k + 1] - plan.step_expr(x[:, k], u[:, k], None if w is None else w[:, k]) for k in range(traj.n)
+    ]
 
 
 def scaled_input_bounds(n: int, agents: int = 1) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,9 @@ scenario sets it, the role's fast methods (leader: piqp and daqp, followers: sqp
 (Ipopt at tol 1e-12 with ``bound_relax_factor`` 0).  Per agent and method: median / p95
 solve time, failures, and the worst first-input difference from the reference as a
 fraction of the input's bound, so that "equal" is measured, not assumed.
-``.venv/bin/python -m bench.ocp --record [--duration 20] [--noises none,process,localisation]``.
+``.venv/bin/python -m bench.ocp --record [--duration 20] [--noises none,process,localisation]``;
+with ``--set solver.plan_model='"nonlinear"'`` the fast method is the real-time iteration
+(``rti``), against Ipopt's nonlinear MPC.
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--seed", type=int, default=2024)
+    parser.add_argument("--scenario", default=str(scn.DEFAULT_SCENARIO), help="a scenario TOML file")
     parser.add_argument("--record", action="store_true", help="time every method on recorded problems")
     parser.add_argument("--duration", type=float, default=20.0, help="--record: simulated s per loop")
     parser.add_argument("--noises", default="none,process,localisation", help="--record: noise kinds")
@@ -73,7 +76,7 @@ def main() -> None:
             "solver.compiled": row.get("compiled", False),
             **dict(args.settings),
         }
-        scenario = scn.load(overrides=overrides)
+        scenario = scn.load(args.scenario, overrides)
         t0 = time.perf_counter()
         result = run_closed_loop(scenario, warm_start=row["start"] == "warm")
         wall = time.perf_counter() - t0
@@ -108,7 +111,7 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
         "time.duration_s": args.duration,
         **dict(args.settings),
     }
-    scenario = scn.load(overrides=overrides)
+    scenario = scn.load(args.scenario, overrides)
     controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids}
     for c in controllers.values():
         c.ocp.record = []
@@ -128,7 +131,7 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
                 ok = bool(call.stats().get("success", False)) and np.all(np.isfinite(sol["x"]))
                 failed[name] += not ok
                 first[name].append(c.ocp.first_input_scaled(sol["x"]) if ok else np.full(NU, np.nan))
-        conditioning = _conditioning(c.ocp) if c.is_leader else {}
+        conditioning = _conditioning(c.ocp) if c.is_leader and c.ocp.plan.is_linear else {}
         reference = np.asarray(first.pop("reference"))
         ipopt_median = float(np.median(times["ipopt"]))
         for name in first:
@@ -160,8 +163,14 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
 def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall | CondensedQP | GaussNewtonQP]:
     """Ipopt as configured, the role's fast method, and the tight reference, each its own
     solver of the OCP's problem (so that none warm-starts another)."""
-    # sqp cannot keep the separation rows (common/scenario.py refuses it with them)
-    fast = ("piqp", "daqp") if ocp.shape.leader else ("gn",) if ocp.shape.n_others else ("sqp", "gn")
+    # sqp cannot keep the separation rows (common/scenario.py refuses it with them); on the
+    # nonlinear model only the real-time iteration is fast
+    if not ocp.plan.is_linear:
+        fast: tuple[str, ...] = ("rti",)
+    elif ocp.shape.leader:
+        fast = ("piqp", "daqp")
+    else:
+        fast = ("gn",) if ocp.shape.n_others else ("sqp", "gn")
     n_dyn = NX * (ocp.shape.horizon_steps + 1)
     return {
         "ipopt": SolverCall(ca.nlpsol("ipopt", "ipopt", ocp.problem_dict, ocp.ipopt_options)),

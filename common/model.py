@@ -217,17 +217,37 @@ RK4_SUBSTEPS = 10
 """RK4 steps per control interval of the nonlinear plant (error < 1e-12 m over a step)."""
 
 
+def planar_rates(x, u, params: QuadrotorParams, sin=np.sin, cos=np.cos) -> list:
+    """The six components of xdot of the planar quadrotor (no noise), SI units, for any
+    arithmetic ``x`` (6,) and ``u`` (2,) take: numpy arrays, or CasADi symbols with
+    ``sin``/``cos`` CasADi's (agents/plan_model.py plans on the same equations)."""
+    a = u[0] / params.mass_kg
+    return [
+        x[VY],
+        -a * sin(x[PHI]),
+        x[VZ],
+        a * cos(x[PHI]) - params.gravity_m_s2,
+        x[DPHI],
+        u[1] / params.ixx_kg_m2,
+    ]
+
+
 def nonlinear_rates(x: np.ndarray, u: np.ndarray, params: QuadrotorParams) -> np.ndarray:
     """xdot of the planar quadrotor (no noise), (6,) in SI units."""
-    a = u[0] / params.mass_kg
-    xdot = np.empty(NX)
-    xdot[Y] = x[VY]
-    xdot[VY] = -a * np.sin(x[PHI])
-    xdot[Z] = x[VZ]
-    xdot[VZ] = a * np.cos(x[PHI]) - params.gravity_m_s2
-    xdot[PHI] = x[DPHI]
-    xdot[DPHI] = u[1] / params.ixx_kg_m2
-    return xdot
+    return np.array(planar_rates(x, u, params))
+
+
+def rk4(rates, x, dt_s: float, substeps: int):
+    """The state after ``dt_s`` (s) of ``x' = rates(x)`` by classical RK4 in ``substeps``
+    steps (any arithmetic ``x`` takes: numpy, CasADi)."""
+    h = dt_s / substeps
+    for _ in range(substeps):
+        k1 = rates(x)
+        k2 = rates(x + 0.5 * h * k1)
+        k3 = rates(x + 0.5 * h * k2)
+        k4 = rates(x + h * k3)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
 
 
 def nonlinear_step(
@@ -240,18 +260,7 @@ def nonlinear_step(
 ) -> np.ndarray:
     """The nonlinear state after ``dt_s`` (s) with ``u`` (2,) and the noise rates ``kw``
     (6,, the paper's K w) held, by classical RK4 in ``substeps`` steps."""
-    h = dt_s / substeps
-
-    def f(s: np.ndarray) -> np.ndarray:
-        return nonlinear_rates(s, u, params) + kw
-
-    for _ in range(substeps):
-        k1 = f(x)
-        k2 = f(x + 0.5 * h * k1)
-        k3 = f(x + 0.5 * h * k2)
-        k4 = f(x + h * k3)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return x
+    return rk4(lambda s: nonlinear_rates(s, u, params) + kw, x, dt_s, substeps)
 
 
 def nonlinear_jacobian(x: np.ndarray, u: np.ndarray, params: QuadrotorParams) -> np.ndarray:

@@ -110,7 +110,12 @@ FORMATIONS = Registry(
 LEADER_METHODS = Registry(
     "leader method",
     GROUP_PREFIX + "leader_methods",
-    (("ipopt", None), ("piqp", "agents.ocp:piqp_method"), ("daqp", "agents.ocp:daqp_method")),
+    (
+        ("ipopt", None),
+        ("piqp", "agents.ocp:piqp_method"),
+        ("daqp", "agents.ocp:daqp_method"),
+        ("rti", "agents.ocp:rti_method"),
+    ),
 )
 COST_TERMS = Registry(
     "cost term",
@@ -120,5 +125,10 @@ COST_TERMS = Registry(
 FOLLOWER_METHODS = Registry(
     "follower method",
     GROUP_PREFIX + "follower_methods",
-    (("ipopt", None), ("sqp", "agents.ocp:sqp_method"), ("gn", "agents.ocp:gn_method")),
+    (
+        ("ipopt", None),
+        ("sqp", "agents.ocp:sqp_method"),
+        ("gn", "agents.ocp:gn_method"),
+        ("rti", "agents.ocp:rti_method"),
+    ),
 )

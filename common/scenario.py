@@ -33,6 +33,8 @@ from common.sensors import RelativeSensor, Sensor, SensorModel
 NOISE_KINDS = ("none", "process", "localisation", "both")
 SENSOR_SETS = ("fix_imu", "full_state", "custom")
 PLANT_MODELS = ("linear", "nonlinear")
+PLAN_MODELS = PLANT_MODELS
+"""What an agent may plan on (agents/plan_model.py): the same two models."""
 TERMINAL_KINDS = ("lqr", "diagonal")
 TERMINAL_SETS = ("stoppable", "none")
 """``cost.terminal``: the LQR cost-to-go (agents/terminal.py), or Table II's diag(p_diag)."""
@@ -495,6 +497,12 @@ class SolverSpec:
     """"ipopt", "gn" (Gauss-Newton SQP on the problem condensed to its inputs, each QP by
     DAQP; not with a soft roll bound) or "sqp" (CasADi's sqpmethod, its QPs by PIQP), both
     warm-started from the shifted plan; Ipopt when the fast one fails, counted."""
+    plan_model: str = "linear"
+    """The model every OCP plans on (agents/plan_model.py): "linear", the paper's hover
+    linearisation (exact ZOH), or "nonlinear", the planar quadrotor by RK4 (nonlinear
+    MPC: Ipopt, or "rti" for a method; the condensed and QP methods take the linear one only)."""
+    plan_substeps: int = 1
+    """RK4 steps per control interval of the nonlinear planning model."""
     max_iter: int = 200
     cold_max_iter: int = 1000
     """Ipopt's iteration cap on a cold solve (an OCP's first, or its first after a reset: no
@@ -513,7 +521,8 @@ class SolverSpec:
     def validate(self, path: str) -> None:
         _registered(f"{path}.leader_method", self.leader_method, LEADER_METHODS)
         _registered(f"{path}.follower_method", self.follower_method, FOLLOWER_METHODS)
-        for name in ("max_iter", "cold_max_iter"):
+        _one_of(f"{path}.plan_model", self.plan_model, PLAN_MODELS)
+        for name in ("max_iter", "cold_max_iter", "plan_substeps"):
             if getattr(self, name) < 1:
                 raise ScenarioError(f"{path}.{name}", f"must be >= 1, got {getattr(self, name)}")
         _require(path, self, positive=("tol", "max_wall_time_s"))
@@ -815,6 +824,7 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
     _check_estimator(scenario)
     _check_condensed_methods(scenario)
     _check_separation_methods(scenario)
+    _check_plan_methods(scenario)
     return scenario
 
 
@@ -836,6 +846,25 @@ def _check_separation_methods(scenario: Scenario) -> None:
             f"'sqp' cannot keep the {scenario.cost.terminal_set} terminal box (cost.terminal_set): "
             "use 'gn' or 'ipopt', or set cost.terminal_set = \"none\"",
         )
+
+
+LINEAR_PLAN_METHODS = {"leader": ("piqp", "daqp"), "follower": ("sqp", "gn")}
+"""The methods that take the linear planning model only: QP solvers, and the condensed
+methods (their condensing is built once, on constant dynamics)."""
+
+
+def _check_plan_methods(scenario: Scenario) -> None:
+    """A method that cannot plan on the nonlinear model says so at the start."""
+    if scenario.solver.plan_model == "linear":
+        return
+    for role, methods in LINEAR_PLAN_METHODS.items():
+        method = getattr(scenario.solver, f"{role}_method")
+        if method in methods:
+            raise ScenarioError(
+                f"solver.{role}_method",
+                f"{method!r} plans on the linear model only (solver.plan_model = "
+                f"{scenario.solver.plan_model!r}): use 'rti' or 'ipopt'",
+            )
 
 
 def _check_condensed_methods(scenario: Scenario) -> None:
