@@ -256,6 +256,11 @@ class AgentController:
         self._follow_formation(step)
         return self._decided(step, self._solve(step, self.state, plans, self.estimate.disturbance, solve_by))
 
+    def fly(self, step: int, result: SolveResult) -> Decision:
+        """Fly and publish ``result``, a solve made elsewhere (fault injection: a rammer's,
+        agents/rammer.py): the estimator is then fed the control it applied."""
+        return self._decided(step, result)
+
     def _decided(self, step: int, result: SolveResult) -> Decision:
         self._applied = result.control
         self._later = result.inputs[1:]  # sent with the control: the plant's failsafe
@@ -349,14 +354,14 @@ class AgentController:
         self._relative = {}
         suspects = self.watch.suspects
         others = np.zeros((len(self._others), self.horizon_steps, 2))
-        sigma = np.zeros(len(self._others))
+        sigma = np.zeros((len(self._others), self.horizon_steps))
         known = np.zeros(len(self._others), dtype=bool)
         for i, a in enumerate(self._others):
             believed = a not in suspects and a not in silent
             held = None if believed else self.watch.sensed(a, step, self.horizon_steps + 1)
             correction = self.watch.offset(a)
             if held is not None:
-                others[i], sigma[i] = held[0][1:], held[1]
+                others[i], sigma[i] = held[0][1:], held[1][1:]  # grown step by step
             elif a in predicted and correction is not None:
                 # the relative reading measures the two estimates' error: our own cancels
                 others[i] = predicted[a][rows][:, pos] + correction[0]

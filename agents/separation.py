@@ -87,7 +87,8 @@ def half_planes(
 
     ``own`` (N, 2): the linearisation point, the agent's own previous plan (m) at the
     horizon steps 1..N; ``others`` (M, N, 2): the other agents' predicted positions at the
-    same steps (m); ``other_sigma_m`` (M,): each one's position standard deviation (m);
+    same steps (m); ``other_sigma_m`` (M,) or (M, N): each one's position standard
+    deviation (m), or its deviation at each horizon step (a sensed track's grows);
     ``own_sigma_m``: the agent's own (m); ``confidence_sigmas`` the tightening (default
     ``safety.confidence_sigmas``; the leader's is ``safety.leader_confidence_sigmas``);
     ``radius_m`` (M,): where given (finite), the distance kept from that other agent
@@ -98,11 +99,15 @@ def half_planes(
     m, n = others.shape[:2]
     if own.shape != (n, 2) or others.shape != (m, n, 2):
         raise ValueError(f"own {own.shape} and others {others.shape}: expected (N, 2) and (M, N, 2)")
-    sigma = np.sqrt(own_sigma_m**2 + np.asarray(other_sigma_m, dtype=float) ** 2)  # (M,)
+    other_sigma = np.asarray(other_sigma_m, dtype=float)
+    other_sigma = other_sigma[:, None] if other_sigma.ndim == 1 else other_sigma
+    if other_sigma.shape not in ((m, 1), (m, n)):
+        raise ValueError(f"other_sigma_m {other_sigma.shape}: expected (M,) or (M, N)")
+    sigma = np.sqrt(own_sigma_m**2 + other_sigma**2)  # (M, 1) or (M, N)
     c = safety.confidence_sigmas if confidence_sigmas is None else confidence_sigmas
     radius = safety.separation_m + c * sigma
     if radius_m is not None:
-        given = np.asarray(radius_m, dtype=float)
+        given = np.asarray(radius_m, dtype=float)[:, None]
         radius = np.where(np.isfinite(given), given, radius)
     return _planes(own, others, radius, safety)
 
@@ -133,8 +138,10 @@ def stacked(*planes: HalfPlanes) -> HalfPlanes:
 
 
 def _planes(own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, safety: SafetySpec) -> HalfPlanes:
-    """Rows keeping ``own`` (N, 2) at least ``radius_m[j]`` from ``others[j]`` (M, N, 2)."""
-    radius = np.asarray(radius_m, dtype=float)[:, None]  # (M, 1)
+    """Rows keeping ``own`` (N, 2) at least ``radius_m[j]`` (per step where (M, N)) from
+    ``others[j]`` (M, N, 2)."""
+    radius = np.asarray(radius_m, dtype=float)
+    radius = radius[:, None] if radius.ndim == 1 else radius  # (M, 1) or (M, N)
     rel = own[None] - others  # (M, N, 2)
     dist = np.linalg.norm(rel, axis=-1)  # (M, N)
     up = np.broadcast_to(np.array([0.0, 1.0]), rel.shape)
@@ -265,10 +272,17 @@ class NeighbourWatch:
     def sensed(self, other: str, step: int, rows: int) -> tuple[np.ndarray, float] | None:
         """Where the sensed track puts ``other`` at steps ``step`` .. ``step + rows - 1``
         (m, (rows, 2)): its filtered position carried on at its filtered velocity, and its
-        sigma grown with the last reading's age (m); None when never sensed."""
+        sigma at each of those steps (m, (rows,)): grown with the last reading's age
+        (``safety.silent_growth_m_s``), then by ``safety.track_growth_m_s`` per second
+        ahead (the farther ahead, the less a track that may turn is known), up to
+        ``silent_sigma_max_m``; None when never sensed."""
         w = self._watched.get(other)
         if w is None or w.sensed is None or w.velocity is None:
             return None
-        ahead = (step - w.sensed_step + np.arange(rows)) * self.dt_s
+        age = step - w.sensed_step
+        ahead = (age + np.arange(rows)) * self.dt_s
         track = w.sensed[None] + ahead[:, None] * w.velocity[None]
-        return track, aged_sigma(w.sensed_sigma_m, step - w.sensed_step, self.dt_s, self.safety)
+        safety = self.safety
+        sigma = aged_sigma(w.sensed_sigma_m, age, self.dt_s, safety)
+        grown = sigma + safety.track_growth_m_s * np.arange(rows) * self.dt_s
+        return track, np.minimum(grown, max(sigma, safety.silent_sigma_max_m))

@@ -622,6 +622,12 @@ class SafetySpec:
     agent that broadcasts nothing is still avoided, ever more widely, up to
     ``silent_sigma_max_m``.  While the relative sensor reads it, it is avoided where it is
     sensed instead."""
+    track_growth_m_s: float = 0.0
+    """A sensed track's position uncertainty (a suspect's, a silent agent's: extrapolated
+    at its sensed velocity) grows by this much per second ahead over the horizon (m/s), up
+    to ``silent_sigma_max_m``: a track that may turn is avoided more widely the farther
+    ahead.  0: the same uncertainty at every step (a suspect that flies its slot beside
+    one's own keeps the formation; docs/results.md "A lying rammer")."""
     silent_sigma_max_m: float = 0.2
     """The most a silent agent's position uncertainty grows to (m): more would push the
     others far off their course for an agent that is in all likelihood hovering in place."""
@@ -651,6 +657,7 @@ class SafetySpec:
                 "leader_confidence_sigmas",
                 "activation_m",
                 "silent_growth_m_s",
+                "track_growth_m_s",
                 "silent_sigma_max_m",
                 "obstacle_clearance_m",
             ),

@@ -49,11 +49,16 @@ NEW_OPTIONS = {
     "plant.model": "nonlinear",
     "safety.right_of_way": True,
     "cost.terminal": "lqr",
+    "solver.plan_model": "nonlinear",
+    "solver.leader_method": "rti",
+    "safety.track_growth_m_s": 0.1,
     "noise.kind": "both",
     "seed": 7,
 }
 """The options that are not the default (agents/estimator.py's EKF on the nonlinear plant,
-right of way, the LQR terminal weight), all at once."""
+right of way, the LQR terminal weight, nonlinear MPC: the leader's by the real-time
+iteration, the followers' by Ipopt; a sensed track's uncertainty grown over the horizon),
+all at once."""
 
 
 def test_lockstep_mission_with_the_optional_ingredients_equals_single_process(spawn, unhurried: Path) -> None:

@@ -25,8 +25,8 @@ def test_the_built_in_names_in_their_order() -> None:
     assert plugins.ESTIMATORS.names() == ("kalman", "ekf", "none")
     shapes = ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots")
     assert plugins.FORMATIONS.names() == shapes
-    assert plugins.LEADER_METHODS.names() == ("ipopt", "piqp", "daqp")
-    assert plugins.FOLLOWER_METHODS.names() == ("ipopt", "sqp", "gn")
+    assert plugins.LEADER_METHODS.names() == ("ipopt", "piqp", "daqp", "rti")
+    assert plugins.FOLLOWER_METHODS.names() == ("ipopt", "sqp", "gn", "rti")
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,103 @@
+"""A lying rammer against the separation: f2, with its own legitimate keys, flies into f1
+from ``--from-s`` on while it broadcasts its slot's trajectory (agents/rammer.py).
+
+Per seed (``formation sim``'s closed loop, the scenario's noise): f1's closest approach to
+f2 after the attack starts (truth), the step f1 finds f2 suspect, the peak speeds of both
+and f1's largest roll; and over the seeds, median [min, max].  ``bound`` puts the closest
+approach against what f1's authority allows: the rammer's closing speed at the moment f1
+finds it suspect, and the distance f1 needs to stop that closing with its own escape
+acceleration (``v^2 / (2 a)``, a the largest of its vertical thrust margin above and
+gravity below); a rammer with the same authority as f1 cannot be outrun, only met later.
+Prints one JSON document.
+Run: ``.venv/bin/python -m bench.rammer [--seeds 0-9] [--from-s 3] [--set KEY=VALUE]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from agents.controller import AgentController
+from agents.rammer import Rammer
+from bench.quality import band
+from common import scenario as scn
+from common.history import steps_arg
+from common.model import POSITION, VY, VZ
+from common.scenario_cli import add_set_argument
+from mission.closed_loop import run_closed_loop
+
+RAMMER, TARGET = "f2", "f1"
+
+
+def fly(seed: int, from_s: float, settings: dict, scenario_path: str) -> dict:
+    """One seed's flight with f2 ramming f1 from ``from_s``."""
+    scenario = scn.load(scenario_path, {**settings, "seed": seed})
+    rammer = Rammer(scenario, RAMMER, TARGET, from_s)
+    controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids if a != RAMMER}
+    controllers[RAMMER] = rammer
+    result = run_closed_loop(scenario, controllers=controllers, broadcast=rammer.told)
+    start = round(from_s / scenario.time.dt_s)
+    f1, f2 = result.states[TARGET][start:], result.states[RAMMER][start:]
+    gap = np.linalg.norm(f1[:, list(POSITION)] - f2[:, list(POSITION)], axis=1)
+    closest = int(np.argmin(gap))
+    found = result.suspects[TARGET].get(RAMMER)
+    closing = None
+    if found is not None and found >= start:
+        k = found - start
+        rel = f2[k, list(POSITION)] - f1[k, list(POSITION)]
+        vel = f2[k, [VY, VZ]] - f1[k, [VY, VZ]]
+        closing = float(-rel @ vel / max(np.linalg.norm(rel), 1e-9))
+    params = scenario.vehicle.params()
+    escape = max(params.thrust_max_n / params.mass_kg - params.gravity_m_s2, params.gravity_m_s2)
+    return {
+        "seed": seed,
+        "closest_m": float(gap[closest]),
+        "closest_at_s": (start + closest) * scenario.time.dt_s,
+        "suspect_at_s": None if found is None else found * scenario.time.dt_s,
+        "closing_m_s_when_found": closing,
+        "stop_distance_m": None if closing is None else max(closing, 0.0) ** 2 / (2 * escape),
+        "f1_peak_speed_m_s": float(np.max(np.hypot(f1[:, VY], f1[:, VZ]))),
+        "f2_peak_speed_m_s": float(np.max(np.hypot(f2[:, VY], f2[:, VZ]))),
+        "f1_max_roll_rad": float(np.max(np.abs(f1[:, 4]))),
+        "escape_acceleration_m_s2": escape,
+        "false_suspects": {
+            a: sorted(s) for a, s in result.suspects.items() if a != RAMMER and set(s) - {RAMMER}
+        },
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seeds", type=steps_arg, default=frozenset(range(10)), help="e.g. 0-9")
+    parser.add_argument("--from-s", type=float, default=3.0, help="flight time the attack starts (s)")
+    parser.add_argument("--scenario", default=str(scn.DEFAULT_SCENARIO))
+    parser.add_argument("--jobs", type=int, default=2)
+    add_set_argument(parser, "a scenario override for every flight (a TOML value)")
+    args = parser.parse_args()
+    settings = dict(args.settings)
+    seeds = sorted(args.seeds)
+    with ProcessPoolExecutor(args.jobs) as pool:
+        rows = list(
+            pool.map(
+                fly, seeds, [args.from_s] * len(seeds), [settings] * len(seeds), [args.scenario] * len(seeds)
+            )
+        )
+    closest = [r["closest_m"] for r in rows]
+    doc = {
+        "bench": "rammer",
+        "from_s": args.from_s,
+        "set": settings,
+        "closest_m": band(closest),
+        "seeds_at_or_over_0_25_m": sum(c >= 0.25 for c in closest),
+        "rows": rows,
+    }
+    print(json.dumps(doc, indent=1))
+
+
+if __name__ == "__main__":
+    main()
