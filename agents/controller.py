@@ -378,6 +378,8 @@ class AgentController:
             if mine is not None and mine.step <= step
             else hover_rollout(self.model, x, self.horizon_steps)
         )
+        if safety.guard_sensed:
+            self._guard_sensed(step, own[rows][:, pos], others, sigma, known)
         confidence = safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas
         yields = [a not in suspects and a not in silent and self._outranks(a) for a in self._others]
         radius = np.where(yields, safety.inner_m, np.inf) if safety.right_of_way else None
@@ -392,6 +394,25 @@ class AgentController:
             own[rows][:, pos], own_sigma, safety, safety.confidence_sigmas
         )
         return separation.stacked(sep, walls)
+
+    def _guard_sensed(
+        self, step: int, own: np.ndarray, others: np.ndarray, sigma: np.ndarray, known: np.ndarray
+    ) -> None:
+        """``safety.guard_sensed``: where an agent's sensed track comes closer to our own
+        plan ``own`` (N, 2) than its believed prediction in ``others`` (M, N, 2), keep clear
+        of the track instead, step by step (in place, with ``sigma`` (M, N)): a liar is
+        avoided where it flies before it is proven one."""
+        for i, a in enumerate(self._others):
+            track = self.watch.sensed(a, step, self.horizon_steps + 1)
+            if track is None:
+                continue
+            where, spread = track[0][1:], track[1][1:]
+            closer = ~known[i] | (
+                np.linalg.norm(where - own, axis=1) < np.linalg.norm(others[i] - own, axis=1)
+            )
+            others[i] = np.where(closer[:, None], where, others[i])
+            sigma[i] = np.where(closer, spread, sigma[i])
+            known[i] = True
 
     def _outranks(self, other: str) -> bool:
         """Whether this agent has priority over ``other``: the current leader first, then

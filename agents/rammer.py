@@ -14,6 +14,8 @@ flies it (bench/rammer.py).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from agents.controller import AgentController, Decision
@@ -26,16 +28,27 @@ from common.scenario import Scenario
 class Rammer:
     """Agent ``agent`` flying into ``target`` while it broadcasts its slot."""
 
-    def __init__(self, scenario: Scenario, agent: str, target: str, from_s: float = 0.0) -> None:
-        """Honest until ``from_s`` (s of flight time), then ramming."""
+    def __init__(
+        self, scenario: Scenario, agent: str, target: str, from_s: float = 0.0, authority: float = 1.0
+    ) -> None:
+        """Honest until ``from_s`` (s of flight time), then ramming with ``authority`` (0, 1]
+        of the vehicle's thrust margin above hover and of its torque bound."""
+        if not 0.0 < authority <= 1.0:
+            raise ValueError(f"authority: must be in (0, 1], got {authority!r}")
         if target == agent or target not in scenario.agents.ids:
             raise ValueError(f"target: {target!r} must be another of {list(scenario.agents.ids)}")
         self.agent, self.target, self.from_s = agent, target, from_s
         self.inner = AgentController(scenario, agent)
         """Its estimator and its slot (never asked to plan)."""
         c = self.inner
+        p = c.params
+        weaker = dataclasses.replace(
+            p,
+            thrust_max_n=p.hover_thrust_n + authority * (p.thrust_max_n - p.hover_thrust_n),
+            torque_max_n_m=authority * p.torque_max_n_m,
+        )
         self._ocp = AgentOCP(
-            c.model, c.params, scenario.cost, OcpShape(c.horizon_steps, 0, True), scenario.solver
+            c.model, weaker, scenario.cost, OcpShape(c.horizon_steps, 0, True), scenario.solver
         )
         self._slot: dict[int, np.ndarray] = {}
 

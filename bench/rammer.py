@@ -2,7 +2,8 @@
 from ``--from-s`` on while it broadcasts its slot's trajectory (agents/rammer.py).
 
 Per seed (``formation sim``'s closed loop, the scenario's noise): f1's closest approach to
-f2 after the attack starts (truth), the step f1 finds f2 suspect, the peak speeds of both
+f2 after the attack starts (truth), the step f1 finds f2 suspect and how far apart they
+are then, the peak speeds of both
 and f1's largest roll; and over the seeds, median [min, max].  ``bound`` puts the closest
 approach against what f1's authority allows: the rammer's closing speed at the moment f1
 finds it suspect, and the distance f1 needs to stop that closing with its own escape
@@ -32,10 +33,10 @@ from mission.closed_loop import run_closed_loop
 RAMMER, TARGET = "f2", "f1"
 
 
-def fly(seed: int, from_s: float, settings: dict, scenario_path: str) -> dict:
-    """One seed's flight with f2 ramming f1 from ``from_s``."""
+def fly(seed: int, from_s: float, settings: dict, scenario_path: str, authority: float) -> dict:
+    """One seed's flight with f2 ramming f1 from ``from_s`` with ``authority``."""
     scenario = scn.load(scenario_path, {**settings, "seed": seed})
-    rammer = Rammer(scenario, RAMMER, TARGET, from_s)
+    rammer = Rammer(scenario, RAMMER, TARGET, from_s, authority)
     controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids if a != RAMMER}
     controllers[RAMMER] = rammer
     result = run_closed_loop(scenario, controllers=controllers, broadcast=rammer.told)
@@ -44,9 +45,10 @@ def fly(seed: int, from_s: float, settings: dict, scenario_path: str) -> dict:
     gap = np.linalg.norm(f1[:, list(POSITION)] - f2[:, list(POSITION)], axis=1)
     closest = int(np.argmin(gap))
     found = result.suspects[TARGET].get(RAMMER)
-    closing = None
+    closing = found_gap = None
     if found is not None and found >= start:
         k = found - start
+        found_gap = float(gap[k])
         rel = f2[k, list(POSITION)] - f1[k, list(POSITION)]
         vel = f2[k, [VY, VZ]] - f1[k, [VY, VZ]]
         closing = float(-rel @ vel / max(np.linalg.norm(rel), 1e-9))
@@ -57,6 +59,7 @@ def fly(seed: int, from_s: float, settings: dict, scenario_path: str) -> dict:
         "closest_m": float(gap[closest]),
         "closest_at_s": (start + closest) * scenario.time.dt_s,
         "suspect_at_s": None if found is None else found * scenario.time.dt_s,
+        "gap_when_found_m": found_gap,
         "closing_m_s_when_found": closing,
         "stop_distance_m": None if closing is None else max(closing, 0.0) ** 2 / (2 * escape),
         "f1_peak_speed_m_s": float(np.max(np.hypot(f1[:, VY], f1[:, VZ]))),
@@ -77,22 +80,29 @@ def main() -> None:
     parser.add_argument("--from-s", type=float, default=3.0, help="flight time the attack starts (s)")
     parser.add_argument("--scenario", default=str(scn.DEFAULT_SCENARIO))
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--authority",
+        type=float,
+        default=1.0,
+        help="the rammer's share (0, 1] of the thrust margin above hover and of the torque bound",
+    )
     add_set_argument(parser, "a scenario override for every flight (a TOML value)")
     args = parser.parse_args()
     settings = dict(args.settings)
     seeds = sorted(args.seeds)
+    n = len(seeds)
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(
-            pool.map(
-                fly, seeds, [args.from_s] * len(seeds), [settings] * len(seeds), [args.scenario] * len(seeds)
-            )
+            pool.map(fly, seeds, [args.from_s] * n, [settings] * n, [args.scenario] * n, [args.authority] * n)
         )
     closest = [r["closest_m"] for r in rows]
     doc = {
         "bench": "rammer",
         "from_s": args.from_s,
+        "authority": args.authority,
         "set": settings,
         "closest_m": band(closest),
+        "gap_when_found_m": band([r["gap_when_found_m"] for r in rows if r["gap_when_found_m"] is not None]),
         "seeds_at_or_over_0_25_m": sum(c >= 0.25 for c in closest),
         "rows": rows,
     }

@@ -622,6 +622,11 @@ class SafetySpec:
     agent that broadcasts nothing is still avoided, ever more widely, up to
     ``silent_sigma_max_m``.  While the relative sensor reads it, it is avoided where it is
     sensed instead."""
+    guard_sensed: bool = False
+    """Keep clear of every other agent's sensed track too, not only of its believed plan:
+    at each horizon step of whichever of the two comes closer to one's own plan.  A liar is
+    then avoided where it flies before it is found suspect (docs/results.md "A lying
+    rammer"); off, an agent whose plans are believed is kept clear of where they say."""
     track_growth_m_s: float = 0.0
     """A sensed track's position uncertainty (a suspect's, a silent agent's: extrapolated
     at its sensed velocity) grows by this much per second ahead over the horizon (m/s), up
