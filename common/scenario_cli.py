@@ -33,6 +33,12 @@ OVERRIDES: tuple[tuple[str, type, str, str], ...] = (
     ("--plant", str, "plant.model", "override plant.model: the linear model or the nonlinear quadrotor"),
     ("--sensors", str, "sensors.set", "override sensors.set: what the plant publishes to each agent"),
     ("--estimator", str, "estimator.kind", "override estimator.kind (none needs --sensors full_state)"),
+    (
+        "--plan-model",
+        str,
+        "solver.plan_model",
+        "override solver.plan_model: plan on the linear model or the nonlinear quadrotor (NMPC)",
+    ),
     ("--leader-method", str, "solver.leader_method", "override solver.leader_method (daqp: the fast QP)"),
     (
         "--follower-method",
@@ -79,6 +85,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, file_default: boo
         "--noise": scn.NOISE_KINDS,
         "--formation": plugins.FORMATIONS.names(),
         "--plant": scn.PLANT_MODELS,
+        "--plan-model": scn.PLAN_MODELS,
         "--sensors": scn.SENSOR_SETS,
         "--estimator": plugins.ESTIMATORS.names(),
         "--leader-method": plugins.LEADER_METHODS.names(),
