@@ -47,6 +47,10 @@ class CentralisedOCP:
     """Built once for the scenario's agents; ``solve`` warm-starts from the last solution."""
 
     def __init__(self, scenario: Scenario, warm_start: bool = True) -> None:
+        if scenario.solver.move_block != 1:
+            raise ScenarioError(
+                "solver.move_block", "the centralised baseline plans a move per interval: set it to 1"
+            )
         if scenario.cost.roll_bound_rad > 0:
             raise ScenarioError(
                 "cost.roll_bound_rad",

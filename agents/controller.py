@@ -107,7 +107,13 @@ class AgentController:
             geometry = self.scenario.formation_geometry(leader, at)
             neighbours = {} if leader == self.agent else geometry.neighbours(self.agent)
             rows = len(self._others) + len(self.scenario.safety.obstacles)
-            shape = OcpShape(self.horizon_steps, len(neighbours), leader == self.agent, rows)
+            shape = OcpShape(
+                self.horizon_steps,
+                len(neighbours),
+                leader == self.agent,
+                rows,
+                self.scenario.solver.move_block,
+            )
             ocp = AgentOCP(
                 self.model,
                 self.params,

@@ -89,10 +89,19 @@ class OcpShape:
     leader: bool
     n_others: int = 0
     """Other agents kept clear of by separating half-planes (0: no separation rows)."""
+    move_block: int = 1
+    """Intervals each free move is held over (``solver.move_block``; 1: a move per interval)."""
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 1:
             raise ValueError(f"horizon_steps: must be >= 1, got {self.horizon_steps}")
+        if not 1 <= self.move_block <= self.horizon_steps:
+            raise ValueError(f"move_block: must be in [1, {self.horizon_steps}], got {self.move_block}")
+
+    @property
+    def moves(self) -> int:
+        """Free moves over the window."""
+        return problem.moves(self.horizon_steps, self.move_block)
         if self.n_others < 0:
             raise ValueError(f"n_others: must be >= 0, got {self.n_others}")
         if self.n_neighbours < 0 or (self.leader and self.n_neighbours):
@@ -162,7 +171,7 @@ class AgentOCP:
         compile_missing: bool,
     ) -> None:
         n, nb, no = shape.horizon_steps, shape.n_neighbours, shape.n_others
-        traj = problem.trajectory("", n, self.params)
+        traj = problem.trajectory("", n, self.params, shape.move_block)
         x, v, u = traj.x, traj.v, traj.u
         x0 = ca.SX.sym("x0", NX)
         ref = ca.SX.sym("ref", NX, n + 1)
@@ -284,7 +293,7 @@ class AgentOCP:
         ns_stop = self._n_stop
         self._n_g = self._n_dyn + 2 * self._n_slack + no * n + 2 * ns_stop
         self._n_par = par.numel()
-        lbv, ubv = problem.scaled_input_bounds(n)
+        lbv, ubv = problem.scaled_input_bounds(shape.moves)
         inf = np.full(NX * (n + 1), np.inf)
         n_soft = self._n_slack + no + ns_stop
         self._lbx = np.concatenate([-inf, lbv, np.zeros(n_soft)])
@@ -480,14 +489,18 @@ class AgentOCP:
         self._fallback_age = 0
 
     def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = self.shape.horizon_steps
+        """States (N+1, 6) and inputs (N, 2) in (N, N m) of a solution ``z``."""
+        n, m = self.shape.horizon_steps, self.shape.moves
         states = z[: self._n_dyn].reshape(n + 1, NX)
-        inputs = z[self._n_dyn : self._n_dyn + NU * n].reshape(n, NU) * self._scale
-        return states, inputs
+        blocks = z[self._n_dyn : self._n_dyn + NU * m].reshape(m, NU) * self._scale
+        return states, problem.expand_moves(blocks, n, self.shape.move_block)
 
     def _pack(self, states: np.ndarray, inputs: np.ndarray, slack: np.ndarray | None = None) -> np.ndarray:
+        """The decision vector of ``states`` and per-interval ``inputs`` (each move the
+        first input of its block)."""
         slack = np.zeros(self._n_slack + self._n_sep + self._n_stop) if slack is None else slack
-        return np.concatenate([states.ravel(), (inputs / self._scale).ravel(), slack])
+        moves = inputs[:: self.shape.move_block]
+        return np.concatenate([states.ravel(), (moves / self._scale).ravel(), slack])
 
     def _initial_guess(self, x0: np.ndarray, reference: np.ndarray) -> dict[str, np.ndarray]:
         n = self.shape.horizon_steps
@@ -506,14 +519,14 @@ class AgentOCP:
         states[-1] = self.plan.step(states[-2], inputs[-1])
         states[0] = x0
         inputs = _shift_rows(inputs)
-        nxs, nus = self._n_dyn, self._n_dyn + NU * n
+        nxs, nus = self._n_dyn, self._n_dyn + NU * self.shape.moves
         last = self._last["x"]
         slack = np.concatenate([_shift_rows(last[nus : nus + ns]) if ns else last[nus:nus], last[nus + ns :]])
         lam_x = self._last["lam_x"]
         lam_x = np.concatenate(
             [
                 _shift_rows(lam_x[:nxs].reshape(n + 1, NX)).ravel(),
-                _shift_rows(lam_x[nxs:nus].reshape(n, NU)).ravel(),
+                self._shift_moves(lam_x[nxs:nus].reshape(-1, NU)).ravel(),
                 _shift_rows(lam_x[nus : nus + ns]) if ns else np.zeros(0),
                 lam_x[nus + ns :],
             ]
@@ -530,6 +543,14 @@ class AgentOCP:
             ]
         )
         return {"x": self._pack(states, inputs, slack), "lam_x": lam_x, "lam_g": lam_g}
+
+    def _shift_moves(self, moves: np.ndarray) -> np.ndarray:
+        """Per-move rows shifted by one interval (each move then the first of its block's)."""
+        b = self.shape.move_block
+        if b == 1:
+            return _shift_rows(moves)
+        n = self.shape.horizon_steps
+        return _shift_rows(problem.expand_moves(moves, n, b))[::b]
 
     def _fallback(self, x0: np.ndarray, status: str, iterations: int, elapsed: float) -> SolveResult:
         """Safe control after a failed solve: the previous good plan, shifted, else hover."""

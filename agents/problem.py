@@ -31,20 +31,34 @@ class Trajectory:
     x: ca.SX
     """States (NX, n + 1): (y m, vy m/s, z m, vz m/s, phi rad, phi' rad/s), column k at t_k."""
     v: ca.SX
-    """Inputs scaled by their bounds (NU, n), what the solver sees (O(1) numbers)."""
+    """Free moves scaled by their bounds (NU, moves), what the solver sees (O(1) numbers):
+    one per interval, or one per block of intervals with move blocking."""
     u: ca.SX
     """Inputs (NU, n): thrust u1 (N) and torque u2 (N m) over [t_k, t_k+1)."""
 
     @property
     def n(self) -> int:
-        return int(self.v.shape[1])
+        return int(self.u.shape[1])
 
 
-def trajectory(name: str, n: int, params: QuadrotorParams) -> Trajectory:
-    """Fresh symbols ``x<name>`` and ``v<name>`` for ``n`` intervals."""
+def moves(n: int, move_block: int = 1) -> int:
+    """The free moves of ``n`` intervals whose inputs are held ``move_block`` at a time."""
+    return -(-n // move_block)
+
+
+def expand_moves(blocks: np.ndarray, n: int, move_block: int = 1) -> np.ndarray:
+    """Per-interval rows (n, ...) of per-move rows (moves, ...): each held ``move_block``."""
+    return blocks if move_block == 1 else np.repeat(blocks, move_block, axis=0)[:n]
+
+
+def trajectory(name: str, n: int, params: QuadrotorParams, move_block: int = 1) -> Trajectory:
+    """Fresh symbols ``x<name>`` and ``v<name>`` for ``n`` intervals, the inputs held
+    ``move_block`` intervals at a time (move blocking: a longer window for the same number
+    of free moves)."""
     x = ca.SX.sym(f"x{name}", NX, n + 1)
-    v = ca.SX.sym(f"v{name}", NU, n)
-    return Trajectory(x, v, ca.diag(ca.DM(params.input_bounds)) @ v)
+    v = ca.SX.sym(f"v{name}", NU, moves(n, move_block))
+    held = v if move_block == 1 else ca.horzcat(*[v[:, k // move_block] for k in range(n)])
+    return Trajectory(x, v, ca.diag(ca.DM(params.input_bounds)) @ held)
 
 
 def dynamics(traj: Trajectory, x0: ca.SX, plan: PlanModel, w: ca.SX | None = None) -> list[ca.SX]:

@@ -503,6 +503,10 @@ class SolverSpec:
     MPC: Ipopt, or "rti" for a method; the condensed and QP methods take the linear one only)."""
     plan_substeps: int = 1
     """RK4 steps per control interval of the nonlinear planning model."""
+    move_block: int = 1
+    """Move blocking: each free input of an OCP is held over this many control intervals
+    (1: a move per interval).  A window twice as long with blocks of 2 has the same number
+    of free moves (docs/results.md "The horizon as a lever")."""
     max_iter: int = 200
     cold_max_iter: int = 1000
     """Ipopt's iteration cap on a cold solve (an OCP's first, or its first after a reset: no
@@ -522,7 +526,7 @@ class SolverSpec:
         _registered(f"{path}.leader_method", self.leader_method, LEADER_METHODS)
         _registered(f"{path}.follower_method", self.follower_method, FOLLOWER_METHODS)
         _one_of(f"{path}.plan_model", self.plan_model, PLAN_MODELS)
-        for name in ("max_iter", "cold_max_iter", "plan_substeps"):
+        for name in ("max_iter", "cold_max_iter", "plan_substeps", "move_block"):
             if getattr(self, name) < 1:
                 raise ScenarioError(f"{path}.{name}", f"must be >= 1, got {getattr(self, name)}")
         _require(path, self, positive=("tol", "max_wall_time_s"))
@@ -837,6 +841,9 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
     _check_condensed_methods(scenario)
     _check_separation_methods(scenario)
     _check_plan_methods(scenario)
+    steps, block = scenario.time.horizon_steps, scenario.solver.move_block
+    if block > steps:
+        raise ScenarioError("solver.move_block", f"must be at most the window's {steps} steps, got {block}")
     return scenario
 
 

@@ -174,3 +174,25 @@ def test_compiled_path_without_a_compiler_is_a_clear_error(tmp_path) -> None:
     with pytest.raises(CompileError, match="no compiled library"):  # in flight: never compile
         compiled_library("int x;", tmp_path, compile_missing=False)
     assert not list(tmp_path.glob("ocp-*.so"))
+
+
+def test_move_blocking_holds_each_move_over_its_block(nominal: scn.Scenario) -> None:
+    """A 3 s window in blocks of 2 has the 30 free moves of the 1.5 s window of single
+    intervals, each input held over its block; blocking of 1 is the unblocked problem."""
+    params = nominal.vehicle.params()
+    model = discretise(continuous_model(params), nominal.time.dt_s)
+    n = 2 * nominal.time.horizon_steps
+    ocp = AgentOCP(model, params, nominal.cost, OcpShape(n, 0, True, move_block=2), nominal.solver)
+    assert ocp.shape.moves == nominal.time.horizon_steps
+    t = np.arange(n + 1) * nominal.time.dt_s
+    x0 = nominal.initial_states()["leader"].copy()
+    x0[2] -= 0.5  # off the reference: the moves differ from hover
+    res = ocp.solve(x0, nominal.reference.trajectory().state(t))
+    assert res.success and res.inputs.shape == (n, 2)
+    np.testing.assert_array_equal(res.inputs[0::2], res.inputs[1::2])
+    assert np.ptp(res.inputs[:, 0]) > 1e-3
+    with pytest.raises(ValueError, match="move_block"):
+        OcpShape(n, 0, True, move_block=n + 1)
+    with pytest.raises(scn.ScenarioError) as err:
+        scn.load(overrides={"solver.move_block": 31})
+    assert err.value.path == "solver.move_block"
