@@ -387,8 +387,12 @@ class AgentController:
         if safety.guard_sensed:
             self._guard_sensed(step, own[rows][:, pos], others, sigma, known)
         confidence = safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas
-        yields = [a not in suspects and a not in silent and self._outranks(a) for a in self._others]
+        believed = [a not in suspects and a not in silent for a in self._others]
+        yields = [b and self._outranks(a) for a, b in zip(self._others, believed, strict=True)]
         radius = np.where(yields, safety.inner_m, np.inf) if safety.right_of_way else None
+        if safety.right_of_way:  # the lower one carries the separation, by its own margin
+            gives_way = [b and not y for b, y in zip(believed, yields, strict=True)]
+            confidence = np.where(gives_way, safety.yield_confidence_sigmas, confidence)
         sep = separation.half_planes(own[rows][:, pos], others, sigma, 0.0, safety, confidence, radius)
         if not known.all():
             sep = separation.HalfPlanes(

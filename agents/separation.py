@@ -89,8 +89,9 @@ def half_planes(
     horizon steps 1..N; ``others`` (M, N, 2): the other agents' predicted positions at the
     same steps (m); ``other_sigma_m`` (M,) or (M, N): each one's position standard
     deviation (m), or its deviation at each horizon step (a sensed track's grows);
-    ``own_sigma_m``: the agent's own (m); ``confidence_sigmas`` the tightening (default
-    ``safety.confidence_sigmas``; the leader's is ``safety.leader_confidence_sigmas``);
+    ``own_sigma_m``: the agent's own (m); ``confidence_sigmas`` the tightening, one or one
+    per other agent (M,) (default ``safety.confidence_sigmas``; the leader's is
+    ``safety.leader_confidence_sigmas``, a yielding agent's ``yield_confidence_sigmas``);
     ``radius_m`` (M,): where given (finite), the distance kept from that other agent
     instead of the tightened separation (right of way: ``safety.inner_m``).
     """
@@ -104,8 +105,8 @@ def half_planes(
     if other_sigma.shape not in ((m, 1), (m, n)):
         raise ValueError(f"other_sigma_m {other_sigma.shape}: expected (M,) or (M, N)")
     sigma = np.sqrt(own_sigma_m**2 + other_sigma**2)  # (M, 1) or (M, N)
-    c = safety.confidence_sigmas if confidence_sigmas is None else confidence_sigmas
-    radius = safety.separation_m + c * sigma
+    c = np.asarray(safety.confidence_sigmas if confidence_sigmas is None else confidence_sigmas, dtype=float)
+    radius = safety.separation_m + (c[:, None] if c.ndim else c) * sigma
     if radius_m is not None:
         given = np.asarray(radius_m, dtype=float)[:, None]
         radius = np.where(np.isfinite(given), given, radius)

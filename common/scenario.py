@@ -592,14 +592,20 @@ class SafetySpec:
     followers yield by ``confidence_sigmas``, and the leader keeps only this much margin
     beyond ``separation_m`` (a swarm whose leader yields as much as its followers drifts
     off the reference: docs/results.md "Separation")."""
-    right_of_way: bool = False
+    right_of_way: bool = True
     """Priority-based separation: against an agent of lower priority (after it in the
     succession order, the current leader first) that can give way to it (its plans believed:
     not silent, not suspect), an agent keeps only ``inner_m``, untightened; the lower one
-    carries the separation.  Off: every agent keeps the separation from every other."""
+    carries the separation, tightened by ``yield_confidence_sigmas``, so separation costs
+    the leader nothing (docs/results.md "Right of way").  Off: every agent keeps the
+    separation from every other, followers by ``confidence_sigmas``."""
     inner_m: float = 0.15
     """With ``right_of_way``: the least distance (m) a higher-priority agent keeps from a
     lower one that gives way to it."""
+    yield_confidence_sigmas: float = 6.0
+    """With ``right_of_way``: the tightening (standard deviations) of an agent giving way to
+    a higher one it believes; against suspects, silent agents and obstacles an agent keeps
+    ``confidence_sigmas`` (the leader ``leader_confidence_sigmas``)."""
     activation_m: float = 0.5
     """A horizon step's half-plane is posed only where the predicted distance comes within
     this much of the tightened separation (m); farther ones are left out (on demand)."""
@@ -652,7 +658,7 @@ class SafetySpec:
             )
         if self.relative_gain > 1.0:
             raise ScenarioError(f"{path}.relative_gain", f"must be in (0, 1], got {self.relative_gain!r}")
-        if self.right_of_way and not 0 <= self.inner_m <= self.separation_m:
+        if self.right_of_way and self.separation_m > 0 and not 0 <= self.inner_m <= self.separation_m:
             raise ScenarioError(
                 f"{path}.inner_m", f"must be in [0, separation_m = {self.separation_m}], got {self.inner_m!r}"
             )
@@ -664,6 +670,7 @@ class SafetySpec:
                 "separation_m",
                 "confidence_sigmas",
                 "leader_confidence_sigmas",
+                "yield_confidence_sigmas",
                 "activation_m",
                 "silent_growth_m_s",
                 "track_growth_m_s",

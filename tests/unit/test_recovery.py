@@ -78,9 +78,9 @@ def test_from_ten_metres_at_rest_every_agent_comes_back(agent: str) -> None:
 
 
 def test_a_cold_first_solve_far_from_its_slot_is_given_the_iterations_it_needs() -> None:
-    """Attitude-bound f1 10 m behind its slot, at rest: its first solve needs over 200
-    Ipopt iterations (solver.max_iter); a cold solve has solver.cold_max_iter, and f1 is
-    back at 3.45 s (bench.recovery), where with 200 it hovered in place for good."""
+    """Attitude-bound f1 10 m behind its slot, at rest: its first solve needs over 100
+    Ipopt iterations; a cold solve has solver.cold_max_iter, and f1 is back at 3.40 s
+    (bench.recovery), where with 100 it hovered in place for good."""
     s = scn.load(
         scn.DEFAULT_SCENARIO.parent / "attitude-bound.toml",
         {"noise.kind": "none", "time.duration_s": 6.0},
@@ -89,6 +89,6 @@ def test_a_cold_first_solve_far_from_its_slot_is_given_the_iterations_it_needs()
     assert row["settle_s"] is not None and row["settle_s"] < 5.0, row
     capped = scn.load(
         scn.DEFAULT_SCENARIO.parent / "attitude-bound.toml",
-        {"noise.kind": "none", "time.duration_s": 1.0, "solver.cold_max_iter": 200},
+        {"noise.kind": "none", "time.duration_s": 1.0, "solver.cold_max_iter": 100},
     )
     assert fly_displaced(capped, "f1", "y", 10.0, 0.05, at_rest=True)["final_m"] > 9.9  # never moved
