@@ -6,7 +6,8 @@ sim`` for seeds 0-9 (``--seeds``) and reports, as median [min, max] over the see
 leader's tracking RMSE, each pair's distance RMSE, the estimation error (RMS of the
 agents' estimated position against the truth), the least separation of any two agents
 (truth), and per configuration the largest |roll|,
-the runaways (a seed whose tracking or any pair RMSE is over 0.5 m), solver failures,
+the runaways (a seed whose tracking or any pair RMSE is over 0.5 m), the seeds where an
+agent found another suspect (none is lying here: each is a false suspect), solver failures,
 solve-time median / p95 and Ipopt iterations.  Estimator ``none`` flies the paper's raw
 full-state reading (``sensors.set = "full_state"``): the only set it can fly.
 
@@ -76,6 +77,7 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
         "estimation_rmse_m": float(np.sqrt(np.mean(np.sum(pos_err**2, axis=1)))),
         "max_abs_roll_rad": float(max(np.abs(s[:, PHI]).max() for s in result.states.values())),
         "solver_failures": int(sum(result.failures.values())),
+        "suspects": {a: sorted(found) for a, found in result.suspects.items() if found},
         "solve_ms": [float(v * 1e3) for s in result.solve_s.values() for v in s],
         "iterations": [int(i) for s in result.iterations.values() for i in s],
     }
@@ -126,6 +128,7 @@ def summarise(config: dict[str, str], runs: list[dict[str, Any]]) -> dict[str, A
         "min_separation_m": band([r["min_separation_m"] for r in runs]),
         "max_abs_roll_rad": float(max(r["max_abs_roll_rad"] for r in runs)),
         "runaway_seeds": runaway,
+        "suspect_seeds": [r["seed"] for r in runs if r["suspects"]],
         "solver_failures": int(sum(r["solver_failures"] for r in runs)),
         "solve_ms": {"median": float(np.median(solve)), "p95": float(np.percentile(solve, 95))},
         "iterations_median": float(np.median(np.concatenate([r["iterations"] for r in runs]))),

@@ -145,6 +145,21 @@ def test_a_set_value_survives_being_handed_to_another_process(value) -> None:
     assert setting(f"a.b={_toml(value)}") == ("a.b", list(value) if isinstance(value, list) else value)
 
 
+@given(
+    st.lists(
+        st.dictionaries(
+            st.text(min_size=1, max_size=8),
+            st.one_of(st.floats(allow_nan=False), st.text(max_size=8), st.booleans()),
+            max_size=4,
+        ),
+        max_size=3,
+    )
+)
+def test_an_inline_table_survives_being_handed_to_another_process(value) -> None:
+    """``cost.terms=[{kind = "input_rate", weight = 0.01}]``: tables in a list, any key."""
+    assert setting(f"cost.terms={_toml(value)}") == ("cost.terms", value)
+
+
 def test_set_overrides_any_key_and_names_a_bad_one() -> None:
     parser = argparse.ArgumentParser()
     add_scenario_arguments(parser)
