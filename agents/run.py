@@ -39,7 +39,7 @@ from common.links import LossyLink
 from common.plan import Plan
 from common.presence import LINGER_S, PlantWatch, Presence
 from common.process import ProcessContext, process_main
-from common.scenario_cli import add_scenario_arguments
+from common.scenario_cli import HelpFormatter, add_scenario_arguments
 from common.succession import Claim, Vote
 
 MEASUREMENT_QUEUE = 64
@@ -540,7 +540,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m agents.run",
         description="One quadrotor agent: solves its own OCP every step from the bus.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     parser.add_argument(
         "--id", required=True, dest="agent", help="agent id from the scenario (e.g. leader, f1)"

@@ -160,3 +160,15 @@ def _toml_key(key: str) -> str:
 def scenario_from_args(args: argparse.Namespace) -> scn.Scenario:
     """Load ``--scenario`` with the override flags applied; raises ScenarioError."""
     return scn.load(args.scenario, overrides_from_args(args))
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every flag's default in its help, once: not for a flag whose help already names its
+    default, nor for one without a default (``None``, a switch's ``False``, a repeatable
+    flag's empty list)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, [], argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)

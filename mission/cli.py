@@ -32,7 +32,7 @@ from common.lifecycle import setup_logging, stop_on_signals
 from common.pki import CA_DIR, DEFAULT_PKI_DIR, Credentials, identities, make_pki, pki_dir
 from common.process import cli_exit_code
 from common.scenario import TABLE2_SCENARIO, Scenario
-from common.scenario_cli import add_scenario_arguments, scenario_flags, scenario_from_args
+from common.scenario_cli import HelpFormatter, add_scenario_arguments, scenario_flags, scenario_from_args
 from mission.compose import compose_yaml, hosts_compose_yaml
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.progress import Progress
@@ -254,7 +254,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = HelpFormatter
     parser = argparse.ArgumentParser(
         prog="formation",
         description="Distributed optimal formation control of planar quadrotors (Enwerem, Baras, Romero).",

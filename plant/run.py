@@ -25,7 +25,7 @@ from common.lifecycle import CpuMeter
 from common.links import LossyLink
 from common.presence import LINGER_S, Presence
 from common.process import ProcessContext, process_main
-from common.scenario_cli import add_scenario_arguments
+from common.scenario_cli import HelpFormatter, add_scenario_arguments
 from common.scenario_service import serve_scenario
 from common.timing import timing_summary
 from plant.failsafe import LastPlans
@@ -378,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m plant.run",
         description="The plant: ground truth, noise, lockstep clock and the scenario server.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     add_scenario_arguments(parser)
     add_bus_arguments(parser, listen_default=(DEFAULT_ENDPOINT,))

@@ -35,7 +35,7 @@ from common.model import NU, NX, POSITION
 from common.presence import PlantWatch, Presence
 from common.process import ProcessContext, process_main
 from common.receiver import Receiver
-from common.scenario_cli import add_scenario_arguments
+from common.scenario_cli import HelpFormatter, add_scenario_arguments
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
 from recorder.flight_log import FlightLog, claim_run_dir, json_safe
 from recorder.lead_record import LeadRecord
@@ -527,7 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m recorder.logger",
         description="The logger: records a run, scores it on ground truth, writes metrics.json.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     add_scenario_arguments(parser, file_default=False)
     add_bus_arguments(parser)
