@@ -20,6 +20,7 @@ import socket
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import zenoh
 
@@ -364,6 +365,14 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_default: tuple[
         metavar="S",
         help="how long a client retries its router before it gives up (s, default 60)",
     )
+    add_zenoh_arguments(group)
+    add_security_arguments(group)
+    parser.set_defaults(_listen_default=listen_default)
+
+
+def add_zenoh_arguments(group: argparse._ActionsContainer) -> None:
+    """``--zenoh-config FILE`` and ``--zenoh-cfg KEY:VALUE``: every process's, and
+    ``formation up``'s, which hands them on to each child (:func:`zenoh_flags`)."""
     group.add_argument(
         "--zenoh-config",
         metavar="FILE",
@@ -378,8 +387,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_default: tuple[
         help="a Zenoh setting, set last (JSON5 value), repeatable, e.g. "
         "--zenoh-cfg 'transport/link/tx/queue/congestion_control/drop/wait_before_drop:2000'",
     )
-    add_security_arguments(group)
-    parser.set_defaults(_listen_default=listen_default)
+
+
+def zenoh_flags(args: argparse.Namespace) -> tuple[str, ...]:
+    """The ``--zenoh-config`` / ``--zenoh-cfg`` flags ``args`` were given, to hand on."""
+    config = ("--zenoh-config", str(Path(args.zenoh_config).resolve())) if args.zenoh_config else ()
+    return config + tuple(flag for k, v in args.zenoh_cfg for flag in ("--zenoh-cfg", f"{k}:{v}"))
 
 
 def zenoh_setting(text: str) -> tuple[str, str]:

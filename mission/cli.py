@@ -23,9 +23,11 @@ from common.bus import (
     BusConfig,
     Keys,
     add_security_arguments,
+    add_zenoh_arguments,
     credentials_from_args,
     endpoint,
     open_session,
+    zenoh_flags,
 )
 from common.errors import INTERRUPTED_EXIT
 from common.lifecycle import setup_logging, stop_on_signals
@@ -154,6 +156,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         live_port=args.live_port if args.live else None,
         live_wait_s=args.live_wait_s,
         pki=None if pki is None else str(pki.resolve()),
+        zenoh_args=zenoh_flags(args),
     )
     run_dir = Path(args.out) / run
     if scenario.solver.compiled:
@@ -243,7 +246,14 @@ def cmd_router(args: argparse.Namespace) -> int:
     log = setup_logging("router")
     stop = stop_on_signals()
     tls = credentials_from_args(args, names.ROUTER)  # a router's ACL: the per-role rules
-    bus = BusConfig(mode="router", listen=tuple(args.listen), lease_ms=args.lease_ms, tls=tls)
+    bus = BusConfig(
+        mode="router",
+        listen=tuple(args.listen),
+        lease_ms=args.lease_ms,
+        tls=tls,
+        zenoh_file=args.zenoh_config,
+        zenoh_settings=tuple(args.zenoh_cfg),
+    )
     if tls is None:
         log.warning("INSECURE: plain TCP without certificates")
     with open_session(bus):
@@ -307,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     u.add_argument("--quiet", action="store_true", help="no progress bar, only the final table")
     u.add_argument("--report", action="store_true", help="make the figures of `formation report` at the end")
+    add_zenoh_arguments(u)
     add_security_arguments(u)
 
     rp = command(
@@ -357,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="endpoint, repeatable (default tls/127.0.0.1:7447, tcp/ with --insecure)",
     )
     r.add_argument("--lease-ms", type=int, default=1000, help="Zenoh transport lease (ms)")
+    add_zenoh_arguments(r)
     add_security_arguments(r)
     return parser
 

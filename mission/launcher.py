@@ -61,6 +61,7 @@ def mission_commands(
     pki_per_process: bool = True,
     live_port: int | None = None,
     live_wait_s: float = 0.0,
+    zenoh_args: tuple[str, ...] = (),
 ) -> list[ProcessSpec]:
     """The commands of every process, in start order.
 
@@ -71,7 +72,8 @@ def mission_commands(
     ``pki/<name>`` (common/pki.py), or, with ``pki_per_process`` false, ``pki`` itself (a
     container that mounts its own directory there); None runs them ``--insecure``.
     ``live_port``: the logger serves the flight to Foxglove on that port (``--live``),
-    having waited up to ``live_wait_s`` (s) for a viewer.
+    having waited up to ``live_wait_s`` (s) for a viewer.  ``zenoh_args``
+    (``--zenoh-config FILE``, ``--zenoh-cfg KEY:VALUE``) go to every process.
     """
     if topology not in TOPOLOGIES:
         raise ValueError(f"topology: must be one of {TOPOLOGIES}, got {topology!r}")
@@ -88,10 +90,19 @@ def mission_commands(
             return ("--insecure",)
         return ("--pki", f"{pki}/{name}" if pki_per_process else pki)
 
-    common = ("--run", run)
+    common = ("--run", run, *zenoh_args)
     specs = []
     if topology == "router":
-        router = (python, "-m", "mission.cli", "router", "--listen", hub, *security(names.ROUTER))
+        router = (
+            python,
+            "-m",
+            "mission.cli",
+            "router",
+            "--listen",
+            hub,
+            *security(names.ROUTER),
+            *zenoh_args,
+        )
         specs.append(ProcessSpec(names.ROUTER, router, background=True))
     plant = (python, "-m", "plant.run", *scenario_args, *hub_bus, *security(names.PLANT), *common)
     specs.append(ProcessSpec(names.PLANT, plant + (("--realtime",) if realtime else ())))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from common.bus import BusConfig, add_bus_arguments, bus_config_from_args, zenoh_setting
+from common.bus import BusConfig, add_bus_arguments, bus_config_from_args, zenoh_flags, zenoh_setting
 
 QUEUE = "transport/link/tx/queue/congestion_control/drop/wait_before_drop"
 
@@ -112,3 +112,23 @@ def test_zenohs_thread_pools_are_ours_unless_the_environment_sets_them(
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == expected
+
+
+def test_formation_up_hands_its_zenoh_flags_to_every_process(tmp_path: Path) -> None:
+    """``formation up --zenoh-config FILE --zenoh-cfg KEY:VALUE`` reaches the router, the
+    plant, the logger and each agent, each of which parses it back to the same setting."""
+    from mission.cli import build_parser
+    from mission.launcher import mission_commands
+
+    conf = tmp_path / "zenoh.json5"
+    conf.write_text("{}")
+    args = build_parser().parse_args(
+        ["up", "--zenoh-config", str(conf), "--zenoh-cfg", f"{QUEUE}:2000", "--insecure"]
+    )
+    flags = zenoh_flags(args)
+    specs = mission_commands(("leader", "f1"), topology="router", zenoh_args=flags)
+    assert len(specs) == 5
+    for spec in specs:
+        argv = list(spec.argv)
+        i = argv.index("--zenoh-config")
+        assert argv[i + 1] == str(conf.resolve()) and argv[argv.index("--zenoh-cfg") + 1] == f"{QUEUE}:2000"
