@@ -449,7 +449,7 @@ class FormationSpec:
         _positive(f"{path}.d_leader_follower_m", self.d_leader_follower_m)
         _positive(f"{path}.d_follower_follower_m", self.d_follower_follower_m)
         _positive(f"{path}.spacing_m", self.spacing_m)
-        if self.d_leader_follower_m <= self.d_follower_follower_m / 2:
+        if self.kind == "triangle" and self.d_leader_follower_m <= self.d_follower_follower_m / 2:
             raise ScenarioError(
                 f"{path}.d_leader_follower_m",
                 "must exceed d_follower_follower_m / 2 for a triangle",

@@ -170,3 +170,13 @@ def test_set_overrides_any_key_and_names_a_bad_one() -> None:
     assert (sc.safety.confidence_sigmas, sc.noise.kind, sc.safety.separation_m) == (3.0, "both", 0.2)
     with pytest.raises(scn.ScenarioError, match=r"safety\.nope: unknown key"):
         scenario_from_args(parser.parse_args(["--set", "safety.nope=1"]))
+
+
+def test_the_triangles_rule_binds_triangles_only() -> None:
+    """d_leader_follower_m > d_follower_follower_m / 2 is a triangle's geometry: a wedge
+    (or a plug-in's formation) takes its own distances as it likes."""
+    tight = {"formation.d_leader_follower_m": 0.2, "formation.d_follower_follower_m": 0.5}
+    with pytest.raises(scn.ScenarioError) as err:
+        scn.load(overrides=tight)
+    assert err.value.path == "formation.d_leader_follower_m"
+    assert scn.load(overrides={**tight, "formation.kind": "wedge"}).formation.kind == "wedge"
