@@ -31,6 +31,7 @@ from agents.step_budget import StepBudget
 from common import names, wire
 from common import scenario as scn
 from common.bus import add_bus_arguments
+from common.configuration import flown_configuration, one_line
 from common.counters import Counters
 from common.errors import MissionAborted
 from common.history import SentHistory, steps_arg
@@ -505,6 +506,7 @@ def fly(
         ctx.bus.run,
         proc.ctl.plan_sources,
     )
+    ctx.log.info("flying %s", one_line(flown_configuration(ctx.scenario)))
     proc.run()
     if proc.aborted is not None:
         raise MissionAborted(proc.aborted)

@@ -70,6 +70,17 @@ class Registry:
             known = ", ".join(self.names())
             raise UnknownPlugin(f"unknown {self.kind} {name!r}; registered: {known}")
 
+    def origin(self, name: str) -> str:
+        """Where ``name`` comes from: ``"built-in"``, or the installed distribution that
+        registers it and its version (``"my-swarm 0.2.0"``)."""
+        if any(builtin == name for builtin, _ in self.builtins):
+            return "built-in"
+        entry = self._installed().get(name)
+        if entry is None:
+            self.check(name)
+        dist = entry.dist
+        return f"{dist.name} {dist.version}" if dist is not None else f"installed ({entry.value})"
+
     def load(self, name: str) -> Any:
         """The entry registered as ``name`` (None for one the consumer builds itself)."""
         for builtin, target in self.builtins:

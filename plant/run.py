@@ -18,6 +18,7 @@ from pathlib import Path
 
 from common import names, wire
 from common.bus import DEFAULT_ENDPOINT, Impostor, add_bus_arguments, impostors
+from common.configuration import flown_configuration, one_line
 from common.counters import Counters
 from common.errors import MissionAborted, SetupError
 from common.history import SentHistory, steps_arg
@@ -175,6 +176,7 @@ class PlantProcess:
         self.log.info(
             "start: %d steps of %.3f s, %s", steps, dt, "real time" if self.realtime else "lockstep"
         )
+        self.log.info("flying %s", one_line(flown_configuration(self.ctx.scenario)))
         t0 = time.monotonic()
         cpu = CpuMeter()
         cpu.start()

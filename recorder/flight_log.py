@@ -31,6 +31,7 @@ from common import wire
 
 FILE_NAME = "flight.mcap"
 SCENARIO_METADATA = "scenario"
+CONFIGURATION_METADATA = "configuration"
 
 
 RUN_OUTPUTS = (FILE_NAME, "metrics.json", "trajectories.npz")
@@ -97,7 +98,10 @@ class FlightLog:
         agents: tuple[str, ...],
         scenario: dict[str, Any],
         registry: wire.Registry = wire.KINDS,
+        configuration: dict[str, Any] | None = None,
     ) -> None:
+        """``configuration``: what flew (common/configuration.py), kept as the metadata
+        record ``configuration`` beside the scenario's."""
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
@@ -119,6 +123,8 @@ class FlightLog:
                 self._add_channel(topic_name(kind.name, agent), schema_ids[kind.name])
         self._add_channel(topic_name("metrics", None), schema_ids["metrics"])
         self._writer.add_metadata(SCENARIO_METADATA, {"toml_dict": json.dumps(scenario)})
+        if configuration is not None:
+            self._writer.add_metadata(CONFIGURATION_METADATA, {"json": json.dumps(configuration)})
         self.sync()
 
     def _add_channel(self, topic: str, schema_id: int, message_encoding: str = "json") -> None:

@@ -27,6 +27,7 @@ import zenoh
 from common import names, wire
 from common import scenario as scn
 from common.bus import add_bus_arguments
+from common.configuration import flown_configuration
 from common.errors import MissionAborted
 from common.history import format_steps, steps_arg
 from common.lifecycle import CpuMeter
@@ -399,7 +400,12 @@ def record_run(
     run_dir = claim_run_dir(out, run)
     if run_dir != out / run:
         log.warning("%s holds a flight already: recording this one into %s", out / run, run_dir)
-    flight = FlightLog(run_dir / FLIGHT_LOG, scenario.agents.ids, scn.to_dict(scenario))
+    flight = FlightLog(
+        run_dir / FLIGHT_LOG,
+        scenario.agents.ids,
+        scn.to_dict(scenario),
+        configuration=flown_configuration(scenario),
+    )
     ctx.on_close(flight.close)
     view = LiveView(scenario, flight, live_port, live_host)
     ctx.on_close(view.close)

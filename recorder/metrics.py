@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from common.configuration import flown_configuration
 from common.formation import Formation
 from common.model import POSITION
 from common.scenario import Scenario
@@ -157,8 +158,9 @@ def score_scenario(
     steps = next(iter(states.values())).shape[0] - 1
     t = np.arange(1, steps + 1) * scenario.time.dt_s
     clearance = obstacle_clearance({a: s[1:, list(POSITION)] for a, s in states.items()}, scenario)
+    extra = {"configuration": flown_configuration(scenario), **(extra or {})}
     if clearance:
-        extra = {**(extra or {}), "obstacle_clearance_m": clearance}
+        extra["obstacle_clearance_m"] = clearance
     return metrics_document(
         scenario_name=scenario.name,
         run=run,

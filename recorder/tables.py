@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from common.configuration import one_line
+
 
 def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.3e}"
@@ -32,6 +34,8 @@ def rmse_table(doc: dict[str, Any], title: str | None = None) -> str:
         lines.append(f"min separation [m]: {_fmt(doc['min_separation_m'])} ({pair})")
     rejected = sum(doc.get("rejected_messages", {}).values())
     lines.append(f"steps {doc['steps']}, dt {doc['dt_s']} s, rejected messages {rejected}")
+    if "configuration" in doc:
+        lines.append(f"flown by {one_line(doc['configuration'])}")
     return "\n".join(lines)
 
 

@@ -94,6 +94,8 @@ def test_lockstep_mission_equals_single_process(
     doc = json.loads((run.run_dir / "metrics.json").read_text())
     ref_doc = closed_loop_metrics(scenario, reference, run="ref")
     assert doc["tracking_rmse_m"] == pytest.approx(ref_doc["tracking_rmse_m"], rel=1e-9)
+    assert doc["configuration"] == ref_doc["configuration"]  # what flew, named alike
+    assert doc["configuration"]["estimator"] == {"name": "kalman", "from": "built-in"}
     for f, v in ref_doc["formation_rmse_m"].items():
         assert doc["formation_rmse_m"][f] == pytest.approx(v, rel=1e-9)
     assert doc["steps"] == 200 and doc["deadline_misses"] == {"leader": 0, "f1": 0, "f2": 0}

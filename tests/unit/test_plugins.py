@@ -94,6 +94,19 @@ def test_an_installed_package_adds_a_formation_the_scenario_flies(installed: Pat
     assert geometry.offset("f2") == pytest.approx((0.0, -0.8))
 
 
+def test_what_flew_names_the_plug_in_and_its_distribution(installed: Path) -> None:
+    from common.configuration import flown_configuration, one_line
+    from mission.closed_loop import closed_loop_metrics, run_closed_loop
+
+    s = scn.load(overrides={"formation.kind": "diamond", "time.duration_s": 0.2, "noise.kind": "none"})
+    config = flown_configuration(s)
+    assert config["formation"] == {"name": "diamond", "from": "swarm-extras 0.1"}
+    assert config["estimator"] == {"name": "kalman", "from": "built-in"}
+    assert "formation diamond (swarm-extras 0.1)" in one_line(config)
+    doc = closed_loop_metrics(s, run_closed_loop(s), run="flown")
+    assert doc["configuration"] == config
+
+
 def test_an_installed_estimator_is_named_by_the_cli_and_flies_in_the_controller(installed: Path) -> None:
     parser = argparse.ArgumentParser()
     add_scenario_arguments(parser)
