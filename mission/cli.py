@@ -89,6 +89,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
     )
     if args.json:
         _write_json(args.json, doc)
+    if args.out:
+        import numpy as np
+
+        from recorder.logger import write_run
+
+        flown = {a: np.zeros(len(u), dtype=bool) for a, u in result.controls.items()}  # never a fail-safe
+        write_run(Path(args.out) / args.run, doc, result.states, result.controls, flown)
     return 0
 
 
@@ -288,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = command("sim", cmd_sim, "receding-horizon closed loop, every agent in this one process", True)
     s.add_argument("--json", metavar="FILE", help="write the metrics document")
     s.add_argument("--run", default="sim", help="run name recorded in the metrics document")
+    s.add_argument(
+        "--out", help="also write OUT/<run>/metrics.json and trajectories.npz, as formation up does"
+    )
     s.add_argument("--cold", action="store_true", help="solve every step from a cold start (no warm start)")
     s.add_argument(
         "--centralised", action="store_true", help="one joint OCP for all agents per step (the baseline)"

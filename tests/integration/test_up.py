@@ -167,3 +167,42 @@ def test_the_card_commands_run_twice_keep_both_flight_logs(tmp_path: Path) -> No
     up = [sys.executable, "-m", "mission.cli", "up", "--run", "mission", "--out", str(tmp_path / "runs")]
     out = subprocess.run(up, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "holds a flight already" in out.stderr, out.stderr
+
+
+def test_up_and_sim_fly_the_same_set_alike(tmp_path: Path) -> None:
+    """Every ``--set`` form ``formation sim`` takes, ``formation up`` hands on to its
+    processes exactly: an inline table in a list (a cost term from the command line), a
+    string, a number. Both write metrics.json and trajectories.npz, and they agree."""
+    import numpy as np
+
+    flags = [
+        "--set",
+        'cost.terms=[{kind = "velocity", weight = 0.02, roles = "followers"}]',
+        "--set",
+        'noise.kind="process"',
+        "--set",
+        "seed=5",
+        "--duration",
+        "2",
+        "--out",
+        str(tmp_path),
+    ]
+    cli = [sys.executable, "-m", "mission.cli"]
+    for command, run in (("up", "set-up"), ("sim", "set-sim")):
+        done = subprocess.run(
+            [*cli, command, *flags, "--run", run], capture_output=True, text=True, timeout=180
+        )
+        assert done.returncode == 0, done.stderr
+        assert "cost terms velocity" in done.stdout  # what flew, on the console
+    up = json.loads((tmp_path / "set-up" / "metrics.json").read_text())
+    sim = json.loads((tmp_path / "set-sim" / "metrics.json").read_text())
+    assert up["configuration"] == sim["configuration"]
+    assert up["configuration"]["cost_terms"] == [
+        {"name": "velocity", "from": "built-in", "roles": "followers"}
+    ]
+    with (
+        np.load(tmp_path / "set-up" / "trajectories.npz") as a,
+        np.load(tmp_path / "set-sim" / "trajectories.npz") as b,
+    ):
+        for agent in ("leader", "f1", "f2"):
+            np.testing.assert_allclose(a[f"states_{agent}"], b[f"states_{agent}"], rtol=0, atol=1e-9)
