@@ -151,6 +151,19 @@ def _toml(value: Any) -> str:
     return repr(value)
 
 
+def scenario_toml(scenario: scn.Scenario) -> str:
+    """The effective scenario as a TOML file, every key written (a key a file leaves out
+    takes its default: the value of the field in common/scenario.py)."""
+    top, tables = [], []
+    for key, value in scn.to_dict(scenario).items():
+        if isinstance(value, dict):
+            tables.append(f"\n[{key}]")
+            tables += [f"{_toml_key(k)} = {_toml(v)}" for k, v in value.items()]
+        else:
+            top.append(f"{_toml_key(key)} = {_toml(value)}")
+    return "\n".join(top + tables) + "\n"
+
+
 def _toml_key(key: str) -> str:
     """A table key as TOML writes it: bare where it may be, else quoted."""
     bare = key and all(c.isascii() and (c.isalnum() or c in "-_") for c in key)

@@ -34,7 +34,13 @@ from common.lifecycle import setup_logging, stop_on_signals
 from common.pki import CA_DIR, DEFAULT_PKI_DIR, Credentials, identities, make_pki, pki_dir
 from common.process import cli_exit_code
 from common.scenario import TABLE2_SCENARIO, Scenario
-from common.scenario_cli import HelpFormatter, add_scenario_arguments, scenario_flags, scenario_from_args
+from common.scenario_cli import (
+    HelpFormatter,
+    add_scenario_arguments,
+    scenario_flags,
+    scenario_from_args,
+    scenario_toml,
+)
 from mission.compose import compose_yaml, hosts_compose_yaml
 from mission.launcher import TOPOLOGIES, Mission, free_port, mission_commands
 from mission.progress import Progress
@@ -133,6 +139,11 @@ def cmd_pki(args: argparse.Namespace) -> int:
         f"{directory}: CA in {directory / CA_DIR} ({ca_key}) and a directory per identity "
         f"({', '.join(c.identity for c in made)}); keys 0600; hand each process its own directory"
     )
+    return 0
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    print(scenario_toml(scenario_from_args(args)), end="")
     return 0
 
 
@@ -292,6 +303,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the metrics documents of every case")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
+    command(
+        "scenario",
+        cmd_scenario,
+        "print the effective scenario as TOML: the file, the flags and every default filled in",
+        True,
+    )
     s = command("sim", cmd_sim, "receding-horizon closed loop, every agent in this one process", True)
     s.add_argument("--json", metavar="FILE", help="write the metrics document")
     s.add_argument("--run", default="sim", help="run name recorded in the metrics document")

@@ -180,3 +180,15 @@ def test_the_triangles_rule_binds_triangles_only() -> None:
         scn.load(overrides=tight)
     assert err.value.path == "formation.d_leader_follower_m"
     assert scn.load(overrides={**tight, "formation.kind": "wedge"}).formation.kind == "wedge"
+
+
+@pytest.mark.parametrize("name", ["paper.toml", "attitude-bound.toml", "swap.toml", "pillar.toml"])
+def test_the_effective_scenario_printed_as_toml_loads_back_equal(name: str, tmp_path: Path) -> None:
+    """``formation scenario`` writes every key, defaults filled in; the file loads back to
+    the same scenario (obstacles and formation changes, arrays of tables, included)."""
+    from common.scenario_cli import scenario_toml
+
+    s = scn.load(scn.DEFAULT_SCENARIO.parent / name)
+    path = tmp_path / "effective.toml"
+    path.write_text(scenario_toml(s))
+    assert scn.load(path) == s
