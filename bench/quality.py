@@ -191,6 +191,13 @@ def draw(rows: list[dict[str, Any]], path: Path) -> None:
     )
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def save_figure(fig: Any, path: Path) -> None:
+    """Lay out, write at the benches' resolution and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.quality import NOISE, SCENARIOS, band, fly_grid
+from bench.quality import NOISE, SCENARIOS, band, fly_grid, save_figure
 from common import scenario as scn
 from common.history import steps_arg
 from common.model import POSITION
@@ -201,10 +201,7 @@ def draw(rows: list[dict[str, Any]], separation_m: float, path: Path) -> None:
     ax.set_title("Least separation over seeds (python -m bench.safety): a dot per seed; red: constraint off")
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8, loc="lower left")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
