@@ -47,18 +47,20 @@ MISSED = "10-14,30"
 NEW_OPTIONS = {
     "estimator.kind": "ekf",
     "plant.model": "nonlinear",
-    "safety.right_of_way": True,
+    "safety.right_of_way": False,
     "cost.terminal": "lqr",
     "solver.plan_model": "nonlinear",
     "solver.leader_method": "rti",
     "safety.track_growth_m_s": 0.1,
+    "safety.guard_sensed": True,
+    "solver.move_block": 2,
     "noise.kind": "both",
     "seed": 7,
 }
-"""The options that are not the default (agents/estimator.py's EKF on the nonlinear plant,
-right of way, the LQR terminal weight, nonlinear MPC: the leader's by the real-time
-iteration, the followers' by Ipopt; a sensed track's uncertainty grown over the horizon),
-all at once."""
+"""The options that are not the default, all at once: agents/estimator.py's EKF on the
+nonlinear plant, every agent yielding to every other (right of way off), the LQR terminal
+weight, nonlinear MPC (the leader's by the real-time iteration, the followers' by Ipopt),
+a sensed track's uncertainty grown over the horizon, the sensed guard, move blocking."""
 
 
 def test_lockstep_mission_with_the_optional_ingredients_equals_single_process(spawn, unhurried: Path) -> None:
