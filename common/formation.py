@@ -7,9 +7,10 @@ as in the paper's figure of the triangle flying the sine.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from itertools import combinations
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -154,7 +155,9 @@ def sparse_rigid(slots: dict[str, tuple[float, float]], leader: str) -> tuple[tu
 class FormationFactory(Protocol):
     """A formation plug-in (common/plugins.py, group ``quad_formation.formations``): the
     slots of ``followers`` behind ``leader`` from the scenario's ``[formation]`` numbers
-    (m); raises ValueError("formation: ...") for a follower count it cannot place."""
+    (m); raises ValueError("formation: ...") for a follower count it cannot place.  A
+    factory with settings of its own also takes ``options`` (``formation.options``, passed
+    when the scenario gives any) and has ``validate_options(options, path)``."""
 
     def __call__(
         self,
@@ -177,13 +180,16 @@ def build(
     d_leader_follower_m: float,
     d_follower_follower_m: float,
     slots: tuple[tuple[float, float], ...] = (),
+    options: Mapping[str, Any] | None = None,
 ) -> Formation:
     """The formation ``kind`` (a registered name, common/plugins.py) for these agents
-    (followers take slots in the order given)."""
+    (followers take slots in the order given); ``options`` (``formation.options``) go to a
+    plug-in factory as ``options=`` when there are any."""
     try:
         factory: FormationFactory = FORMATIONS.load(kind)
     except UnknownPlugin as exc:
         raise ValueError(f"formation: {exc}") from None
+    extra = {"options": dict(options)} if options else {}  # only a plug-in that has options takes them
     return factory(
         leader,
         followers,
@@ -191,6 +197,7 @@ def build(
         d_leader_follower_m=d_leader_follower_m,
         d_follower_follower_m=d_follower_follower_m,
         slots=slots,
+        **extra,
     )
 
 

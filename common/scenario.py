@@ -191,9 +191,12 @@ class CostTermSpec:
     """Any further numbers the term reads (its documentation says which)."""
     roles: str = "all"
     """Whose OCPs it is in: all | leader | followers."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """The term's own settings (a TOML table), checked by its factory's ``validate_options``."""
 
     def validate(self, path: str) -> None:
         _registered(f"{path}.kind", self.kind, COST_TERMS)
+        _check_options(path, COST_TERMS, self.kind, self.options)
         _non_negative(f"{path}.weight", self.weight)
         _one_of(f"{path}.roles", self.roles, ("all", "leader", "followers"))
 
@@ -363,9 +366,14 @@ class EstimatorSpec:
     disturbance_sigma: float = 0.0
     """> 0: also estimate an acceleration bias on the rate rows, a random walk of this sigma
     per interval (m/s^2, rad/s^2), and plan with it (offset-free MPC); 0: off."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """A plug-in estimator's own settings (a TOML table), read by its factory from the
+    scenario and checked by its ``validate_options`` (docs/extending.md); the built-in
+    estimators take none."""
 
     def validate(self, path: str) -> None:
         _registered(f"{path}.kind", self.kind, ESTIMATORS)
+        _check_options(path, ESTIMATORS, self.kind, self.options)
         _require(
             path,
             self,
@@ -443,6 +451,9 @@ class FormationSpec:
     changes: tuple[FormationChange, ...] = ()
     """Timed reassignments of the slots (scenarios/swap.toml: f1 and f2 swap at 4 s), in
     increasing ``at_s``."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """A plug-in formation's own settings (a TOML table), handed to its factory as
+    ``options=`` and checked by its ``validate_options``; the built-in kinds take none."""
 
     def validate(self, path: str) -> None:
         _registered(f"{path}.kind", self.kind, FORMATIONS)
@@ -460,6 +471,7 @@ class FormationSpec:
         times = [c.at_s for c in self.changes]
         if times != sorted(times):
             raise ScenarioError(f"{path}.changes", f"at_s must increase, got {times}")
+        _check_options(path, FORMATIONS, self.kind, self.options)
 
 
 @dataclass(frozen=True)
@@ -758,6 +770,7 @@ class Scenario:
                 d_leader_follower_m=f.d_leader_follower_m,
                 d_follower_follower_m=f.d_follower_follower_m,
                 slots=tuple((s[0], s[1]) for s in f.slots),
+                options=f.options,
             )
         except ValueError as exc:
             raise ScenarioError("formation", str(exc).removeprefix("formation: ")) from None
@@ -778,6 +791,25 @@ class Scenario:
             x0[list(POSITION)] += geometry.offset(agent)
             out[agent] = x0
         return out
+
+
+def _check_options(path: str, registry: Registry, name: str, options: dict[str, Any]) -> None:
+    """A plug-in's ``options`` checked by its factory's ``validate_options(options, path)``
+    (which raises ScenarioError naming the key); a factory without one takes none."""
+    if not options:
+        return
+    factory = registry.load(name)
+    check = getattr(factory, "validate_options", None)
+    if check is None:
+        raise ScenarioError(
+            f"{path}.options", f"{registry.kind} {name!r} takes no options, got {sorted(options)}"
+        )
+    try:
+        check(dict(options), f"{path}.options")
+    except ScenarioError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{path}.options", str(exc)) from None
 
 
 def _check_type(path: str, hint: Any, value: Any) -> Any:
@@ -806,6 +838,10 @@ def _check_type(path: str, hint: Any, value: Any) -> Any:
         if not isinstance(value, str):
             raise ScenarioError(path, f"expected a string, got {type(value).__name__} {value!r}")
         return value
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ScenarioError(path, f"expected a table, got {type(value).__name__} {value!r}")
+        return dict(value)
     if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return _build(hint, value, path)
     raise TypeError(f"unsupported scenario field type {hint!r} at {path}")  # a bug, not bad input

@@ -117,3 +117,47 @@ def test_the_cruise_speed_term_reaches_ipopt_and_gauss_newton_and_daqp_refuses_i
         in done.stderr
     )
     assert "Traceback" not in done.stderr
+
+
+def test_a_plug_ins_options_fly_from_the_command_line_alike_in_sim_and_up(
+    extras: dict[str, str], tmp_path: Path
+) -> None:
+    """``formation.options`` as an inline table through ``--set``: checked by the plug-in at
+    load (a bad one named, exit 2), taken by its factory, handed on by ``formation up`` to
+    every process, and named in metrics.json with the package's version."""
+    lean = ["--set", "formation.options={lean_m = 0.2}"]
+    bad = subprocess.run(
+        [sys.executable, "-m", "mission.cli", "sim", *FLAGS, "--set", "formation.options={lean = 1}"],
+        capture_output=True,
+        text=True,
+        env=extras,
+    )
+    assert bad.returncode == 2 and "formation.options.lean: unknown option" in bad.stderr
+    alone = _sim(extras, tmp_path / "sim.json", *lean, "--out", str(tmp_path / "runs"), "--run", "sim")
+    up = [
+        sys.executable,
+        "-m",
+        "mission.cli",
+        "up",
+        *FLAGS,
+        *lean,
+        "--run",
+        "up",
+        "--out",
+        str(tmp_path / "runs"),
+    ]
+    done = subprocess.run([*up, "--quiet"], capture_output=True, text=True, timeout=300, env=extras)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads((tmp_path / "runs" / "up" / "metrics.json").read_text())
+    assert doc["configuration"]["formation"] == {"name": "column", "from": "swarm-extras 0.1.0"}
+    assert doc["configuration"] == alone["configuration"]
+    import numpy as np
+
+    with (
+        np.load(tmp_path / "runs" / "up" / "trajectories.npz") as a,
+        np.load(tmp_path / "runs" / "sim" / "trajectories.npz") as b,
+    ):
+        f1 = a["states_f1"][0]
+        np.testing.assert_allclose(f1[[0, 2]] - a["states_leader"][0][[0, 2]], [-0.2, -0.5], atol=1e-12)
+        for agent in ("leader", "f1", "f2"):
+            np.testing.assert_allclose(a[f"states_{agent}"], b[f"states_{agent}"], rtol=0, atol=1e-9)
