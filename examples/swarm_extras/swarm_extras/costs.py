@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from agents.problem import CostTerm, TermValue, Trajectory
-from common.model import VY, VZ
-from common.scenario import CostTermSpec, ScenarioError
+from quad_formation import VY, VZ, CostTerm, CostTermSpec, ScenarioError, TermValue, Trajectory
 
 SPEED_EPS = 1e-9
 """Keeps the speed's gradient finite at rest (m^2/s^2)."""

@@ -9,10 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.estimator import Estimate, input_over, kalman_filter
-from common.hold import Hold
-from common.model import NX
-from common.scenario import Scenario
+from quad_formation import NX, Estimate, Hold, Scenario, input_over, kalman_filter
 
 
 class FixedGainObserver:

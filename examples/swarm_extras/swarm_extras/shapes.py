@@ -6,8 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from common.formation import Formation, from_offsets
-from common.scenario import ScenarioError
+from quad_formation import Formation, ScenarioError, from_offsets
 
 OPTIONS = {"lean_m": 0.0}
 """The column's options and their defaults: each follower's offset behind the one above (m)."""
