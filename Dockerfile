@@ -10,6 +10,7 @@ COPY plant ./plant
 COPY recorder ./recorder
 COPY mission ./mission
 COPY lab ./lab
+COPY quad_formation ./quad_formation
 COPY docker/slim_venv.py /tmp/
 RUN python -m venv /opt/venv \
  && /opt/venv/bin/pip install --no-cache-dir --quiet --upgrade pip \

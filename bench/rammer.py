@@ -9,8 +9,11 @@ approach against what f1's authority allows: the rammer's closing speed at the m
 finds it suspect, and the distance f1 needs to stop that closing with its own escape
 acceleration (``v^2 / (2 a)``, a the largest of its vertical thrust margin above and
 gravity below); a rammer with the same authority as f1 cannot be outrun, only met later.
+``--lie-only``: f2 flies its slot honestly and only lies (its plans broadcast 0.6 m low,
+eased in from ``--from-s`` over 2 s: agents/faults.py ``PlanLie``); then what is scored is
+how well f1 holds its slot beside it (``f1_formation_rmse_m``).
 Prints one JSON document.
-Run: ``.venv/bin/python -m bench.rammer [--seeds 0-9] [--from-s 3] [--set KEY=VALUE]``.
+Run: ``.venv/bin/python -m bench.rammer [--seeds 0-9] [--from-s 3] [--lie-only] [--set KEY=VALUE]``.
 """
 
 from __future__ import annotations
@@ -22,24 +25,32 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from agents.controller import AgentController
+from agents.faults import PlanLie
 from agents.rammer import Rammer
 from bench.quality import band
 from common import scenario as scn
 from common.history import steps_arg
 from common.model import POSITION, VY, VZ
 from common.scenario_cli import add_set_argument
-from mission.closed_loop import run_closed_loop
+from mission.closed_loop import closed_loop_metrics, run_closed_loop
 
 RAMMER, TARGET = "f2", "f1"
 
 
-def fly(seed: int, from_s: float, settings: dict, scenario_path: str, authority: float) -> dict:
-    """One seed's flight with f2 ramming f1 from ``from_s`` with ``authority``."""
+def fly(
+    seed: int, from_s: float, settings: dict, scenario_path: str, authority: float, lie_only: bool = False
+) -> dict:
+    """One seed's flight with f2 ramming f1 from ``from_s`` with ``authority`` (or, with
+    ``lie_only``, only lying about its plans from then on)."""
     scenario = scn.load(scenario_path, {**settings, "seed": seed})
-    rammer = Rammer(scenario, RAMMER, TARGET, from_s, authority)
-    controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids if a != RAMMER}
-    controllers[RAMMER] = rammer
-    result = run_closed_loop(scenario, controllers=controllers, broadcast=rammer.told)
+    if lie_only:
+        lie = PlanLie(-0.6, from_s, 2.0, scenario.time.dt_s, RAMMER)
+        result = run_closed_loop(scenario, broadcast=lie.told)
+    else:
+        rammer = Rammer(scenario, RAMMER, TARGET, from_s, authority)
+        controllers = {a: AgentController(scenario, a) for a in scenario.agents.ids if a != RAMMER}
+        controllers[RAMMER] = rammer
+        result = run_closed_loop(scenario, controllers=controllers, broadcast=rammer.told)
     start = round(from_s / scenario.time.dt_s)
     f1, f2 = result.states[TARGET][start:], result.states[RAMMER][start:]
     gap = np.linalg.norm(f1[:, list(POSITION)] - f2[:, list(POSITION)], axis=1)
@@ -66,6 +77,7 @@ def fly(seed: int, from_s: float, settings: dict, scenario_path: str, authority:
         "f2_peak_speed_m_s": float(np.max(np.hypot(f2[:, VY], f2[:, VZ]))),
         "f1_max_roll_rad": float(np.max(np.abs(f1[:, 4]))),
         "escape_acceleration_m_s2": escape,
+        "f1_formation_rmse_m": closed_loop_metrics(scenario, result, "rammer")["formation_rmse_m"][TARGET],
         "false_suspects": {
             a: sorted(s) for a, s in result.suspects.items() if a != RAMMER and set(s) - {RAMMER}
         },
@@ -80,6 +92,7 @@ def main() -> None:
     parser.add_argument("--from-s", type=float, default=3.0, help="flight time the attack starts (s)")
     parser.add_argument("--scenario", default=str(scn.DEFAULT_SCENARIO))
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--lie-only", action="store_true", help="f2 flies its slot and only lies")
     parser.add_argument(
         "--authority",
         type=float,
@@ -93,13 +106,23 @@ def main() -> None:
     n = len(seeds)
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(
-            pool.map(fly, seeds, [args.from_s] * n, [settings] * n, [args.scenario] * n, [args.authority] * n)
+            pool.map(
+                fly,
+                seeds,
+                [args.from_s] * n,
+                [settings] * n,
+                [args.scenario] * n,
+                [args.authority] * n,
+                [args.lie_only] * n,
+            )
         )
     closest = [r["closest_m"] for r in rows]
     doc = {
         "bench": "rammer",
         "from_s": args.from_s,
         "authority": args.authority,
+        "lie_only": args.lie_only,
+        "f1_formation_rmse_m": band([r["f1_formation_rmse_m"] for r in rows]),
         "set": settings,
         "closest_m": band(closest),
         "gap_when_found_m": band([r["gap_when_found_m"] for r in rows if r["gap_when_found_m"] is not None]),

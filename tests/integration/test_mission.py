@@ -533,10 +533,14 @@ def test_a_compromised_follower_that_lies_about_its_plans_is_caught(spawn) -> No
     assert doc["rejected_messages"] == {}
     assert set(doc["suspects"]["f1"]) == {"f2"} and set(doc["suspects"]["leader"]) == {"f2"}
     assert doc["suspects"]["f2"] == {}
-    assert doc["pair_min_separation_m"]["f1-f2"] >= 0.25 and doc["formation_rmse_m"]["f1"] <= 0.1
+    assert doc["pair_min_separation_m"]["f1-f2"] >= 0.25
     assert run.log("f1").count("f2 is suspect") == 1
     sc = scn.load(overrides={"safety.separation_m": 0.3})
     alone = run_closed_loop(sc, broadcast=PlanLie(-0.6, 2.0, 2.0, sc.time.dt_s, "f2").told)
+    # how well f1 holds its slot beside a liar is a band over seeds (tests/unit/
+    # test_separation.py); here, one seed, it is the single process's own figure
+    ref = closed_loop_metrics(sc, alone, run="ref")
+    assert doc["formation_rmse_m"]["f1"] == pytest.approx(ref["formation_rmse_m"]["f1"], rel=1e-6)
     # the same detection as in one process (the trajectories themselves were seen to part
     # by 2e-9 m after step 125 in one of four runs on a loaded machine: not asserted here)
     assert doc["suspects"]["f1"]["f2"] == alone.suspects["f1"]["f2"]
