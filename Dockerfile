@@ -5,6 +5,7 @@ FROM python:3.11-slim AS build
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY common ./common
+COPY runtime ./runtime
 COPY agents ./agents
 COPY plant ./plant
 COPY recorder ./recorder

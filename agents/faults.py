@@ -8,7 +8,7 @@ sim``'s closed loop takes the same value (``run_closed_loop(broadcast=lie.told)`
 
 :class:`LeadClaim`: a compromised agent that claims the lead (``leader/<itself>/<term>``,
 and its own vacancy vote for the term before) while it flies honestly on; what the
-leadership rule must ignore (common/succession.py).  ``--claim-lead WHEN:TERM``.
+leadership rule must ignore (runtime/succession.py).  ``--claim-lead WHEN:TERM``.
 
 ``--crash-at S``: the agent dies at flight time S as a power loss or a segfault would,
 SIGKILL with no goodbye, its vehicle flown on by the plant's failsafe: what separation

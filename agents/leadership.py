@@ -1,5 +1,5 @@
 """Who leads: terms, a quorum, the succession order and vacancy votes
-(common/succession.py has the rule).
+(runtime/succession.py has the rule).
 
 The leader holds a liveliness token ``formation/<run>/leader/<id>/<term>``.  When the
 leader leaves (its ``alive`` token vanishes), every agent that saw it go votes the vacancy
@@ -23,11 +23,11 @@ from collections.abc import Callable
 
 import zenoh
 
-from common import wire
-from common.bus import Keys
-from common.liveliness import LiveSet
-from common.presence import Presence
-from common.succession import (
+from runtime import wire
+from runtime.bus import Keys
+from runtime.liveliness import LiveSet
+from runtime.presence import Presence
+from runtime.succession import (
     Claim,
     ClaimBook,
     TokenJudge,
@@ -39,7 +39,7 @@ from common.succession import (
     quorum,
     stands,
 )
-from common.throttle import LogThrottle
+from runtime.throttle import LogThrottle
 
 VOTE_GRACE_S = 2.0
 """How long a vacancy vote outlives its leader's return (s): longer than a claim made with it

@@ -8,7 +8,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 
-from common.wire import PlanBroadcast
+from runtime.wire import PlanBroadcast
 
 KEEP_STEPS = 8
 """Solved plans more than this many steps before the step being gathered are dropped."""

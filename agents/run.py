@@ -28,20 +28,21 @@ from agents.faults import NO_FAULTS, Faults, LeadClaim, PlanLie, parse_claim, pa
 from agents.leadership import Leadership
 from agents.plan_book import KEEP_STEPS, PlanBook
 from agents.step_budget import StepBudget
-from common import names, wire
+from common import names
 from common import scenario as scn
-from common.bus import add_bus_arguments
 from common.configuration import flown_configuration, one_line
-from common.counters import Counters
 from common.errors import MissionAborted
-from common.history import SentHistory, steps_arg
-from common.lifecycle import CpuMeter
-from common.links import LossyLink
 from common.plan import Plan
-from common.presence import LINGER_S, PlantWatch, Presence
-from common.process import ProcessContext, process_main
 from common.scenario_cli import HelpFormatter, add_scenario_arguments
-from common.succession import Claim, Vote
+from runtime import wire
+from runtime.bus import add_bus_arguments
+from runtime.counters import Counters
+from runtime.history import SentHistory, steps_arg
+from runtime.lifecycle import CpuMeter
+from runtime.links import LossyLink
+from runtime.presence import LINGER_S, PlantWatch, Presence
+from runtime.process import ProcessContext, process_main
+from runtime.succession import Claim, Vote
 
 MEASUREMENT_QUEUE = 64
 ASK_TIMEOUT_S = 1.0
@@ -132,7 +133,7 @@ class AgentProcess:
         self.pub_control = ctx.publisher(ctx.keys.of(wire.Control, agent))
         self.pub_estimate = ctx.publisher(ctx.keys.of(wire.EstimateReport, agent))
         self.history = SentHistory()
-        """What we put, for the recorder to ask again for what it missed (common/history.py)."""
+        """What we put, for the recorder to ask again for what it missed (runtime/history.py)."""
         for kind in (wire.PlanBroadcast, wire.Control, wire.EstimateReport):
             ctx.serve_history(self.history, kind, agent)
         lk = scenario.links
@@ -460,7 +461,7 @@ class AgentStats:
     plans_recovered: int
     """Plans asked for again, and those the answers brought."""
     plan_queries: int
-    """Queries of the plans we hold that reached us (common/query_limits.py bounds them per source)."""
+    """Queries of the plans we hold that reached us (runtime/query_limits.py bounds them per source)."""
     lost: int
     """Messages the lossy link dropped (links.drop_probability)."""
     fast_failure_statuses: dict[str, int]

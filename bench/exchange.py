@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from common import wire
-from common.bus import BusConfig, Keys, direct, endpoint, open_session
-from common.pki import Credentials, make_pki
 from common.timing import timing_summary
 from mission.launcher import free_port
+from runtime import wire
+from runtime.bus import BusConfig, Keys, direct, endpoint, open_session
+from runtime.pki import Credentials, make_pki
 
 AGENTS = ("leader", "f1", "f2")
 ROWS = 31  # the paper's horizon, N + 1 rows

@@ -12,7 +12,7 @@ both connecting 4 s after the mission's processes start;
 ``ask-scenario`` and ``ask-plans`` are query floods, 1,000 a second through the flight: a
 viewer (the observer's certificate) asking the plant's ``scenario``, and a compromised agent
 (``f3``: in the deployment, not flying, its own certificate and bound id) asking
-``plans/leader``, both limited per source in Zenoh (common/query_limits.py);
+``plans/leader``, both limited per source in Zenoh (runtime/query_limits.py);
 ``busy-core`` is a clean flight beside a busy loop that takes a core, as the flooder does:
 what a real-time flight under the flood is to be compared with (``--realtime``: the plant
 ticks on the wall clock, so a late control is a fail-safe tick; ``--fast``: the leader's
@@ -29,9 +29,9 @@ import tempfile
 from pathlib import Path
 
 from common import scenario as scn
-from common.bus import endpoint
-from common.pki import make_pki, session_id
 from mission.launcher import ProcessSpec, run_mission
+from runtime.bus import endpoint
+from runtime.pki import make_pki, session_id
 
 VARIANTS = ("clean", "busy-core", "random-id", "bound-id", "ask-scenario", "ask-plans")
 ASKER = "f3"

@@ -23,10 +23,10 @@ import tempfile
 from pathlib import Path
 
 from common import scenario as scn
-from common.lifecycle import CpuMeter
-from common.pki import make_pki
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from mission.launcher import run_mission
+from runtime.lifecycle import CpuMeter
+from runtime.pki import make_pki
 
 
 def main() -> None:

@@ -29,10 +29,10 @@ from typing import Any
 import numpy as np
 
 from common import scenario as scn
-from common.history import steps_arg
 from common.model import PHI, POSITION
 from common.scenario_cli import setting
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from runtime.history import steps_arg
 
 SCENARIOS = {
     "paper": scn.DEFAULT_SCENARIO,

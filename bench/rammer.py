@@ -29,10 +29,10 @@ from agents.faults import PlanLie
 from agents.rammer import Rammer
 from bench.quality import band
 from common import scenario as scn
-from common.history import steps_arg
 from common.model import POSITION, VY, VZ
 from common.scenario_cli import add_set_argument
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from runtime.history import steps_arg
 
 RAMMER, TARGET = "f2", "f1"
 

@@ -18,10 +18,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common.pki import make_pki
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.launcher import ProcessSpec, run_mission
+from runtime.pki import make_pki
 
 BUSY_LOOP = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass"
 

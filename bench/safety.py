@@ -38,11 +38,11 @@ import numpy as np
 
 from bench.quality import NOISE, SCENARIOS, band, fly_grid, save_figure
 from common import scenario as scn
-from common.history import steps_arg
 from common.model import POSITION
 from common.scenario_cli import setting, setting_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import run_mission
+from runtime.history import steps_arg
 
 SCENARIOS = {
     **SCENARIOS,

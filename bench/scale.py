@@ -33,11 +33,11 @@ import numpy as np
 
 from bench.exchange import measure
 from common import scenario as scn
-from common.lifecycle import CpuMeter
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.launcher import run_mission
+from runtime.lifecycle import CpuMeter
 
 CORES = os.cpu_count() or 1
 

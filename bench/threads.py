@@ -27,10 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from common import scenario as scn
-from common.pki import make_pki
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.launcher import run_mission
+from runtime.pki import make_pki
 
 TICKS_S = os.sysconf("SC_CLK_TCK")
 KINDS = ("python main", "python other", "zenoh rx", "zenoh tx", "zenoh other")

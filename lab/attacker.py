@@ -15,7 +15,7 @@ random session id, or with ``--zid`` the id the certificate is bound to.
 ``SECONDS`` (steps far behind, about the flight's and far ahead, none of them the genuine
 agent's), the flood an insider with that agent's certificate can make.  ``--ask KEY``
 instead asks ``formation/RUN/KEY`` (``scenario``, ``plans/leader?step=5``) ``--rate`` times a
-second for ``SECONDS`` and counts the answers: a query flood (common/query_limits.py).
+second for ``SECONDS`` and counts the answers: a query flood (runtime/query_limits.py).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import time
 import msgpack
 import zenoh
 
-from common.wire import SCHEMA_VERSION  # the version only: every message is written by hand
+from runtime.wire import SCHEMA_VERSION  # the version only: every message is written by hand
 
 
 def f64(*values: float) -> bytes:

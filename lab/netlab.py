@@ -41,13 +41,13 @@ from pathlib import Path
 
 from common import scenario as scn
 from common.errors import SetupError
-from common.history import format_steps
-from common.pki import make_pki
 from common.scenario_cli import add_scenario_arguments, scenario_from_args
 from lab.link import LinkState, applied_version
 from lab.schedule import Change, Conductor, hold_steps, schedule
 from mission.launcher import LAB_PORT, LAB_SUBNET, Mission, ProcessSpec, host_commands, hosts_of
 from plant.step_gate import held_path, release
+from runtime.history import format_steps
+from runtime.pki import make_pki
 
 SUBNET = LAB_SUBNET
 BRIDGE = "lab0"

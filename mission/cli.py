@@ -18,21 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from common import names
-from common.bus import (
-    DEFAULT_PORT,
-    BusConfig,
-    Keys,
-    add_security_arguments,
-    add_zenoh_arguments,
-    credentials_from_args,
-    endpoint,
-    open_session,
-    zenoh_flags,
-)
 from common.errors import INTERRUPTED_EXIT
-from common.lifecycle import setup_logging, stop_on_signals
-from common.pki import CA_DIR, DEFAULT_PKI_DIR, Credentials, identities, make_pki, pki_dir
-from common.process import cli_exit_code
 from common.scenario import TABLE2_SCENARIO, Scenario
 from common.scenario_cli import (
     HelpFormatter,
@@ -47,6 +33,20 @@ from mission.progress import Progress
 from mission.progress import subscribe as subscribe_progress
 from recorder.flight_log import holds_flight
 from recorder.tables import paper_table, rmse_table
+from runtime.bus import (
+    DEFAULT_PORT,
+    BusConfig,
+    Keys,
+    add_security_arguments,
+    add_zenoh_arguments,
+    credentials_from_args,
+    endpoint,
+    open_session,
+    zenoh_flags,
+)
+from runtime.lifecycle import setup_logging, stop_on_signals
+from runtime.pki import CA_DIR, DEFAULT_PKI_DIR, Credentials, identities, make_pki, pki_dir
+from runtime.process import cli_exit_code
 
 
 def _write_json(path: str, doc: dict[str, Any]) -> None:

@@ -9,9 +9,9 @@ import json
 from importlib.metadata import version
 
 from common import names
-from common.bus import ZENOH_RUNTIME
-from common.pki import ROUTER_CONFIG, ROUTER_MOUNT
 from mission.launcher import host_commands, hosts_of, mission_commands
+from runtime.bus import ZENOH_RUNTIME
+from runtime.pki import ROUTER_CONFIG, ROUTER_MOUNT
 
 IMAGE = "quad-formation:0.1.0"
 SCENARIO_IN_CONTAINER = "/scenarios/paper.toml"
@@ -51,7 +51,7 @@ def router_health() -> list[str]:
 
 
 def own_pki(identity: str) -> str:
-    """The volume of ``identity``'s own certificates' directory (common/pki.py), read-only."""
+    """The volume of ``identity``'s own certificates' directory (runtime/pki.py), read-only."""
     return f"./pki/{identity}:{PKI_IN_CONTAINER}:ro"
 
 
@@ -130,7 +130,7 @@ def compose_yaml(agents: tuple[str, ...], scenario_args: tuple[str, ...] = (), r
         # an engine that starts it before the pki service has written its config (podman-
         # compose 1.0 keeps the order of depends_on, not its conditions) gets it back up
         "    restart: on-failure",
-        # the thread pools every process of ours opens its sessions with (common/bus.py)
+        # the thread pools every process of ours opens its sessions with (runtime/bus.py)
         "    environment:",
         f"      ZENOH_RUNTIME: {json.dumps(ZENOH_RUNTIME)}",
         "    volumes:",

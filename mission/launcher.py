@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common import names
-from common.bus import endpoint, wait_listening
 from common.errors import SetupError
 from recorder.flight_log import holds_flight
+from runtime.bus import endpoint, wait_listening
 
 TOPOLOGIES = ("peer", "router")
 
@@ -69,7 +69,7 @@ def mission_commands(
     and the agents fetch the effective scenario from the plant's queryable.  ``host`` is
     the hub's address (``zenoh`` in docker-compose).  ``pki`` is the deployment's
     certificates (mutual TLS): each process is given its own directory in it,
-    ``pki/<name>`` (common/pki.py), or, with ``pki_per_process`` false, ``pki`` itself (a
+    ``pki/<name>`` (runtime/pki.py), or, with ``pki_per_process`` false, ``pki`` itself (a
     container that mounts its own directory there); None runs them ``--insecure``.
     ``live_port``: the logger serves the flight to Foxglove on that port (``--live``),
     having waited up to ``live_wait_s`` (s) for a viewer.  ``zenoh_args``

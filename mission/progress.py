@@ -12,9 +12,9 @@ import numpy as np
 import zenoh
 
 from common import scenario as scn
-from common import wire
-from common.bus import Keys
 from common.model import POSITION
+from runtime import wire
+from runtime.bus import Keys
 
 BAR_WIDTH = 24
 PLAIN_EVERY_S = 2.0

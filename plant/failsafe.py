@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common import wire
+from runtime import wire
 
 
 class LastPlans:

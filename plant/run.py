@@ -16,22 +16,23 @@ import threading
 import time
 from pathlib import Path
 
-from common import names, wire
-from common.bus import DEFAULT_ENDPOINT, Impostor, add_bus_arguments, impostors
+from common import names
 from common.configuration import flown_configuration, one_line
-from common.counters import Counters
 from common.errors import MissionAborted, SetupError
-from common.history import SentHistory, steps_arg
-from common.lifecycle import CpuMeter
-from common.links import LossyLink
-from common.presence import LINGER_S, Presence
-from common.process import ProcessContext, process_main
 from common.scenario_cli import HelpFormatter, add_scenario_arguments
-from common.scenario_service import serve_scenario
 from common.timing import timing_summary
 from plant.failsafe import LastPlans
 from plant.sim import Plant
 from plant.step_gate import StepGate
+from runtime import wire
+from runtime.bus import DEFAULT_ENDPOINT, Impostor, add_bus_arguments, impostors
+from runtime.counters import Counters
+from runtime.history import SentHistory, steps_arg
+from runtime.lifecycle import CpuMeter
+from runtime.links import LossyLink
+from runtime.presence import LINGER_S, Presence
+from runtime.process import ProcessContext, process_main
+from runtime.scenario_service import serve_scenario
 
 
 class ControlInbox:
@@ -127,7 +128,7 @@ class PlantProcess:
         """Per kind, messages put by source (an agent; the plant for events): the end event
         reports them (the logger's check)."""
         self.history = SentHistory()
-        """What we put, for the recorder to ask again for what it missed (common/history.py)."""
+        """What we put, for the recorder to ask again for what it missed (runtime/history.py)."""
         for kind in (wire.Measurement, wire.Truth):
             ctx.serve_history(self.history, kind, "*")
         ctx.token(keys.alive(names.PLANT))

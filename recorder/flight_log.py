@@ -27,7 +27,7 @@ from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from common import wire
+from runtime import wire
 
 FILE_NAME = "flight.mcap"
 SCENARIO_METADATA = "scenario"

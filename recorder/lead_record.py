@@ -1,5 +1,5 @@
 """Who led, as the logger saw it: the claims and votes of the leadership tokens judged by
-the rule of common/succession.py, each handover stamped with the last truth step seen."""
+the rule of runtime/succession.py, each handover stamped with the last truth step seen."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ from collections.abc import Callable
 from typing import Any
 
 from common import scenario as scn
-from common import wire
-from common.bus import Keys
-from common.succession import Claim, ClaimBook, TokenJudge, log_ignored, stands
-from common.throttle import LogThrottle
 from recorder.flight_log import FlightLog
 from recorder.metrics import leader_at
+from runtime import wire
+from runtime.bus import Keys
+from runtime.succession import Claim, ClaimBook, TokenJudge, log_ignored, stands
+from runtime.throttle import LogThrottle
 
 
 class LeadRecord:
@@ -72,7 +72,7 @@ class LeadRecord:
 
     def on_leader(self, key: str, alive: bool, keys: Keys) -> None:
         """A claim to lead came (``alive``) or went: record a handover (with its term) when it
-        stands by the rule of common/succession.py; ignore and count one that does not (each
+        stands by the rule of runtime/succession.py; ignore and count one that does not (each
         once).  (A claim going is no handover: the successor's claim is.)"""
         self._judge.claim_changed(keys.claim_of(key), key, alive)
 

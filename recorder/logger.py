@@ -24,18 +24,11 @@ import msgpack
 import numpy as np
 import zenoh
 
-from common import names, wire
+from common import names
 from common import scenario as scn
-from common.bus import add_bus_arguments
 from common.configuration import flown_configuration
 from common.errors import MissionAborted
-from common.history import format_steps, steps_arg
-from common.lifecycle import CpuMeter
-from common.liveliness import LiveSet
 from common.model import NU, NX, POSITION
-from common.presence import PlantWatch, Presence
-from common.process import ProcessContext, process_main
-from common.receiver import Receiver
 from common.scenario_cli import HelpFormatter, add_scenario_arguments
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
 from recorder.flight_log import FlightLog, claim_run_dir, json_safe
@@ -44,9 +37,17 @@ from recorder.live_view import DEFAULT_PORT, LiveView
 from recorder.metrics import FlightRecord, flight_metrics
 from recorder.scene import TRAIL_STEPS, StepView
 from recorder.tables import rmse_table
+from runtime import wire
+from runtime.bus import add_bus_arguments
+from runtime.history import format_steps, steps_arg
+from runtime.lifecycle import CpuMeter
+from runtime.liveliness import LiveSet
+from runtime.presence import PlantWatch, Presence
+from runtime.process import ProcessContext, process_main
+from runtime.receiver import Receiver
 
 KEPT = ("truth", "measurement", "plan", "control", "estimate")
-"""The kinds whose senders keep what they put, by step, and answer for it (common/history.py)."""
+"""The kinds whose senders keep what they put, by step, and answer for it (runtime/history.py)."""
 RECOVER_TIMEOUT_S = 2.0
 """How long the logger waits for the senders' answers about what it missed (s)."""
 
@@ -78,7 +79,7 @@ class Recorder:
         self.got: dict[str, Counter[str]] = defaultdict(Counter)
         """Kind -> source (the agent of the stream; the plant for events) -> messages recorded."""
         self.seen: dict[tuple[str, str], set[int]] = defaultdict(set)
-        """(kind, agent) -> the steps recorded of each stream a sender keeps (common/history.py)."""
+        """(kind, agent) -> the steps recorded of each stream a sender keeps (runtime/history.py)."""
         self.recovered: dict[str, Counter[str]] = defaultdict(Counter)
         """Kind -> agent -> messages recorded from the senders' histories, asked for at the end."""
         self._agent_sent: dict[str, dict[str, int]] = {}  # agent -> kind -> sent, its newest estimate's
@@ -190,7 +191,7 @@ class Recorder:
         plant in its end event, an agent in its newest estimate) against what this logger
         recorded; ``lost_messages`` {kind: {source: n}}: the shortfall, where there is one;
         ``recovered_messages`` {kind: {source: n}}: of those recorded, what the senders'
-        histories answered with at the end (common/history.py).  Call with the lock held."""
+        histories answered with at the end (runtime/history.py).  Call with the lock held."""
         sent: dict[str, dict[str, int]] = defaultdict(dict)
         if self.end is not None:
             plant_sent = self.end.detail.get("sent", {})
@@ -490,7 +491,7 @@ def record_run(
 
 
 def recover(ctx: ProcessContext, rec: Recorder, receiver: Receiver, steps: int) -> None:
-    """Ask each sender for the steps of its streams the record is missing (common/history.py),
+    """Ask each sender for the steps of its streams the record is missing (runtime/history.py),
     all at once, and record the answers through the same checks as a broadcast."""
     gaps = rec.missing(steps)
     if not gaps:

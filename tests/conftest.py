@@ -16,8 +16,8 @@ def deployment_pki(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     """One CA and a certificate per identity for the whole test session, in a temporary
     directory every process finds through $QUAD_FORMATION_PKI (missions run over mutual
     TLS, as deployed); the environment is restored afterwards."""
-    from common.pki import PKI_ENV, make_pki
     from common.scenario_cli import agent_ids
+    from runtime.pki import PKI_ENV, make_pki
 
     directory = tmp_path_factory.mktemp("pki")
     make_pki(directory, tuple(agent_ids(20)))

@@ -64,7 +64,7 @@ def test_every_command_is_a_real_entry_point(compose: dict) -> None:
 
 
 def test_router_image_pinned_to_installed_zenoh(compose: dict) -> None:
-    from common.bus import ZENOH_RUNTIME
+    from runtime.bus import ZENOH_RUNTIME
 
     image = compose["services"]["zenoh"]["image"]
     assert image == f"eclipse/zenoh:{version('eclipse-zenoh')}"
@@ -192,9 +192,9 @@ def test_formation_pki_writes_the_routers_access_control_with_every_bound_sessio
     matched by certificate name and its session id, the observer by name alone."""
     import json
 
-    from common.acl import access_control
-    from common.pki import ROUTER_CONFIG, Credentials, make_pki, session_id
-    from common.query_limits import query_limits
+    from runtime.acl import access_control
+    from runtime.pki import ROUTER_CONFIG, Credentials, make_pki, session_id
+    from runtime.query_limits import query_limits
 
     agents = scn.load().agents.ids
     make_pki(tmp_path, agents, hosts=("zenoh",))
@@ -218,7 +218,7 @@ def test_every_service_speaks_mutual_tls_with_the_mounted_pki(compose: dict, tmp
     /pki, nothing speaks tcp/."""
     import json
 
-    from common.pki import make_pki
+    from runtime.pki import make_pki
 
     router = compose["services"]["zenoh"]
     assert router["command"] == ["-c", "/pki/router.json5"]  # everything else is in the file

@@ -16,11 +16,11 @@ import pytest
 
 from common import names
 from common import scenario as scn
-from common.bus import BusConfig, Keys, endpoint, open_session
-from common.history import format_steps
-from common.pki import Credentials, pki_dir
 from mission.launcher import Mission, free_port, mission_commands, with_args
 from plant.step_gate import held_path, release
+from runtime.bus import BusConfig, Keys, endpoint, open_session
+from runtime.history import format_steps
+from runtime.pki import Credentials, pki_dir
 
 StepAction = Callable[[Mission, int, str], None]
 """What a test does at a step of the flight: (the mission, its port, its run name)."""

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from common import scenario as scn
-from common.pki import pki_dir
 from mission.launcher import Mission, free_port, mission_commands
+from runtime.pki import pki_dir
 
 pytestmark = [pytest.mark.integration]
 

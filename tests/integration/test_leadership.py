@@ -12,9 +12,9 @@ from collections.abc import Iterator
 import zenoh
 
 from agents.leadership import Leadership
-from common.bus import BusConfig, Keys, endpoint, open_session
-from common.presence import Presence
 from mission.launcher import free_port
+from runtime.bus import BusConfig, Keys, endpoint, open_session
+from runtime.presence import Presence
 
 SUCCESSION = ("leader", "f1", "f2")
 

@@ -1,5 +1,5 @@
 """The liveliness mirror over two real Zenoh sessions on 127.0.0.1: the subscriber's deltas,
-and the ask that repairs the ones it lost (common/liveliness.py)."""
+and the ask that repairs the ones it lost (runtime/liveliness.py)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from collections.abc import Iterator
 
 import zenoh
 
-from common.bus import BusConfig, endpoint, open_session
-from common.liveliness import MISSES_TO_DROP, LiveSet, _Answer
 from mission.launcher import free_port
+from runtime.bus import BusConfig, endpoint, open_session
+from runtime.liveliness import MISSES_TO_DROP, LiveSet, _Answer
 
 PREFIX = "formation/mirror-test/alive"
 

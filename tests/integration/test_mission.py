@@ -21,16 +21,17 @@ import numpy as np
 import pytest
 import zenoh
 
-from common import names, wire
+from common import names
 from common import scenario as scn
-from common.bus import BusConfig, Keys, endpoint, open_session
-from common.lifecycle import CpuMeter
-from common.pki import Credentials, pki_dir
-from common.presence import Presence
 from common.scenario_cli import setting_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import Mission, free_port, mission_commands
 from recorder.flight_log import read_log
+from runtime import wire
+from runtime.bus import BusConfig, Keys, endpoint, open_session
+from runtime.lifecycle import CpuMeter
+from runtime.pki import Credentials, pki_dir
+from runtime.presence import Presence
 from tests.integration.conftest import kill_at_step, observer, relaunch, send, wait_for_line
 
 pytestmark = pytest.mark.integration
@@ -41,7 +42,7 @@ CASES = [
 ]
 MISSED = "10-14,30"
 """In the router case the logger loses every message of these steps on its way in
-(``--miss-steps``) and asks the senders' histories for them at the end (common/history.py)."""
+(``--miss-steps``) and asks the senders' histories for them at the end (runtime/history.py)."""
 
 
 NEW_OPTIONS = {

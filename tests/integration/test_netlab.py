@@ -121,7 +121,7 @@ def test_a_follower_cut_off_and_healed_never_makes_a_second_leader(tmp_path: Pat
         assert any(line in f2 for line in back), f2
     assert doc["failsafe_steps"]["f2"] > 0 and doc["steps_completed"] == STEPS
     # neither the leader nor f1 loses a step to f2's link closing (with Zenoh's default
-    # thread pools the leader once stood still 2 s as it closed: common.bus.ZENOH_RUNTIME)
+    # thread pools the leader once stood still 2 s as it closed: runtime.bus.ZENOH_RUNTIME)
     assert doc["failsafe_steps"]["leader"] == 0 and doc["failsafe_steps"]["f1"] == 0, doc["failsafe_steps"]
     # a noisy loop is judged against the band of uncut flights, not one seed's: a cut moves
     # this chaotic loop onto another path (once 1.64x one uncut seed, inside the band)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from common.pki import pki_dir  # where the test deployment's certificates are, nothing more
+from runtime.pki import pki_dir  # where the test deployment's certificates are, nothing more
 
 pytestmark = pytest.mark.integration
 

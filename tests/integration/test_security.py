@@ -18,9 +18,9 @@ import pytest
 import zenoh
 
 from common import scenario as scn
-from common.bus import BusConfig, endpoint, open_session
-from common.pki import Credentials, pki_dir, session_id
 from mission.closed_loop import run_closed_loop
+from runtime.bus import BusConfig, endpoint, open_session
+from runtime.pki import Credentials, pki_dir, session_id
 from tests.integration.conftest import observer
 
 pytestmark = pytest.mark.integration
@@ -398,7 +398,7 @@ def test_a_session_holding_f2s_id_under_another_certificate_is_named_by_the_plan
     certificate, so f2 cannot join.  What the deployment can do is say so: the plant reads
     each link's certificate name (Zenoh's link info) and names the holder at once, and its
     start timeout says why f2 never joined, instead of a bare "never joined"."""
-    from common.bus import BusConfig, endpoint
+    from runtime.bus import BusConfig, endpoint
 
     quick = tmp_path / "quick-start.toml"
     quick.write_text(
@@ -434,11 +434,11 @@ def test_a_query_flood_is_limited_per_source_in_zenoh_and_changes_nothing(
     """Two sessions allowed to ask, each asking 1,000 times a second through the flight: a
     viewer (the observer's certificate) asks the plant's ``scenario``, a compromised agent
     (f3's certificate and bound id: in the deployment, not flying) asks the leader's
-    ``plans/leader``.  Zenoh's ingress limit (common/query_limits.py) lets through at most
+    ``plans/leader``.  Zenoh's ingress limit (runtime/query_limits.py) lets through at most
     one query per source per interval, so the plant answers the viewer at most 10 times a
     second and the leader hears at most 20 of f3's queries a second (beside its neighbours'
     own, which come on their own links); the flight equals a clean run to 1e-9."""
-    from common.query_limits import PLAN_QUERIES_HZ, SCENARIO_QUERIES_HZ
+    from runtime.query_limits import PLAN_QUERIES_HZ, SCENARIO_QUERIES_HZ
 
     reports = {who: tmp_path / f"{who}.json" for who in ("observer", "f3")}
     procs: list[subprocess.Popen] = []

@@ -1,4 +1,4 @@
-"""BusConfig (common/bus.py): Zenoh's own settings handed through, as zenoh's tools take them."""
+"""BusConfig (runtime/bus.py): Zenoh's own settings handed through, as zenoh's tools take them."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from common.bus import BusConfig, add_bus_arguments, bus_config_from_args, zenoh_flags, zenoh_setting
+from runtime.bus import BusConfig, add_bus_arguments, bus_config_from_args, zenoh_flags, zenoh_setting
 
 QUEUE = "transport/link/tx/queue/congestion_control/drop/wait_before_drop"
 
@@ -56,8 +56,8 @@ def test_queries_are_limited_per_source_by_peers_and_routers_never_by_a_client(
 ) -> None:
     """A peer's and a router's links are each one source; a client's one link is its
     router's, which carries every source's queries (and limits them itself)."""
-    from common.pki import Credentials
-    from common.query_limits import query_limits
+    from runtime.pki import Credentials
+    from runtime.query_limits import query_limits
 
     creds = Credentials.of("f1", deployment_pki)
     for mode, limited in (("peer", True), ("router", True), ("client", False)):
@@ -76,7 +76,7 @@ def test_queries_are_limited_per_source_by_peers_and_routers_never_by_a_client(
 
 _POOLS = """
 import collections, os, sys, time
-from common.bus import BusConfig, open_session
+from runtime.bus import BusConfig, open_session
 port = sys.argv[1]
 listen = BusConfig(mode="peer", connect=(), listen=(f"tcp/127.0.0.1:{port}",), run="pools")
 dial = BusConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), run="pools")
@@ -93,7 +93,7 @@ def test_zenohs_thread_pools_are_ours_unless_the_environment_sets_them(
     env: str | None, expected: str
 ) -> None:
     """Two linked sessions in a fresh interpreter (Zenoh's pools are made once a process):
-    4 receiving and 2 sending threads (common.bus.ZENOH_RUNTIME), or what ZENOH_RUNTIME says."""
+    4 receiving and 2 sending threads (runtime.bus.ZENOH_RUNTIME), or what ZENOH_RUNTIME says."""
     import os
     import subprocess
     import sys

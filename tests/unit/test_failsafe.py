@@ -9,11 +9,11 @@ import time
 import numpy as np
 
 from agents.estimator import input_over
-from common import wire
 from common.hold import Hold
 from common.model import QuadrotorParams
 from plant.failsafe import LastPlans
 from plant.run import ControlInbox
+from runtime import wire
 
 
 def _control(step: int, rows: int, agent: str = "f1") -> wire.Control:

@@ -1,4 +1,4 @@
-"""What senders keep of what they put, and how the steps asked for are written (common/history.py)."""
+"""What senders keep of what they put, and how the steps asked for are written (runtime/history.py)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from common import scenario as scn
-from common.history import MAX_ASKED, SentHistory, format_steps, parse_steps, steps_arg
 from recorder.logger import KEPT, Recorder
+from runtime.history import MAX_ASKED, SentHistory, format_steps, parse_steps, steps_arg
 
 
 @given(st.sets(st.integers(min_value=0, max_value=100_000), min_size=1, max_size=300))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from common.lifecycle import CpuMeter
+from runtime.lifecycle import CpuMeter
 
 
 def test_cpu_summary_round_trips_through_a_log_line() -> None:
@@ -20,10 +20,10 @@ def test_cpu_summary_round_trips_through_a_log_line() -> None:
 
 def test_every_entry_point_maps_bad_input_to_exit_2_in_one_line() -> None:
     from agents.compiled import CompileError
-    from common.bus import BusError
     from common.errors import PeerTimeout
-    from common.process import guarded
     from common.scenario import ScenarioError
+    from runtime.bus import BusError
+    from runtime.process import guarded
 
     said: list[str] = []
     for exc in (

@@ -11,8 +11,8 @@ import time
 import numpy as np
 
 from common import scenario as scn
-from common import wire
 from recorder.logger import Recorder, SceneFeed
+from runtime import wire
 
 
 class Drawn:

@@ -1,4 +1,4 @@
-"""The deployment's PKI (common/pki.py): one directory per identity, and the checks every
+"""The deployment's PKI (runtime/pki.py): one directory per identity, and the checks every
 process makes of its own credentials before it opens a session."""
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 
-from common import pki
-from common.pki import CA_DIR, Credentials, PkiError, identities, make_pki, session_id
+from runtime import pki
+from runtime.pki import CA_DIR, Credentials, PkiError, identities, make_pki, session_id
 
 AGENTS = ("leader", "f1", "f2")
 

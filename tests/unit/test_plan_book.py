@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from agents.plan_book import KEEP_STEPS, PlanBook
-from common.wire import PlanBroadcast
+from runtime.wire import PlanBroadcast
 
 
 def _plan(agent: str, step: int, prior: bool = False) -> PlanBroadcast:

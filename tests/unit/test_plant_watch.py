@@ -1,11 +1,12 @@
-"""PlantWatch (common/presence.py): when a process gives up on its plant."""
+"""PlantWatch (runtime/presence.py): when a process gives up on its plant."""
 
 from __future__ import annotations
 
 import time
 
-from common import names, wire
-from common.presence import PlantWatch
+from common import names
+from runtime import wire
+from runtime.presence import PlantWatch
 
 
 def test_a_plant_gone_before_the_start_is_given_up_on_after_the_short_grace() -> None:

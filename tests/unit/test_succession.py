@@ -1,10 +1,10 @@
-"""The leadership rule (common/succession.py) on the partition cases, as each side sees them."""
+"""The leadership rule (runtime/succession.py) on the partition cases, as each side sees them."""
 
 from __future__ import annotations
 
 import pytest
 
-from common.succession import (
+from runtime.succession import (
     Claim,
     Vote,
     admissible,
@@ -114,7 +114,7 @@ def test_an_agent_back_after_several_handovers_takes_the_current_claim() -> None
 
 @pytest.mark.parametrize("term", ["²", "1²", "", "-1", "+1", "1 ", "0x1", "1234567890", "١"])
 def test_a_token_key_is_a_claim_or_a_vote_only_with_ascii_digits(term: str) -> None:
-    from common.bus import Keys
+    from runtime.bus import Keys
 
     keys = Keys("r")
     assert keys.claim_of(f"formation/r/leader/f2/{term}") is None
@@ -122,7 +122,7 @@ def test_a_token_key_is_a_claim_or_a_vote_only_with_ascii_digits(term: str) -> N
 
 
 def test_token_keys_round_trip() -> None:
-    from common.bus import Keys
+    from runtime.bus import Keys
 
     keys = Keys("r")
     assert keys.claim_of(keys.leader(Claim(7, "f1"))) == Claim(7, "f1")
@@ -131,7 +131,7 @@ def test_token_keys_round_trip() -> None:
 
 
 def test_a_throttled_warning_is_written_once_an_interval_with_the_count_held_back() -> None:
-    from common.throttle import LogThrottle
+    from runtime.throttle import LogThrottle
 
     now = [0.0]
     throttle = LogThrottle(5.0, clock=lambda: now[0])

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common import wire
+from runtime import wire
 
 AGENTS = frozenset({"leader", "f1", "f2"})
 EXPECT = wire.Expect(AGENTS, plan_rows=31)

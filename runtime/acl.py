@@ -1,15 +1,15 @@
 """Access control by role, default deny: who may put, declare and read which keys.
 
 Zenoh's ``access_control`` filters every message on every link by the remote end's
-certificate common name (its identity, common/pki.py).  The rules are generated here from
+certificate common name (its identity, runtime/pki.py).  The rules are generated here from
 the deployment's identities (``formation pki`` writes them to ``acl.json`` beside the
 certificates, so every process and the router load the same rules, never hand-copied):
 
 - plant: puts ``measurement/*``, ``truth/*``, ``event``; serves and answers ``scenario`` and
-  ``history/truth/*``, ``history/measurement/*`` (what it put, common/history.py);
+  ``history/truth/*``, ``history/measurement/*`` (what it put, runtime/history.py);
   token ``alive/plant``; is sent ``control/*``.
 - agent X: puts ``plan/X``, ``control/X``, ``estimate/X``; tokens ``alive/X``, ``leader/X/<term>``,
-  ``vote/X/<term>`` (its vacancy votes, common/succession.py);
+  ``vote/X/<term>`` (its vacancy votes, runtime/succession.py);
   asks ``scenario`` and ``plans/*``; serves and answers ``plans/X`` (the plans it holds) and
   ``history/*/X`` (what it put); is sent
   ``measurement/X``, ``plan/*``, ``event``.
@@ -17,7 +17,7 @@ certificates, so every process and the router load the same rules, never hand-co
   sent everything.
 - observer: token ``alive/observer``; asks ``scenario``; is sent everything.
 
-A single-session identity (every one but the observer, common/pki.py) is matched by its
+A single-session identity (every one but the observer, runtime/pki.py) is matched by its
 certificate's common name *and* its bound Zenoh session id: a second session holding the
 same certificate under another id gets nothing, not even a token.
 

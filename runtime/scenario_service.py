@@ -8,15 +8,16 @@ import time
 
 import zenoh
 
-from common import names, wire
+from common import names
 from common import scenario as scn
-from common.bus import Keys
 from common.errors import PeerTimeout
+from runtime import wire
+from runtime.bus import Keys
 
 FETCH_TIMEOUT_S = 60.0
 LEFT_GRACE_S = 10.0
 """A plant seen alive and gone this long (s) while a process waits for its scenario has
-aborted its start (common.presence.START_GRACE_S, the same grace once it has answered)."""
+aborted its start (runtime.presence.START_GRACE_S, the same grace once it has answered)."""
 
 
 def new_run_nonce() -> str:

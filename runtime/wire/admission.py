@@ -1,7 +1,7 @@
 """Admission: what a receiver lets in, and the count of what it did not.
 
 :func:`receive` is what every subscriber does with a sample: decode it against the
-receiver's :class:`~common.wire.messages.Expect`, admit it at most once and only near the
+receiver's :class:`~runtime.wire.messages.Expect`, admit it at most once and only near the
 receiver's clock (:class:`StepWindow`), and count a refused one per reason
 (:class:`RejectCounter`), which the process carries on past.
 """
@@ -14,8 +14,8 @@ import threading
 import time
 from collections.abc import Callable
 
-from common.wire.codecs import WireError, unpack
-from common.wire.messages import KINDS, Expect, Message, PlanBroadcast, Registry
+from runtime.wire.codecs import WireError, unpack
+from runtime.wire.messages import KINDS, Expect, Message, PlanBroadcast, Registry
 
 
 class RejectCounter:

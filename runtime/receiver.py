@@ -1,5 +1,5 @@
 """What every subscriber does with a sample, written once: its sender read from the key,
-then :func:`common.wire.receive` (validated, admitted once, a refusal counted)."""
+then :func:`runtime.wire.receive` (validated, admitted once, a refusal counted)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from typing import TypeVar
 
 import zenoh
 
-from common import wire
-from common.bus import Keys
+from runtime import wire
+from runtime.bus import Keys
 
 M = TypeVar("M", bound=wire.Message)
 

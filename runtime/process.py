@@ -20,14 +20,14 @@ from typing import Any, TypeVar
 import zenoh
 
 from common import scenario as scn
-from common import wire
-from common.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
 from common.errors import USAGE_EXIT, SetupError
-from common.history import SentHistory
-from common.lifecycle import ignore_stop_signals, setup_logging, stop_on_signals
-from common.receiver import Receiver
 from common.scenario_cli import overrides_from_args
-from common.scenario_service import fetch_scenario, new_run_nonce
+from runtime import wire
+from runtime.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
+from runtime.history import SentHistory
+from runtime.lifecycle import ignore_stop_signals, setup_logging, stop_on_signals
+from runtime.receiver import Receiver
+from runtime.scenario_service import fetch_scenario, new_run_nonce
 
 T = TypeVar("T")
 
@@ -127,7 +127,7 @@ class ProcessContext:
         return self.hold(self.session.declare_subscriber(key, direct(callback)))
 
     def receiver(self, expect: wire.Expect, rejects: wire.RejectCounter) -> Receiver:
-        """How this process takes samples in (common/receiver.py), against ``expect``."""
+        """How this process takes samples in (runtime/receiver.py), against ``expect``."""
         return Receiver(self.keys, expect, rejects)
 
     def publisher(self, key: str) -> zenoh.Publisher:

@@ -1,5 +1,5 @@
 """Who is alive in a run, learned from Zenoh liveliness tokens (not from timeouts), their
-lost changes repaired by asking (common/liveliness.py)."""
+lost changes repaired by asking (runtime/liveliness.py)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from collections.abc import Callable
 
 import zenoh
 
-from common import names, wire
-from common.bus import Keys
-from common.liveliness import LiveSet
+from common import names
+from runtime import wire
+from runtime.bus import Keys
+from runtime.liveliness import LiveSet
 
 
 class Presence:

@@ -5,7 +5,7 @@ listens on ``tls/127.0.0.1:7447`` and every other peer connects to it and learns
 of the mesh by gossip.  ``--mode client --connect tls/HOST:7447`` goes through a router.
 
 Secure by default: every link is mutual TLS with the deployment's certificates
-(common/pki.py, ``--pki DIR``); ``--insecure`` is plain TCP for debugging only and says so
+(runtime/pki.py, ``--pki DIR``); ``--insecure`` is plain TCP for debugging only and says so
 at every start.
 """
 
@@ -24,12 +24,12 @@ from pathlib import Path
 
 import zenoh
 
-from common.acl import access_control
 from common.errors import SetupError
-from common.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir, tls_config
-from common.query_limits import query_limits
-from common.succession import Claim, Vote
-from common.wire import KINDS
+from runtime.acl import access_control
+from runtime.pki import DEFAULT_PKI_DIR, PKI_ENV, Credentials, pki_dir, tls_config
+from runtime.query_limits import query_limits
+from runtime.succession import Claim, Vote
+from runtime.wire import KINDS
 
 DEFAULT_PORT = 7447
 MODES = ("peer", "client", "router")
@@ -151,7 +151,7 @@ class Keys:
         return f"{self.prefix}/plans/{agent}"
 
     def history(self, kind: type, source: str) -> str:
-        """Where ``source`` answers for what it put of class ``kind`` (common/history.py;
+        """Where ``source`` answers for what it put of class ``kind`` (runtime/history.py;
         ``source`` ``*``: every agent's, as the plant answers)."""
         return f"{self.prefix}/history/{KINDS.of(kind).name}/{source}"
 
@@ -178,7 +178,7 @@ class Keys:
 
     def vote_scopes(self, term: int) -> tuple[str, ...]:
         """The votes a view that follows a leader of ``term`` must not miss (what its votes'
-        liveliness mirror asks for, common/liveliness.py): those that admit the next term.
+        liveliness mirror asks for, runtime/liveliness.py): those that admit the next term.
         Bounded by the number of agents, however many terms an insider votes."""
         return (f"{self.prefix}/vote/*/{term}",)
 

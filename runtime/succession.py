@@ -35,8 +35,8 @@ from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
 from typing import TypeVar
 
-from common.throttle import LogThrottle, held_note
-from common.wire.codecs import WireError
+from runtime.throttle import LogThrottle, held_note
+from runtime.wire.codecs import WireError
 
 
 @dataclass(frozen=True, order=False)

@@ -53,9 +53,9 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from common import names
-from common.acl import access_control
 from common.errors import SetupError
-from common.query_limits import query_limits
+from runtime.acl import access_control
+from runtime.query_limits import query_limits
 
 PKI_ENV = "QUAD_FORMATION_PKI"
 DEFAULT_PKI_DIR = Path("pki")
@@ -444,7 +444,7 @@ def write_router_config(directory: Path) -> Path:
     command holds a space for an unquoted ``$@`` to split): its bound session id, its
     listener, mutual TLS with its certificate, multicast scouting off, and the deployment's
     access control with every identity's session id, and the query limits per client
-    (common/query_limits.py).  Those depend on the certificates, so
+    (runtime/query_limits.py).  Those depend on the certificates, so
     they are made with them, never copied into a file of the repository."""
     agents, bound = deployment(directory)
     mounted = Credentials(

@@ -7,7 +7,7 @@ put for the flight (the last :data:`HISTORY_STEPS` steps of each stream) and ans
 it on ``formation/<run>/history/<kind>/<source>?steps=45-47,111``; the logger asks, once
 the flight has ended and its record has stopped growing, for the steps it is missing, and
 takes each answer through the same checks as the broadcast it stands for (run nonce, key,
-each position once: common/receiver.py).  What no one could answer stays counted as lost
+each position once: runtime/receiver.py).  What no one could answer stays counted as lost
 (``lost_messages``), never silent.
 
 Kept: the plant's ``truth`` and ``measurement`` of each agent, an agent's ``control``,

@@ -1,9 +1,9 @@
 """The wire schema: msgpack maps with a schema version, validated on receipt.
 
-By concern: :mod:`common.wire.codecs` (the value of each field, and the envelope: version,
-size, msgpack), :mod:`common.wire.messages` (the kinds: a :class:`Message` dataclass each,
+By concern: :mod:`runtime.wire.codecs` (the value of each field, and the envelope: version,
+size, msgpack), :mod:`runtime.wire.messages` (the kinds: a :class:`Message` dataclass each,
 declared once in :data:`KINDS`, from which encoding, validated decoding, the flight log's
-record and its JSON Schema all derive) and :mod:`common.wire.admission` (what a receiver
+record and its JSON Schema all derive) and :mod:`runtime.wire.admission` (what a receiver
 lets in: :func:`receive`, :class:`StepWindow`, :class:`RejectCounter`).  This package is
 their public face: ``from common import wire`` and ``wire.decode(...)``.
 
@@ -11,8 +11,8 @@ their public face: ``from common import wire`` and ``wire.decode(...)``.
 machine-readable reason; receivers count the reasons and carry on.
 """
 
-from common.wire.admission import RejectCounter, StepWindow, order, position, receive
-from common.wire.codecs import (  # the codecs a new kind is mostly made of; the rest: common.wire.codecs
+from runtime.wire.admission import RejectCounter, StepWindow, order, position, receive
+from runtime.wire.codecs import (  # the codecs a new kind is mostly made of; the rest: runtime.wire.codecs
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
     Flag,
@@ -26,7 +26,7 @@ from common.wire.codecs import (  # the codecs a new kind is mostly made of; the
     decode_document,
     encode_document,
 )
-from common.wire.messages import (
+from runtime.wire.messages import (
     AGENT,
     KINDS,
     STEP,

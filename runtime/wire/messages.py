@@ -17,7 +17,7 @@ import msgpack
 import numpy as np
 
 from common.model import INPUT_NAMES, INPUT_UNITS, NU, STATE_NAMES, STATE_UNITS
-from common.wire.codecs import (
+from runtime.wire.codecs import (
     SCHEMA_VERSION,
     ClaimRef,
     Codec,
