@@ -388,10 +388,15 @@ class AgentController:
             self._guard_sensed(step, own[rows][:, pos], others, sigma, known)
         confidence = safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas
         believed = [a not in suspects and a not in silent for a in self._others]
-        yields = [b and self._outranks(a) for a, b in zip(self._others, believed, strict=True)]
+        yields = [
+            b and self._rank(self.agent) < self._rank(a) for a, b in zip(self._others, believed, strict=True)
+        ]
         radius = np.where(yields, safety.inner_m, np.inf) if safety.right_of_way else None
         if safety.right_of_way:  # the lower one carries the separation, by its own margin
-            gives_way = [b and not y for b, y in zip(believed, yields, strict=True)]
+            gives_way = [
+                b and self._rank(a) < self._rank(self.agent)
+                for a, b in zip(self._others, believed, strict=True)
+            ]
             confidence = np.where(gives_way, safety.yield_confidence_sigmas, confidence)
         sep = separation.half_planes(own[rows][:, pos], others, sigma, 0.0, safety, confidence, radius)
         if not known.all():
@@ -424,15 +429,17 @@ class AgentController:
             sigma[i] = np.where(closer, spread, sigma[i])
             known[i] = True
 
+    def _rank(self, agent: str) -> int:
+        """``agent``'s priority for right of way, lower first: the current leader, then
+        (``safety.priority = "succession"``) the succession order (``agents.ids``), or
+        (``"leader"``) every follower alike."""
+        if agent == self.role.leader:
+            return -1
+        return self.scenario.agents.ids.index(agent) if self.scenario.safety.priority == "succession" else 0
+
     def _outranks(self, other: str) -> bool:
-        """Whether this agent has priority over ``other``: the current leader first, then
-        the succession order (``agents.ids``)."""
-        leader, ids = self.role.leader, self.scenario.agents.ids
-
-        def rank(a: str) -> int:
-            return -1 if a == leader else ids.index(a)
-
-        return rank(self.agent) < rank(other)
+        """Whether this agent has priority over ``other`` (:meth:`_rank`)."""
+        return self._rank(self.agent) < self._rank(other)
 
     def take_new_suspects(self) -> list[str]:
         """The agents that became suspect since the last call (each reported once)."""

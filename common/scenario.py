@@ -611,6 +611,12 @@ class SafetySpec:
     carries the separation, tightened by ``yield_confidence_sigmas``, so separation costs
     the leader nothing (docs/results.md "Right of way").  Off: every agent keeps the
     separation from every other, followers by ``confidence_sigmas``."""
+    priority: str = "leader"
+    """With ``right_of_way``, who outranks whom: "leader" (the leader before every
+    follower, the followers alike: among themselves each keeps ``confidence_sigmas``) or
+    "succession" (the leader, then the succession order: f1 before f2 ...; the last
+    follower then gives way to everyone, at a cost to its formation: docs/results.md
+    "Right of way")."""
     inner_m: float = 0.15
     """With ``right_of_way``: the least distance (m) a higher-priority agent keeps from a
     lower one that gives way to it."""
@@ -670,6 +676,7 @@ class SafetySpec:
             )
         if self.relative_gain > 1.0:
             raise ScenarioError(f"{path}.relative_gain", f"must be in (0, 1], got {self.relative_gain!r}")
+        _one_of(f"{path}.priority", self.priority, ("succession", "leader"))
         if self.right_of_way and self.separation_m > 0 and not 0 <= self.inner_m <= self.separation_m:
             raise ScenarioError(
                 f"{path}.inner_m", f"must be in [0, separation_m = {self.separation_m}], got {self.inner_m!r}"

@@ -253,12 +253,22 @@ def test_a_given_radius_replaces_the_tightened_separation_for_its_agent_only() -
 
 
 def test_priority_is_the_current_leader_first_then_the_succession_order() -> None:
-    s = scn.load(overrides={"safety.right_of_way": True})
+    s = scn.load(overrides={"safety.right_of_way": True, "safety.priority": "succession"})
     leader, f1, f2 = (AgentController(s, a) for a in ("leader", "f1", "f2"))
     assert leader._outranks("f1") and leader._outranks("f2") and f1._outranks("f2")
     assert not f1._outranks("leader") and not f2._outranks("f1")
     f2.set_leader("f2")  # after a handover the new leader has priority over everyone
     assert f2._outranks("leader") and f2._outranks("f1")
+
+
+def test_by_default_only_the_leader_has_priority_and_the_followers_are_alike() -> None:
+    s = scn.load()
+    assert s.safety.right_of_way and s.safety.priority == "leader"
+    leader, f1, f2 = (AgentController(s, a) for a in ("leader", "f1", "f2"))
+    assert leader._outranks("f1") and leader._outranks("f2")
+    assert not f1._outranks("f2") and not f2._outranks("f1") and not f1._outranks("leader")
+    f1.set_leader("f1")  # the new leader has priority over everyone
+    assert f1._outranks("leader") and f1._outranks("f2")
 
 
 def test_an_inner_distance_beyond_the_separation_is_refused_naming_the_field() -> None:
