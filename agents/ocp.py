@@ -59,6 +59,15 @@ from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorPar
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario import CostSpec, SafetySpec, SolverSpec
 
+STOPPED_SHORT = ("Maximum_Iterations_Exceeded", "Line_Search_Failed")
+"""A fast method's statuses whose iterate, when feasible, is the warm start improved."""
+TAKEOVER_WINDOW = 20
+"""Ipopt takeovers whose times (s) are kept: the slowest is what one is expected to cost."""
+SQP_MAX_ITER = 20
+"""Iterations the follower's SQP (or Gauss-Newton) may take before Ipopt takes over."""
+GN_TOL = 1e-4
+"""Gauss-Newton stops once its last step moves no input by more than this fraction of its bound."""
+
 
 @dataclass(frozen=True)
 class SolveResult:
@@ -577,16 +586,6 @@ class AgentOCP:
 
 def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
     return bool(stats.get("success", False)) and bool(np.all(np.isfinite(sol["x"])))
-
-
-STOPPED_SHORT = ("Maximum_Iterations_Exceeded", "Line_Search_Failed")
-"""A fast method's statuses whose iterate, when feasible, is the warm start improved."""
-TAKEOVER_WINDOW = 20
-"""Ipopt takeovers whose times (s) are kept: the slowest is what one is expected to cost."""
-SQP_MAX_ITER = 20
-"""Iterations the follower's SQP (or Gauss-Newton) may take before Ipopt takes over."""
-GN_TOL = 1e-4
-"""Gauss-Newton stops once its last step moves no input by more than this fraction of its bound."""
 
 
 class Solve(Protocol):
