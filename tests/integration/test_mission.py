@@ -57,8 +57,10 @@ NEW_OPTIONS = {
     "solver.move_block": 2,
     "noise.kind": "both",
     "seed": 7,
+    "time.duration_s": 4.0,
 }
-"""The options that are not the default, all at once: agents/estimator.py's EKF on the
+"""The options that are not the default, all at once (over 4 s: the followers' nonlinear
+MPC by Ipopt is the suite's slowest solve): agents/estimator.py's EKF on the
 nonlinear plant, every agent yielding to every other (right of way off), the LQR terminal
 weight, nonlinear MPC (the leader's by the real-time iteration, the followers' by Ipopt),
 a sensed track's uncertainty grown over the horizon, the sensed guard, move blocking."""
