@@ -106,15 +106,15 @@ class OcpShape:
             raise ValueError(f"horizon_steps: must be >= 1, got {self.horizon_steps}")
         if not 1 <= self.move_block <= self.horizon_steps:
             raise ValueError(f"move_block: must be in [1, {self.horizon_steps}], got {self.move_block}")
+        if self.n_others < 0:
+            raise ValueError(f"n_others: must be >= 0, got {self.n_others}")
+        if self.n_neighbours < 0 or (self.leader and self.n_neighbours):
+            raise ValueError("n_neighbours: the leader has none; a follower has >= 0")
 
     @property
     def moves(self) -> int:
         """Free moves over the window."""
         return problem.moves(self.horizon_steps, self.move_block)
-        if self.n_others < 0:
-            raise ValueError(f"n_others: must be >= 0, got {self.n_others}")
-        if self.n_neighbours < 0 or (self.leader and self.n_neighbours):
-            raise ValueError("n_neighbours: the leader has none; a follower has >= 0")
 
 
 class AgentOCP:

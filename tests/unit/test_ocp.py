@@ -196,3 +196,12 @@ def test_move_blocking_holds_each_move_over_its_block(nominal: scn.Scenario) -> 
     with pytest.raises(scn.ScenarioError) as err:
         scn.load(overrides={"solver.move_block": 31})
     assert err.value.path == "solver.move_block"
+
+
+def test_a_shape_the_roles_cannot_have_is_refused() -> None:
+    with pytest.raises(ValueError, match="n_others"):
+        OcpShape(30, 2, False, -1)
+    with pytest.raises(ValueError, match="n_neighbours"):
+        OcpShape(30, 2, True)
+    with pytest.raises(ValueError, match="horizon_steps"):
+        OcpShape(0, 0, True)
