@@ -387,17 +387,16 @@ class AgentController:
         if safety.guard_sensed:
             self._guard_sensed(step, own[rows][:, pos], others, sigma, known)
         confidence = safety.leader_confidence_sigmas if self.is_leader else safety.confidence_sigmas
-        believed = [a not in suspects and a not in silent for a in self._others]
-        yields = [
-            b and self._rank(self.agent) < self._rank(a) for a, b in zip(self._others, believed, strict=True)
-        ]
-        radius = np.where(yields, safety.inner_m, np.inf) if safety.right_of_way else None
+        radius = None
         if safety.right_of_way:  # the lower one carries the separation, by its own margin
-            gives_way = [
+            believed = [a not in suspects and a not in silent for a in self._others]
+            keep_inner = [b and self._outranks(a) for a, b in zip(self._others, believed, strict=True)]
+            give_way = [
                 b and self._rank(a) < self._rank(self.agent)
                 for a, b in zip(self._others, believed, strict=True)
             ]
-            confidence = np.where(gives_way, safety.yield_confidence_sigmas, confidence)
+            radius = np.where(keep_inner, safety.inner_m, np.inf)
+            confidence = np.where(give_way, safety.yield_confidence_sigmas, confidence)
         sep = separation.half_planes(own[rows][:, pos], others, sigma, 0.0, safety, confidence, radius)
         if not known.all():
             sep = separation.HalfPlanes(
