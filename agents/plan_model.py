@@ -15,7 +15,17 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from common.model import NX, DiscreteModel, QuadrotorParams, continuous_model, discretise, planar_rates, rk4
+from common.model import (
+    NX,
+    DiscreteModel,
+    QuadrotorParams,
+    continuous_model,
+    discretise,
+    nonlinear_step,
+    planar_rates,
+    rk4,
+    step,
+)
 from common.scenario import PLAN_MODELS, Scenario
 
 
@@ -62,10 +72,10 @@ class PlanModel:
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The next state (NX,) with no disturbance, as numbers."""
         if self.is_linear:
-            m = self.linear
-            return m.Ad @ x + m.Bd @ u + m.cd
-        rates = lambda s: np.array(planar_rates(s, u, self.params))  # noqa: E731
-        return rk4(rates, np.asarray(x, dtype=float), self.dt_s, self.substeps)
+            return step(self.linear, x, u)
+        return nonlinear_step(
+            np.asarray(x, dtype=float), u, np.zeros(NX), self.params, self.dt_s, self.substeps
+        )
 
     def rollout(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """States from ``x0`` under ``inputs`` (K, 2): (K + 1, NX)."""
