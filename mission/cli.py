@@ -98,7 +98,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.out:
         import numpy as np
 
-        from recorder.logger import write_run
+        from recorder.flight_log import write_run
 
         flown = {a: np.zeros(len(u), dtype=bool) for a, u in result.controls.items()}  # never a fail-safe
         write_run(Path(args.out) / args.run, doc, result.states, result.controls, flown)

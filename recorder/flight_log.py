@@ -38,6 +38,26 @@ RUN_OUTPUTS = (FILE_NAME, "metrics.json", "trajectories.npz")
 """What a recorded flight leaves in its run directory."""
 
 
+def write_run(
+    out_dir: Path,
+    doc: dict[str, Any],
+    states: dict[str, np.ndarray],
+    controls: dict[str, np.ndarray],
+    failsafe: dict[str, np.ndarray],
+) -> None:
+    """A run's ``metrics.json`` and ``trajectories.npz`` (true ``states`` (K+1, 6), the
+    ``controls`` flown (K, 2) in (N, N m), and per step whether the plant flew the
+    ``failsafe`` (K,)) in ``out_dir``: what ``formation up`` and ``formation sim`` write alike."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(json_safe(doc), indent=2) + "\n", encoding="utf-8")
+    np.savez(
+        out_dir / "trajectories.npz",
+        **{f"states_{a}": s for a, s in states.items()},
+        **{f"controls_{a}": u for a, u in controls.items()},
+        **{f"failsafe_{a}": f for a, f in failsafe.items()},
+    )
+
+
 def holds_flight(run_dir: Path) -> bool:
     """Whether ``run_dir`` already holds a recorded flight (any of :data:`RUN_OUTPUTS`)."""
     return any((run_dir / name).exists() for name in RUN_OUTPUTS)

@@ -10,7 +10,6 @@ table.  SIGINT/SIGTERM finalise the flight log with its summary.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import threading
@@ -31,7 +30,7 @@ from common.errors import MissionAborted
 from common.model import NU, NX, POSITION
 from common.scenario_cli import HelpFormatter, add_scenario_arguments
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
-from recorder.flight_log import FlightLog, claim_run_dir, json_safe
+from recorder.flight_log import FlightLog, claim_run_dir, json_safe, write_run
 from recorder.lead_record import LeadRecord
 from recorder.live_view import DEFAULT_PORT, LiveView
 from recorder.metrics import FlightRecord, flight_metrics
@@ -361,26 +360,6 @@ class SceneFeed:
 def write_outputs(out_dir: Path, doc: dict[str, Any], recorder: Recorder) -> None:
     with recorder.lock:
         write_run(out_dir, doc, recorder.states, recorder.controls, recorder.failsafe)
-
-
-def write_run(
-    out_dir: Path,
-    doc: dict[str, Any],
-    states: dict[str, np.ndarray],
-    controls: dict[str, np.ndarray],
-    failsafe: dict[str, np.ndarray],
-) -> None:
-    """A run's ``metrics.json`` and ``trajectories.npz`` (true ``states`` (K+1, 6), the
-    ``controls`` flown (K, 2) in (N, N m), and per step whether the plant flew the
-    ``failsafe`` (K,)) in ``out_dir``: what ``formation up`` and ``formation sim`` write alike."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "metrics.json").write_text(json.dumps(json_safe(doc), indent=2) + "\n", encoding="utf-8")
-    np.savez(
-        out_dir / "trajectories.npz",
-        **{f"states_{a}": s for a, s in states.items()},
-        **{f"controls_{a}": u for a, u in controls.items()},
-        **{f"failsafe_{a}": f for a, f in failsafe.items()},
-    )
 
 
 def main(argv: list[str] | None = None) -> int:
