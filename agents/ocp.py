@@ -591,7 +591,8 @@ def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
 class Solve(Protocol):
     """A solver called like CasADi's nlpsol: ``solve(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` ->
     {"x", "f", "g", "lam_x", "lam_g", ...} flat arrays; ``stats()`` the last call's, with
-    ``success`` and ``return_status``."""
+    ``success`` and ``return_status``.  One with a true ``warm_only`` attribute (the
+    real-time iteration) is never handed a solve without a shifted plan: Ipopt takes those."""
 
     def __call__(self, **inputs: np.ndarray) -> dict[str, np.ndarray]: ...
 

@@ -29,7 +29,7 @@ from agents.faults import PlanLie
 from agents.rammer import Rammer
 from bench.quality import band
 from common import scenario as scn
-from common.model import POSITION, VY, VZ
+from common.model import PHI, POSITION, VY, VZ
 from common.scenario_cli import add_set_argument
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from runtime.history import steps_arg
@@ -75,7 +75,7 @@ def fly(
         "stop_distance_m": None if closing is None else max(closing, 0.0) ** 2 / (2 * escape),
         "f1_peak_speed_m_s": float(np.max(np.hypot(f1[:, VY], f1[:, VZ]))),
         "f2_peak_speed_m_s": float(np.max(np.hypot(f2[:, VY], f2[:, VZ]))),
-        "f1_max_roll_rad": float(np.max(np.abs(f1[:, 4]))),
+        "f1_max_roll_rad": float(np.max(np.abs(f1[:, PHI]))),
         "escape_acceleration_m_s2": escape,
         "f1_formation_rmse_m": closed_loop_metrics(scenario, result, "rammer")["formation_rmse_m"][TARGET],
         "false_suspects": {
