@@ -38,7 +38,6 @@ import collections
 import logging
 import time
 from dataclasses import dataclass
-from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -46,27 +45,20 @@ import numpy as np
 from agents import cost_terms as terms
 from agents import problem
 from agents.compiled import CompileError, compiled_nlpsol
-from agents.condensed import CondensedQP
-from agents.gauss_newton import GaussNewtonQP
 from agents.ipopt_options import ipopt_options
+from agents.methods import Solve, fast_solver
 from agents.plan_model import PlanModel
-from agents.rti import RealTimeIteration
 from agents.separation import HalfPlanes
 from agents.separation import none as no_half_planes
 from agents.solver_call import SolverCall
 from agents.terminal import STOP_STATES, stoppable_limits, terminal_weight
 from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams
-from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario import CostSpec, SafetySpec, SolverSpec
 
 STOPPED_SHORT = ("Maximum_Iterations_Exceeded", "Line_Search_Failed")
 """A fast method's statuses whose iterate, when feasible, is the warm start improved."""
 TAKEOVER_WINDOW = 20
 """Ipopt takeovers whose times (s) are kept: the slowest is what one is expected to cost."""
-SQP_MAX_ITER = 20
-"""Iterations the follower's SQP (or Gauss-Newton) may take before Ipopt takes over."""
-GN_TOL = 1e-4
-"""Gauss-Newton stops once its last step moves no input by more than this fraction of its bound."""
 
 
 @dataclass(frozen=True)
@@ -436,9 +428,7 @@ class AgentOCP:
         )
 
     @staticmethod
-    def _run(
-        call: SolverCall | CondensedQP | GaussNewtonQP, args: dict[str, np.ndarray]
-    ) -> tuple[dict[str, np.ndarray], dict, float]:
+    def _run(call: Solve, args: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict, float]:
         """The solution, the solver's statistics and the call's wall time (s)."""
         start = time.perf_counter()
         sol = call(**args)
@@ -586,91 +576,6 @@ class AgentOCP:
 
 def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
     return bool(stats.get("success", False)) and bool(np.all(np.isfinite(sol["x"])))
-
-
-class Solve(Protocol):
-    """A solver called like CasADi's nlpsol: ``solve(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` ->
-    {"x", "f", "g", "lam_x", "lam_g", ...} flat arrays; ``stats()`` the last call's, with
-    ``success`` and ``return_status``.  One with a true ``warm_only`` attribute (the
-    real-time iteration) is never handed a solve without a shifted plan: Ipopt takes those."""
-
-    def __call__(self, **inputs: np.ndarray) -> dict[str, np.ndarray]: ...
-
-    def stats(self) -> dict: ...
-
-
-class SolveMethod(Protocol):
-    """A solve-method plug-in (groups ``quad_formation.leader_methods`` and
-    ``quad_formation.follower_methods``, common/plugins.py): the solver of ``problem``
-    (CasADi x/p/f/g, its ``n_dyn`` state variables first), ``least_squares`` its cost split
-    into residuals (None where the OCP has no such split).  When it fails, Ipopt takes over."""
-
-    def __call__(
-        self, problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None
-    ) -> Solve: ...
-
-
-_PIQP = {"piqp": {"eps_abs": 1e-9, "eps_rel": 1e-9}, "error_on_fail": False, "print_time": False}
-"""PIQP's 1e-9 puts the first input within 1e-6 of the bounds of Ipopt at 1e-12 (bench/ocp.py --record)."""
-
-
-def piqp_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None) -> Solve:
-    """The leader's QP by PIQP (CasADi's qpsol)."""
-    return SolverCall(ca.qpsol("ocp_qp", "piqp", problem, _PIQP))
-
-
-def daqp_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None) -> Solve:
-    """The leader's QP condensed to its inputs, by DAQP (agents/condensed.py)."""
-    return CondensedQP(problem, n_dyn)
-
-
-def gn_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None) -> Solve:
-    """Gauss-Newton on the condensed problem, from the split cost (agents/gauss_newton.py)."""
-    if least_squares is None:
-        raise ValueError("the gn method needs the cost split into least squares")
-    return GaussNewtonQP(problem, least_squares, n_dyn, min(int(solver.max_iter), SQP_MAX_ITER), GN_TOL)
-
-
-def rti_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None) -> Solve:
-    """The real-time iteration: one Gauss-Newton QP on the problem linearised along the
-    shifted plan, for either model (agents/rti.py)."""
-    if least_squares is None:
-        raise ValueError("the rti method needs the cost split into least squares")
-    return RealTimeIteration(problem, least_squares, n_dyn)
-
-
-def sqp_method(problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None) -> Solve:
-    """CasADi's sqpmethod, its QPs by PIQP."""
-    opts = {
-        "qpsol": "piqp",
-        "qpsol_options": _PIQP,
-        # a few QPs a step (2 on the paper's problems); a failing SQP gives up early
-        "max_iter": min(int(solver.max_iter), SQP_MAX_ITER),
-        "tol_pr": float(solver.tol),
-        "tol_du": float(solver.tol),
-        # the distance terms make the exact Hessian indefinite; PIQP needs a convex QP.
-        # Clipping its negative eigenvalues works where a uniform regularisation did not
-        # (a wedge follower with 4 neighbours: 1 of 11 problems solved in 200 iterations)
-        "convexify_strategy": "eigen-clip",
-        "print_header": False,
-        "print_iteration": False,
-        "print_status": False,
-        "print_time": False,
-        "error_on_fail": False,
-    }
-    return SolverCall(ca.nlpsol("ocp_sqp", "sqpmethod", problem, opts))
-
-
-def fast_solver(
-    method: str, problem: dict, solver: SolverSpec, n_dyn: int, least_squares: dict | None, *, leader: bool
-) -> Solve:
-    """The solver of ``problem`` by ``method``, a fast method registered for the role
-    (common/plugins.py: piqp and daqp lead, sqp and gn follow; a plug-in's, by its name)."""
-    registry = LEADER_METHODS if leader else FOLLOWER_METHODS
-    make: SolveMethod | None = registry.load(method)
-    if make is None:
-        raise ValueError(f"{method} is not a fast method: the OCP builds it itself")
-    return make(problem, solver, n_dyn, least_squares)
 
 
 def _shift_rows(a: np.ndarray) -> np.ndarray:

@@ -32,7 +32,8 @@ import numpy as np
 from agents.condensed import CondensedQP
 from agents.controller import AgentController
 from agents.gauss_newton import GaussNewtonQP
-from agents.ocp import AgentOCP, fast_solver
+from agents.methods import fast_solver
+from agents.ocp import AgentOCP
 from agents.solver_call import SolverCall
 from common import scenario as scn
 from common.model import NU, NX

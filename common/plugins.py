@@ -9,29 +9,30 @@ adds through Python's standard plug-in mechanism, an entry point in its metadata
 
 after which ``formation.kind = "diamond"`` validates and flies, with no edit to this
 package.  An entry is ``"module:attribute"``, imported only when it is used, so validating
-a scenario imports no solver.  What each kind's entry must be (its protocol):
+a scenario imports no solver.  What each group's entry must be (its protocol; the types
+are the public surface's, ``quad_formation``, and docs/extending.md gives each contract):
 
-- ``quad_formation.estimators``: ``factory(scenario, x0) -> Estimator``
-  (agents/estimator.py :class:`~agents.estimator.Estimator`; x0 the prior state (6,)).
+- ``quad_formation.estimators``: ``factory(scenario, x0) -> Estimator``, x0 the prior
+  state (6,).
 - ``quad_formation.formations``: ``factory(leader, followers, *, spacing_m,
-  d_leader_follower_m, d_follower_follower_m, slots) -> Formation``
-  (common/formation.py :class:`~common.formation.FormationFactory`).
+  d_leader_follower_m, d_follower_follower_m, slots[, options]) -> Formation``
+  (:class:`~common.formation.FormationFactory`).
 - ``quad_formation.leader_methods`` and ``quad_formation.follower_methods``:
-  ``factory(problem, solver, n_dyn, least_squares) -> solve`` (agents/ocp.py
-  :class:`~agents.ocp.SolveMethod`): ``solve`` is called like CasADi's nlpsol; the
-  leader's problem is a QP, a follower's is not (its distance terms), hence two groups.
-  ``ipopt`` is every role's reference method and fallback, built by the OCP itself.
+  ``factory(problem, solver, n_dyn, least_squares) -> solve`` (a ``SolveMethod``):
+  ``solve`` is called like CasADi's nlpsol; the leader's problem is a QP, a follower's is
+  not (its distance terms), hence two groups.  ``ipopt`` is every role's reference method
+  and fallback, built by the OCP itself.
 - ``quad_formation.cost_terms``: ``factory(spec) -> term`` with ``spec`` the
-  ``[[cost.terms]]`` table (common/scenario.py :class:`~common.scenario.CostTermSpec`) and
-  ``term(trajectory, reference, dt_s) -> TermValue`` (agents/problem.py
-  :class:`~agents.problem.CostTerm`), added to every agent's OCP of its roles.
+  ``[[cost.terms]]`` table (:class:`~common.scenario.CostTermSpec`) and
+  ``term(trajectory, reference, dt_s) -> TermValue`` (a ``CostTerm``), added to every
+  agent's OCP of its roles.
 
+The built-in entries are declared the same way, in this product's own pyproject.toml.
 Instances need no registry: ``AgentController(..., estimator=...)`` takes one directly.
 """
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any
@@ -47,22 +48,39 @@ class PluginError(RuntimeError):
     """A registered entry that cannot be loaded (its package is broken)."""
 
 
+OWN_DISTRIBUTION = "quad-formation"
+"""The distribution whose entries are the built-in ones (this product's pyproject.toml)."""
+
+
 @dataclass(frozen=True)
 class Registry:
-    """The named entries of one kind of plug-in (``kind``: what a user calls it)."""
+    """The named entries of one kind of plug-in (``kind``: what a user calls it).
+
+    Every entry, built-in or not, is an entry point in ``group``: the built-in ones are
+    this product's own (its pyproject.toml), so the registry names no module of any package
+    and the layers below the agents hold without exception."""
 
     kind: str
     group: str
-    builtins: tuple[tuple[str, str | None], ...]
-    """(name, "module:attribute"); None for a name the consumer builds itself (ipopt)."""
+    builtins: tuple[str, ...]
+    """The built-in names in the order help lists them."""
+    consumer_built: tuple[str, ...] = ()
+    """Built-in names with no entry: the consumer builds them itself (ipopt)."""
+
+    def _entries(self) -> dict[str, Any]:
+        """Every entry point of the group by name, ours first where a name is taken twice."""
+        found: dict[str, Any] = {}
+        for ep in entry_points(group=self.group):
+            if ep.name not in found or _is_own(ep):
+                found[ep.name] = ep
+        return found
 
     def _installed(self) -> dict[str, Any]:
-        builtin = {name for name, _ in self.builtins}
-        return {ep.name: ep for ep in entry_points(group=self.group) if ep.name not in builtin}
+        return {name: ep for name, ep in self._entries().items() if name not in self.builtins}
 
     def names(self) -> tuple[str, ...]:
         """Every registered name: the built-in ones in their order, then installed ones sorted."""
-        return tuple(name for name, _ in self.builtins) + tuple(sorted(self._installed()))
+        return self.builtins + tuple(sorted(self._installed()))
 
     def check(self, name: str) -> None:
         """Raise :class:`UnknownPlugin` unless ``name`` is registered."""
@@ -73,7 +91,7 @@ class Registry:
     def origin(self, name: str) -> str:
         """Where ``name`` comes from: ``"built-in"``, or the installed distribution that
         registers it and its version (``"my-swarm 0.2.0"``)."""
-        if any(builtin == name for builtin, _ in self.builtins):
+        if name in self.builtins:
             return "built-in"
         entry = self._installed().get(name)
         if entry is None:
@@ -83,63 +101,37 @@ class Registry:
 
     def load(self, name: str) -> Any:
         """The entry registered as ``name`` (None for one the consumer builds itself)."""
-        for builtin, target in self.builtins:
-            if builtin == name:
-                return None if target is None else _resolve(target)
-        installed = self._installed()
-        if name not in installed:
+        if name in self.consumer_built:
+            return None
+        entry = self._entries().get(name)
+        if entry is None:
+            if name in self.builtins:
+                raise PluginError(
+                    f"built-in {self.kind} {name!r} has no entry point in group {self.group!r}: "
+                    f"the package is not installed (pip install -e . from its checkout)"
+                )
             self.check(name)
-        entry = installed[name]
         try:
             return entry.load()
         except Exception as exc:  # a third party's import error: name it, with its reason
             raise PluginError(f"{self.kind} {name!r} ({entry.value}) cannot be loaded: {exc}") from exc
 
 
-def _resolve(target: str) -> Any:
-    module, _, attribute = target.partition(":")
-    return getattr(importlib.import_module(module), attribute)
+def _is_own(entry: Any) -> bool:
+    dist = entry.dist
+    return dist is not None and dist.name.replace("_", "-").lower() == OWN_DISTRIBUTION
 
 
-ESTIMATORS = Registry(
-    "estimator",
-    GROUP_PREFIX + "estimators",
-    (
-        ("kalman", "agents.estimator:kalman_filter"),
-        ("ekf", "agents.estimator:extended_kalman_filter"),
-        ("none", "agents.estimator:identity_estimator"),
-    ),
-)
+ESTIMATORS = Registry("estimator", GROUP_PREFIX + "estimators", ("kalman", "ekf", "none"))
 FORMATIONS = Registry(
     "formation",
     GROUP_PREFIX + "formations",
-    tuple(
-        (kind, f"common.formation:{kind}_formation")
-        for kind in ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots")
-    ),
+    ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots"),
 )
 LEADER_METHODS = Registry(
-    "leader method",
-    GROUP_PREFIX + "leader_methods",
-    (
-        ("ipopt", None),
-        ("piqp", "agents.ocp:piqp_method"),
-        ("daqp", "agents.ocp:daqp_method"),
-        ("rti", "agents.ocp:rti_method"),
-    ),
-)
-COST_TERMS = Registry(
-    "cost term",
-    GROUP_PREFIX + "cost_terms",
-    (("velocity", "agents.cost_terms:velocity_term"),),
+    "leader method", GROUP_PREFIX + "leader_methods", ("ipopt", "piqp", "daqp", "rti"), ("ipopt",)
 )
 FOLLOWER_METHODS = Registry(
-    "follower method",
-    GROUP_PREFIX + "follower_methods",
-    (
-        ("ipopt", None),
-        ("sqp", "agents.ocp:sqp_method"),
-        ("gn", "agents.ocp:gn_method"),
-        ("rti", "agents.ocp:rti_method"),
-    ),
+    "follower method", GROUP_PREFIX + "follower_methods", ("ipopt", "sqp", "gn", "rti"), ("ipopt",)
 )
+COST_TERMS = Registry("cost term", GROUP_PREFIX + "cost_terms", ("velocity",))

@@ -13,7 +13,7 @@ are the implementation and may move.  Units are SI throughout: states
 
 import common  # noqa: F401  one BLAS thread per process (common/__init__.py)
 from agents.estimator import Estimate, Estimator, KalmanFilter, input_over, kalman_filter
-from agents.ocp import Solve, SolveMethod
+from agents.methods import Solve, SolveMethod
 from agents.problem import CostTerm, CostTermFactory, TermValue, Trajectory
 from common.formation import Formation, FormationFactory, from_offsets
 from common.hold import Hold

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib
 import os
-from collections.abc import Iterator
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -40,3 +42,34 @@ def paper() -> scn.Scenario:
 def nominal(paper: scn.Scenario) -> scn.Scenario:
     """The paper scenario without noise."""
     return scn.load(overrides={"noise.kind": "none"})
+
+
+InstallPlugin = Callable[[str, str, dict[str, dict[str, str]]], Path]
+
+
+@pytest.fixture
+def install_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[InstallPlugin]:
+    """``install(module, source, entries)``: a package installed beside ours for this test,
+    as pip would leave it (``module``.py and its dist-info on sys.path), registering
+    ``entries`` ({group: {name: "module:attribute"}}) through its metadata alone."""
+    modules: list[str] = []
+
+    def install(module: str, source: str, entries: dict[str, dict[str, str]]) -> Path:
+        (tmp_path / f"{module}.py").write_text(source)
+        dist = module.replace("_", "-")
+        info = tmp_path / f"{module}-0.1.dist-info"
+        info.mkdir()
+        (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
+        sections = (
+            f"[{group}]\n" + "".join(f"{name} = {target}\n" for name, target in named.items())
+            for group, named in entries.items()
+        )
+        (info / "entry_points.txt").write_text("\n".join(sections))
+        monkeypatch.syspath_prepend(str(tmp_path))
+        importlib.invalidate_caches()
+        modules.append(module)
+        return tmp_path
+
+    yield install
+    for module in modules:
+        sys.modules.pop(module, None)

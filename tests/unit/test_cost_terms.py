@@ -7,12 +7,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import agents.problem
-import common.scenario
 from agents.controller import AgentController
-from agents.problem import TermValue, Trajectory
 from common import scenario as scn
-from common.plugins import COST_TERMS, Registry
 from mission.closed_loop import run_closed_loop
 
 VELOCITY = {"cost.terms": [{"kind": "velocity", "weight": 20.0}]}
@@ -73,20 +69,24 @@ def test_the_centralised_baseline_takes_the_term() -> None:
     assert speed_error["damped"] < speed_error["plain"] - 1e-3, speed_error
 
 
-def bumpy(spec: scn.CostTermSpec):
+BUMPY = '''
+import casadi as ca
+from quad_formation import TermValue
+
+
+def bumpy(spec):
     """A term that is neither quadratic nor least squares: weight sum_k cos(y_k)."""
 
-    def term(trajectory: Trajectory, reference: ca.SX, dt_s: float) -> TermValue:
+    def term(trajectory, reference, dt_s):
         return TermValue(spec.weight * ca.sum2(ca.cos(trajectory.x[0, 1:])))
 
     return term
+'''
 
 
 @pytest.fixture
-def with_bumpy(monkeypatch):
-    registry = Registry("cost term", COST_TERMS.group, (*COST_TERMS.builtins, ("bumpy", f"{__name__}:bumpy")))
-    monkeypatch.setattr(common.scenario, "COST_TERMS", registry)
-    monkeypatch.setattr(agents.problem, "COST_TERMS", registry)
+def with_bumpy(install_plugin):
+    install_plugin("bumpy_term", BUMPY, {"quad_formation.cost_terms": {"bumpy": "bumpy_term:bumpy"}})
 
 
 @pytest.mark.parametrize(

@@ -5,8 +5,6 @@ entry point in its metadata, with no edit to ours."""
 from __future__ import annotations
 
 import argparse
-import importlib
-import sys
 import textwrap
 from pathlib import Path
 
@@ -68,21 +66,17 @@ def echo(scenario, x0):
 
 
 @pytest.fixture
-def installed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """A package installed beside ours (a module and its dist-info on sys.path), declaring
-    a formation, an estimator and one entry whose module does not exist."""
-    (tmp_path / "swarm_extras.py").write_text(textwrap.dedent(PLUGIN))
-    info = tmp_path / "swarm_extras-0.1.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: swarm-extras\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text(
-        "[quad_formation.formations]\ndiamond = swarm_extras:diamond\n\n"
-        "[quad_formation.estimators]\necho = swarm_extras:echo\nmissing = swarm_extras_gone:make\n"
+def installed(install_plugin) -> Path:
+    """A package installed beside ours declaring a formation, an estimator and one entry
+    whose module does not exist."""
+    return install_plugin(
+        "swarm_extras",
+        textwrap.dedent(PLUGIN),
+        {
+            "quad_formation.formations": {"diamond": "swarm_extras:diamond"},
+            "quad_formation.estimators": {"echo": "swarm_extras:echo", "missing": "swarm_extras_gone:make"},
+        },
     )
-    monkeypatch.syspath_prepend(str(tmp_path))
-    importlib.invalidate_caches()
-    yield tmp_path
-    sys.modules.pop("swarm_extras", None)
 
 
 def test_an_installed_package_adds_a_formation_the_scenario_flies(installed: Path) -> None:
