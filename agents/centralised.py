@@ -69,6 +69,8 @@ class CentralisedOCP:
         self._reference = scenario.reference.trajectory()
         self._build()
         self._last: dict[str, np.ndarray] | None = None
+        self._applied = {a: self._hover.copy() for a in self.ids}
+        """Each agent's input over the last step (N, N m): the cost terms' ``last_input``."""
 
     def _build(self) -> None:
         sc, n, m = self.scenario, self.n, self.model
@@ -117,7 +119,7 @@ class CentralisedOCP:
                 g_sep.append((dist + s_sep[i * n : (i + 1) * n].T - safety.separation_m).T)
         self._n_sep = s_sep.numel()
         dec = ca.veccat(*[xs[a] for a in self.ids], *[vs[a] for a in self.ids], s_sep)
-        par = ca.veccat(*[x0[a] for a in self.ids], ref)
+        par = ca.veccat(*[x0[a] for a in self.ids], ref, *[trajs[a].last_input for a in self.ids])
         solver = sc.solver
         opts = ipopt_options(
             max_iter=solver.max_iter,
@@ -200,7 +202,13 @@ class CentralisedOCP:
     def solve(self, k: int, x0: dict[str, np.ndarray]) -> JointSolve:
         """Solve step ``k`` from every agent's measured state; hover for all on failure."""
         t = (k + np.arange(self.n + 1)) * self.model.dt_s
-        p = np.concatenate([*[np.asarray(x0[a], float) for a in self.ids], self._reference.state(t).ravel()])
+        p = np.concatenate(
+            [
+                *[np.asarray(x0[a], float) for a in self.ids],
+                self._reference.state(t).ravel(),
+                *[self._applied[a] for a in self.ids],
+            ]
+        )
         guess, lam_x, lam_g = self._guess(x0, k)
         start = time.perf_counter()
         sol = self._solver(
@@ -221,6 +229,7 @@ class CentralisedOCP:
         if not ok:
             self._last = None
             hover = {a: self._hover.copy() for a in self.ids}
+            self._applied = hover
             return JointSolve(hover, {}, False, status, int(stats.get("iter_count", -1)), elapsed)
         self._last = {
             "x": z,
@@ -229,4 +238,5 @@ class CentralisedOCP:
         }
         states, inputs = self._unpack(z)
         controls = {a: inputs[a][0].copy() for a in self.ids}
+        self._applied = controls
         return JointSolve(controls, states, True, status, int(stats.get("iter_count", -1)), elapsed)

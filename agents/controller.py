@@ -289,7 +289,9 @@ class AgentController:
         if self.is_leader:
             t = (step + np.arange(self.horizon_steps + 1)) * self.dt_s
             ref = self._reference.state(t)
-            return self.ocp.solve(x, ref, disturbance=w, separation=sep, solve_by=solve_by)
+            return self.ocp.solve(
+                x, ref, disturbance=w, separation=sep, solve_by=solve_by, last_input=self._applied
+            )
         leader_plan = plans.get(self.leader)
         if leader_plan is not None:
             reference = aged(leader_plan, step, self.model).copy()
@@ -298,7 +300,14 @@ class AgentController:
             reference = hover_rollout(self.model, x, self.horizon_steps)
         nbr, weights = self.neighbour_tracks(step, plans)
         return self.ocp.solve(
-            x, reference, nbr, disturbance=w, neighbour_weights=weights, separation=sep, solve_by=solve_by
+            x,
+            reference,
+            nbr,
+            disturbance=w,
+            neighbour_weights=weights,
+            separation=sep,
+            solve_by=solve_by,
+            last_input=self._applied,
         )
 
     def neighbour_tracks(self, step: int, plans: dict[str, Plan]) -> tuple[np.ndarray, np.ndarray]:

@@ -246,7 +246,7 @@ class AgentOCP:
             g_stop = [e - s_stop, -e - s_stop]
 
         dec = ca.veccat(x, v, s, s_sep, s_stop)
-        par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb)
+        par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb, traj.last_input)
         linear = self.plan.is_linear
         # Ipopt then takes the Hessian as constant
         quadratic = shape.leader and forms <= {"quadratic"} and linear
@@ -326,14 +326,16 @@ class AgentOCP:
         neighbour_weights: np.ndarray | None = None,
         separation: HalfPlanes | None = None,
         solve_by: float | None = None,
+        last_input: np.ndarray | None = None,
     ) -> SolveResult:
         """Solve from state ``x0`` (6,) against ``reference`` (N+1, 6).
 
         ``neighbours`` (n, N+1, 2) are the neighbours' predicted positions (m), and
         ``neighbour_weights`` (n,) scale their distance terms (0 for an unknown neighbour);
         ``disturbance`` (N, 6) a known w; ``separation`` the half-planes against the other
-        agents (M, N) (None: none posed); ``solve_by`` (monotonic s) when the answer is
-        needed (:meth:`solve_problem`).  Never raises on a solver failure: the result then
+        agents (M, N) (None: none posed); ``last_input`` (2,) the input applied over the
+        step before, (N, N m) (None: hover), what a cost term may weigh; ``solve_by``
+        (monotonic s) when the answer is needed (:meth:`solve_problem`).  Never raises on a solver failure: the result then
         carries the safe control (shifted previous plan, else hover) and ``success=False``.
         """
         n, nb = self.shape.horizon_steps, self.shape.n_neighbours
@@ -355,6 +357,9 @@ class AgentOCP:
         sep = no_half_planes(no, n) if separation is None else separation
         if sep.bounds.shape != (no, n):
             raise ValueError(f"separation: expected {(no, n)} rows, got {sep.bounds.shape}")
+        last = self._hover if last_input is None else np.asarray(last_input, dtype=float)
+        if last.shape != (NU,):
+            raise ValueError(f"last_input: expected shape {(NU,)}, got {last.shape}")
         p = np.concatenate(
             [
                 x0,
@@ -364,6 +369,7 @@ class AgentOCP:
                 nbw,
                 sep.normals.reshape(-1),
                 sep.bounds.ravel(),
+                last,
             ]
         )
         guess = self._initial_guess(x0, reference)

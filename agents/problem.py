@@ -35,6 +35,12 @@ class Trajectory:
     one per interval, or one per block of intervals with move blocking."""
     u: ca.SX
     """Inputs (NU, n): thrust u1 (N) and torque u2 (N m) over [t_k, t_k+1)."""
+    last_input: ca.SX
+    """The input applied over the step before t_0 (NU,) in (N, N m): a parameter of the
+    problem, written every solve (the hover input before the first), so a term can weigh
+    the first move's change (an input-rate term)."""
+    params: QuadrotorParams
+    """The vehicle's parameters: mass (kg), inertia (kg m^2), input bounds (N, N m)."""
 
     @property
     def n(self) -> int:
@@ -52,13 +58,14 @@ def expand_moves(blocks: np.ndarray, n: int, move_block: int = 1) -> np.ndarray:
 
 
 def trajectory(name: str, n: int, params: QuadrotorParams, move_block: int = 1) -> Trajectory:
-    """Fresh symbols ``x<name>`` and ``v<name>`` for ``n`` intervals, the inputs held
+    """Fresh symbols ``x<name>``, ``v<name>`` and ``u_last<name>`` for ``n`` intervals, the inputs held
     ``move_block`` intervals at a time (move blocking: a longer window for the same number
     of free moves)."""
     x = ca.SX.sym(f"x{name}", NX, n + 1)
     v = ca.SX.sym(f"v{name}", NU, moves(n, move_block))
     held = v if move_block == 1 else ca.horzcat(*[v[:, k // move_block] for k in range(n)])
-    return Trajectory(x, v, ca.diag(ca.DM(params.input_bounds)) @ held)
+    last = ca.SX.sym(f"u_last{name}", NU)
+    return Trajectory(x, v, ca.diag(ca.DM(params.input_bounds)) @ held, last, params)
 
 
 def dynamics(traj: Trajectory, x0: ca.SX, plan: PlanModel, w: ca.SX | None = None) -> list[ca.SX]:

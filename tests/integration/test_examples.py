@@ -161,3 +161,24 @@ def test_a_plug_ins_options_fly_from_the_command_line_alike_in_sim_and_up(
         np.testing.assert_allclose(f1[[0, 2]] - a["states_leader"][0][[0, 2]], [-0.2, -0.5], atol=1e-12)
         for agent in ("leader", "f1", "f2"):
             np.testing.assert_allclose(a[f"states_{agent}"], b[f"states_{agent}"], rtol=0, atol=1e-9)
+
+
+def test_the_input_rate_term_flies_alike_in_sim_and_up_with_the_fast_methods(
+    extras: dict[str, str], tmp_path: Path
+) -> None:
+    """A quadratic term on ``last_input`` (the input applied the step before): DAQP and
+    Gauss-Newton take it, and the distributed flight equals the single-process one."""
+    rate = ["--set", 'cost.terms=[{kind = "input_rate", weight = 0.01}]']
+    fast = ["--leader-method", "daqp", "--follower-method", "gn"]
+    plain = _sim(extras, tmp_path / "plain.json", *fast)
+    alone = _sim(extras, tmp_path / "sim.json", *rate, *fast)
+    assert abs(alone["tracking_rmse_m"] - plain["tracking_rmse_m"]) > 1e-6
+    up = [sys.executable, "-m", "mission.cli", "up", *FLAGS, *rate, *fast]
+    up += ["--run", "rate", "--out", str(tmp_path / "runs"), "--quiet"]
+    done = subprocess.run(up, capture_output=True, text=True, timeout=300, env=extras)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads((tmp_path / "runs" / "rate" / "metrics.json").read_text())
+    assert doc["configuration"]["cost_terms"][0]["from"] == "swarm-extras 0.1.0"
+    assert doc["tracking_rmse_m"] == pytest.approx(alone["tracking_rmse_m"], rel=1e-9)
+    for pair, value in alone["formation_rmse_m"].items():
+        assert doc["formation_rmse_m"][pair] == pytest.approx(value, rel=1e-9)

@@ -110,3 +110,49 @@ def test_a_term_of_an_unknown_kind_names_the_registered_ones() -> None:
         scn.ScenarioError, match=r"cost\.terms\[0\]\.kind: unknown cost term 'nope'; registered: velocity"
     ):
         scn.load(overrides={"cost.terms": [{"kind": "nope"}]})
+
+
+RATE = '''
+import casadi as ca
+from quad_formation import TermValue
+
+
+def rate(spec):
+    """weight dt sum_k ||(u_k - u_k-1) / u_max||^2, u_-1 the input applied last step."""
+
+    def term(trajectory, reference, dt_s):
+        per_bound = ca.diag(1.0 / ca.DM(trajectory.params.input_bounds))
+        inputs = ca.horzcat(trajectory.last_input, trajectory.u)
+        return TermValue(spec.weight * dt_s * ca.sumsqr(per_bound @ (inputs[:, 1:] - inputs[:, :-1])))
+
+    return term
+'''
+
+
+def test_a_term_weighs_the_input_applied_last_step_alike_by_ipopt_and_daqp(install_plugin) -> None:
+    """The term's context carries the last applied input and the vehicle's parameters: a
+    heavy input-rate term holds the first torque near the one applied before, whichever it
+    was, and DAQP (the term is quadratic) solves it as Ipopt does."""
+    install_plugin("rate_term", RATE, {"quad_formation.cost_terms": {"rate": "rate_term:rate"}})
+    firsts = {}
+    for method in ("ipopt", "daqp"):
+        s = scn.load(
+            overrides={
+                "noise.kind": "none",
+                "cost.terms": [{"kind": "rate", "weight": 1e4, "roles": "leader"}],
+                "solver.leader_method": method,
+            }
+        )
+        ocp = AgentController(s, s.leader).ocp
+        n, dt = s.time.horizon_steps, s.time.dt_s
+        ref = s.reference.trajectory().state(np.arange(n + 1) * dt)
+        hover, bounds = s.vehicle.params().hover_input, s.vehicle.params().input_bounds
+        for torque in (-0.5, 0.5):
+            last = hover + np.array([0.0, torque * bounds[1]])
+            ocp.reset()
+            firsts[method, torque] = ocp.solve(s.initial_states()[s.leader], ref, last_input=last).control
+    for torque in (-0.5, 0.5):
+        held = firsts["ipopt", torque][1] / bounds[1]
+        assert abs(held - torque) < 0.05, (torque, held)
+        gap = np.abs(firsts["daqp", torque] - firsts["ipopt", torque]) / bounds
+        assert gap.max() < 1e-5, (torque, gap)

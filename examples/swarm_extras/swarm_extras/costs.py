@@ -1,4 +1,4 @@
-"""A cost term of our own: each agent's speed held near a cruise speed.
+"""Cost terms of our own: each agent's speed held near a cruise speed, and its inputs' rate.
 
 ``[[cost.terms]]`` with ``kind = "cruise_speed"``, ``weight`` w (s/m^2) and
 ``values = [v_c]`` (m/s)::
@@ -33,5 +33,23 @@ def cruise_speed(spec: CostTermSpec) -> CostTerm:
         v = trajectory.x[[VY, VZ], 1:]
         residuals = ca.sqrt(dt_s * weight) * (ca.sqrt(ca.sum1(v * v) + SPEED_EPS) - speed).T
         return TermValue(ca.sumsqr(residuals), residuals)
+
+    return term
+
+
+def input_rate(spec: CostTermSpec) -> CostTerm:
+    """Each input's change from one interval to the next, the first from the input applied
+    over the step before (``Trajectory.last_input``), as a fraction of its bound::
+
+        w dt sum_k ||(u_k - u_k-1) / u_max||^2
+
+    ``weight`` w (1/s).  Quadratic in the decision variables, so every method takes it."""
+    weight = spec.weight
+
+    def term(trajectory: Trajectory, reference: ca.SX, dt_s: float) -> TermValue:
+        per_bound = ca.diag(1.0 / ca.DM(trajectory.params.input_bounds))
+        inputs = ca.horzcat(trajectory.last_input, trajectory.u)
+        change = per_bound @ (inputs[:, 1:] - inputs[:, :-1])
+        return TermValue(weight * dt_s * ca.sumsqr(change))
 
     return term
