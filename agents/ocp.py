@@ -335,8 +335,9 @@ class AgentOCP:
         ``disturbance`` (N, 6) a known w; ``separation`` the half-planes against the other
         agents (M, N) (None: none posed); ``last_input`` (2,) the input applied over the
         step before, (N, N m) (None: hover), what a cost term may weigh; ``solve_by``
-        (monotonic s) when the answer is needed (:meth:`solve_problem`).  Never raises on a solver failure: the result then
-        carries the safe control (shifted previous plan, else hover) and ``success=False``.
+        (monotonic s) when the answer is needed (:meth:`solve_problem`).  Never raises on a
+        solver failure: the result then carries the safe control (shifted previous plan,
+        else hover) and ``success=False``.
         """
         n, nb = self.shape.horizon_steps, self.shape.n_neighbours
         x0 = np.asarray(x0, dtype=float)
