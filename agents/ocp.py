@@ -15,7 +15,11 @@ torque bound is about 2e-6 N m).  Parameters, written per solve and never rebuil
 - ``nbw`` (n,): 1 per neighbour whose plan is known, 0 to leave a missing one out;
 - ``sepn`` (M, N, 2) and ``sepb`` (M, N): the separating half-planes against the M other
   agents' plans (agents/separation.py), ``sepn[j, k] . Gamma_k + s_j >= sepb[j, k]`` with
-  one slack ``s_j >= 0`` per other agent (a decision variable, penalised exactly).
+  one slack ``s_j >= 0`` per other agent (a decision variable, penalised exactly);
+- ``u_last`` (2,): the input applied over the step before (N, N m), for cost terms.
+
+The transcription itself (symbols, cost, rows, bounds) is agents/transcription.py; this
+module builds the solvers on it and runs the receding horizon's warm starts and fallbacks.
 
 Cost (running terms integrated with dt, as the paper's integral)::
 
@@ -42,7 +46,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from agents import cost_terms as terms
 from agents import problem
 from agents.compiled import CompileError, compiled_nlpsol
 from agents.ipopt_options import ipopt_options
@@ -51,8 +54,8 @@ from agents.plan_model import PlanModel
 from agents.separation import HalfPlanes
 from agents.separation import none as no_half_planes
 from agents.solver_call import SolverCall
-from agents.terminal import STOP_STATES, stoppable_limits, terminal_weight
-from common.model import ATTITUDE, NU, NX, POSITION, DiscreteModel, QuadrotorParams
+from agents.transcription import Transcription, transcribe
+from common.model import NU, NX, DiscreteModel, QuadrotorParams
 from common.scenario import CostSpec, SafetySpec, SolverSpec
 
 STOPPED_SHORT = ("Maximum_Iterations_Exceeded", "Line_Search_Failed")
@@ -171,107 +174,50 @@ class AgentOCP:
         dist: np.ndarray,
         compile_missing: bool,
     ) -> None:
-        n, nb, no = shape.horizon_steps, shape.n_neighbours, shape.n_others
-        traj = problem.trajectory("", n, self.params, shape.move_block)
-        x, v, u = traj.x, traj.v, traj.u
-        x0 = ca.SX.sym("x0", NX)
-        ref = ca.SX.sym("ref", NX, n + 1)
-        nbr = ca.SX.sym("nbr", 2 * nb, n + 1)
-        w = ca.SX.sym("w", NX, n)
-        nbw = ca.SX.sym("nbw", nb)  # 1 for a neighbour whose plan is known, 0 to drop its term
-        dt = model.dt_s
-
-        g = problem.dynamics(traj, x0, self.plan, w)
-
-        j = terms.control(u, self._hover, cost.r_diag, dt)
-        j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
-        pos = x[list(POSITION), 1:]
-        pos_ref = ref[list(POSITION), 1:]
-        if shape.leader:
-            j += terms.tracking(pos, pos_ref, cost.q_diag, dt)
-        else:
-            j += terms.slot(pos, pos_ref, cost.slot_weight, dt)
-        j_quadratic = j
-        residuals = []  # the distance terms (a follower's) as least squares, for Gauss-Newton
-        for i in range(nb):
-            other, weight = nbr[2 * i : 2 * i + 2, 1:], cost.beta * nbw[i]
-            j += terms.distance(pos, other, dist[i], weight, dt)
-            residuals.append(terms.distance_residuals(pos, other, dist[i], weight, dt))
-        self.terminal_weight = terminal_weight(cost, model, shape.leader, nb, self.params)
+        """Transcribe the problem (agents/transcription.py), then build its solvers on it."""
+        self.method = solver.leader_method if shape.leader else solver.follower_method
+        t = transcribe(
+            model,
+            self.plan,
+            self.params,
+            cost,
+            horizon_steps=shape.horizon_steps,
+            leader=shape.leader,
+            distances_m=dist,
+            n_others=shape.n_others,
+            move_block=shape.move_block,
+            method=self.method,
+            safety=self._safety,
+        )
+        self.transcription = t
+        """The problem as its solvers see it (agents/transcription.py)."""
+        self.terminal_weight = t.terminal_weight
         """P (6, 6) of the terminal cost (agents/terminal.py)."""
-        terminal = terms.terminal(x[:, n], ref[:, n], self.terminal_weight)
-        j += terminal
-        j_quadratic += terminal
-        method = solver.leader_method if shape.leader else solver.follower_method
-        forms = set()  # of the terms from outside
-        for term in problem.extra_terms(cost.terms, shape.leader, traj, ref, dt):
-            j += term.value.value
-            kind = problem.form(term, ca.veccat(x, v), v, method)
-            forms.add(kind)
-            if kind == "quadratic":
-                j_quadratic += term.value.value
-            elif kind == "least_squares":
-                residuals.append(term.value.residuals)
-        # the soft roll bound |phi| <= roll_bound + s, s >= 0 penalised (attitude-bound scenario)
-        self._n_slack = n if cost.roll_bound_rad > 0 else 0
-        s = ca.SX.sym("s", self._n_slack)
-        g_roll = []
-        if self._n_slack:
-            j += terms.slack(s, cost.roll_slack_weight, dt)
-            phi = x[ATTITUDE[0], 1:].T
-            g_roll = [ca.vertcat(phi[k] - s[k], -phi[k] - s[k]) for k in range(n)]
-        # separation: one row per other agent and horizon step, linear in the positions
-        sepn = ca.SX.sym("sepn", 2, no * n)  # column j n + k: the normal of row (j, k + 1)
-        sepb = ca.SX.sym("sepb", no * n)
-        s_sep = ca.SX.sym("s_sep", no)
-        g_sep = []
-        if no:
-            j += terms.slack(s_sep, self._safety.penalty, 1.0)
-            for i in range(no):
-                cols = slice(i * n, (i + 1) * n)
-                g_sep.append((ca.sum1(sepn[:, cols] * pos) + s_sep[i] - sepb[cols].T).T)
-        self._n_sep = no
-        # the stoppable terminal box: |x_N - ref_N| <= limit + s on (vy, vz, phi, phi'),
-        # s >= 0 penalised exactly (agents/terminal.py)
-        limits = stoppable_limits(cost, model, self.params, shape.leader, nb)
-        self.stop_limits = limits
+        self.stop_limits = t.stop_limits
         """The stoppable terminal box's half-widths on (vy m/s, vz m/s, phi rad, phi' rad/s),
         or None (agents/terminal.py)."""
-        self._n_stop = 0 if limits is None else len(STOP_STATES)
-        s_stop = ca.SX.sym("s_stop", self._n_stop)
-        g_stop = []
-        if self._n_stop:
-            e = x[list(STOP_STATES), n] - ref[list(STOP_STATES), n]
-            j += terms.slack(s_stop, cost.terminal_stop_weight, 1.0)
-            g_stop = [e - s_stop, -e - s_stop]
+        self.problem_dict = t.problem
+        """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
+        self.least_squares = t.least_squares
+        """``f`` split as ``quadratic + sumsqr(residuals)``, or None (agents/transcription.py)."""
+        self._n_slack, self._n_sep, self._n_stop = t.n_roll, t.n_sep, t.n_stop
+        self._n_dyn, self._n_dec, self._n_g, self._n_par = t.n_dyn, t.n_dec, t.n_g, t.n_par
+        self._lbx, self._ubx, self._lbg, self._ubg = t.lbx, t.ubx, t.lbg, t.ubg
+        self._build_solvers(t, solver, compile_missing)
 
-        dec = ca.veccat(x, v, s, s_sep, s_stop)
-        par = ca.veccat(x0, ref, nbr, w, nbw, sepn, sepb, traj.last_input)
-        linear = self.plan.is_linear
-        # Ipopt then takes the Hessian as constant
-        quadratic = shape.leader and forms <= {"quadratic"} and linear
+    def _build_solvers(self, t: Transcription, solver: SolverSpec, compile_missing: bool) -> None:
+        """Ipopt warm (compiled where asked), Ipopt cold and the fast method, on ``t``."""
         opts = ipopt_options(
-            linear_constraints=linear,
+            linear_constraints=self.plan.is_linear,
             max_iter=solver.max_iter,
             tol=solver.tol,
             max_wall_time_s=solver.max_wall_time_s,
             linear_solver=solver.linear_solver,
-            quadratic=quadratic,
+            quadratic=t.quadratic,
             warm_start=self._warm,
         )
         self.ipopt_options = opts
-        self.problem_dict = {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_roll, *g_sep, *g_stop)}
-        """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
-        if no:
-            j_quadratic += terms.slack(s_sep, self._safety.penalty, 1.0)
-        if self._n_stop:
-            j_quadratic += terms.slack(s_stop, cost.terminal_stop_weight, 1.0)
-        self.least_squares = (
-            None if "general" in forms else {"quadratic": j_quadratic, "residuals": ca.vertcat(*residuals)}
-        )
-        """``f`` split as ``quadratic + sumsqr(residuals)`` (without a soft roll bound's slack,
-        with the separation's); None when a term from outside has no such form."""
-        nlp = ca.nlpsol("ocp", "ipopt", self.problem_dict, opts)
+        nlp = ca.nlpsol("ocp", "ipopt", t.problem, opts)
         if solver.compiled:
             try:
                 nlp = compiled_nlpsol(nlp, opts, compile_missing=compile_missing)
@@ -279,41 +225,14 @@ class AgentOCP:
                 logging.getLogger(__name__).warning("%s; solving on CasADi's VM instead", exc)
         self._call = SolverCall(nlp)
         cold = {**opts, "ipopt": {**opts["ipopt"], "max_iter": solver.cold_max_iter}}
-        self._cold_call = SolverCall(ca.nlpsol("ocp_cold", "ipopt", self.problem_dict, cold))
+        self._cold_call = SolverCall(ca.nlpsol("ocp_cold", "ipopt", t.problem, cold))
         """Ipopt with ``solver.cold_max_iter``: for a solve with no shifted plan to start from."""
-        self.method = method
         self._fast = (
             None
             if self.method == "ipopt"
             else fast_solver(
-                self.method, self.problem_dict, solver, NX * (n + 1), self.least_squares, leader=shape.leader
+                self.method, t.problem, solver, t.n_dyn, t.least_squares, leader=self.shape.leader
             )
-        )
-        self._n_dec = dec.numel()
-        self._n_dyn = NX * (n + 1)
-        ns_stop = self._n_stop
-        self._n_g = self._n_dyn + 2 * self._n_slack + no * n + 2 * ns_stop
-        self._n_par = par.numel()
-        lbv, ubv = problem.scaled_input_bounds(shape.moves)
-        inf = np.full(NX * (n + 1), np.inf)
-        n_soft = self._n_slack + no + ns_stop
-        self._lbx = np.concatenate([-inf, lbv, np.zeros(n_soft)])
-        self._ubx = np.concatenate([inf, ubv, np.full(n_soft, np.inf)])
-        self._lbg = np.concatenate(
-            [
-                np.zeros(self._n_dyn),
-                np.full(2 * self._n_slack, -np.inf),
-                np.zeros(no * n),
-                np.full(2 * ns_stop, -np.inf),
-            ]
-        )
-        self._ubg = np.concatenate(
-            [
-                np.zeros(self._n_dyn),
-                np.full(2 * self._n_slack, cost.roll_bound_rad),
-                np.full(no * n, np.inf),
-                np.tile(limits, 2) if ns_stop else np.zeros(0),
-            ]
         )
 
     # -- solving ------------------------------------------------------------------------
