@@ -34,6 +34,7 @@ import numpy as np
 from common.timing import timing_summary
 from mission.launcher import free_port
 from runtime import wire
+from runtime.blas import single_threaded_blas
 from runtime.bus import BusConfig, Keys, direct, endpoint, open_session
 from runtime.pki import Credentials, make_pki
 
@@ -161,6 +162,7 @@ def measure(rounds: int, period_ms: float) -> dict:
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

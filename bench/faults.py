@@ -15,11 +15,13 @@ from pathlib import Path
 
 from common import scenario as scn
 from mission.launcher import run_mission
+from runtime.blas import single_threaded_blas
 
 LOSSES = (0.0, 0.05, 0.1, 0.2, 0.4)
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

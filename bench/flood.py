@@ -30,6 +30,7 @@ from pathlib import Path
 
 from common import scenario as scn
 from mission.launcher import ProcessSpec, run_mission
+from runtime.blas import single_threaded_blas
 from runtime.bus import endpoint
 from runtime.pki import make_pki, session_id
 
@@ -75,6 +76,7 @@ def _variants(text: str) -> tuple[str, ...]:
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

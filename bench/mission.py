@@ -25,11 +25,13 @@ from pathlib import Path
 from common import scenario as scn
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from mission.launcher import run_mission
+from runtime.blas import single_threaded_blas
 from runtime.lifecycle import CpuMeter
 from runtime.pki import make_pki
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from common import scenario as scn
 from lab.netlab import available
+from runtime.blas import single_threaded_blas
 
 
 def unhurried(directory: Path) -> Path:
@@ -58,6 +59,7 @@ def fly(
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

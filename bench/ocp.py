@@ -39,6 +39,7 @@ from common import scenario as scn
 from common.model import NU, NX
 from common.scenario_cli import add_set_argument
 from mission.closed_loop import run_closed_loop
+from runtime.blas import single_threaded_blas
 
 ROWS = [
     {"start": "warm", "noise": "none"},
@@ -52,6 +53,7 @@ ROWS = [
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -32,6 +32,7 @@ from common import scenario as scn
 from common.model import PHI, POSITION
 from common.scenario_cli import setting
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from runtime.blas import single_threaded_blas
 from runtime.history import steps_arg
 
 SCENARIOS = {
@@ -205,6 +206,7 @@ def save_figure(fig: Any, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

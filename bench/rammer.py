@@ -32,6 +32,7 @@ from common import scenario as scn
 from common.model import PHI, POSITION, VY, VZ
 from common.scenario_cli import add_set_argument
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from runtime.blas import single_threaded_blas
 from runtime.history import steps_arg
 
 RAMMER, TARGET = "f2", "f1"
@@ -85,6 +86,7 @@ def fly(
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -21,6 +21,7 @@ from pathlib import Path
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.launcher import ProcessSpec, run_mission
+from runtime.blas import single_threaded_blas
 from runtime.pki import make_pki
 
 BUSY_LOOP = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass"
@@ -48,6 +49,7 @@ def _row(doc: dict, busy: bool, run: int) -> dict:
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -38,6 +38,7 @@ from common.model import PHI, POSITION, VY, VZ, Y, Z
 from common.scenario_cli import add_set_argument
 from mission.closed_loop import run_closed_loop
 from recorder.metrics import distance_errors, pair_name
+from runtime.blas import single_threaded_blas
 
 WITHIN_M = 0.05
 """An agent is back in its place once its error stays under this (m)."""
@@ -90,6 +91,7 @@ def fly_displaced(
 
 
 def main(argv: list[str] | None = None) -> int:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", type=Path, default=scn.DEFAULT_SCENARIO, help="scenario TOML file")
     parser.add_argument("--agent", default="f1", help="who starts off its place (default f1)")

@@ -42,6 +42,7 @@ from common.model import POSITION
 from common.scenario_cli import setting, setting_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import run_mission
+from runtime.blas import single_threaded_blas
 from runtime.history import steps_arg
 
 SCENARIOS = {
@@ -205,6 +206,7 @@ def draw(rows: list[dict[str, Any]], separation_m: float, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

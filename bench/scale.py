@@ -37,6 +37,7 @@ from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.closed_loop import closed_loop_metrics, run_centralised, run_closed_loop
 from mission.launcher import run_mission
+from runtime.blas import single_threaded_blas
 from runtime.lifecycle import CpuMeter
 
 CORES = os.cpu_count() or 1
@@ -228,6 +229,7 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

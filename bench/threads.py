@@ -30,6 +30,7 @@ from common import scenario as scn
 from common.plugins import FOLLOWER_METHODS, LEADER_METHODS
 from common.scenario_cli import agent_ids
 from mission.launcher import run_mission
+from runtime.blas import single_threaded_blas
 from runtime.pki import make_pki
 
 TICKS_S = os.sysconf("SC_CLK_TCK")
@@ -156,6 +157,7 @@ def measure(
 
 
 def main() -> None:
+    single_threaded_blas()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -33,6 +33,7 @@ from mission.progress import Progress
 from mission.progress import subscribe as subscribe_progress
 from recorder.flight_log import holds_flight
 from recorder.tables import paper_table, rmse_table
+from runtime.blas import single_threaded_blas
 from runtime.bus import (
     DEFAULT_PORT,
     BusConfig,
@@ -403,6 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    single_threaded_blas()
     if args.command == "router" and not args.listen:
         args.listen = [endpoint("127.0.0.1", DEFAULT_PORT, secure=not args.insecure)]
     try:

@@ -23,6 +23,7 @@ from common import scenario as scn
 from common.errors import USAGE_EXIT, SetupError
 from common.scenario_cli import overrides_from_args
 from runtime import wire
+from runtime.blas import single_threaded_blas
 from runtime.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
 from runtime.history import SentHistory
 from runtime.lifecycle import ignore_stop_signals, setup_logging, stop_on_signals
@@ -80,6 +81,7 @@ def process_main(
     ``identity(args)`` (its certificate's name and its log label); flags that do not make a
     valid config, or a missing certificate, are one line and exit 2."""
     args = parser.parse_args(argv)
+    single_threaded_blas()
 
     def start() -> int:
         name = identity(args)

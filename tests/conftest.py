@@ -11,6 +11,9 @@ from pathlib import Path
 import pytest
 
 from common import scenario as scn
+from runtime.blas import single_threaded_blas
+
+single_threaded_blas()  # as every entry point of the product does: the tests' answers are theirs
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -1,0 +1,34 @@
+"""BLAS threads (runtime/blas.py): set by the entry points, never by an import."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+PROBE = """
+import json, os
+import numpy
+from threadpoolctl import threadpool_info
+import agents.estimator, agents.ocp, quad_formation
+
+def seen():
+    threads = [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+    return {"env": os.environ.get("OPENBLAS_NUM_THREADS"), "threads": threads}
+
+before = seen()
+from runtime.blas import single_threaded_blas
+single_threaded_blas()
+print(json.dumps({"before": before, "after": seen()}))
+"""
+
+
+def test_importing_the_product_leaves_blas_alone_and_the_entry_points_call_sets_one_thread() -> None:
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    done = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(done.stdout)
+    assert seen["before"]["env"] is None  # an import changes nothing
+    assert seen["after"]["env"] == "1"
+    assert seen["after"]["threads"] and set(seen["after"]["threads"]) == {1}
