@@ -133,8 +133,10 @@ def best_admissible(
 
 @dataclass
 class ClaimBook:
-    """The claims to lead and the vacancy votes alive (their tokens), and the live claims
-    a view has ignored (each counted once).  Not thread-safe: its owner's lock guards it."""
+    """The claims to lead and the vacancy votes alive (their tokens), and the claims a view
+    has ignored over the flight (each counted once, even when its token goes and comes
+    back: a session that reconnects declares its tokens again).  Not thread-safe: its
+    owner's lock guards it."""
 
     succession: tuple[str, ...]
     live: set[Claim] = field(default_factory=set)
@@ -147,7 +149,6 @@ class ClaimBook:
             self.live.add(claim)
             return True
         self.live.discard(claim)
-        self.ignored.discard(claim)
         return False
 
     def vote_changed(self, vote: Vote, alive: bool, current: Claim) -> list[Claim]:
@@ -161,7 +162,7 @@ class ClaimBook:
         return sorted(self.live - {current}, key=rank, reverse=True)
 
     def ignore(self, claim: Claim) -> bool:
-        """Note ``claim`` ignored; True the first time while its token lives."""
+        """Note ``claim`` ignored; True the first time in the flight."""
         if claim in self.ignored:
             return False
         self.ignored.add(claim)

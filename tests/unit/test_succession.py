@@ -144,3 +144,18 @@ def test_a_throttled_warning_is_written_once_an_interval_with_the_count_held_bac
     # at 0, 5, ... 25 s; each after the first tells the 499 held back since the one before
     assert written == [0, 499, 499, 499, 499, 499]
     assert throttle.due("f1") == 0  # another source has its own interval
+
+
+def test_a_claim_ignored_is_counted_once_in_the_flight_even_when_its_token_comes_back() -> None:
+    """A session that reconnects declares its tokens again (seen under load: an attacker's
+    3000 claims counted 6000 times); the book still ignores each claim once."""
+    from runtime.succession import Claim, ClaimBook
+
+    book = ClaimBook(("leader", "f1", "f2"))
+    claim = Claim(4, "f2")
+    assert book.claim_changed(claim, True) and book.ignore(claim)
+    assert not book.ignore(claim)
+    book.claim_changed(claim, False)
+    assert book.claim_changed(claim, True)
+    assert not book.ignore(claim)
+    assert claim in book.live
