@@ -33,6 +33,8 @@ Instances need no registry: ``AgentController(..., estimator=...)`` takes one di
 
 from __future__ import annotations
 
+import functools
+import sys
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any
@@ -69,11 +71,7 @@ class Registry:
 
     def _entries(self) -> dict[str, Any]:
         """Every entry point of the group by name, ours first where a name is taken twice."""
-        found: dict[str, Any] = {}
-        for ep in entry_points(group=self.group):
-            if ep.name not in found or _is_own(ep):
-                found[ep.name] = ep
-        return found
+        return _group_entries(self.group, tuple(sys.path))
 
     def _installed(self) -> dict[str, Any]:
         return {name: ep for name, ep in self._entries().items() if name not in self.builtins}
@@ -115,6 +113,18 @@ class Registry:
             return entry.load()
         except Exception as exc:  # a third party's import error: name it, with its reason
             raise PluginError(f"{self.kind} {name!r} ({entry.value}) cannot be loaded: {exc}") from exc
+
+
+@functools.lru_cache(maxsize=64)
+def _group_entries(group: str, path: tuple[str, ...]) -> dict[str, Any]:
+    """The group's entry points as installed on ``path`` (sys.path): reading every
+    distribution's metadata costs about a millisecond, and the formation is looked up at
+    every step of a flight's metrics, so it is read once per path."""
+    found: dict[str, Any] = {}
+    for ep in entry_points(group=group):
+        if ep.name not in found or _is_own(ep):
+            found[ep.name] = ep
+    return found
 
 
 def _is_own(entry: Any) -> bool:
