@@ -78,6 +78,12 @@ class AgentController:
         self._others = (
             tuple(a for a in scenario.agents.ids if a != agent_id) if scenario.safety.enabled else ()
         )
+        self._agent_rows = min(len(self._others), scenario.safety.nearest_others)
+        """Other agents whose separation rows a solve carries (``safety.nearest_others``)."""
+        self.separation_dropped = 0
+        """Others with a posed separation row left out of a solve (beyond the budget), summed."""
+        self.nearest_dropped_m = float("inf")
+        """The least predicted distance (m) of an other left out of a solve, over the flight."""
         self.role = self._role_under(scenario.leader, scenario.formation_order(0.0))
         for change in scenario.formation.changes:  # built now, never in flight
             self._role_under(scenario.leader, change.order)
@@ -106,7 +112,7 @@ class AgentController:
             at = next((c.at_s for c in self.scenario.formation.changes if c.order == order), 0.0)
             geometry = self.scenario.formation_geometry(leader, at)
             neighbours = {} if leader == self.agent else geometry.neighbours(self.agent)
-            rows = len(self._others) + len(self.scenario.safety.obstacles)
+            rows = self._agent_rows + len(self.scenario.safety.obstacles)
             shape = OcpShape(
                 self.horizon_steps,
                 len(neighbours),
@@ -412,6 +418,10 @@ class AgentController:
                 np.where(known[:, None, None], sep.normals, 0.0),
                 np.where(known[:, None], sep.bounds, separation.INACTIVE_BOUND_M),
             )
+        kept = separation.nearest(sep, own[rows][:, pos], others, self._agent_rows)
+        self.separation_dropped += kept.dropped
+        self.nearest_dropped_m = min(self.nearest_dropped_m, kept.nearest_dropped_m)
+        sep = kept.planes
         # obstacles: everyone gives way to them, tightened by its own estimate's sigma
         walls = separation.obstacle_half_planes(
             own[rows][:, pos], own_sigma, safety, safety.confidence_sigmas

@@ -407,6 +407,8 @@ class AgentProcess:
             fast_capped=self.ctl.fast_capped,
             rejected=self.rejects.counts(),
             sent=self.sent.snapshot(),
+            separation_dropped=self.ctl.separation_dropped,
+            nearest_dropped_m=self.ctl.nearest_dropped_m,
         )
 
 
@@ -434,6 +436,10 @@ class AgentStats:
     """Fast solves stopped short of convergence and flown, Ipopt too slow for the tick."""
     rejected: dict[str, int]
     sent: dict[str, int]
+    separation_dropped: int = 0
+    """Others with a posed separation row left out of a solve (``safety.nearest_others``)."""
+    nearest_dropped_m: float = float("inf")
+    """The least predicted distance (m) of an other left out of a solve."""
 
     @property
     def fast_failures(self) -> int:
@@ -447,5 +453,7 @@ class AgentStats:
             f"{self.lost} messages lost, {self.fast_failures} fast-method solves taken over by Ipopt"
             f"{f' {self.fast_failure_statuses}' if self.fast_failure_statuses else ''}, "
             f"{self.fast_capped} flown short of convergence (Ipopt too slow for the tick), "
-            f"rejected {self.rejected or 'none'}, sent {self.sent}"
+            f"rejected {self.rejected or 'none'}, sent {self.sent}, "
+            f"{self.separation_dropped} separation rows beyond the nearest left out"
+            f"{f' (nearest {self.nearest_dropped_m:.2f} m)' if self.separation_dropped else ''}"
         )

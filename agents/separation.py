@@ -113,6 +113,42 @@ def half_planes(
     return _planes(own, others, radius, safety)
 
 
+@dataclass(frozen=True)
+class Nearest:
+    """The separation rows kept within a budget (:func:`nearest`)."""
+
+    planes: HalfPlanes
+    """(K, N): the kept others' rows in their order among the M, then inactive ones."""
+    kept: np.ndarray
+    """Which of the M others each of the first rows is (indices, ascending)."""
+    dropped: int
+    """Others with a posed row left out."""
+    nearest_dropped_m: float
+    """The least predicted distance (m) over the horizon of those left out (inf: none)."""
+
+
+def nearest(planes: HalfPlanes, own: np.ndarray, others: np.ndarray, budget: int) -> Nearest:
+    """The rows of at most ``budget`` of the M others: of those with a posed row, the ones
+    nearest ``own`` plan (N, 2) over the horizon (``others`` (M, N, 2), m), kept in their
+    order (a row's warm start stays with its agent while the set holds); padded to
+    ``budget`` rows with inactive ones.  With M <= ``budget`` the rows are ``planes``
+    itself."""
+    m, n = planes.bounds.shape
+    if m <= budget:
+        return Nearest(planes, np.arange(m), 0, float("inf"))
+    posed = np.any(planes.normals != 0.0, axis=(1, 2))
+    closest = np.min(np.linalg.norm(own[None] - others, axis=-1), axis=1)  # (M,)
+    key = np.where(posed, closest, np.inf)
+    ranked = np.argsort(key, kind="stable")
+    kept = np.sort(ranked[:budget][posed[ranked[:budget]]])
+    left = np.setdiff1d(np.flatnonzero(posed), kept)
+    pad = none(budget - kept.size, n)
+    rows = HalfPlanes(
+        np.concatenate([planes.normals[kept], pad.normals]), np.concatenate([planes.bounds[kept], pad.bounds])
+    )
+    return Nearest(rows, kept, int(left.size), float(closest[left].min()) if left.size else float("inf"))
+
+
 def obstacle_half_planes(
     own: np.ndarray, own_sigma_m: float, safety: SafetySpec, confidence_sigmas: float
 ) -> HalfPlanes:

@@ -627,6 +627,10 @@ class SafetySpec:
     activation_m: float = 0.5
     """A horizon step's half-plane is posed only where the predicted distance comes within
     this much of the tightened separation (m); farther ones are left out (on demand)."""
+    nearest_others: int = 8
+    """The most other agents an OCP carries separation rows for: those with a posed row,
+    the nearest over the horizon first; the rest are left out of that solve and counted
+    (the problem's size is then independent of the swarm's).  Obstacles come on top."""
     penalty: float = 100.0
     """Weight of the exact penalty on the separation's slack s >= 0: w (s + s^2), per other
     agent (1/m, 1/m^2); large enough that a feasible problem's optimum keeps the constraint."""
@@ -684,7 +688,7 @@ class SafetySpec:
         _require(
             path,
             self,
-            positive=("penalty", "suspect_after", "relative_gain"),
+            positive=("penalty", "suspect_after", "relative_gain", "nearest_others"),
             non_negative=(
                 "separation_m",
                 "confidence_sigmas",

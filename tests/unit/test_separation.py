@@ -274,3 +274,26 @@ def test_by_default_only_the_leader_has_priority_and_the_followers_are_alike() -
 def test_an_inner_distance_beyond_the_separation_is_refused_naming_the_field() -> None:
     with pytest.raises(scn.ScenarioError, match=r"safety\.inner_m"):
         scn.load(overrides={"safety.right_of_way": True, "safety.inner_m": 0.5})
+
+
+def test_the_nearest_others_are_kept_in_their_order_and_the_rest_counted() -> None:
+    """Of five others, three posed (two far off, no row): a budget of two keeps the two
+    nearest posed, in their order among the five, and counts the third; a budget of five or
+    more keeps the rows as they are."""
+    n = 4
+    own = np.zeros((n, 2))
+    dist = np.array([0.6, 3.0, 0.4, 0.5, 4.0])  # m; separation 0.3 + activation 0.5 poses 0, 2, 3
+    others = np.stack([np.tile([0.0, d], (n, 1)) for d in dist])
+    spec = scn.SafetySpec(confidence_sigmas=0.0)
+    planes = separation.half_planes(own, others, np.zeros(5), 0.0, spec)
+    posed = np.any(planes.normals != 0.0, axis=(1, 2))
+    assert posed.tolist() == [True, False, True, True, False]
+    kept = separation.nearest(planes, own, others, 2)
+    assert kept.kept.tolist() == [2, 3]
+    assert kept.dropped == 1 and kept.nearest_dropped_m == pytest.approx(0.6)
+    np.testing.assert_array_equal(kept.planes.bounds, planes.bounds[[2, 3]])
+    padded = separation.nearest(planes, own, others, 4)
+    assert padded.kept.tolist() == [0, 2, 3] and padded.dropped == 0
+    assert padded.planes.bounds.shape == (4, n) and np.all(padded.planes.normals[3] == 0.0)
+    whole = separation.nearest(planes, own, others, 5)
+    assert whole.planes is planes and whole.dropped == 0
