@@ -19,6 +19,7 @@ from agents import separation
 from agents.estimator import Estimate, Estimator, build_estimator
 from agents.ocp import AgentOCP, OcpShape, SolveResult
 from agents.plan_model import plan_model
+from agents.reach import Reach
 from common.hold import Hold
 from common.model import POSITION, hover_rollout
 from common.plan import Plan, aged, prior_plan
@@ -78,6 +79,10 @@ class AgentController:
         self._others = (
             tuple(a for a in scenario.agents.ids if a != agent_id) if scenario.safety.enabled else ()
         )
+        start = {a: x[list(POSITION)] for a, x in scenario.initial_states().items()}
+        reach_m = scenario.safety.reach_m if scenario.sensors.relative_range_m > 0 else 0.0
+        self.reach = Reach(self._others, reach_m, start, start[agent_id])
+        """The other agents followed: read near by the relative sensor (agents/reach.py)."""
         self._agent_rows = min(len(self._others), scenario.safety.nearest_others)
         """Other agents whose separation rows a solve carries (``safety.nearest_others``)."""
         self.separation_dropped = 0
@@ -188,11 +193,11 @@ class AgentController:
     @property
     def plan_sources(self) -> tuple[str, ...]:
         """Agents whose plans this controller needs: its neighbours, for a follower the
-        leader, and with separation every other agent."""
+        leader, and with separation every other agent it follows (:attr:`reach`)."""
         needed = list(self.neighbours)
         if not self.is_leader and self.leader not in needed:
             needed.append(self.leader)
-        needed += [a for a in self._others if a not in needed]
+        needed += [a for a in self.reach.followed() if a not in needed]
         return tuple(needed)
 
     def warm_up(self) -> None:
@@ -227,6 +232,7 @@ class AgentController:
         it reads at ``step`` (checked against their plans when the step is solved);
         ``flown`` False: the plant says it did not have the last control by its tick."""
         self._relative = dict(relative or {})
+        self.reach.update(step, {a: float(r[0]) for a, r in self._relative.items()})
         if self._observed_step is None and step > 0:
             self.estimator.restart(reading)  # joining in flight: no prior but the reading
         gap = 1 if self._observed_step is None else step - self._observed_step
@@ -353,16 +359,15 @@ class AgentController:
         if not self._others and not safety.obstacles:
             return None
         own_sigma = self.position_sigma_m
+        usable = self.reach.usable(step)
         predicted = {
             a: aged(p, step, self.model)
-            for a, p in self._last_plans.items()
-            if a in self._others and p.step <= step
+            for a in usable
+            if (p := self._last_plans.get(a)) is not None and p.step <= step
         }
         stale = {a: self._aged_sigma(self._last_plans[a], step) for a in predicted}
         silent = {
-            a
-            for a in self._others
-            if a not in predicted or separation.is_silent(self._last_plans[a].step, step)
+            a for a in usable if a not in predicted or separation.is_silent(self._last_plans[a].step, step)
         }
         # only what an agent says now is checked: a silent one (a wreck) claims nothing
         self.new_suspects += self.watch.update(
@@ -378,6 +383,8 @@ class AgentController:
         sigma = np.zeros((len(self._others), self.horizon_steps))
         known = np.zeros(len(self._others), dtype=bool)
         for i, a in enumerate(self._others):
+            if a not in usable:
+                continue  # out of reach: nothing to keep clear of
             believed = a not in suspects and a not in silent
             held = None if believed else self.watch.sensed(a, step, self.horizon_steps + 1)
             correction = self.watch.offset(a)

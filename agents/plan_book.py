@@ -36,6 +36,13 @@ class PlanBook:
                 self._solved.setdefault(msg.agent, {})[msg.step] = msg
             self._cond.notify_all()
 
+    def forget(self, source: str) -> None:
+        """Drop every plan of ``source`` (no longer followed: one kept would be flown stale
+        when it is followed again)."""
+        with self._cond:
+            self._solved.pop(source, None)
+            self._prior.pop(source, None)
+
     def wake(self) -> None:
         """Something the loop waits on besides plans changed (a measurement, a departure)."""
         with self._cond:

@@ -27,6 +27,7 @@ from agents.plan_book import KEEP_STEPS, PlanBook
 from agents.step_budget import StepBudget
 from common.plan import Plan
 from runtime import wire
+from runtime.bus import direct
 from runtime.counters import Counters
 from runtime.history import SentHistory
 from runtime.lifecycle import CpuMeter
@@ -119,6 +120,8 @@ class AgentProcess:
         # handover adds subscriptions, and a source heard since step s is waited for from
         # step s + 2 on, when its step s plan is sure to have been sent after we subscribed.
         self._heard_since: dict[str, int] = {}
+        self._plan_subs: dict[str, zenoh.Subscriber] = {}
+        ctx.on_close(self._close_plan_subscriptions)
         self.counts = Counters()
         """steps, fallbacks, stale_plans, plans_asked, plans_recovered (Zenoh's threads too)."""
         self.cpu = CpuMeter()
@@ -293,11 +296,25 @@ class AgentProcess:
         self._listen_to_plans(step)
 
     def _listen_to_plans(self, step: int) -> None:
-        """Subscribe to the plans of the sources not yet heard (kept for the whole flight)."""
-        for src in self.ctl.plan_sources:
+        """Subscribe to the plans of the sources not yet heard, and let go of those no
+        longer needed (an agent gone out of reach, agents/reach.py: Zenoh then stops
+        sending us its plans)."""
+        sources = self.ctl.plan_sources
+        for src in sources:
             if src not in self._heard_since:
-                self.ctx.subscribe(self.ctx.keys.of(wire.PlanBroadcast, src), self._on_plan)
+                key = self.ctx.keys.of(wire.PlanBroadcast, src)
+                self._plan_subs[src] = self.ctx.session.declare_subscriber(key, direct(self._on_plan))
                 self._heard_since[src] = step
+        for src in [s for s in self._plan_subs if s not in sources]:
+            self._plan_subs.pop(src).undeclare()
+            del self._heard_since[src]
+            self.book.forget(src)
+            self.counts.add("sources_let_go")
+
+    def _close_plan_subscriptions(self) -> None:
+        for sub in self._plan_subs.values():
+            sub.undeclare()
+        self._plan_subs.clear()
 
     def _awaited(self, source: str, step: int) -> bool:
         """Whether the loop waits for ``source``'s plan at ``step``: live, heard long enough,

@@ -627,6 +627,13 @@ class SafetySpec:
     activation_m: float = 0.5
     """A horizon step's half-plane is posed only where the predicted distance comes within
     this much of the tightened separation (m); farther ones are left out (on demand)."""
+    reach_m: float = 2.0
+    """An other agent is followed (its plans subscribed to, decoded, checked and kept clear
+    of) once the relative sensor reads it within this range (m), from two steps later (its
+    plans then sure to come), until it reads it ``REACH_RELEASE`` times as far or not at all;
+    those within it at the start are followed from the start.  0, or no relative sensor
+    (``sensors.relative_range_m = 0``): every other agent, always.  Beyond the relative
+    sensor's range no agent is read, so the smaller of the two rules."""
     nearest_others: int = 8
     """The most other agents an OCP carries separation rows for: those with a posed row,
     the nearest over the horizon first; the rest are left out of that solve and counted
@@ -695,6 +702,7 @@ class SafetySpec:
                 "leader_confidence_sigmas",
                 "yield_confidence_sigmas",
                 "activation_m",
+                "reach_m",
                 "silent_growth_m_s",
                 "track_growth_m_s",
                 "silent_sigma_max_m",
