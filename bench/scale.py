@@ -1,9 +1,11 @@
 """How the scheme scales with the number of agents: distributed over Zenoh (one OS process
 per agent, lockstep) against the centralised baseline (one joint OCP, one process).
 
-For N = 3, 5, 10, 20, 30 in a wedge: time per step (median, p95), real-time factor, per-agent
-solve time, bus overhead, CPU per step of each process (from their logs), leader and
-formation RMSE; plus "sequential" rows, the same agents' solves one after another in one
+For N = 3, 5, 10, 20, 30, 50 in a wedge: time per step (median, p95), real-time factor,
+per-agent solve time, bus overhead, CPU per step of each process (from their own logs: the
+followers' median and max, the leader's, the plant's, the logger's), the steps scored and
+the least separation, leader and formation RMSE (the joint baseline up to
+``--centralised-up-to``, 30); plus "sequential" rows, the same agents' solves one after another in one
 process, which show each agent's own solve time without N processes sharing the cores
 (their sum over the core count is the distributed scheme's floor on this machine, and
 their per-step maximum a deployment's critical solve, one computer per vehicle: the
@@ -16,7 +18,8 @@ processes that each have a core (bench/exchange.py, at the mission's dt); beside
 labelled, the bus overhead of the smallest distributed mission, where every process
 shares this machine's two cores.
 Prints one JSON document and draws ``docs/scale.png``.
-Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20] [--exchange-rounds 400]``.
+Run: ``.venv/bin/python -m bench.scale [--duration 10] [--sizes 3 5 10 20 50] [--exchange-rounds 400]
+[--leader-method daqp --follower-method gn]``.
 """
 
 from __future__ import annotations
@@ -80,14 +83,25 @@ def distributed(n: int, duration: float, tmp: Path, methods: dict[str, str] | No
         "bus_overhead_ms": doc["bus_overhead_ms"],
         "tracking_rmse_m": doc["tracking_rmse_m"],
         "formation_rmse_max_m": max(doc["formation_rmse_m"].values()),
+        "steps_scored": doc.get("steps_completed"),
+        "steps": sc.time.steps,
+        "min_separation_m": doc.get("min_separation_m"),
         "startup_s": total - doc["wall_s"],
         "cpu_ms_per_step": {
             "agent_mean": float(np.mean(agents_cpu)) if agents_cpu else None,
+            "follower_median": _median_of([cpu.get(f) for f in sc.followers]),
+            "follower_max": max((v for f in sc.followers if (v := cpu.get(f)) is not None), default=None),
+            "leader": cpu.get(sc.leader),
             "plant": cpu.get("plant"),
             "logger": cpu.get("logger"),
             "all_processes": float(sum(v for v in cpu.values() if v is not None)),
         },
     }
+
+
+def _median_of(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
 
 
 def repeated(n: int, duration: float, tmp: Path, times: int, methods: dict[str, str] | None = None) -> dict:
@@ -234,7 +248,14 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--duration", type=float, default=10.0, help="mission length (s)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20, 30])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20, 30, 50])
+    parser.add_argument(
+        "--centralised-up-to",
+        type=int,
+        default=30,
+        help="the largest N the joint baseline (and the deployment block) is solved for: "
+        "beyond it one joint Ipopt solve takes seconds a step",
+    )
     parser.add_argument("--plot", default="docs/scale.png")
     parser.add_argument(
         "--repeat", type=int, default=1, help="distributed runs per N (the row is the median one)"
@@ -252,19 +273,21 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             rows.append(repeated(n, args.duration, Path(tmp), args.repeat, methods))
-            rows.append(centralised(n, args.duration))
+            if n <= args.centralised_up_to:
+                rows.append(centralised(n, args.duration))
             if not args.no_sequential:
                 rows.append(sequential(n, args.duration, methods))
+    central_ns = {r["n"] for r in rows if r["mode"] == "centralised"}
     ratio = {
         r["n"]: next(c["step_ms"]["median"] for c in rows if c["mode"] == "centralised" and c["n"] == r["n"])
         / r["step_ms"]["median"]
         for r in rows
-        if r["mode"] == "distributed"
+        if r["mode"] == "distributed" and r["n"] in central_ns
     }
     # at the mission's dt, as a deployment exchanges plans: each one starts from idle
     dt_ms = scn.load().time.dt_s * 1e3
     exchange = measure(args.exchange_rounds, dt_ms) if args.exchange_rounds > 0 else None
-    deployment = critical_path(rows, exchange)
+    deployment = critical_path([r for r in rows if r["n"] in central_ns], exchange)
     plot(rows, Path(args.plot))
     doc = {
         "bench": "scale",
