@@ -30,7 +30,7 @@ import numpy as np
 
 from common import scenario as scn
 from common.model import PHI, POSITION
-from common.scenario_cli import setting
+from common.scenario_cli import add_set_argument
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from runtime.blas import single_threaded_blas
 from runtime.history import steps_arg
@@ -141,7 +141,7 @@ def summarise(config: dict[str, str], runs: list[dict[str, Any]]) -> dict[str, A
 def configurations(args: argparse.Namespace) -> list[dict[str, Any]]:
     keys = ("scenario", "noise", "estimator", "plant")
     grid = itertools.product(args.scenarios, args.noise, args.estimators, args.plants)
-    extra = {"set": dict(args.set)} if args.set else {}
+    extra = {"set": dict(args.settings)} if args.settings else {}
     return [{**dict(zip(keys, values, strict=True)), **extra} for values in grid]
 
 
@@ -216,13 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(DEFAULT_ESTIMATORS))
     parser.add_argument("--plants", nargs="+", choices=PLANTS, default=list(PLANTS))
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (the machine has 2 cores)")
-    parser.add_argument(
-        "--set",
-        type=setting,
-        action="append",
-        metavar="KEY=VALUE",
-        help="a scenario override for every run (a TOML value)",
-    )
+    add_set_argument(parser, "a scenario override for every run (a TOML value)")
     parser.add_argument("--table", type=Path, help="write the markdown table of docs/results.md here")
     parser.add_argument("--png", type=Path, help="draw the boxes to this file (docs/quality.png)")
     args = parser.parse_args(argv)

@@ -39,7 +39,7 @@ import numpy as np
 from bench.quality import NOISE, SCENARIOS, band, fly_grid, save_figure
 from common import scenario as scn
 from common.model import POSITION
-from common.scenario_cli import setting, setting_args
+from common.scenario_cli import add_set_argument, setting_args
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.launcher import run_mission
 from runtime.blas import single_threaded_blas
@@ -217,13 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--kill-at", type=float, default=3.0, metavar="S", help="leader-killed: flight time of the kill (s)"
     )
-    parser.add_argument(
-        "--set",
-        type=setting,
-        action="append",
-        metavar="KEY=VALUE",
-        help="a scenario override for every run (a TOML value)",
-    )
+    add_set_argument(parser, "a scenario override for every run (a TOML value)")
     parser.add_argument("--png", type=Path, help="draw the per-seed separations to this file")
     parser.add_argument(
         "--redraw",
@@ -239,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
         docs = [json.loads(f.read_text()) for f in args.redraw]
         draw([r for d in docs for r in d["rows"]], docs[0]["separation_m"], args.png)
         return 0
-    sets = dict(args.set or [])
+    sets = dict(args.settings)
     separation_m = float(sets.get("safety.separation_m", 0.3))
     configs = configurations(args.scenarios, args.noise, sets, args.kill_at)
     flown = fly_grid("bench.safety", fly, configs, sorted(args.seeds), args.jobs)
