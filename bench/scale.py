@@ -60,21 +60,29 @@ def _scenario(n: int, duration: float, methods: dict[str, str] | None = None) ->
     )
 
 
-def distributed(n: int, duration: float, tmp: Path, methods: dict[str, str] | None = None) -> dict:
-    """One distributed mission of ``n`` agents, every process flying ``methods``."""
+def distributed(
+    n: int, duration: float, tmp: Path, methods: dict[str, str] | None = None, topology: str = "peer"
+) -> dict:
+    """One distributed mission of ``n`` agents, every process flying ``methods``, over the
+    peer mesh or through a router (``topology``); a mission that writes no metrics is a row
+    saying so, with each process's exit code."""
     methods = methods or {"solver.leader_method": "ipopt", "solver.follower_method": "ipopt"}
     sc = _scenario(n, duration, methods)
     flags = ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", "none", "--agents", str(n))
     flags += ("--formation", sc.formation.kind, "--duration", str(duration))
     flags += ("--leader-method", methods["solver.leader_method"])
     flags += ("--follower-method", methods["solver.follower_method"])
-    codes, doc, total = run_mission(sc.agents.ids, flags, tmp, f"n{n}")
+    codes, doc, total = run_mission(sc.agents.ids, flags, tmp, f"n{n}", topology=topology)
+    if "solve_ms" not in doc:
+        failed = {name: code for name, code in codes.items() if code != 0}
+        return {"n": n, "mode": "distributed", "topology": topology, "exit_ok": False, "exit_codes": failed}
     solve_medians = [v["median"] for v in doc["solve_ms"].values() if v]
     cpu = CpuMeter.per_process(tmp / f"n{n}" / "logs")
     agents_cpu = [cpu[a] for a in sc.agents.ids if cpu.get(a) is not None]
     return {
         "n": n,
         "mode": "distributed",
+        "topology": topology,
         "methods": methods,
         "exit_ok": all(c == 0 for c in codes.values()),
         "step_ms": doc["step_ms"],
@@ -104,14 +112,23 @@ def _median_of(values: list[float | None]) -> float | None:
     return float(np.median(known)) if known else None
 
 
-def repeated(n: int, duration: float, tmp: Path, times: int, methods: dict[str, str] | None = None) -> dict:
+def repeated(
+    n: int,
+    duration: float,
+    tmp: Path,
+    times: int,
+    methods: dict[str, str] | None = None,
+    topology: str = "peer",
+) -> dict:
     """The distributed run ``times`` times: the row of the median real-time factor, with
     every run's factor and CPU per step beside it (the machine drifts between runs)."""
     runs = []
     for i in range(times):
         sub = tmp / f"r{i}"
         sub.mkdir(parents=True, exist_ok=True)
-        runs.append(distributed(n, duration, sub, methods))
+        runs.append(distributed(n, duration, sub, methods, topology))
+    if not all(r["exit_ok"] for r in runs):
+        return next(r for r in runs if not r["exit_ok"])
     runs.sort(key=lambda r: r["real_time_factor"])
     row = dict(runs[len(runs) // 2])
     row["real_time_factor_runs"] = [r["real_time_factor"] for r in runs]
@@ -218,7 +235,7 @@ def plot(rows: list[dict], path: Path) -> None:
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     for mode, style in (("distributed", "o-"), ("centralised", "s--")):
-        rs = [r for r in rows if r["mode"] == mode]
+        rs = [r for r in rows if r["mode"] == mode and r["exit_ok"]]
         ns = [r["n"] for r in rs]
         a1.plot(ns, [r["step_ms"]["median"] for r in rs], style, label=f"{mode}: time per step")
         a2.semilogy(ns, [r["formation_rmse_max_m"] for r in rs], style, label=f"{mode}: worst formation RMSE")
@@ -250,6 +267,13 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0, help="mission length (s)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[3, 5, 10, 20, 30, 50])
     parser.add_argument(
+        "--router-from",
+        type=int,
+        default=30,
+        help="the smallest N flown through a router instead of the peer mesh (at N = 50 the "
+        "mesh's link state does not converge within the start timeout here)",
+    )
+    parser.add_argument(
         "--centralised-up-to",
         type=int,
         default=30,
@@ -272,7 +296,8 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
-            rows.append(repeated(n, args.duration, Path(tmp), args.repeat, methods))
+            topology = "router" if n >= args.router_from else "peer"
+            rows.append(repeated(n, args.duration, Path(tmp), args.repeat, methods, topology))
             if n <= args.centralised_up_to:
                 rows.append(centralised(n, args.duration))
             if not args.no_sequential:
@@ -282,12 +307,12 @@ def main() -> None:
         r["n"]: next(c["step_ms"]["median"] for c in rows if c["mode"] == "centralised" and c["n"] == r["n"])
         / r["step_ms"]["median"]
         for r in rows
-        if r["mode"] == "distributed" and r["n"] in central_ns
+        if r["mode"] == "distributed" and r["n"] in central_ns and r["exit_ok"]
     }
     # at the mission's dt, as a deployment exchanges plans: each one starts from idle
     dt_ms = scn.load().time.dt_s * 1e3
     exchange = measure(args.exchange_rounds, dt_ms) if args.exchange_rounds > 0 else None
-    deployment = critical_path([r for r in rows if r["n"] in central_ns], exchange)
+    deployment = critical_path([r for r in rows if r["n"] in central_ns and r["exit_ok"]], exchange)
     plot(rows, Path(args.plot))
     doc = {
         "bench": "scale",

@@ -28,7 +28,7 @@ def rmse_table(doc: dict[str, Any], title: str | None = None) -> str:
         )
     pairs = ", ".join(f"{k} {_fmt(v)}" for k, v in doc["pair_distance_rmse_m"].items())
     lines.append(f"pair distance RMSE [m]: {pairs}")
-    closest = doc.get("pair_min_separation_m") or {}
+    closest = {k: v for k, v in (doc.get("pair_min_separation_m") or {}).items() if v is not None}
     if closest:
         pair = min(closest, key=lambda k: closest[k])
         lines.append(f"min separation [m]: {_fmt(doc['min_separation_m'])} ({pair})")

@@ -78,3 +78,17 @@ def test_the_logger_scores_tracking_on_whoever_led_and_pairs_on_the_steps_both_f
     assert max(doc["pair_distance_rmse_m"].values()) < 1e-12  # the triangle held throughout
     assert doc["leader"] == "f1" and doc["handovers"] == [handover]
     assert doc["failsafe_steps"] == {"leader": 0, "f1": 0, "f2": 20} and doc["steps_scored"] == 200
+
+
+def test_the_console_table_takes_pairs_never_both_recorded() -> None:
+    """A pair whose separation is unknown (a flight whose truth never had both) is left out
+    of the table's closest pair, not a crash (seen at N = 50)."""
+    from mission.closed_loop import closed_loop_metrics, run_closed_loop
+    from recorder.tables import rmse_table
+
+    sc = scn.load(overrides={"noise.kind": "none", "time.duration_s": 0.2})
+    doc = closed_loop_metrics(sc, run_closed_loop(sc), run="t")
+    doc["pair_min_separation_m"] = {**doc["pair_min_separation_m"], "f1-f2": None}
+    assert "min separation" in rmse_table(doc)
+    doc["pair_min_separation_m"] = dict.fromkeys(doc["pair_min_separation_m"])
+    assert "min separation" not in rmse_table(doc)
