@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common import scenario as scn
 from common.formation import triangle
 from common.timing import timing_summary
 from recorder.metrics import formation_rmse, pair_distance_rmse, tracking_rmse
