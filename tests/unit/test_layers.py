@@ -4,6 +4,7 @@ shared domain (common/) knows nothing of Zenoh."""
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -32,14 +33,19 @@ def _imports(path: Path) -> list[str]:
     return out
 
 
-def test_imports_go_one_way() -> None:
+def _upward(found: Callable[[Path], list[str]], verb: str) -> list[str]:
+    """Every package name ``found`` in a module that is not below the module's own."""
     upward = []
     for package, rank in RANK.items():
         for path in sorted((ROOT / package).rglob("*.py")):
-            for name in _imports(path):
+            for name in found(path):
                 if name in RANK and name != package and RANK[name] >= rank:
-                    upward.append(f"{path.relative_to(ROOT)} imports {name}")
-    assert upward == []
+                    upward.append(f"{path.relative_to(ROOT)} {verb} {name}")
+    return upward
+
+
+def test_imports_go_one_way() -> None:
+    assert _upward(_imports, "imports") == []
 
 
 def test_the_shared_domain_knows_nothing_of_zenoh() -> None:
@@ -68,13 +74,7 @@ def _import_targets(path: Path) -> list[str]:
 
 
 def test_no_module_names_a_higher_package_in_a_string() -> None:
-    upward = []
-    for package, rank in RANK.items():
-        for path in sorted((ROOT / package).rglob("*.py")):
-            for name in _import_targets(path):
-                if name in RANK and name != package and RANK[name] >= rank:
-                    upward.append(f"{path.relative_to(ROOT)} names {name}")
-    assert upward == []
+    assert _upward(_import_targets, "names") == []
 
 
 def test_every_built_in_plug_in_is_this_product_s_own_entry_point() -> None:
