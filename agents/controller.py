@@ -382,8 +382,9 @@ class AgentController:
         others = np.zeros((len(self._others), self.horizon_steps, 2))
         sigma = np.zeros((len(self._others), self.horizon_steps))
         known = np.zeros(len(self._others), dtype=bool)
+        in_reach = set(usable)
         for i, a in enumerate(self._others):
-            if a not in usable:
+            if a not in in_reach:
                 continue  # out of reach: nothing to keep clear of
             believed = a not in suspects and a not in silent
             held = None if believed else self.watch.sensed(a, step, self.horizon_steps + 1)

@@ -190,19 +190,8 @@ class AgentOCP:
             safety=self._safety,
         )
         self.transcription = t
-        """The problem as its solvers see it (agents/transcription.py)."""
-        self.terminal_weight = t.terminal_weight
-        """P (6, 6) of the terminal cost (agents/terminal.py)."""
-        self.stop_limits = t.stop_limits
-        """The stoppable terminal box's half-widths on (vy m/s, vz m/s, phi rad, phi' rad/s),
-        or None (agents/terminal.py)."""
-        self.problem_dict = t.problem
-        """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
-        self.least_squares = t.least_squares
-        """``f`` split as ``quadratic + sumsqr(residuals)``, or None (agents/transcription.py)."""
-        self._n_slack, self._n_sep, self._n_stop = t.n_roll, t.n_sep, t.n_stop
-        self._n_dyn, self._n_dec, self._n_g, self._n_par = t.n_dyn, t.n_dec, t.n_g, t.n_par
-        self._lbx, self._ubx, self._lbg, self._ubg = t.lbx, t.ubx, t.lbg, t.ubg
+        """The problem as its solvers see it (agents/transcription.py): its expressions,
+        bounds and layout."""
         self._build_solvers(t, solver, compile_missing)
 
     def _build_solvers(self, t: Transcription, solver: SolverSpec, compile_missing: bool) -> None:
@@ -234,6 +223,27 @@ class AgentOCP:
                 self.method, t.problem, solver, t.n_dyn, t.least_squares, leader=self.shape.leader
             )
         )
+
+    @property
+    def problem_dict(self) -> dict[str, ca.SX]:
+        """The problem as CasADi expressions (for building other solvers of it: bench/ocp.py)."""
+        return self.transcription.problem
+
+    @property
+    def least_squares(self) -> dict[str, ca.SX] | None:
+        """``f`` split as ``quadratic + sumsqr(residuals)``, or None (agents/transcription.py)."""
+        return self.transcription.least_squares
+
+    @property
+    def terminal_weight(self) -> np.ndarray:
+        """P (6, 6) of the terminal cost (agents/terminal.py)."""
+        return self.transcription.terminal_weight
+
+    @property
+    def stop_limits(self) -> np.ndarray | None:
+        """The stoppable terminal box's half-widths on (vy m/s, vz m/s, phi rad, phi' rad/s),
+        or None (agents/terminal.py)."""
+        return self.transcription.stop_limits
 
     # -- solving ------------------------------------------------------------------------
     def solve(
@@ -296,10 +306,10 @@ class AgentOCP:
         args = {
             "x0": guess["x"],
             "p": p,
-            "lbx": self._lbx,
-            "ubx": self._ubx,
-            "lbg": self._lbg,
-            "ubg": self._ubg,
+            "lbx": self.transcription.lbx,
+            "ubx": self.transcription.ubx,
+            "lbg": self.transcription.lbg,
+            "ubg": self.transcription.ubg,
             "lam_x0": guess["lam_x"],
             "lam_g0": guess["lam_g"],
         }
@@ -392,7 +402,7 @@ class AgentOCP:
     def first_input_scaled(self, z: np.ndarray) -> np.ndarray:
         """The first input of a solution ``z`` as a fraction of its bound (the decision
         variables are scaled so), (2,)."""
-        return z[self._n_dyn : self._n_dyn + NU].copy()
+        return z[self.transcription.n_dyn : self.transcription.n_dyn + NU].copy()
 
     def fail(self, x0: np.ndarray, reason: str) -> SolveResult:
         """The result of a solve that failed for ``reason`` without calling Ipopt: the same
@@ -416,14 +426,15 @@ class AgentOCP:
     def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States (N+1, 6) and inputs (N, 2) in (N, N m) of a solution ``z``."""
         n, m = self.shape.horizon_steps, self.shape.moves
-        states = z[: self._n_dyn].reshape(n + 1, NX)
-        blocks = z[self._n_dyn : self._n_dyn + NU * m].reshape(m, NU) * self._scale
+        states = z[: self.transcription.n_dyn].reshape(n + 1, NX)
+        blocks = z[self.transcription.n_dyn : self.transcription.n_dyn + NU * m].reshape(m, NU) * self._scale
         return states, problem.expand_moves(blocks, n, self.shape.move_block)
 
     def _pack(self, states: np.ndarray, inputs: np.ndarray, slack: np.ndarray | None = None) -> np.ndarray:
         """The decision vector of ``states`` and per-interval ``inputs`` (each move the
         first input of its block)."""
-        slack = np.zeros(self._n_slack + self._n_sep + self._n_stop) if slack is None else slack
+        t = self.transcription
+        slack = np.zeros(t.n_roll + t.n_sep + t.n_stop) if slack is None else slack
         moves = inputs[:: self.shape.move_block]
         return np.concatenate([states.ravel(), (moves / self._scale).ravel(), slack])
 
@@ -435,16 +446,16 @@ class AgentOCP:
             inputs = np.tile(self._hover, (n, 1))
             return {
                 "x": self._pack(states, inputs),
-                "lam_x": np.zeros(self._n_dec),
-                "lam_g": np.zeros(self._n_g),
+                "lam_x": np.zeros(self.transcription.n_dec),
+                "lam_g": np.zeros(self.transcription.n_g),
             }
-        ns, no = self._n_slack, self._n_sep
+        ns, no = self.transcription.n_roll, self.transcription.n_sep
         states, inputs = self._unpack(self._last["x"])
         states = _shift_rows(states)
         states[-1] = self.plan.step(states[-2], inputs[-1])
         states[0] = x0
         inputs = _shift_rows(inputs)
-        nxs, nus = self._n_dyn, self._n_dyn + NU * self.shape.moves
+        nxs, nus = self.transcription.n_dyn, self.transcription.n_dyn + NU * self.shape.moves
         last = self._last["x"]
         slack = np.concatenate([_shift_rows(last[nus : nus + ns]) if ns else last[nus:nus], last[nus + ns :]])
         lam_x = self._last["lam_x"]

@@ -130,10 +130,6 @@ class Transcription:
     def n_g(self) -> int:
         return int(self.problem["g"].numel())
 
-    @property
-    def n_par(self) -> int:
-        return int(self.problem["p"].numel())
-
 
 def cost(
     traj: problem.Trajectory,
