@@ -24,6 +24,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from agents.packed_rows import NO_ROWS, PackedDaqp, implied_by_box
 from agents.solver_call import SolverCall
 
 
@@ -131,9 +132,14 @@ class CondensedQP:
         offset = ca.substitute(f, inputs, zero)
         self._linear = SolverCall(ca.Function("qp_linear", [p], [linear, offset], ["p"], ["g", "f0"]))
         n = inputs.numel()
-        sparsity = {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(self._cond.n_rows, n)}
-        self._call = SolverCall(ca.conic("ocp_condensed", plugin, sparsity, {"error_on_fail": False}))
-        self._call(h=self.hessian)  # kept by the bound buffer for every later call
+        if plugin == "daqp":  # handed only the rows the box does not imply (agents/packed_rows.py)
+            self._packed: PackedDaqp | None = PackedDaqp("ocp_condensed", n, self._cond.n_rows)
+            self._packed.bind_hessian(self.hessian)
+        else:
+            self._packed = None
+            sparsity = {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(self._cond.n_rows, n)}
+            self._call = SolverCall(ca.conic("ocp_condensed", plugin, sparsity, {"error_on_fail": False}))
+            self._call(h=self.hessian)  # kept by the bound buffer for every later call
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve from the full problem's arguments; the full solution (states from the inputs)."""
@@ -149,23 +155,33 @@ class CondensedQP:
             "lam_x0": np.ravel(args["lam_x0"])[n:],  # the active set of the shifted plan
         }
         if not cond.n_rows:
-            sol = self._call(**qp)
+            sol = self._call(**qp) if self._packed is None else self._packed(NO_ROWS, **qp)
             return cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
         a, a0 = cond.rows(p)
-        sol = self._call(
-            **qp,
-            a=a.ravel(order="F"),
-            lba=np.ravel(args["lbg"])[n:] - a0,
-            uba=np.ravel(args["ubg"])[n:] - a0,
-            lam_a0=np.ravel(args["lam_g0"])[n:],
-        )
+        lower, upper = np.ravel(args["lbg"])[n:] - a0, np.ravel(args["ubg"])[n:] - a0
+        lam_a0 = np.ravel(args["lam_g0"])[n:]
+        if self._packed is None:
+            sol = self._call(**qp, a=a.ravel(order="F"), lba=lower, uba=upper, lam_a0=lam_a0)
+            lam_rows = sol["lam_a"]
+        else:
+            zero = np.zeros_like(lower)  # the rows as A V with their offset in the bounds
+            pk = self._packed.packing(~implied_by_box(a, zero, lower, upper, qp["lbx"], qp["ubx"]))
+            sol = self._packed(
+                pk,
+                **qp,
+                a=pk.pad(pk.take(a), 0.0),
+                lba=pk.pad(pk.take(lower), -np.inf),
+                uba=pk.pad(pk.take(upper), np.inf),
+                lam_a0=pk.pad(pk.take(lam_a0), 0.0),
+            )
+            lam_rows = pk.unpack(sol["lam_a"][: pk.kept.size])
         v = np.ravel(sol["x"])
         return cond.solution(
-            v, p, sol["lam_x"], sol["cost"] + linear["f0"], lam_rows=sol["lam_a"], rows=a @ v + a0
+            v, p, sol["lam_x"], sol["cost"] + linear["f0"], lam_rows=lam_rows, rows=a @ v + a0
         )
 
     def stats(self) -> dict:
-        return self._call.stats()
+        return self._call.stats() if self._packed is None else self._packed.stats()
 
 
 def constant(expr: ca.SX, *symbols: ca.SX) -> np.ndarray:

@@ -36,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from agents.condensed import Condensing, constant
+from agents.packed_rows import NO_ROWS, PackedDaqp, Packing, implied_by_box
 from agents.solver_call import SolverCall
 
 ARMIJO = 1e-4
@@ -92,14 +93,7 @@ class GaussNewtonQP:
         self._positions_map = cond.mv[used]  # d(states read) / dV, constant
         self._n_res = residuals.numel()
         self._n_used = used.size
-        n = v.numel()
-        qp = ca.conic(
-            "gn_qp",
-            "daqp",
-            {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(cond.n_rows, n)},
-            {"error_on_fail": False},
-        )
-        self._daqp = SolverCall(qp)
+        self._daqp = PackedDaqp("gn_qp", v.numel(), cond.n_rows)
         self._max_iter = int(max_iter)
         self._tol = float(tol)
         self._stats: dict = {}
@@ -111,7 +105,7 @@ class GaussNewtonQP:
         lb, ub = np.ravel(args["lbx"])[n:], np.ravel(args["ubx"])[n:]
         v = np.clip(np.ravel(args["x0"])[n:], lb, ub)
         lam = np.ravel(args["lam_x0"])[n:].copy()
-        rows = self._rows(args, p)
+        rows = self._rows(args, p, lb, ub)
         linear = self._linear(p=p)
         c, offset = linear["c"], float(linear["offset"][0])
         hq = self.hessian_quadratic
@@ -170,18 +164,23 @@ class GaussNewtonQP:
         if rows is None:
             return self._cond.solution(v, p, lam, np.array([cost]), offset_states)
         return self._cond.solution(
-            v, p, lam, np.array([cost]), offset_states, lam_rows=rows.lam, rows=rows.a @ v + rows.a0
+            v, p, lam, np.array([cost]), offset_states, lam_rows=rows.full_lam(), rows=rows.full_values(v)
         )
 
-    def _rows(self, args: dict[str, np.ndarray], p: np.ndarray) -> _Rows | None:
-        """The rows after the dynamics under ``p`` (None when the problem has none)."""
+    def _rows(
+        self, args: dict[str, np.ndarray], p: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> _Rows | None:
+        """The rows after the dynamics under ``p`` that the box ``lb <= V <= ub`` does not
+        imply (None when the problem has none; agents/packed_rows.py)."""
         cond = self._cond
         if not cond.n_rows:
             return None
         n = cond.n_dyn
         a, a0 = cond.rows(p)
-        lam = np.ravel(args["lam_g0"])[n:].copy()
-        return _Rows(a, a0, np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:], lam)
+        lower, upper = np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:]
+        packing = self._daqp.packing(~implied_by_box(a, a0, lower, upper, lb, ub))
+        lam = packing.take(np.ravel(args["lam_g0"])[n:])
+        return _Rows(a, a0, lower, upper, lam, packing)
 
     def stats(self) -> dict:
         return self._stats
@@ -214,25 +213,27 @@ class GaussNewtonQP:
         which it updates, the rows taken at inputs ``v``); None when what it answers is not
         the QP's optimum (checked here: cheaper than its statistics)."""
         if rows is None:
-            sol = self._daqp(h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam)
+            sol = self._daqp(NO_ROWS, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam)
             d, lam = sol["x"], sol["lam_x"]
             if not box_qp_optimal(h, g, d, lam):
                 return None
             return d, lam
         at = rows.a @ v + rows.a0
+        pk = rows.packing
         sol = self._daqp(
+            pk,
             h=h,
             g=g,
             lbx=lower,
             ubx=upper,
             x0=np.zeros_like(g),
             lam_x0=lam,
-            a=rows.a.ravel(order="F"),
-            lba=rows.lower - at,
-            uba=rows.upper - at,
-            lam_a0=rows.lam,
+            a=pk.pad(rows.a, 0.0),
+            lba=pk.pad(rows.lower - at, -np.inf),
+            uba=pk.pad(rows.upper - at, np.inf),
+            lam_a0=pk.pad(rows.lam, 0.0),
         )
-        d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
+        d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"][: pk.kept.size]
         if not box_qp_optimal(h, g + rows.a.T @ lam_a, d, lam):
             return None
         rows.lam = lam_a
@@ -267,12 +268,34 @@ class GaussNewtonQP:
 
 
 class _Rows:
-    """The general rows of one solve, ``lower <= A V + a0 <= upper``, their multipliers and
-    the weight of their violation in the line search's merit."""
+    """The general rows of one solve that the box does not imply, ``lower <= A V + a0 <=
+    upper`` (``packing`` tells which of the problem's they are, whose full ``A`` and ``a0``
+    are ``full``), their multipliers and the weight of their violation in the line
+    search's merit."""
 
-    def __init__(self, a: np.ndarray, a0: np.ndarray, lower: np.ndarray, upper: np.ndarray, lam: np.ndarray):
-        self.a, self.a0, self.lower, self.upper, self.lam = a, a0, lower, upper, lam
+    def __init__(
+        self,
+        a: np.ndarray,
+        a0: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        lam: np.ndarray,
+        packing: Packing,
+    ) -> None:
+        self.full = (a, a0)
+        self.packing = packing
+        take = packing.take
+        self.a, self.a0, self.lower, self.upper, self.lam = take(a), take(a0), take(lower), take(upper), lam
         self.weight = MERIT_MIN
+
+    def full_lam(self) -> np.ndarray:
+        """The multipliers of every row of the problem (0 for those the box implies)."""
+        return self.packing.unpack(self.lam)
+
+    def full_values(self, v: np.ndarray) -> np.ndarray:
+        """``A V + a0`` of every row of the problem at inputs ``v``."""
+        a, a0 = self.full
+        return a @ v + a0
 
     def weigh(self) -> None:
         """Keep the violation's weight above the rows' multipliers (the L1 merit is exact so)."""

@@ -12,6 +12,7 @@ import pytest
 from agents.condensed import CondensedQP
 from agents.controller import AgentController
 from agents.gauss_newton import ROW_TOL, _Rows, box_qp_optimal
+from agents.packed_rows import Packing
 from common import scenario as scn
 from common.model import NX
 from mission.closed_loop import run_closed_loop
@@ -184,7 +185,9 @@ def test_a_row_violated_within_daqps_tolerance_counts_as_met_in_the_merit() -> N
     taken for a decrease no QP step could deliver: the line search failed at the optimum
     (14 of 3,606 gn solves, paper mission, seeds 0-2, 30 s) and Ipopt was called."""
     a = np.array([[1.0, 0.0], [0.0, 1.0]])
-    rows = _Rows(a, np.zeros(2), np.array([0.0, 0.0]), np.array([1.0, 1.0]), np.zeros(2))
+    rows = _Rows(
+        a, np.zeros(2), np.array([0.0, 0.0]), np.array([1.0, 1.0]), np.zeros(2), Packing(np.arange(2), 2, 2)
+    )
     rows.weight = 200.0
     assert rows.merit(np.array([-0.5 * ROW_TOL, 1.0 + 0.9 * ROW_TOL])) == 0.0
     assert rows.merit(np.array([-3 * ROW_TOL, 0.5])) == pytest.approx(200.0 * 2 * ROW_TOL)

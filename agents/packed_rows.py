@@ -1,0 +1,133 @@
+"""DAQP handed only the general rows that can bind.
+
+In a swarm most separation rows are not posed: an other agent far away leaves the row
+``0 . Gamma + s_j >= -1``, implied by its slack's bound ``s_j >= 0``.  A CasADi conic has a
+fixed shape, so a solver built for all the problem's rows sets up and scans every one of
+them: at N = 20 a follower's rows for its 8 nearest others are 240, of which about 64 are
+posed, and its QP took 0.31 ms against 0.11 ms at N = 3 (60 rows, all posed).  A row the
+box implies (its least and greatest values over the box within its bounds) changes
+neither the feasible set nor the optimum, so it is left out: the family of conics is built
+once, one per row count in steps of ``ROW_STEP``, and each solve goes to the smallest that
+holds the rows kept, padded with empty rows bounded by nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from agents.solver_call import SolverCall
+
+ROW_STEP = 16
+"""The row counts of the conics built (and so the padding a solve may carry)."""
+
+
+@dataclass(frozen=True)
+class Packing:
+    """Which of a problem's ``n_rows`` rows a solve keeps (ascending), and the size of the
+    conic it goes to (the kept rows first, then empty ones)."""
+
+    kept: np.ndarray
+    size: int
+    n_rows: int
+
+    def take(self, values: np.ndarray) -> np.ndarray:
+        """The kept entries (or rows) of the full ``values`` (n_rows, ...)."""
+        values = np.asarray(values)
+        return values if self.kept.size == self.n_rows else values[self.kept]
+
+    def pad(self, kept_values: np.ndarray, fill: float) -> np.ndarray:
+        """The kept rows' ``kept_values`` (k, ...) padded with ``fill`` to the conic's size."""
+        kept_values = np.asarray(kept_values, dtype=float)
+        if kept_values.shape[0] == self.size:
+            return kept_values
+        out = np.full((self.size, *kept_values.shape[1:]), fill)
+        out[: self.kept.size] = kept_values
+        return out
+
+    def unpack(self, kept_values: np.ndarray, fill: float = 0.0) -> np.ndarray:
+        """The full (n_rows,) vector of the kept rows' ``kept_values``, ``fill`` elsewhere."""
+        out = np.full(self.n_rows, fill)
+        out[self.kept] = kept_values
+        return out
+
+
+NO_ROWS = Packing(np.zeros(0, dtype=int), 0, 0)
+"""The packing of a problem without general rows."""
+
+
+def implied_by_box(
+    a: np.ndarray, a0: np.ndarray, lower: np.ndarray, upper: np.ndarray, lbx: np.ndarray, ubx: np.ndarray
+) -> np.ndarray:
+    """Which rows ``lower <= A x + a0 <= upper`` (A (m, n)) of those that read only variables
+    open on a side (slacks) hold at every ``x`` of the box ``lbx <= x <= ubx``: their least
+    and greatest values over the box (interval arithmetic, exact for one row) within their
+    bounds.  A row reading a variable bounded on both sides is never reported (testing it
+    would cost more than leaving it out saves: a posed separation row reads positions)."""
+    bounded = np.isfinite(lbx) & np.isfinite(ubx)
+    out = ~np.any(a[:, bounded] != 0.0, axis=1)
+    if not out.any():
+        return out
+    rows = np.flatnonzero(out)
+    sub, lo, hi = a[np.ix_(rows, ~bounded)], lbx[~bounded], ubx[~bounded]
+    pos, neg = np.where(sub > 0.0, sub, 0.0), np.where(sub < 0.0, sub, 0.0)
+    lo_f, hi_f = np.isfinite(lo), np.isfinite(hi)
+    lo0, hi0 = np.where(lo_f, lo, 0.0), np.where(hi_f, hi, 0.0)
+    least = a0[rows] + pos @ lo0 + neg @ hi0
+    greatest = a0[rows] + pos @ hi0 + neg @ lo0
+    least[(pos[:, ~lo_f] != 0.0).any(axis=1) | (neg[:, ~hi_f] != 0.0).any(axis=1)] = -np.inf
+    greatest[(pos[:, ~hi_f] != 0.0).any(axis=1) | (neg[:, ~lo_f] != 0.0).any(axis=1)] = np.inf
+    out[rows] = (least >= lower[rows]) & (greatest <= upper[rows])
+    return out
+
+
+class PackedDaqp:
+    """DAQP on a box QP with ``n_rows`` general rows in ``n`` variables, built once as a
+    family of conics (0, ROW_STEP, 2 ROW_STEP, ... n_rows rows) of dense H and A.
+
+    :meth:`packing` chooses the rows of one solve; :meth:`__call__` solves the packed
+    problem with CasADi conic's arguments (``a`` (size, n) and the rows' vectors padded to
+    its size, :meth:`Packing.pad`).  A constant Hessian may be bound once (:meth:`bind_hessian`).
+    """
+
+    def __init__(self, name: str, n: int, n_rows: int, step: int = ROW_STEP) -> None:
+        sizes = sorted({*range(0, n_rows, step), n_rows})
+        self.n_rows = n_rows
+        self._sizes = np.array(sizes)
+        self._calls = {
+            size: SolverCall(
+                ca.conic(
+                    f"{name}_{size}",
+                    "daqp",
+                    {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(size, n)},
+                    {"error_on_fail": False},
+                )
+            )
+            for size in sizes
+        }
+        self._last: SolverCall | None = None
+
+    def bind_hessian(self, h: np.ndarray) -> None:
+        """Give every conic the constant Hessian ``h`` once (kept by its bound buffer)."""
+        for call in self._calls.values():
+            call(h=h)
+
+    def packing(self, keep: np.ndarray) -> Packing:
+        """The packing of the rows where ``keep`` (n_rows,) is true."""
+        kept = np.flatnonzero(keep)
+        size = int(self._sizes[np.searchsorted(self._sizes, kept.size)])
+        return Packing(kept, size, self.n_rows)
+
+    def __call__(self, packing: Packing, **args: np.ndarray) -> dict[str, np.ndarray]:
+        """Solve the conic of ``packing``'s size; ``a`` given (size, n) is passed
+        column-major, as CasADi holds a dense matrix's nonzeros."""
+        if "a" in args:
+            args["a"] = np.asarray(args["a"]).ravel(order="F")
+        self._last = self._calls[packing.size]
+        return self._last(**args)
+
+    def stats(self) -> dict:
+        """The statistics of the last solve."""
+        return self._last.stats() if self._last is not None else {}
