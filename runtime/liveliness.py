@@ -4,9 +4,9 @@ A liveliness subscriber hears tokens come and go as deltas.  A delta can be lost
 in the network lab a leader cut off for 2 s logged f1 neither leaving nor coming back (its
 side of the link apparently never closed), and after the heal never heard of the claim and
 the votes f1 and f2 had declared meanwhile: it led on beside its successor to the end.
-So the mirror also asks, every ``period_s``, for the tokens alive now (a liveliness query
-goes to the peers, which answer from their own declarations) and applies the difference
-within what it asked for: a token the answer holds and the mirror lacks has come; a token
+So the mirror also asks for the tokens alive now (a liveliness query goes to the peers,
+which answer from their own declarations) and applies the difference within what it asked
+for: a token the answer holds and the mirror lacks has come; a token
 the mirror holds and two complete answers in a row lack has gone.  What it asks for is
 the consumer's ``scopes()``, key expressions within the mirror's: an insider may declare
 thousands of tokens its certificate allows (``leader/f2/<any term>``), and a question
@@ -15,6 +15,13 @@ agents' own queries for plans waited behind them); the leadership asks only for 
 that matter now.  An answer cut short by its timeout takes nothing away, and an answer
 says nothing of a key the subscriber has heard of since the question was asked (the
 answer may be older than that change).
+
+It asks when a transport to another session opens or closes (a partition ends or begins:
+when deltas are lost), at each of ``EVENT_ASK_DELAYS_S`` after the event, since a peer back
+from a partition declares its tokens again over the new link a moment after it opens; and
+every ``period_s`` besides, for a change lost with no transport event.  Asking every second
+instead cost a 20-agent mission about a tenth of its CPU: every process's three mirrors
+asked, and every peer answered each of them.
 
 Changes are applied, and ``on_change(key, alive)`` called, on the mirror's own thread, in
 the order they came, each once: a Zenoh thread only queues them, so it never waits on the
@@ -33,8 +40,11 @@ from dataclasses import dataclass
 
 import zenoh
 
-RESYNC_PERIOD_S = 1.0
-"""How often the mirror asks for the tokens alive (s): a lost change is repaired within it."""
+RESYNC_PERIOD_S = 5.0
+"""How often the mirror asks for the tokens alive with no transport event (s): a change
+lost without one is repaired within it."""
+EVENT_ASK_DELAYS_S = (0.1, 1.0)
+"""When the mirror asks after a transport opens or closes (s after the event)."""
 QUERY_TIMEOUT_S = 0.5
 """How long one ask waits for its answers (s); one that takes longer removes nothing."""
 MISSES_TO_DROP = 2
@@ -57,8 +67,9 @@ class _Answer:
 
 class LiveSet:
     """The keys of the live tokens matching ``key_expr``: a subscriber with history, and an
-    ask every ``period_s`` (s; 0 or less: only :meth:`resync` asks) for each of
-    ``scopes()`` (default: ``key_expr`` whole) that repairs lost changes.
+    ask for each of ``scopes()`` (default: ``key_expr`` whole) that repairs lost changes,
+    after each transport event and every ``period_s`` (s; 0 or less: only :meth:`resync`
+    asks).
     ``on_change(key, alive)`` runs on the mirror's thread, never two at once."""
 
     def __init__(
@@ -87,9 +98,18 @@ class LiveSet:
         self._dispatcher.start()
         self._sub = session.liveliness().declare_subscriber(key_expr, self._sample, history=True)
         self._asker: threading.Thread | None = None
+        self._wake = threading.Condition()
+        self._asks_due: list[float] = []  # monotonic s, after transport events
         if period_s > 0:
             self._asker = threading.Thread(target=self._ask_every, args=(period_s,), daemon=True)
             self._asker.start()
+            self._transports = session.info.declare_transport_events_listener(self._transport_event)
+
+    def _transport_event(self, _event: object) -> None:
+        now = time.monotonic()
+        with self._wake:
+            self._asks_due.extend(now + d for d in EVENT_ASK_DELAYS_S)
+            self._wake.notify()
 
     def _sample(self, sample: zenoh.Sample) -> None:
         self._events.put((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.monotonic()))
@@ -113,7 +133,17 @@ class LiveSet:
         return complete
 
     def _ask_every(self, period_s: float) -> None:
-        while not self._closed.wait(period_s):
+        backstop = time.monotonic() + period_s
+        while not self._closed.is_set():
+            with self._wake:
+                due = min([backstop, *self._asks_due])
+                wait_s = due - time.monotonic()
+                if wait_s > 0:
+                    self._wake.wait(wait_s)
+                    continue  # woken by an event (or the close): look again
+                now = time.monotonic()
+                self._asks_due = [t for t in self._asks_due if t > now]
+            backstop = time.monotonic() + period_s
             for scope in self._scopes():
                 if self._closed.is_set():
                     return
@@ -171,6 +201,9 @@ class LiveSet:
         self._closed.set()
         self._sub.undeclare()
         if self._asker is not None:
+            self._transports.undeclare()
+            with self._wake:
+                self._wake.notify()
             self._asker.join(timeout=2 * QUERY_TIMEOUT_S + 6.0)
         self._events.put(None)
         if self._dispatcher is not threading.current_thread():

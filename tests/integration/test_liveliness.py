@@ -105,6 +105,26 @@ def test_the_background_ask_repairs_within_its_period_and_stops_on_close() -> No
         assert changes.seen[-1] == (f"{PREFIX}/f2", True)
 
 
+def test_a_transport_opening_makes_the_mirror_ask_long_before_its_period() -> None:
+    port = free_port()
+    hub = BusConfig(listen=(endpoint("127.0.0.1", port, False),))
+    peer = BusConfig(connect=(endpoint("127.0.0.1", port, False),))
+    with open_session(hub) as a, open_session(peer) as b:
+        changes = _Changes()
+        mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=600.0)
+        token = b.liveliness().declare_token(f"{PREFIX}/f2")
+        try:
+            assert changes.wait_for((f"{PREFIX}/f2", True))
+            mirror._apply(f"{PREFIX}/f2", False)  # a change lost
+            assert mirror.repaired == 0
+            with open_session(peer):  # a third session: a transport opens at a
+                assert changes.wait_for((f"{PREFIX}/f2", True), times=2, timeout_s=5.0)
+            assert mirror.repaired == 1
+        finally:
+            mirror.close()
+            token.undeclare()
+
+
 def test_an_answer_older_than_a_change_heard_does_not_undo_it() -> None:
     """The race seen in the lab: an answer asked for before the leader's token went, applied
     after its going was heard, must not bring it back (nor count it as missed)."""
