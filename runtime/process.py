@@ -29,7 +29,6 @@ from runtime.history import SentHistory
 from runtime.lifecycle import ignore_stop_signals, setup_logging, stop_on_signals
 from runtime.receiver import Receiver
 from runtime.scenario_service import fetch_scenario, new_run_nonce
-from runtime.zenoh_threads import few_zenoh_threads
 
 T = TypeVar("T")
 
@@ -83,7 +82,6 @@ def process_main(
     valid config, or a missing certificate, are one line and exit 2."""
     args = parser.parse_args(argv)
     single_threaded_blas()
-    few_zenoh_threads()
 
     def start() -> int:
         name = identity(args)
