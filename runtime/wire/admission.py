@@ -8,6 +8,7 @@ receiver's clock (:class:`StepWindow`), and count a refused one per reason
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 import threading
@@ -76,6 +77,7 @@ class StepWindow:
         self._clock = clock
         self.behind, self.ahead = behind, ahead
         self._seen: dict[tuple[type, str], set[tuple[int, int]]] = {}
+        self._oldest: dict[tuple[type, str], list[tuple[int, int]]] = {}  # a heap of each set
         self._lock = threading.Lock()
 
     def screen(self, cls: type, agent: str, pos: tuple[int, int]) -> str | None:
@@ -93,13 +95,16 @@ class StepWindow:
         refused = self.screen(type(msg), getattr(msg, "agent", ""), pos)
         if refused is not None:
             return refused
+        stream = (type(msg), getattr(msg, "agent", ""))
         with self._lock:
-            seen = self._seen.setdefault((type(msg), getattr(msg, "agent", "")), set())
+            seen = self._seen.setdefault(stream, set())
             if pos in seen:  # taken by another thread since screen()
                 return "duplicate"
             seen.add(pos)
+            oldest = self._oldest.setdefault(stream, [])
+            heapq.heappush(oldest, pos)
             while len(seen) > 2 * (self.behind + self.ahead + 1):  # two positions a step
-                seen.discard(min(seen))  # the oldest: outside the window once the clock runs
+                seen.discard(heapq.heappop(oldest))  # outside the window once the clock runs
         return None
 
 

@@ -185,6 +185,7 @@ def test_step_window_stays_bounded_under_a_flood_of_every_position() -> None:
             for prior in (False, True):
                 gate.admit(_plan("f2", max(step, 0), prior))
     assert max(len(seen) for seen in gate._seen.values()) <= 2 * (8 + 2 + 1)
+    assert max(len(oldest) for oldest in gate._oldest.values()) <= 2 * (8 + 2 + 1)
     assert gate.admit(_plan("f2", 999)) == "duplicate"  # what is in the window is remembered
     assert gate.admit(_plan("f2", 990)) == "out_of_window"
 
