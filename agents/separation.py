@@ -141,7 +141,9 @@ def nearest(planes: HalfPlanes, own: np.ndarray, others: np.ndarray, budget: int
     key = np.where(posed, closest, np.inf)
     ranked = np.argsort(key, kind="stable")
     kept = np.sort(ranked[:budget][posed[ranked[:budget]]])
-    left = np.setdiff1d(np.flatnonzero(posed), kept)
+    out = posed.copy()
+    out[kept] = False
+    left = np.flatnonzero(out)
     pad = none(budget - kept.size, n)
     rows = HalfPlanes(
         np.concatenate([planes.normals[kept], pad.normals]), np.concatenate([planes.bounds[kept], pad.bounds])
