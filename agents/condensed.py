@@ -24,7 +24,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from agents.packed_rows import NO_ROWS, PackedDaqp, implied_by_box
+from agents.packed_rows import NO_ROWS, PackedDaqp
 from agents.solver_call import SolverCall
 
 
@@ -165,7 +165,7 @@ class CondensedQP:
             lam_rows = sol["lam_a"]
         else:
             zero = np.zeros_like(lower)  # the rows as A V with their offset in the bounds
-            pk = self._packed.packing(~implied_by_box(a, zero, lower, upper, qp["lbx"], qp["ubx"]))
+            pk = self._packed.packing_for(a, zero, lower, upper, qp["lbx"], qp["ubx"])
             sol = self._packed(
                 pk,
                 **qp,

@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from agents.condensed import Condensing, constant
-from agents.packed_rows import NO_ROWS, PackedDaqp, Packing, implied_by_box
+from agents.packed_rows import NO_ROWS, PackedDaqp, Packing
 from agents.solver_call import SolverCall
 
 ARMIJO = 1e-4
@@ -178,7 +178,7 @@ class GaussNewtonQP:
         n = cond.n_dyn
         a, a0 = cond.rows(p)
         lower, upper = np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:]
-        packing = self._daqp.packing(~implied_by_box(a, a0, lower, upper, lb, ub))
+        packing = self._daqp.packing_for(a, a0, lower, upper, lb, ub)
         lam = packing.take(np.ravel(args["lam_g0"])[n:])
         return _Rows(a, a0, lower, upper, lam, packing)
 

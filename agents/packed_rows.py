@@ -22,6 +22,12 @@ from agents.solver_call import SolverCall
 
 ROW_STEP = 16
 """The row counts of the conics built (and so the padding a solve may carry)."""
+PACK_ABOVE_ROWS = 120
+"""Problems of at most this many rows get one conic and every row (no test, no copy): at
+N = 5 (120 rows, about 76 posed) packing broke even, and at N = 3 (60 rows) its tests and
+copies cost more than the rows they leave out (the followers' ``gn`` 5-20 % slower, the
+leader's ``daqp`` 18 %, ``bench.ocp --record``); at N = 10 (240 rows, about 68 posed) a
+follower's QP took 0.16 ms against 0.29 ms."""
 
 
 @dataclass(frozen=True)
@@ -93,8 +99,11 @@ class PackedDaqp:
     """
 
     def __init__(self, name: str, n: int, n_rows: int, step: int = ROW_STEP) -> None:
-        sizes = sorted({*range(0, n_rows, step), n_rows})
+        self.packs = n_rows > PACK_ABOVE_ROWS
+        """Whether solves are handed only the rows the box does not imply."""
+        sizes = sorted({*range(0, n_rows, step), n_rows}) if self.packs else [n_rows]
         self.n_rows = n_rows
+        self._whole = Packing(np.arange(n_rows), n_rows, n_rows)
         self._sizes = np.array(sizes)
         self._calls = {
             size: SolverCall(
@@ -114,8 +123,25 @@ class PackedDaqp:
         for call in self._calls.values():
             call(h=h)
 
+    def packing_for(
+        self,
+        a: np.ndarray,
+        a0: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+    ) -> Packing:
+        """The packing of the rows ``lower <= A x + a0 <= upper`` that the box ``lbx <= x <= ubx``
+        does not imply (every row when this family does not pack)."""
+        if not self.packs:
+            return self._whole
+        return self.packing(~implied_by_box(a, a0, lower, upper, lbx, ubx))
+
     def packing(self, keep: np.ndarray) -> Packing:
         """The packing of the rows where ``keep`` (n_rows,) is true."""
+        if not self.packs:
+            raise ValueError(f"{self.n_rows} rows are solved whole (PACK_ABOVE_ROWS)")
         kept = np.flatnonzero(keep)
         size = int(self._sizes[np.searchsorted(self._sizes, kept.size)])
         return Packing(kept, size, self.n_rows)

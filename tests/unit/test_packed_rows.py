@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from agents.packed_rows import ROW_STEP, PackedDaqp, implied_by_box
+from agents.packed_rows import PACK_ABOVE_ROWS, ROW_STEP, PackedDaqp, implied_by_box
 
 INF = np.inf
 
@@ -53,7 +53,7 @@ def _random_qp(rng: np.random.Generator, n_u: int, n_s: int, n_rows: int) -> dic
 
 def test_the_packed_solve_is_the_full_solve() -> None:
     rng = np.random.default_rng(3)
-    n_u, n_s, n_rows = 12, 4, 3 * ROW_STEP + 5
+    n_u, n_s, n_rows = 12, 4, PACK_ABOVE_ROWS + ROW_STEP + 5
     n = n_u + n_s
     full = ca.conic(
         "full",
@@ -69,7 +69,8 @@ def test_the_packed_solve_is_the_full_solve() -> None:
             h=qp["h"], g=qp["g"], a=qp["a"], lba=qp["lba"], uba=qp["uba"], lbx=qp["lbx"], ubx=qp["ubx"]
         )
         keep = ~implied_by_box(qp["a"], np.zeros(n_rows), qp["lba"], qp["uba"], qp["lbx"], qp["ubx"])
-        pk = packed.packing(keep)
+        pk = packed.packing_for(qp["a"], np.zeros(n_rows), qp["lba"], qp["uba"], qp["lbx"], qp["ubx"])
+        assert np.array_equal(pk.kept, np.flatnonzero(keep))
         assert pk.size >= pk.kept.size and pk.size < n_rows  # the left-out rows made it smaller
         sizes_used.add(pk.size)
         sol = packed(
@@ -87,3 +88,12 @@ def test_the_packed_solve_is_the_full_solve() -> None:
         np.testing.assert_allclose(lam_rows, np.ravel(ref["lam_a"]), atol=1e-9)
         assert np.all(lam_rows[~keep] == 0.0)
     assert all(size % ROW_STEP == 0 or size == n_rows for size in sizes_used)
+
+
+def test_a_small_problem_is_solved_whole_with_its_own_arrays() -> None:
+    rng = np.random.default_rng(4)
+    qp = _random_qp(rng, 6, 2, PACK_ABOVE_ROWS)
+    family = PackedDaqp("small", 8, PACK_ABOVE_ROWS)
+    assert not family.packs
+    pk = family.packing_for(qp["a"], np.zeros(PACK_ABOVE_ROWS), qp["lba"], qp["uba"], qp["lbx"], qp["ubx"])
+    assert pk.size == PACK_ABOVE_ROWS and pk.take(qp["a"]) is qp["a"]  # no test, no copy
