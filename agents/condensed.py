@@ -24,7 +24,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from agents.packed_rows import NO_ROWS, PackedDaqp
+from agents.packed_rows import PACK_ABOVE_ROWS, PackedDaqp
 from agents.solver_call import SolverCall
 
 
@@ -132,7 +132,7 @@ class CondensedQP:
         offset = ca.substitute(f, inputs, zero)
         self._linear = SolverCall(ca.Function("qp_linear", [p], [linear, offset], ["p"], ["g", "f0"]))
         n = inputs.numel()
-        if plugin == "daqp":  # handed only the rows the box does not imply (agents/packed_rows.py)
+        if plugin == "daqp" and self._cond.n_rows > PACK_ABOVE_ROWS:  # agents/packed_rows.py
             self._packed: PackedDaqp | None = PackedDaqp("ocp_condensed", n, self._cond.n_rows)
             self._packed.bind_hessian(self.hessian)
         else:
@@ -155,7 +155,7 @@ class CondensedQP:
             "lam_x0": np.ravel(args["lam_x0"])[n:],  # the active set of the shifted plan
         }
         if not cond.n_rows:
-            sol = self._call(**qp) if self._packed is None else self._packed(NO_ROWS, **qp)
+            sol = self._call(**qp)  # no rows: never packed
             return cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
         a, a0 = cond.rows(p)
         lower, upper = np.ravel(args["lbg"])[n:] - a0, np.ravel(args["ubg"])[n:] - a0

@@ -290,7 +290,8 @@ class _Rows:
 
     def full_lam(self) -> np.ndarray:
         """The multipliers of every row of the problem (0 for those the box implies)."""
-        return self.packing.unpack(self.lam)
+        whole = self.packing.kept.size == self.packing.n_rows
+        return self.lam if whole else self.packing.unpack(self.lam)
 
     def full_values(self, v: np.ndarray) -> np.ndarray:
         """``A V + a0`` of every row of the problem at inputs ``v``."""
