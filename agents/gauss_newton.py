@@ -179,7 +179,7 @@ class GaussNewtonQP:
         a, a0 = cond.rows(p)
         lower, upper = np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:]
         packing = self._daqp.packing_for(a, a0, lower, upper, lb, ub)
-        lam = packing.take(np.ravel(args["lam_g0"])[n:])
+        lam = packing.take(np.ravel(args["lam_g0"])[n:]).copy()
         return _Rows(a, a0, lower, upper, lam, packing)
 
     def stats(self) -> dict:
@@ -220,20 +220,12 @@ class GaussNewtonQP:
             return d, lam
         at = rows.a @ v + rows.a0
         pk = rows.packing
-        sol = self._daqp(
-            pk,
-            h=h,
-            g=g,
-            lbx=lower,
-            ubx=upper,
-            x0=np.zeros_like(g),
-            lam_x0=lam,
-            a=pk.pad(rows.a, 0.0),
-            lba=pk.pad(rows.lower - at, -np.inf),
-            uba=pk.pad(rows.upper - at, np.inf),
-            lam_a0=pk.pad(rows.lam, 0.0),
-        )
-        d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"][: pk.kept.size]
+        general = {"a": rows.a, "lba": rows.lower - at, "uba": rows.upper - at, "lam_a0": rows.lam}
+        if not pk.whole:
+            fills = {"a": 0.0, "lba": -np.inf, "uba": np.inf, "lam_a0": 0.0}
+            general = {k: pk.pad(value, fills[k]) for k, value in general.items()}
+        sol = self._daqp(pk, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam, **general)
+        d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"] if pk.whole else sol["lam_a"][: pk.kept.size]
         if not box_qp_optimal(h, g + rows.a.T @ lam_a, d, lam):
             return None
         rows.lam = lam_a
@@ -284,14 +276,15 @@ class _Rows:
     ) -> None:
         self.full = (a, a0)
         self.packing = packing
-        take = packing.take
-        self.a, self.a0, self.lower, self.upper, self.lam = take(a), take(a0), take(lower), take(upper), lam
+        if not packing.whole:
+            take = packing.take
+            a, a0, lower, upper = take(a), take(a0), take(lower), take(upper)
+        self.a, self.a0, self.lower, self.upper, self.lam = a, a0, lower, upper, lam
         self.weight = MERIT_MIN
 
     def full_lam(self) -> np.ndarray:
         """The multipliers of every row of the problem (0 for those the box implies)."""
-        whole = self.packing.kept.size == self.packing.n_rows
-        return self.lam if whole else self.packing.unpack(self.lam)
+        return self.lam if self.packing.whole else self.packing.unpack(self.lam)
 
     def full_values(self, v: np.ndarray) -> np.ndarray:
         """``A V + a0`` of every row of the problem at inputs ``v``."""

@@ -39,6 +39,11 @@ class Packing:
     size: int
     n_rows: int
 
+    @property
+    def whole(self) -> bool:
+        """Every row kept, in a conic of their number: the problem's own arrays serve."""
+        return self.size == self.n_rows == self.kept.size
+
     def take(self, values: np.ndarray) -> np.ndarray:
         """The kept entries (or rows) of the full ``values`` (n_rows, ...)."""
         values = np.asarray(values)
