@@ -20,8 +20,8 @@ It asks when a transport to another session opens or closes (a partition ends or
 when deltas are lost), at each of ``EVENT_ASK_DELAYS_S`` after the event, since a peer back
 from a partition declares its tokens again over the new link a moment after it opens; and
 every ``period_s`` besides, for a change lost with no transport event.  Asking every second
-instead cost a 20-agent mission about a tenth of its CPU: every process's three mirrors
-asked, and every peer answered each of them.
+made a 20-agent mission's 22 processes ask about 66 times a second, each ask answered by
+every peer, steady flight or not (docs/decisions.md, "At N = 20").
 
 Changes are applied, and ``on_change(key, alive)`` called, on the mirror's own thread, in
 the order they came, each once: a Zenoh thread only queues them, so it never waits on the
