@@ -160,19 +160,20 @@ def discretise(model: ContinuousModel, dt_s: float) -> DiscreteModel:
     """
     if not (np.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"dt_s: must be a positive finite number, got {dt_s!r}")
+    nx, nu = model.B.shape  # the planar model's 6 and 2, or any other (common/spatial_model.py)
     nw = model.K.shape[1]
-    n_aug = NX + NU + 1 + nw
+    n_aug = nx + nu + 1 + nw
     aug = np.zeros((n_aug, n_aug))
-    aug[:NX, :NX] = model.A
-    aug[:NX, NX : NX + NU] = model.B
-    aug[:NX, NX + NU] = model.c
-    aug[:NX, NX + NU + 1 :] = model.K
+    aug[:nx, :nx] = model.A
+    aug[:nx, nx : nx + nu] = model.B
+    aug[:nx, nx + nu] = model.c
+    aug[:nx, nx + nu + 1 :] = model.K
     phi = expm(aug * dt_s)
     return DiscreteModel(
-        Ad=phi[:NX, :NX],
-        Bd=phi[:NX, NX : NX + NU],
-        cd=phi[:NX, NX + NU],
-        Ed=phi[:NX, NX + NU + 1 :],
+        Ad=phi[:nx, :nx],
+        Bd=phi[:nx, nx : nx + nu],
+        cd=phi[:nx, nx + nu],
+        Ed=phi[:nx, nx + nu + 1 :],
         dt_s=float(dt_s),
     )
 
