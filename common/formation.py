@@ -34,11 +34,12 @@ class Edge:
 class Formation:
     """Slots of every agent (offsets from the leader, m) and the distance graph."""
 
-    slots: dict[str, tuple[float, float]]
+    slots: dict[str, tuple[float, ...]]
+    """(y, z) in the plane; (x, y, z) in space (common/spatial_formation.py)."""
     edges: tuple[Edge, ...]
 
     def offset(self, agent: str) -> np.ndarray:
-        """Slot offset of ``agent`` from the leader, shape (2,) in m."""
+        """Slot offset of ``agent`` from the leader, shape (2,) in the plane, (3,) in space, m."""
         return np.asarray(self.slots[agent], dtype=float)
 
     def neighbours(self, agent: str) -> dict[str, float]:
@@ -80,7 +81,7 @@ def triangle(
 
 
 def from_slots(
-    slots: dict[str, tuple[float, float]], leader: str, pairs: tuple[tuple[str, str], ...] | None = None
+    slots: dict[str, tuple[float, ...]], leader: str, pairs: tuple[tuple[str, str], ...] | None = None
 ) -> Formation:
     """A formation from explicit slots; the distance graph is every pair unless ``pairs`` given.
 

@@ -1,0 +1,69 @@
+"""References and formations in space (common/spatial_reference.py,
+common/spatial_formation.py) against analytic results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common import formation as planar
+from common import spatial_formation as sf
+from common import spatial_model as sm
+from common.spatial_reference import HelixReference, LemniscateReference
+
+
+@pytest.mark.parametrize("reference", [HelixReference(), LemniscateReference(half_width_m=1.5)])
+def test_each_reference_state_carries_the_derivative_of_its_position(reference) -> None:
+    t = np.linspace(0.0, 20.0, 401)
+    h = 1e-6
+    numeric = (reference.position(t + h) - reference.position(t - h)) / (2 * h)
+    states = reference.state(t)
+    assert states.shape == (401, sm.NX)
+    np.testing.assert_allclose(states[:, list(sm.POSITION)], reference.position(t))
+    np.testing.assert_allclose(states[:, [sm.VX, sm.VY, sm.VZ]], numeric, atol=1e-8)
+    assert not states[:, sm.PHI :].any()  # level, attitude at rest
+
+
+def test_the_helix_keeps_its_radius_and_climbs_at_its_rate() -> None:
+    helix = HelixReference(radius_m=1.2, omega_rad_s=0.4, climb_m_s=0.15, centre_m=(0.5, -1.0), z_start_m=1.0)
+    t = np.linspace(0.0, 30.0, 301)
+    p = helix.position(t)
+    np.testing.assert_allclose(np.hypot(p[:, 0] - 0.5, p[:, 1] + 1.0), 1.2)
+    np.testing.assert_allclose(p[:, 2], 1.0 + 0.15 * t)
+    np.testing.assert_allclose(np.linalg.norm(helix.velocity(t), axis=-1), np.hypot(1.2 * 0.4, 0.15))
+
+
+def test_the_lemniscate_crosses_its_centre_and_spans_its_width() -> None:
+    eight = LemniscateReference(half_width_m=2.0, omega_rad_s=0.5, z_m=1.3)
+    np.testing.assert_allclose(eight.position(0.0), [0.0, 0.0, 1.3])
+    t = np.linspace(0.0, 4 * np.pi, 2001)  # one period: 2 pi / omega
+    p = eight.position(t)
+    assert p[:, 0].max() == pytest.approx(2.0, abs=1e-6) and p[:, 1].max() == pytest.approx(1.0, abs=1e-5)
+
+
+def test_the_tetrahedron_has_six_equal_edges_behind_the_leader() -> None:
+    f = sf.tetrahedron("leader", ("f1", "f2", "f3"), 0.8)
+    assert len(f.edges) == 6
+    np.testing.assert_allclose([e.distance_m for e in f.edges], 0.8)
+    assert all(f.offset(a)[0] < 0 for a in ("f1", "f2", "f3"))
+    np.testing.assert_allclose(sum(f.offset(a) for a in ("f1", "f2", "f3"))[1:], 0.0, atol=1e-15)
+
+
+def test_the_triangle_in_the_yz_plane_is_the_papers_and_in_any_plane_keeps_its_distances() -> None:
+    paper = planar.triangle("leader", ("f1", "f2"), 0.5, 0.5)
+    yz = sf.triangle_in_plane(
+        "leader", ("f1", "f2"), 0.5, 0.5, normal=[1.0, 0.0, 0.0], travel=[0.0, 1.0, 0.0]
+    )
+    for a in ("f1", "f2"):
+        np.testing.assert_allclose(yz.offset(a), [0.0, *paper.offset(a)], atol=1e-15)
+    normal = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    tilted = sf.triangle_in_plane("leader", ("f1", "f2"), 0.6, 0.4, normal=normal)
+    assert {e.name: round(e.distance_m, 12) for e in tilted.edges} == {
+        "leader-f1": 0.6,
+        "leader-f2": 0.6,
+        "f1-f2": 0.4,
+    }
+    for a in ("f1", "f2"):
+        assert abs(tilted.offset(a) @ normal) < 1e-12
+    with pytest.raises(ValueError, match="travel"):
+        sf.triangle_in_plane("leader", ("f1", "f2"), 0.6, 0.4, normal=[1.0, 0.0, 0.0], travel=[1.0, 0.0, 0.0])
