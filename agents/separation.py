@@ -52,7 +52,8 @@ class HalfPlanes:
     """The separation rows of one solve: ``normals[j, k] . p_k + s_j >= bounds[j, k]``."""
 
     normals: np.ndarray
-    """(M, N, 2) unit normals (y, z), or zeros for a row not posed."""
+    """(M, N, 2) unit normals (y, z) (in space, :func:`half_spaces`: (M, N, 3)), or zeros for
+    a row not posed."""
     bounds: np.ndarray
     """(M, N) right-hand sides (m)."""
 
@@ -192,6 +193,26 @@ def _planes(own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, safety: S
     return HalfPlanes(
         normals=np.where(posed[..., None], normals, 0.0),
         bounds=np.where(posed, bounds, INACTIVE_BOUND_M),
+    )
+
+
+def half_spaces(own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, activation_m: float) -> HalfPlanes:
+    """The separating half-spaces in any dimension d (space: d = 3, no turn of the normals):
+    rows keeping ``own`` (N, d) at least ``radius_m[j]`` (per step where (M, N)) from
+    ``others[j]`` (M, N, d), posed where the predicted distance is within the radius plus
+    ``activation_m``; normals (M, N, d), along the last axis (up) where the two coincide."""
+    own, others = np.asarray(own, dtype=float), np.asarray(others, dtype=float)
+    radius = np.asarray(radius_m, dtype=float)
+    radius = radius[:, None] if radius.ndim == 1 else radius  # (M, 1) or (M, N)
+    rel = own[None] - others  # (M, N, d)
+    dist = np.linalg.norm(rel, axis=-1)
+    up = np.zeros(rel.shape[-1])
+    up[-1] = 1.0
+    normals = np.where(dist[..., None] > COINCIDENT_M, rel / np.maximum(dist, COINCIDENT_M)[..., None], up)
+    bounds = np.sum(normals * others, axis=-1) + radius
+    posed = dist <= radius + activation_m
+    return HalfPlanes(
+        normals=np.where(posed[..., None], normals, 0.0), bounds=np.where(posed, bounds, INACTIVE_BOUND_M)
     )
 
 

@@ -1,12 +1,17 @@
-"""References and formations in space (common/spatial_reference.py,
-common/spatial_formation.py) against analytic results."""
+"""References, formations and separation in space (common/spatial_reference.py,
+common/spatial_formation.py, agents/separation.half_spaces) against analytic results."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
+from agents import separation
 from common import formation as planar
+from common import scenario as scn
 from common import spatial_formation as sf
 from common import spatial_model as sm
 from common.spatial_reference import HelixReference, LemniscateReference
@@ -67,3 +72,29 @@ def test_the_triangle_in_the_yz_plane_is_the_papers_and_in_any_plane_keeps_its_d
         assert abs(tilted.offset(a) @ normal) < 1e-12
     with pytest.raises(ValueError, match="travel"):
         sf.triangle_in_plane("leader", ("f1", "f2"), 0.6, 0.4, normal=[1.0, 0.0, 0.0], travel=[1.0, 0.0, 0.0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    own=arrays(np.float64, (4, 3), elements=st.floats(-3, 3)),
+    other=arrays(np.float64, (4, 3), elements=st.floats(-3, 3)),
+    trial=arrays(np.float64, (4, 3), elements=st.floats(-3, 3)),
+    radius=st.floats(0.1, 1.0),
+)
+def test_a_position_a_half_space_admits_keeps_its_distance_in_space(own, other, trial, radius) -> None:
+    rows = separation.half_spaces(own, other[None], np.array([radius]), activation_m=10.0)
+    met = np.sum(rows.normals[0] * trial, axis=-1) >= rows.bounds[0]
+    distance = np.linalg.norm(trial - other, axis=-1)
+    assert np.all(distance[met] >= radius - 1e-9)
+    np.testing.assert_allclose(np.linalg.norm(rows.normals[0], axis=-1), 1.0)
+
+
+def test_the_half_spaces_in_the_plane_are_the_planar_half_planes_unturned() -> None:
+    rng = np.random.default_rng(1)
+    own, others = rng.normal(size=(30, 2)), rng.normal(size=(3, 30, 2))
+    radius = np.array([0.4, 0.5, 0.6])
+    safety = scn.load(overrides={"safety.rotation_rad": 0.0}).safety
+    planar_rows = separation._planes(own, others, radius, safety)
+    rows = separation.half_spaces(own, others, radius, safety.activation_m)
+    np.testing.assert_allclose(rows.normals, planar_rows.normals, atol=1e-15)
+    np.testing.assert_allclose(rows.bounds, planar_rows.bounds, atol=1e-15)
