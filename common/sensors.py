@@ -115,3 +115,43 @@ class RelativeSensor:
         """One standard deviation of :meth:`position` per axis at ``range_m`` (m): the range's
         noise and the bearing's across it, the larger of the two."""
         return float(max(self.sigma[0], range_m * self.sigma[1]))
+
+
+@dataclass(frozen=True)
+class SpatialRelativeSensor:
+    """Range, azimuth and elevation to every other agent within ``range_m`` in space (the
+    3D reading of :class:`RelativeSensor`): ``(range m, azimuth rad, elevation rad)``, the
+    azimuth ``atan2(dy, dx)`` and the elevation ``atan2(dz, hypot(dx, dy))`` of the other
+    from the reader.  Numerics only: the product flies the planar sensor today."""
+
+    range_m: float
+    sigma: tuple[float, float, float]
+    """Noise on range (m), azimuth and elevation (rad)."""
+    noisy: bool
+
+    def read(self, own: np.ndarray, other: np.ndarray, standard_normal: np.ndarray) -> np.ndarray | None:
+        """The reading (3,) of the true positions ``own`` and ``other`` (3,) given three
+        standard-normal draws, or None when out of range."""
+        rel = np.asarray(other, dtype=float) - np.asarray(own, dtype=float)
+        rng = float(np.linalg.norm(rel))
+        if self.range_m <= 0 or rng > self.range_m:
+            return None
+        reading = np.array([rng, np.arctan2(rel[1], rel[0]), np.arctan2(rel[2], np.hypot(rel[0], rel[1]))])
+        if self.noisy:
+            reading += np.asarray(self.sigma) * np.asarray(standard_normal, dtype=float)[:3]
+        reading[0] = max(reading[0], 0.0)
+        return reading
+
+    @staticmethod
+    def position(own: np.ndarray, reading: np.ndarray) -> np.ndarray:
+        """Where a reading puts the other agent (3,), from the reader's position ``own`` (m)."""
+        rng, azimuth, elevation = reading[0], reading[1], reading[2]
+        direction = np.array(
+            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+        )
+        return np.asarray(own, dtype=float) + rng * direction
+
+    def position_sigma(self, range_m: float) -> float:
+        """One standard deviation of :meth:`position` per axis at ``range_m`` (m): the range's
+        noise and the angles' across it, the largest."""
+        return float(max(self.sigma[0], range_m * self.sigma[1], range_m * self.sigma[2]))

@@ -14,6 +14,7 @@ from common import formation as planar
 from common import scenario as scn
 from common import spatial_formation as sf
 from common import spatial_model as sm
+from common.sensors import RelativeSensor, SpatialRelativeSensor
 from common.spatial_reference import HelixReference, LemniscateReference
 
 
@@ -98,3 +99,28 @@ def test_the_half_spaces_in_the_plane_are_the_planar_half_planes_unturned() -> N
     rows = separation.half_spaces(own, others, radius, safety.activation_m)
     np.testing.assert_allclose(rows.normals, planar_rows.normals, atol=1e-15)
     np.testing.assert_allclose(rows.bounds, planar_rows.bounds, atol=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    own=arrays(np.float64, (3,), elements=st.floats(-5, 5)),
+    other=arrays(np.float64, (3,), elements=st.floats(-5, 5)),
+)
+def test_a_clean_spatial_reading_puts_the_other_where_it_is(own, other) -> None:
+    sensor = SpatialRelativeSensor(range_m=20.0, sigma=(0.05, 0.01, 0.01), noisy=False)
+    reading = sensor.read(own, other, np.zeros(3))
+    assert reading is not None and reading[0] == pytest.approx(np.linalg.norm(other - own))
+    np.testing.assert_allclose(sensor.position(own, reading), other, atol=1e-9)
+
+
+def test_the_spatial_sensor_reads_nothing_out_of_range_and_its_sigma_grows_with_range() -> None:
+    sensor = SpatialRelativeSensor(range_m=2.0, sigma=(0.05, 0.01, 0.02), noisy=True)
+    assert sensor.read(np.zeros(3), np.array([1.5, 1.5, 0.5]), np.zeros(3)) is None
+    assert sensor.position_sigma(1.0) == 0.05 and sensor.position_sigma(10.0) == pytest.approx(0.2)
+    # in the YZ-plane, the planar sensor's reading is the spatial one's range and elevation
+    flat = RelativeSensor(range_m=2.0, sigma=(0.05, 0.01), noisy=False)
+    own, other = np.array([0.0, 0.2, 1.0]), np.array([0.0, 1.0, 1.6])
+    planar_reading = flat.read(own[1:], other[1:], np.zeros(2))
+    spatial_reading = SpatialRelativeSensor(2.0, (0.05, 0.01, 0.01), False).read(own, other, np.zeros(3))
+    assert spatial_reading[0] == pytest.approx(planar_reading[0])
+    assert spatial_reading[2] == pytest.approx(planar_reading[1])  # y forward in the plane: azimuth 90 deg
