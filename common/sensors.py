@@ -97,14 +97,8 @@ class RelativeSensor:
         """The reading (2,) of the true positions ``own`` and ``other`` (2,) given two
         standard-normal draws, or None when out of range."""
         rel = np.asarray(other, dtype=float) - np.asarray(own, dtype=float)
-        rng = float(np.hypot(rel[0], rel[1]))
-        if self.range_m <= 0 or rng > self.range_m:
-            return None
-        reading = np.array([rng, np.arctan2(rel[1], rel[0])])
-        if self.noisy:
-            reading += np.asarray(self.sigma) * np.asarray(standard_normal, dtype=float)[:2]
-        reading[0] = max(reading[0], 0.0)
-        return reading
+        clean = np.array([np.hypot(rel[0], rel[1]), np.arctan2(rel[1], rel[0])])
+        return _ranged(clean, self.range_m, self.sigma, self.noisy, standard_normal)
 
     @staticmethod
     def position(own: np.ndarray, reading: np.ndarray) -> np.ndarray:
@@ -133,14 +127,10 @@ class SpatialRelativeSensor:
         """The reading (3,) of the true positions ``own`` and ``other`` (3,) given three
         standard-normal draws, or None when out of range."""
         rel = np.asarray(other, dtype=float) - np.asarray(own, dtype=float)
-        rng = float(np.linalg.norm(rel))
-        if self.range_m <= 0 or rng > self.range_m:
-            return None
-        reading = np.array([rng, np.arctan2(rel[1], rel[0]), np.arctan2(rel[2], np.hypot(rel[0], rel[1]))])
-        if self.noisy:
-            reading += np.asarray(self.sigma) * np.asarray(standard_normal, dtype=float)[:3]
-        reading[0] = max(reading[0], 0.0)
-        return reading
+        clean = np.array(
+            [np.linalg.norm(rel), np.arctan2(rel[1], rel[0]), np.arctan2(rel[2], np.hypot(rel[0], rel[1]))]
+        )
+        return _ranged(clean, self.range_m, self.sigma, self.noisy, standard_normal)
 
     @staticmethod
     def position(own: np.ndarray, reading: np.ndarray) -> np.ndarray:
@@ -155,3 +145,18 @@ class SpatialRelativeSensor:
         """One standard deviation of :meth:`position` per axis at ``range_m`` (m): the range's
         noise and the angles' across it, the largest."""
         return float(max(self.sigma[0], range_m * self.sigma[1], range_m * self.sigma[2]))
+
+
+def _ranged(
+    clean: np.ndarray, range_m: float, sigma: tuple[float, ...], noisy: bool, standard_normal: np.ndarray
+) -> np.ndarray | None:
+    """A relative sensor's reading of ``clean`` (range m first, then angles rad): None beyond
+    ``range_m`` (or with no range), else with its noise drawn from ``standard_normal`` when
+    ``noisy``, its range never below 0."""
+    if range_m <= 0 or clean[0] > range_m:
+        return None
+    reading = (
+        clean + np.asarray(sigma) * np.asarray(standard_normal, dtype=float)[: clean.size] if noisy else clean
+    )
+    reading[0] = max(reading[0], 0.0)
+    return reading
