@@ -54,3 +54,77 @@ def triangle_in_plane(
         followers[1]: tuple(float(v) for v in back_2 * t + side_2 * across),
     }
     return from_slots(slots, leader=leader)
+
+
+def cone_offsets(
+    n_followers: int, spacing_m: float, half_angle_rad: float = np.pi / 6
+) -> list[tuple[float, float, float]]:
+    """The wedge in space: rows behind the leader on four arms around the direction of
+    travel (above, below, left, right in turn), follower i in row i // 4 + 1, ``spacing_m``
+    apart along each arm, each arm ``half_angle_rad`` off the travel axis."""
+    arms = np.deg2rad([90.0, 270.0, 0.0, 180.0])  # about +x, from +y: up, down, left, right
+    out = []
+    for i in range(n_followers):
+        row, arm = i // 4 + 1, arms[i % 4]
+        radial = row * spacing_m * np.sin(half_angle_rad)
+        out.append(
+            (
+                -row * spacing_m * np.cos(half_angle_rad),
+                float(radial * np.cos(arm)),
+                float(radial * np.sin(arm)),
+            )
+        )
+    return out
+
+
+def ring_offsets(n_followers: int, radius_m: float, depth_m: float) -> list[tuple[float, float, float]]:
+    """Followers evenly on a ring of ``radius_m`` about the travel axis, ``depth_m`` behind
+    the leader (the first straight above it)."""
+    if n_followers < 1 or not radius_m > 0:
+        raise ValueError(
+            f"formation: a ring needs followers and a positive radius, got {n_followers}, {radius_m}"
+        )
+    angles = np.pi / 2 + 2 * np.pi * np.arange(n_followers) / n_followers
+    return [(-depth_m, float(radius_m * np.cos(a)), float(radius_m * np.sin(a))) for a in angles]
+
+
+def from_offsets(leader: str, followers: tuple[str, ...], offsets) -> Formation:
+    """The formation in space of ``followers`` at ``offsets`` (m) from ``leader``, each
+    follower held by its distances to three agents placed before it (:func:`rigid_in_space`)."""
+    if len(offsets) != len(followers):
+        raise ValueError(
+            f"formation: {len(followers)} followers need {len(followers)} slots, got {len(offsets)}"
+        )
+    slots = {leader: (0.0, 0.0, 0.0)} | {
+        f: tuple(float(v) for v in o) for f, o in zip(followers, offsets, strict=True)
+    }
+    return from_slots(slots, leader=leader, pairs=rigid_in_space(slots, leader))
+
+
+def rigid_in_space(slots: dict[str, tuple[float, ...]], leader: str) -> tuple[tuple[str, str], ...]:
+    """A minimally rigid distance graph in space (3N - 6 edges) by Henneberg construction:
+    agents added nearest to the leader first, each tied to the nearest agents already
+    placed that stand in general position with it (three, fewer while fewer are placed).
+    The nearest alone would not do: in a wedge a follower and the two before it on its arm
+    are collinear, and a point tied to points in line with it moves freely across the line
+    (infinitesimally), whatever the distances say.  Where no such anchors exist (all the
+    agents on a line) the nearest are taken."""
+    pos = {a: np.asarray(v, dtype=float) for a, v in slots.items()}
+    order = sorted((a for a in slots if a != leader), key=lambda a: (np.linalg.norm(pos[a] - pos[leader]), a))
+    placed = [leader]
+    pairs: list[tuple[str, str]] = []
+    for agent in order:
+        wanted = min(3, len(placed))
+        nearest = sorted(placed, key=lambda b: (np.linalg.norm(pos[agent] - pos[b]), b))
+        anchors: list[str] = []
+        for b in nearest:
+            spans = np.array([pos[c] - pos[agent] for c in [*anchors, b]])
+            if np.linalg.matrix_rank(spans, tol=1e-9) == len(anchors) + 1:
+                anchors.append(b)
+            if len(anchors) == wanted:
+                break
+        if len(anchors) < wanted:
+            anchors = nearest[:wanted]
+        pairs += [(b, agent) for b in anchors]
+        placed.append(agent)
+    return tuple(pairs)

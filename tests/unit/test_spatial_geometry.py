@@ -124,3 +124,37 @@ def test_the_spatial_sensor_reads_nothing_out_of_range_and_its_sigma_grows_with_
     spatial_reading = SpatialRelativeSensor(2.0, (0.05, 0.01, 0.01), False).read(own, other, np.zeros(3))
     assert spatial_reading[0] == pytest.approx(planar_reading[0])
     assert spatial_reading[2] == pytest.approx(planar_reading[1])  # y forward in the plane: azimuth 90 deg
+
+
+def _rigidity_rank(f: planar.Formation) -> int:
+    """The rank of the formation's rigidity matrix (one row per edge, d columns per agent)."""
+    names = sorted(f.slots)
+    d = len(next(iter(f.slots.values())))
+    m = np.zeros((len(f.edges), d * len(names)))
+    for row, e in enumerate(f.edges):
+        diff = f.offset(e.a) - f.offset(e.b)
+        i, j = names.index(e.a), names.index(e.b)
+        m[row, d * i : d * i + d], m[row, d * j : d * j + d] = diff, -diff
+    return int(np.linalg.matrix_rank(m))
+
+
+@pytest.mark.parametrize("n_followers", [3, 5, 9, 19])
+def test_the_cone_wedge_is_minimally_rigid_in_space_and_keeps_its_arms(n_followers: int) -> None:
+    followers = tuple(f"f{i + 1}" for i in range(n_followers))
+    f = sf.from_offsets("leader", followers, sf.cone_offsets(n_followers, 0.6))
+    n = n_followers + 1
+    assert len(f.edges) == 3 * n - 6 and _rigidity_rank(f) == 3 * n - 6  # rigid, no edge to spare
+    for i, a in enumerate(followers):
+        row = i // 4 + 1
+        assert np.linalg.norm(f.offset(a)) == pytest.approx(row * 0.6)
+        assert f.offset(a)[0] == pytest.approx(-row * 0.6 * np.cos(np.pi / 6))
+
+
+def test_the_ring_is_even_and_behind_the_leader() -> None:
+    offsets = np.array(sf.ring_offsets(6, radius_m=0.8, depth_m=0.5))
+    np.testing.assert_allclose(offsets[:, 0], -0.5)
+    np.testing.assert_allclose(np.hypot(offsets[:, 1], offsets[:, 2]), 0.8)
+    gaps = np.linalg.norm(offsets - np.roll(offsets, 1, axis=0), axis=1)
+    np.testing.assert_allclose(gaps, 0.8)  # a hexagon's side is its radius
+    f = sf.from_offsets("leader", tuple(f"f{i}" for i in range(1, 7)), offsets)
+    assert _rigidity_rank(f) == 3 * 7 - 6
