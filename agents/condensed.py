@@ -167,14 +167,9 @@ class CondensedQP:
             zero = np.zeros_like(lower)  # the rows as A V with their offset in the bounds
             pk = self._packed.packing_for(a, zero, lower, upper, qp["lbx"], qp["ubx"])
             sol = self._packed(
-                pk,
-                **qp,
-                a=pk.pad(pk.take(a), 0.0),
-                lba=pk.pad(pk.take(lower), -np.inf),
-                uba=pk.pad(pk.take(upper), np.inf),
-                lam_a0=pk.pad(pk.take(lam_a0), 0.0),
+                pk, **qp, a=pk.take(a), lba=pk.take(lower), uba=pk.take(upper), lam_a0=pk.take(lam_a0)
             )
-            lam_rows = pk.unpack(sol["lam_a"][: pk.kept.size])
+            lam_rows = pk.unpack(sol["lam_a"])
         v = np.ravel(sol["x"])
         return cond.solution(
             v, p, sol["lam_x"], sol["cost"] + linear["f0"], lam_rows=lam_rows, rows=a @ v + a0

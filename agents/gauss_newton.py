@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from agents.condensed import Condensing, constant
-from agents.packed_rows import NO_ROWS, PackedDaqp, Packing
+from agents.packed_rows import PackedDaqp, Packing
 from agents.solver_call import SolverCall
 
 ARMIJO = 1e-4
@@ -213,19 +213,28 @@ class GaussNewtonQP:
         which it updates, the rows taken at inputs ``v``); None when what it answers is not
         the QP's optimum (checked here: cheaper than its statistics)."""
         if rows is None:
-            sol = self._daqp(NO_ROWS, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam)
+            sol = self._daqp(
+                self._daqp.whole, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam
+            )
             d, lam = sol["x"], sol["lam_x"]
             if not box_qp_optimal(h, g, d, lam):
                 return None
             return d, lam
         at = rows.a @ v + rows.a0
-        pk = rows.packing
-        general = {"a": rows.a, "lba": rows.lower - at, "uba": rows.upper - at, "lam_a0": rows.lam}
-        if not pk.whole:
-            fills = {"a": 0.0, "lba": -np.inf, "uba": np.inf, "lam_a0": 0.0}
-            general = {k: pk.pad(value, fills[k]) for k, value in general.items()}
-        sol = self._daqp(pk, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam, **general)
-        d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"] if pk.whole else sol["lam_a"][: pk.kept.size]
+        sol = self._daqp(
+            rows.packing,
+            h=h,
+            g=g,
+            lbx=lower,
+            ubx=upper,
+            x0=np.zeros_like(g),
+            lam_x0=lam,
+            a=rows.a,
+            lba=rows.lower - at,
+            uba=rows.upper - at,
+            lam_a0=rows.lam,
+        )
+        d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
         if not box_qp_optimal(h, g + rows.a.T @ lam_a, d, lam):
             return None
         rows.lam = lam_a
@@ -284,7 +293,7 @@ class _Rows:
 
     def full_lam(self) -> np.ndarray:
         """The multipliers of every row of the problem (0 for those the box implies)."""
-        return self.lam if self.packing.whole else self.packing.unpack(self.lam)
+        return self.packing.unpack(self.lam)
 
     def full_values(self, v: np.ndarray) -> np.ndarray:
         """``A V + a0`` of every row of the problem at inputs ``v``."""

@@ -47,7 +47,7 @@ class Packing:
     def take(self, values: np.ndarray) -> np.ndarray:
         """The kept entries (or rows) of the full ``values`` (n_rows, ...)."""
         values = np.asarray(values)
-        return values if self.kept.size == self.n_rows else values[self.kept]
+        return values if self.whole else values[self.kept]
 
     def pad(self, kept_values: np.ndarray, fill: float) -> np.ndarray:
         """The kept rows' ``kept_values`` (k, ...) padded with ``fill`` to the conic's size."""
@@ -60,13 +60,11 @@ class Packing:
 
     def unpack(self, kept_values: np.ndarray, fill: float = 0.0) -> np.ndarray:
         """The full (n_rows,) vector of the kept rows' ``kept_values``, ``fill`` elsewhere."""
+        if self.whole:
+            return kept_values
         out = np.full(self.n_rows, fill)
         out[self.kept] = kept_values
         return out
-
-
-NO_ROWS = Packing(np.zeros(0, dtype=int), 0, 0)
-"""The packing of a problem without general rows."""
 
 
 def implied_by_box(
@@ -94,13 +92,17 @@ def implied_by_box(
     return out
 
 
+_PADDING = {"a": 0.0, "lba": -np.inf, "uba": np.inf, "lam_a0": 0.0}
+"""What an empty row of a padded conic holds: no coefficient, no bound, no multiplier."""
+
+
 class PackedDaqp:
     """DAQP on a box QP with ``n_rows`` general rows in ``n`` variables, built once as a
     family of conics (0, ROW_STEP, 2 ROW_STEP, ... n_rows rows) of dense H and A.
 
-    :meth:`packing` chooses the rows of one solve; :meth:`__call__` solves the packed
-    problem with CasADi conic's arguments (``a`` (size, n) and the rows' vectors padded to
-    its size, :meth:`Packing.pad`).  A constant Hessian may be bound once (:meth:`bind_hessian`).
+    :meth:`packing_for` chooses the rows of one solve; :meth:`__call__` solves them with
+    CasADi conic's arguments, the general rows' (``a``, ``lba``, ``uba``, ``lam_a0``) given
+    for the kept rows only.  A constant Hessian may be bound once (:meth:`bind_hessian`).
     """
 
     def __init__(self, name: str, n: int, n_rows: int, step: int = ROW_STEP) -> None:
@@ -108,7 +110,8 @@ class PackedDaqp:
         """Whether solves are handed only the rows the box does not imply."""
         sizes = sorted({*range(0, n_rows, step), n_rows}) if self.packs else [n_rows]
         self.n_rows = n_rows
-        self._whole = Packing(np.arange(n_rows), n_rows, n_rows)
+        self.whole = Packing(np.arange(n_rows), n_rows, n_rows)
+        """Every row, in the conic of their number (a family that does not pack solves so)."""
         self._sizes = np.array(sizes)
         self._calls = {
             size: SolverCall(
@@ -140,7 +143,7 @@ class PackedDaqp:
         """The packing of the rows ``lower <= A x + a0 <= upper`` that the box ``lbx <= x <= ubx``
         does not imply (every row when this family does not pack)."""
         if not self.packs:
-            return self._whole
+            return self.whole
         return self.packing(~implied_by_box(a, a0, lower, upper, lbx, ubx))
 
     def packing(self, keep: np.ndarray) -> Packing:
@@ -152,12 +155,21 @@ class PackedDaqp:
         return Packing(kept, size, self.n_rows)
 
     def __call__(self, packing: Packing, **args: np.ndarray) -> dict[str, np.ndarray]:
-        """Solve the conic of ``packing``'s size; ``a`` given (size, n) is passed
-        column-major, as CasADi holds a dense matrix's nonzeros."""
+        """Solve the conic of ``packing``'s size.  The general rows' arguments are the kept
+        rows' (``a`` (k, n), ``lba``, ``uba``, ``lam_a0`` (k,)): padded here with empty rows
+        bounded by nothing, ``a`` passed column-major as CasADi holds a dense matrix's
+        nonzeros; the answer's ``lam_a`` is the kept rows' (k,)."""
+        if not packing.whole:
+            for name, fill in _PADDING.items():
+                if name in args:
+                    args[name] = packing.pad(args[name], fill)
         if "a" in args:
             args["a"] = np.asarray(args["a"]).ravel(order="F")
         self._last = self._calls[packing.size]
-        return self._last(**args)
+        sol = self._last(**args)
+        if not packing.whole:
+            sol["lam_a"] = sol["lam_a"][: packing.kept.size]
+        return sol
 
     def stats(self) -> dict:
         """The statistics of the last solve."""

@@ -79,12 +79,12 @@ def test_the_packed_solve_is_the_full_solve() -> None:
             g=qp["g"],
             lbx=qp["lbx"],
             ubx=qp["ubx"],
-            a=pk.pad(pk.take(qp["a"]), 0.0),
-            lba=pk.pad(pk.take(qp["lba"]), -INF),
-            uba=pk.pad(pk.take(qp["uba"]), INF),
+            a=pk.take(qp["a"]),
+            lba=pk.take(qp["lba"]),
+            uba=pk.take(qp["uba"]),
         )
         np.testing.assert_allclose(sol["x"], np.ravel(ref["x"]), atol=1e-10)
-        lam_rows = pk.unpack(sol["lam_a"][: pk.kept.size])
+        lam_rows = pk.unpack(sol["lam_a"])
         np.testing.assert_allclose(lam_rows, np.ravel(ref["lam_a"]), atol=1e-9)
         assert np.all(lam_rows[~keep] == 0.0)
     assert all(size % ROW_STEP == 0 or size == n_rows for size in sizes_used)
