@@ -132,25 +132,47 @@ def polygon_offsets(n_followers: int, spacing_m: float) -> list[tuple[float, flo
     return [tuple(centre + radius * np.array([-np.cos(a), np.sin(a)])) for a in angles]
 
 
-def sparse_rigid(slots: dict[str, tuple[float, float]], leader: str) -> tuple[tuple[str, str], ...]:
-    """A minimally rigid distance graph (2N - 3 edges) by Henneberg construction.
+def sparse_rigid(
+    slots: dict[str, tuple[float, ...]], leader: str, ties: int = 2, general_position: bool = False
+) -> tuple[tuple[str, str], ...]:
+    """A distance graph of 2N - 3 edges in the plane (``ties`` 2), 3N - 6 in space (3), by
+    Henneberg construction.
 
-    Agents are added nearest to the leader first; each new one is tied to the two nearest
-    already placed (the first follower to the leader only).  Every follower keeps a few
-    neighbours, however many agents fly, so its OCP does not grow with N.
+    Agents are added nearest to the leader first; each new one is tied to the ``ties``
+    nearest already placed (fewer while fewer are placed).  Every follower keeps a few
+    neighbours, however many agents fly, so its OCP does not grow with N.  The nearest alone
+    may stand in line with the new agent (in the planar wedge from 5 followers on, the two
+    before it on its arm), and a point tied to points in line with it moves freely across
+    the line (infinitesimally), whatever the distances say; with ``general_position`` the
+    anchors are the nearest that stand in general position with it, so the graph is
+    minimally rigid (the nearest where none do: all the agents on a line).
     """
-    lead = np.asarray(slots[leader], dtype=float)
-    order = sorted(
-        (a for a in slots if a != leader), key=lambda a: (np.linalg.norm(np.subtract(slots[a], lead)), a)
-    )
+    pos = {a: np.asarray(v, dtype=float) for a, v in slots.items()}
+    order = sorted((a for a in slots if a != leader), key=lambda a: (np.linalg.norm(pos[a] - pos[leader]), a))
     placed = [leader]
     pairs: list[tuple[str, str]] = []
     for agent in order:
-        p = np.asarray(slots[agent], dtype=float)
-        nearest = sorted(placed, key=lambda b: (np.linalg.norm(p - np.asarray(slots[b], dtype=float)), b))[:2]
-        pairs += [(b, agent) for b in nearest]
+        wanted = min(ties, len(placed))
+        nearest = sorted(placed, key=lambda b: (np.linalg.norm(pos[agent] - pos[b]), b))
+        anchors = _in_general_position(pos, agent, nearest, wanted) if general_position else nearest[:wanted]
+        pairs += [(b, agent) for b in anchors]
         placed.append(agent)
     return tuple(pairs)
+
+
+def _in_general_position(
+    pos: dict[str, np.ndarray], agent: str, nearest: list[str], wanted: int
+) -> list[str]:
+    """The first ``wanted`` of ``nearest`` that span, with ``agent``, a simplex (the nearest
+    ``wanted`` when they cannot)."""
+    anchors: list[str] = []
+    for b in nearest:
+        spans = np.array([pos[c] - pos[agent] for c in [*anchors, b]])
+        if np.linalg.matrix_rank(spans, tol=1e-9) == len(anchors) + 1:
+            anchors.append(b)
+        if len(anchors) == wanted:
+            return anchors
+    return nearest[:wanted]
 
 
 class FormationFactory(Protocol):
@@ -202,17 +224,21 @@ def build(
     )
 
 
-def from_offsets(leader: str, followers: tuple[str, ...], offsets) -> Formation:
-    """The formation of ``followers`` at ``offsets`` (m) from ``leader``, each follower held
-    by its distances to the two nearest agents placed before it (sparse_rigid)."""
+def from_offsets(
+    leader: str, followers: tuple[str, ...], offsets, ties: int = 2, general_position: bool = False
+) -> Formation:
+    """The formation of ``followers`` at ``offsets`` (m, (y, z) in the plane, (x, y, z) in
+    space) from ``leader``, each follower held by its distances to ``ties`` agents placed
+    before it (sparse_rigid)."""
     n = len(followers)
     if len(offsets) != n:
         raise ValueError(f"formation: {n} followers need {n} slots, got {len(offsets)}")
+    dims = len(offsets[0]) if n else 2
     all_slots = {
-        leader: (0.0, 0.0),
-        **{f: (float(o[0]), float(o[1])) for f, o in zip(followers, offsets, strict=True)},
+        leader: (0.0,) * dims,
+        **{f: tuple(float(v) for v in o) for f, o in zip(followers, offsets, strict=True)},
     }
-    return from_slots(all_slots, leader=leader, pairs=sparse_rigid(all_slots, leader))
+    return from_slots(all_slots, leader=leader, pairs=sparse_rigid(all_slots, leader, ties, general_position))
 
 
 def triangle_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.formation import Formation, from_slots, triangle_slots
+from common.formation import from_offsets as planar_from_offsets
 
 TRAVEL = np.array([1.0, 0.0, 0.0])
 """The direction of travel in space, +x: "behind" the leader is -x."""
@@ -89,42 +90,7 @@ def ring_offsets(n_followers: int, radius_m: float, depth_m: float) -> list[tupl
 
 
 def from_offsets(leader: str, followers: tuple[str, ...], offsets) -> Formation:
-    """The formation in space of ``followers`` at ``offsets`` (m) from ``leader``, each
-    follower held by its distances to three agents placed before it (:func:`rigid_in_space`)."""
-    if len(offsets) != len(followers):
-        raise ValueError(
-            f"formation: {len(followers)} followers need {len(followers)} slots, got {len(offsets)}"
-        )
-    slots = {leader: (0.0, 0.0, 0.0)} | {
-        f: tuple(float(v) for v in o) for f, o in zip(followers, offsets, strict=True)
-    }
-    return from_slots(slots, leader=leader, pairs=rigid_in_space(slots, leader))
-
-
-def rigid_in_space(slots: dict[str, tuple[float, ...]], leader: str) -> tuple[tuple[str, str], ...]:
-    """A minimally rigid distance graph in space (3N - 6 edges) by Henneberg construction:
-    agents added nearest to the leader first, each tied to the nearest agents already
-    placed that stand in general position with it (three, fewer while fewer are placed).
-    The nearest alone would not do: in a wedge a follower and the two before it on its arm
-    are collinear, and a point tied to points in line with it moves freely across the line
-    (infinitesimally), whatever the distances say.  Where no such anchors exist (all the
-    agents on a line) the nearest are taken."""
-    pos = {a: np.asarray(v, dtype=float) for a, v in slots.items()}
-    order = sorted((a for a in slots if a != leader), key=lambda a: (np.linalg.norm(pos[a] - pos[leader]), a))
-    placed = [leader]
-    pairs: list[tuple[str, str]] = []
-    for agent in order:
-        wanted = min(3, len(placed))
-        nearest = sorted(placed, key=lambda b: (np.linalg.norm(pos[agent] - pos[b]), b))
-        anchors: list[str] = []
-        for b in nearest:
-            spans = np.array([pos[c] - pos[agent] for c in [*anchors, b]])
-            if np.linalg.matrix_rank(spans, tol=1e-9) == len(anchors) + 1:
-                anchors.append(b)
-            if len(anchors) == wanted:
-                break
-        if len(anchors) < wanted:
-            anchors = nearest[:wanted]
-        pairs += [(b, agent) for b in anchors]
-        placed.append(agent)
-    return tuple(pairs)
+    """The formation in space of ``followers`` at ``offsets`` (m) from ``leader``, on a
+    minimally rigid graph: each follower tied to three agents placed before it, in general
+    position with it (common.formation.sparse_rigid)."""
+    return planar_from_offsets(leader, followers, offsets, ties=3, general_position=True)
