@@ -19,9 +19,11 @@ answer may be older than that change).
 It asks when a transport to another session opens or closes (a partition ends or begins:
 when deltas are lost), at each of ``EVENT_ASK_DELAYS_S`` after the event, since a peer back
 from a partition declares its tokens again over the new link a moment after it opens; and
-every ``period_s`` besides, for a change lost with no transport event.  Asking every second
-made a 20-agent mission's 22 processes ask about 66 times a second, each ask answered by
-every peer, steady flight or not (docs/decisions.md, "At N = 20").
+every ``period_s`` besides (1 s), for a change lost with no transport event: in the lab the
+cut leader's own side of its link may never close, so no event tells it of the heal.  A
+5 s period (the asks are a 20-agent mission's 66 a second) once let such a leader fly a
+whole fast lockstep flight on without stepping down, the suite beside a busy core
+(docs/decisions.md, "At N = 20").
 
 Changes are applied, and ``on_change(key, alive)`` called, on the mirror's own thread, in
 the order they came, each once: a Zenoh thread only queues them, so it never waits on the
@@ -40,7 +42,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-RESYNC_PERIOD_S = 5.0
+RESYNC_PERIOD_S = 1.0
 """How often the mirror asks for the tokens alive with no transport event (s): a change
 lost without one is repaired within it."""
 EVENT_ASK_DELAYS_S = (0.1, 1.0)
