@@ -27,7 +27,6 @@ from agents.ipopt_options import ipopt_options
 from agents.plan_model import plan_model
 from agents.solver_call import SolverCall
 from agents.terminal import terminal_weight
-from common.model import ATTITUDE, DPHI, NU, NX, PHI, POSITION, VY, VZ
 from common.scenario import Scenario, ScenarioError
 
 
@@ -64,7 +63,8 @@ class CentralisedOCP:
         self.model = self.plan.linear
         self.n = scenario.time.horizon_steps
         self._warm = warm_start
-        self._scale = p.input_bounds
+        self._layout = p.layout
+        self._input_map = p.input_map
         self._hover = p.hover_input
         self._reference = scenario.reference.trajectory()
         self._build()
@@ -77,36 +77,36 @@ class CentralisedOCP:
         geometry = sc.formation_geometry()
         cost = sc.cost
         dt = m.dt_s
+        layout = self._layout
+        nx, position = layout.nx, list(layout.position)
         trajs = {a: problem.trajectory(f"_{a}", n, self.params) for a in self.ids}
         xs = {a: t.x for a, t in trajs.items()}
         vs = {a: t.v for a, t in trajs.items()}
-        x0 = {a: ca.SX.sym(f"x0_{a}", NX) for a in self.ids}
-        ref = ca.SX.sym("ref", NX, n + 1)
+        x0 = {a: ca.SX.sym(f"x0_{a}", nx) for a in self.ids}
+        ref = ca.SX.sym("ref", nx, n + 1)
         g, j = [], 0
         for a in self.ids:
             x, u = xs[a], trajs[a].u
             g += problem.dynamics(trajs[a], x0[a], self.plan)
             j += terms.control(u, self._hover, cost.r_diag, dt)
-            j += terms.attitude(x[list(ATTITUDE), 1:], cost.attitude_diag, dt)
+            j += terms.attitude(x[list(layout.attitude), 1:], cost.attitude_diag, dt)
         lead = xs[sc.leader]
-        j += terms.tracking(lead[list(POSITION), 1:], ref[list(POSITION), 1:], cost.q_diag, dt)
+        j += terms.tracking(lead[position, 1:], ref[position, 1:], cost.q_diag, dt)
         j += terms.terminal(lead[:, n], ref[:, n], terminal_weight(cost, m, True, 0, self.params))
         for term in problem.extra_terms(cost.terms, True, trajs[sc.leader], ref, dt):
             j += term.value.value
         for f in sc.followers:
-            off = geometry.offset(f)
-            slot_pos = lead[list(POSITION), :] + ca.DM(off).reshape((2, 1)) @ ca.DM.ones(1, n + 1)
-            pos_f = xs[f][list(POSITION), :]
-            j += terms.slot(pos_f[:, 1:], slot_pos[:, 1:], cost.slot_weight, dt)
-            slot = ca.vertcat(
-                slot_pos[0, :], lead[VY, :], slot_pos[1, :], lead[VZ, :], lead[PHI, :], lead[DPHI, :]
-            )
+            off = np.zeros(nx)
+            off[position] = geometry.offset(f)
+            slot = lead + ca.sparsify(ca.DM(off)) @ ca.DM.ones(1, n + 1)  # the leader's states, moved
+            pos_f = xs[f][position, :]
+            j += terms.slot(pos_f[:, 1:], slot[position, 1:], cost.slot_weight, dt)
             p_f = terminal_weight(cost, m, False, len(geometry.neighbours(f)), self.params)
             j += terms.terminal(xs[f][:, n], slot[:, n], p_f)
             for term in problem.extra_terms(cost.terms, False, trajs[f], slot, dt):
                 j += term.value.value
             for nbr, d in geometry.neighbours(f).items():
-                j += terms.distance(pos_f[:, 1:], xs[nbr][list(POSITION), 1:], d, cost.beta, dt)
+                j += terms.distance(pos_f[:, 1:], xs[nbr][position, 1:], d, cost.beta, dt)
         pairs = [(a, b) for i, a in enumerate(self.ids) for b in self.ids[i + 1 :]]
         safety = sc.safety
         s_sep = ca.SX.sym("s_sep", len(pairs) * n if safety.enabled else 0)
@@ -114,7 +114,7 @@ class CentralisedOCP:
         if safety.enabled:
             j += terms.slack(s_sep, safety.penalty, 1.0)
             for i, (a, b) in enumerate(pairs):
-                rel = xs[a][list(POSITION), 1:] - xs[b][list(POSITION), 1:]
+                rel = xs[a][position, 1:] - xs[b][position, 1:]
                 dist = ca.sqrt(ca.sum1(rel * rel) + terms.DIST_EPS_M2)
                 g_sep.append((dist + s_sep[i * n : (i + 1) * n].T - safety.separation_m).T)
         self._n_sep = s_sep.numel()
@@ -136,10 +136,10 @@ class CentralisedOCP:
             ca.nlpsol("joint", "ipopt", {"x": dec, "p": par, "f": j, "g": ca.vertcat(*g, *g_sep)}, opts)
         )
         na = len(self.ids)
-        self._nxs = NX * (n + 1)
+        self._nxs = nx * (n + 1)
         n_rows = len(g_sep) * n
         self._n_g = na * self._nxs + n_rows
-        lbv, ubv = problem.scaled_input_bounds(n, agents=na)
+        lbv, ubv = problem.scaled_input_bounds(self.params, n, agents=na)
         soft = self._n_sep
         self._lbx = np.concatenate([np.full(na * self._nxs, -np.inf), lbv, np.zeros(soft)])
         self._ubx = np.concatenate([np.full(na * self._nxs, np.inf), ubv, np.full(soft, np.inf)])
@@ -148,27 +148,29 @@ class CentralisedOCP:
 
     def _unpack(self, z: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         na, n = len(self.ids), self.n
+        nx, nu = self._layout.nx, self._layout.nu
         states = {
-            a: z[i * self._nxs : (i + 1) * self._nxs].reshape(n + 1, NX) for i, a in enumerate(self.ids)
+            a: z[i * self._nxs : (i + 1) * self._nxs].reshape(n + 1, nx) for i, a in enumerate(self.ids)
         }
         base = na * self._nxs
         inputs = {
-            a: z[base + i * NU * n : base + (i + 1) * NU * n].reshape(n, NU) * self._scale
+            a: z[base + i * nu * n : base + (i + 1) * nu * n].reshape(n, nu) @ self._input_map.T
             for i, a in enumerate(self.ids)
         }
         return states, inputs
 
     def _guess(self, x0: dict[str, np.ndarray], k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n, na = self.n, len(self.ids)
+        nx, nu = self._layout.nx, self._layout.nu
         if not self._warm or self._last is None:
             ref = self._reference.state((k + np.arange(n + 1)) * self.model.dt_s)
             states = []
             for a in self.ids:
                 s = ref.copy()
-                s[:, list(POSITION)] += self.scenario.formation_geometry().offset(a)
+                s[:, list(self._layout.position)] += self.scenario.formation_geometry().offset(a)
                 s[0] = x0[a]
                 states.append(s.ravel())
-            inputs = np.tile(self._hover / self._scale, n * na)
+            inputs = np.tile(np.linalg.solve(self._input_map, self._hover), n * na)
             guess = np.concatenate([*states, inputs, np.zeros(self._n_sep)])
             return guess, np.zeros(self._lbx.size), np.zeros(self._n_g)
 
@@ -179,21 +181,21 @@ class CentralisedOCP:
         z, lam_x, lam_g = self._last["x"], self._last["lam_x"], self._last["lam_g"]
         zs, lx = [], []
         for i in range(na):
-            zs.append(shift(z[i * self._nxs : (i + 1) * self._nxs], NX))
-            lx.append(shift(lam_x[i * self._nxs : (i + 1) * self._nxs], NX))
+            zs.append(shift(z[i * self._nxs : (i + 1) * self._nxs], nx))
+            lx.append(shift(lam_x[i * self._nxs : (i + 1) * self._nxs], nx))
         base = na * self._nxs
         for i in range(na):
-            blk = slice(base + i * NU * n, base + (i + 1) * NU * n)
-            zs.append(shift(z[blk], NU))
-            lx.append(shift(lam_x[blk], NU))
-        soft = slice(base + na * NU * n, None)  # the pairs' slacks, a block of n steps each
+            blk = slice(base + i * nu * n, base + (i + 1) * nu * n)
+            zs.append(shift(z[blk], nu))
+            lx.append(shift(lam_x[blk], nu))
+        soft = slice(base + na * nu * n, None)  # the pairs' slacks, a block of n steps each
         if self._n_sep:
             zs.append(np.concatenate([shift(b, 1) for b in z[soft].reshape(-1, n)]))
             lx.append(np.concatenate([shift(b, 1) for b in lam_x[soft].reshape(-1, n)]))
         guess = np.concatenate(zs)
         for i, a in enumerate(self.ids):
-            guess[i * self._nxs : i * self._nxs + NX] = x0[a]
-        lg = [shift(lam_g[i * self._nxs : (i + 1) * self._nxs], NX) for i in range(na)]
+            guess[i * self._nxs : i * self._nxs + nx] = x0[a]
+        lg = [shift(lam_g[i * self._nxs : (i + 1) * self._nxs], nx) for i in range(na)]
         rows = lam_g[na * self._nxs :]
         if rows.size:  # one block of n steps per pair
             lg.append(np.concatenate([shift(block, 1) for block in rows.reshape(-1, n)]))

@@ -20,8 +20,8 @@ from agents.estimator import Estimate, Estimator, build_estimator
 from agents.ocp import AgentOCP, OcpShape, SolveResult
 from agents.plan_model import plan_model
 from agents.reach import Reach
-from common.hold import Hold
-from common.model import POSITION, hover_rollout
+from common.hold import hold_for
+from common.model import hover_rollout
 from common.plan import Plan, aged, prior_plan
 from common.scenario import Scenario
 
@@ -69,17 +69,19 @@ class AgentController:
         self.horizon_steps = scenario.time.horizon_steps
         self.dt_s = scenario.time.dt_s
         self.params = scenario.vehicle.params()
+        self.layout = self.params.layout
+        """Where the position and the rest sit in the state (common/layout.py)."""
         # Plans are predicted with the nominal model: the agent does not know the noise.
         self.plan_model = plan_model(scenario)
         self.model = self.plan_model.linear
-        self._hold = Hold(self.params, self.dt_s)  # what the plant flies once our plan is used up
+        self._hold = hold_for(self.params, self.dt_s)  # what the plant flies once our plan is used up
         self._reference = scenario.reference.trajectory()
         self._warm = warm_start
         self._roles: dict[str, Role] = {}
         self._others = (
             tuple(a for a in scenario.agents.ids if a != agent_id) if scenario.safety.enabled else ()
         )
-        start = {a: x[list(POSITION)] for a, x in scenario.initial_states().items()}
+        start = {a: x[list(self.layout.position)] for a, x in scenario.initial_states().items()}
         reach_m = scenario.safety.reach_m if scenario.sensors.relative_range_m > 0 else 0.0
         self.reach = Reach(self._others, reach_m, start, start[agent_id])
         """The other agents followed: read near by the relative sensor (agents/reach.py)."""
@@ -307,7 +309,7 @@ class AgentController:
         leader_plan = plans.get(self.leader)
         if leader_plan is not None:
             reference = aged(leader_plan, step, self.model).copy()
-            reference[:, list(POSITION)] += self.role.offset
+            reference[:, list(self.layout.position)] += self.role.offset
         else:
             reference = hover_rollout(self.model, x, self.horizon_steps)
         nbr, weights = self.neighbour_tracks(step, plans)
@@ -323,7 +325,7 @@ class AgentController:
         )
 
     def neighbour_tracks(self, step: int, plans: dict[str, Plan]) -> tuple[np.ndarray, np.ndarray]:
-        """Where each neighbour will be over the horizon (n, N+1, 2) (m), and 1 for those
+        """Where each neighbour will be over the horizon (n, N+1, dim) (m), and 1 for those
         whose distance term is flown, 0 for those left out.
 
         Its plan, aged; a suspect's (whose plan is not believed) or a silent one's (its plan
@@ -333,7 +335,7 @@ class AgentController:
         common/hold.py), and a follower that keeps its distance to the ghost is led off.
         """
         rows = self.horizon_steps + 1
-        nbr = np.zeros((len(self.neighbours), rows, 2))
+        nbr = np.zeros((len(self.neighbours), rows, self.layout.dim))
         weights = np.zeros(len(self.neighbours))
         suspects = self.watch.suspects
         for i, name in enumerate(self.neighbours):
@@ -343,7 +345,7 @@ class AgentController:
             if held is not None:
                 nbr[i], weights[i] = held[0], 1.0
             elif plan is not None and not silent:
-                nbr[i], weights[i] = aged(plan, step, self.model)[:, list(POSITION)], 1.0
+                nbr[i], weights[i] = aged(plan, step, self.model)[:, list(self.layout.position)], 1.0
         return nbr, weights
 
     def _half_planes(self, step: int, x: np.ndarray, plans: dict[str, Plan]) -> separation.HalfPlanes | None:
@@ -355,7 +357,7 @@ class AgentController:
         for a in self._others:
             if a in plans:
                 self._last_plans[a] = plans[a]
-        safety, rows, pos = self.scenario.safety, slice(1, self.horizon_steps + 1), list(POSITION)
+        safety, rows, pos = self.scenario.safety, slice(1, self.horizon_steps + 1), list(self.layout.position)
         if not self._others and not safety.obstacles:
             return None
         own_sigma = self.position_sigma_m
@@ -379,7 +381,7 @@ class AgentController:
         )
         self._relative = {}
         suspects = self.watch.suspects
-        others = np.zeros((len(self._others), self.horizon_steps, 2))
+        others = np.zeros((len(self._others), self.horizon_steps, self.layout.dim))
         sigma = np.zeros((len(self._others), self.horizon_steps))
         known = np.zeros(len(self._others), dtype=bool)
         in_reach = set(usable)
@@ -440,7 +442,7 @@ class AgentController:
         self, step: int, own: np.ndarray, others: np.ndarray, sigma: np.ndarray, known: np.ndarray
     ) -> None:
         """``safety.guard_sensed``: where an agent's sensed track comes closer to our own
-        plan ``own`` (N, 2) than its believed prediction in ``others`` (M, N, 2), keep clear
+        plan ``own`` (N, dim) than its believed prediction in ``others`` (M, N, dim), keep clear
         of the track instead, step by step (in place, with ``sigma`` (M, N)): a liar is
         avoided where it flies before it is proven one."""
         for i, a in enumerate(self._others):

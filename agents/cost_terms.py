@@ -3,8 +3,8 @@ needs them: each agent's own OCP (agents/ocp.py) and the centralised baseline
 (agents/centralised.py), so the baseline can never silently stop being the same problem.
 
 Every function takes CasADi expressions and returns a scalar expression.  Running terms
-are integrated with dt (the paper's integral) over the rows given; positions are (2, K)
-in m, inputs (2, K) in (N, N m).  The choices behind each term are in docs/architecture.md.
+are integrated with dt (the paper's integral) over the rows given; positions are
+in m (dim, K), inputs (nu, K) in (N, N m).  The choices behind each term are in docs/architecture.md.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import casadi as ca
 import numpy as np
 
 from agents.problem import CostTerm, TermValue, Trajectory
-from common.model import VY, VZ
 from common.scenario import CostTermSpec
 
 DIST_EPS_M2 = 1e-12
@@ -72,19 +71,21 @@ def slack(s: ca.SX, weight: float, dt_s: float) -> ca.SX:
 
 
 def terminal(x_n: ca.SX, target: ca.SX, p: np.ndarray) -> ca.SX:
-    """(x_N - x_target)' P (x_N - x_target), ``p`` (6, 6) symmetric (agents/terminal.py)."""
+    """(x_N - x_target)' P (x_N - x_target), ``p`` (nx, nx) symmetric (agents/terminal.py)."""
     e = x_n - target
     return ca.dot(e, ca.DM(p) @ e)
 
 
 def velocity_term(spec: CostTermSpec) -> CostTerm:
     """The built-in ``cost.terms`` kind ``velocity``: ``weight dt sum_k ||v_k - v_ref,k||^2``
-    over k = 1 .. N, v = (vy, vz) in m/s against the reference's (the leader's reference, a
-    follower's slot): it damps the swarm's speed errors (weight in s/m^2)."""
+    over k = 1 .. N, v the velocity (in the plane (vy, vz)) in m/s against the reference's
+    (the leader's reference, a follower's slot): it damps the swarm's speed errors (weight
+    in s/m^2)."""
     weight = spec.weight
 
     def term(trajectory: Trajectory, reference: ca.SX, dt_s: float) -> TermValue:
-        err = trajectory.x[[VY, VZ], 1:] - reference[[VY, VZ], 1:]
+        velocity = list(trajectory.params.layout.velocity)
+        err = trajectory.x[velocity, 1:] - reference[velocity, 1:]
         return TermValue(dt_s * weight * ca.sumsqr(err), ca.sqrt(dt_s * weight) * ca.vec(err))
 
     return term

@@ -20,21 +20,12 @@ from typing import Protocol
 
 import numpy as np
 
-from common.hold import Hold
-from common.model import (
-    NX,
-    PROCESS_NOISE_ROWS,
-    DiscreteModel,
-    QuadrotorParams,
-    continuous_model,
-    discretise,
-    expm,
-    nonlinear_jacobian,
-    nonlinear_step,
-)
+from common.hold import Hold, SpatialHold
+from common.model import PROCESS_NOISE_ROWS, DiscreteModel, discretise, expm, nonlinear_step
 from common.plugins import ESTIMATORS
 from common.scenario import Scenario
 from common.sensors import SensorModel
+from common.vehicle import Vehicle
 
 JOIN_SIGMA = 1.0
 """Prior sigma of a state no sensor measures when an agent joins in flight (m/s, rad/s)."""
@@ -57,7 +48,7 @@ class Estimator(Protocol):
         flown: bool = True,
     ) -> Estimate:
         """Update with reading ``y`` (m,) (SensorModel's rows, their units) taken ``intervals``
-        control intervals after the last one; ``applied`` (2,) (N, N m) was flown over the
+        control intervals after the last one; ``applied`` (nu,) (N, N m) was flown over the
         first of them, the plan's ``later`` rows (rows, 2) over the rest while they last,
         then the vehicle's ``hold`` of the state predicted (what the plant flies on missed
         ticks, common/hold.py).  ``flown`` False: the plant is not known to have flown
@@ -77,13 +68,13 @@ class Estimate:
     """What an agent believes at one step."""
 
     state: np.ndarray
-    """(6,) estimated state (SI units, common.model.STATE_NAMES)."""
+    """(nx,) estimated state (SI units, the vehicle's layout: common/layout.py)."""
     covariance_diag: np.ndarray
-    """(6,) diagonal of the estimate's covariance (unit^2 per state)."""
+    """(nx,) diagonal of the estimate's covariance (unit^2 per state)."""
     innovation: np.ndarray
     """(m,) measurement minus its prediction, in the rows' units."""
     disturbance: np.ndarray | None = None
-    """(6,) estimated w (the rate rows' acceleration bias, m/s^2 and rad/s^2), or None
+    """(nx,) estimated w (the rate rows' acceleration bias, m/s^2 and rad/s^2), or None
     when the filter does not estimate one."""
 
 
@@ -110,30 +101,35 @@ class KalmanFilter:
         p0: np.ndarray | None = None,
         disturbance_cov: np.ndarray | None = None,
         input_cov: np.ndarray | None = None,
+        noise_rows: tuple[int, ...] = PROCESS_NOISE_ROWS,
     ) -> None:
-        """``process_cov`` (6, 6) is the covariance of ``Ed w`` over one interval,
+        """``process_cov`` (nx, nx) is the covariance of ``Ed w`` over one interval,
         ``measurement_cov`` (m, m) of v; ``x0`` the prior state of the first step and ``p0``
         its covariance (default: the filter's steady-state predicted covariance);
-        ``disturbance_cov`` (3, 3) the bias's random-walk covariance per interval;
-        ``input_cov`` (2, 2) of the flown input about the assumed one (N^2, N^2 m^2) over an
-        interval whose input is not known."""
+        ``disturbance_cov`` (d, d) the bias's random-walk covariance per interval, one per
+        rate row ``noise_rows`` where w enters (the vehicle's layout's ``process_noise``);
+        ``input_cov`` (nu, nu) of the flown input about the assumed one (N^2, N^2 m^2) over
+        an interval whose input is not known."""
         self.model = model
         self.sensors = sensors
-        nd = 0 if disturbance_cov is None else len(PROCESS_NOISE_ROWS)
-        n = NX + nd
+        self.nx = nx = model.Ad.shape[0]
+        """The vehicle's states (6 in the plane, 12 in space); a bias, when estimated, after them."""
+        self.noise_rows = tuple(noise_rows)
+        nd = 0 if disturbance_cov is None else len(self.noise_rows)
+        n = nx + nd
         self.A = np.eye(n)
-        self.A[:NX, :NX] = model.Ad
+        self.A[:nx, :nx] = model.Ad
         if nd:
-            self.A[:NX, NX:] = model.Ed[:, list(PROCESS_NOISE_ROWS)]
+            self.A[:nx, nx:] = model.Ed[:, list(self.noise_rows)]
         self.B = np.zeros((n, model.Bd.shape[1]))
-        self.B[:NX] = model.Bd
+        self.B[:nx] = model.Bd
         self.c = np.zeros(n)
-        self.c[:NX] = model.cd
+        self.c[:nx] = model.cd
         self.C = np.hstack([sensors.C, np.zeros((len(sensors.observed), nd))])
         self.Q = np.zeros((n, n))
-        self.Q[:NX, :NX] = process_cov
+        self.Q[:nx, :nx] = process_cov
         if nd:
-            self.Q[NX:, NX:] = disturbance_cov
+            self.Q[nx:, nx:] = disturbance_cov
         self.R = np.asarray(measurement_cov, dtype=float)
         u_cov = np.zeros((self.B.shape[1],) * 2) if input_cov is None else np.asarray(input_cov, dtype=float)
         self.Q_input = self.B @ u_cov @ self.B.T
@@ -145,7 +141,7 @@ class KalmanFilter:
 
     @property
     def estimates_disturbance(self) -> bool:
-        return self.A.shape[0] > NX
+        return self.A.shape[0] > self.nx
 
     def steady_state_prediction(self) -> np.ndarray:
         """The predicted covariance the filter converges to (the discrete Riccati solution),
@@ -167,7 +163,7 @@ class KalmanFilter:
 
     def predict(self, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One interval's prediction of the (augmented) state ``x`` and its covariance ``p``
-        under input ``u`` (2,) (N, N m): the discrete model."""
+        under input ``u`` (nu,) (N, N m): the discrete model."""
         return self.A @ x + self.B @ u + self.c, self.A @ p @ self.A.T + self.Q
 
     def restart(self, y: np.ndarray) -> None:
@@ -179,7 +175,7 @@ class KalmanFilter:
         x[obs] = y
         p = np.eye(n) * JOIN_SIGMA**2
         p[obs, obs] = np.diag(self.R)
-        p[NX:, NX:] = self._prior_p[NX:, NX:]
+        p[self.nx :, self.nx :] = self._prior_p[self.nx :, self.nx :]
         self._prior_x, self._prior_p = x, p
         self.x = self.P = None
 
@@ -193,7 +189,7 @@ class KalmanFilter:
         flown: bool = True,
     ) -> Estimate:
         """Update with reading ``y`` (m,) taken ``intervals`` control intervals after the last
-        one, ``applied`` (2,) (N, N m) having been applied over the first of them and, over
+        one, ``applied`` (nu,) (N, N m) having been applied over the first of them and, over
         the rest (a stall), the plan's ``later`` inputs (rows, 2) while they last, then
         ``hold`` of the predicted state: what the plant flies on missed ticks; the first
         call starts from the prior.
@@ -205,7 +201,7 @@ class KalmanFilter:
             x_pred, p_pred = self.x, self.P
             later = np.zeros((0, 2)) if later is None else later
             for i in range(intervals):
-                u = input_over(i, applied, later, hold, x_pred[:NX])
+                u = input_over(i, applied, later, hold, x_pred[: self.nx])
                 x_pred, p_pred = self.predict(x_pred, p_pred, u)
                 if i > 0 or not flown:
                     p_pred = p_pred + self.Q_input
@@ -216,9 +212,10 @@ class KalmanFilter:
         self.P = ikc @ p_pred @ ikc.T + k @ self.R @ k.T
         disturbance = None
         if self.estimates_disturbance:
-            disturbance = np.zeros(NX)
-            disturbance[list(PROCESS_NOISE_ROWS)] = self.x[NX:]
-        return Estimate(self.x[:NX].copy(), np.diag(self.P)[:NX].copy(), innovation, disturbance)
+            disturbance = np.zeros(self.nx)
+            disturbance[list(self.noise_rows)] = self.x[self.nx :]
+        nx = self.nx
+        return Estimate(self.x[:nx].copy(), np.diag(self.P)[:nx].copy(), innovation, disturbance)
 
 
 class ExtendedKalmanFilter(KalmanFilter):
@@ -230,27 +227,28 @@ class ExtendedKalmanFilter(KalmanFilter):
     at the attitude-bound scenario's pi/10).  The update, the bias and the stall handling
     are the linear filter's."""
 
-    def __init__(self, params: QuadrotorParams, *args, **kwargs) -> None:
+    def __init__(self, params: Vehicle, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.params = params
 
     def predict(self, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        state = x[:NX]
+        nx = self.nx
+        state = x[:nx]
         x_next = x.copy()
-        x_next[:NX] = nonlinear_step(state, u, np.zeros(NX), self.params, self.model.dt_s)
+        x_next[:nx] = nonlinear_step(state, u, np.zeros(nx), self.params, self.model.dt_s)
         if self.estimates_disturbance:  # the bias enters as in the linear filter
-            x_next[:NX] += self.A[:NX, NX:] @ x[NX:]
+            x_next[:nx] += self.A[:nx, nx:] @ x[nx:]
         a = self.A.copy()
-        a[:NX, :NX] = self.transition(state, u)
+        a[:nx, :nx] = self.transition(state, u)
         return x_next, a @ p @ a.T + self.Q
 
     def transition(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The state's transition matrix over one interval from ``x`` (6,) under ``u``:
-        exp(J dt), J the nonlinear model's Jacobian at the interval's midpoint (6, 6): the
-        roll turns over the interval, and the midpoint takes that to second order."""
+        """The state's transition matrix over one interval from ``x`` (nx,) under ``u``:
+        exp(J dt), J the nonlinear model's Jacobian at the interval's midpoint (nx, nx): the
+        attitude turns over the interval, and the midpoint takes that to second order."""
         dt = self.model.dt_s
-        midpoint = 0.5 * (x + nonlinear_step(x, u, np.zeros(NX), self.params, dt))
-        return expm(nonlinear_jacobian(midpoint, u, self.params) * dt)
+        midpoint = 0.5 * (x + nonlinear_step(x, u, np.zeros(self.nx), self.params, dt))
+        return expm(self.params.jacobian(midpoint, u) * dt)
 
 
 class IdentityEstimator:
@@ -280,10 +278,10 @@ class IdentityEstimator:
 
 
 def input_over(
-    i: int, applied: np.ndarray | None, later: np.ndarray, hold: Hold | None, x: np.ndarray
+    i: int, applied: np.ndarray | None, later: np.ndarray, hold: Hold | SpatialHold | None, x: np.ndarray
 ) -> np.ndarray | None:
-    """The input (2,) (N, N m) the plant flew over the i-th interval since the last reading,
-    from state ``x`` (6,): ``applied`` first, then the plan's ``later`` rows while they
+    """The input (nu,) (N, N m) the plant flew over the i-th interval since the last reading,
+    from state ``x`` (nx,): ``applied`` first, then the plan's ``later`` rows while they
     last, then the vehicle's ``hold`` (plant/failsafe.py's rule); for an estimator
     predicting over a stall."""
     if i == 0 or hold is None:
@@ -292,12 +290,12 @@ def input_over(
 
 
 def filter_covariances(scenario: Scenario, model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
-    """(Q, R): the process-noise covariance of one interval (6, 6) and the measurement
+    """(Q, R): the process-noise covariance of one interval (nx, nx) and the measurement
     covariance (m, m) the scenario implies (module docstring)."""
     spec, noise = scenario.estimator, scenario.noise
     sigma_w = max(noise.sigma if noise.process else 0.0, spec.process_floor) * spec.q_scale
-    w_var = np.zeros(NX)
-    w_var[list(PROCESS_NOISE_ROWS)] = sigma_w**2
+    w_var = np.zeros(model.Ad.shape[0])
+    w_var[list(scenario.layout.process_noise)] = sigma_w**2
     q = model.Ed @ np.diag(w_var) @ model.Ed.T
     sigma_v = np.maximum(scenario.sensor_model().sigma_in_effect, spec.measurement_floor)
     return q, np.diag(sigma_v**2)
@@ -305,7 +303,7 @@ def filter_covariances(scenario: Scenario, model: DiscreteModel) -> tuple[np.nda
 
 def build_estimator(scenario: Scenario, x0: np.ndarray) -> Estimator:
     """The estimator the scenario names (``estimator.kind``, a registered name:
-    common/plugins.py), with prior state ``x0`` (6,) at step 0."""
+    common/plugins.py), with prior state ``x0`` (nx,) at step 0."""
     factory: EstimatorFactory = ESTIMATORS.load(scenario.estimator.kind)
     return factory(scenario, x0)
 
@@ -320,13 +318,15 @@ def _filter_arguments(scenario: Scenario, x0: np.ndarray) -> tuple[tuple, dict]:
     sensors and covariances (module docstring), the bias's and an unknown input's."""
     params = scenario.vehicle.params()
     gain = np.diag(scenario.noise.process_gain_diag)
-    model = discretise(continuous_model(params, gain), scenario.time.dt_s)
+    model = discretise(params.hover_model(gain), scenario.time.dt_s)
     q, r = filter_covariances(scenario, model)
     sigma_d = scenario.estimator.disturbance_sigma
-    d_cov = np.eye(len(PROCESS_NOISE_ROWS)) * sigma_d**2 if sigma_d > 0 else None
+    rows = params.layout.process_noise
+    d_cov = np.eye(len(rows)) * sigma_d**2 if sigma_d > 0 else None
     return (model, scenario.sensor_model(), q, r, x0), {
         "disturbance_cov": d_cov,
         "input_cov": unknown_input_cov(params),
+        "noise_rows": rows,
     }
 
 
@@ -344,9 +344,14 @@ def extended_kalman_filter(scenario: Scenario, x0: np.ndarray) -> ExtendedKalman
     return ExtendedKalmanFilter(scenario.vehicle.params(), *args, **kwargs)
 
 
-def unknown_input_cov(params: QuadrotorParams) -> np.ndarray:
-    """The covariance (2, 2) (N^2, N^2 m^2) of an input not known to have been flown: any
-    input of the actuators' range, uniformly (thrust in [0, u1_max], torque in
-    [-u2_max, u2_max]), about the one assumed: a variance of (half the range)^2 / 3 each."""
-    half_range = np.array([params.thrust_max_n / 2, params.torque_max_n_m])
-    return np.diag(half_range**2 / 3)
+def unknown_input_cov(params: Vehicle) -> np.ndarray:
+    """The covariance (nu, nu) (N^2, N^2 m^2) of an input not known to have been flown: any
+    input of the actuators' range, uniformly (in the plane thrust in [0, u1_max], torque in
+    [-u2_max, u2_max]; in space each rotor in [0, its most]), about the one assumed: a
+    variance of (half the range)^2 / 3 each scaled input, through the input map."""
+    lower, upper = params.scaled_bounds
+    g = params.input_map
+    if np.array_equal(np.diag(np.diag(g)), g):  # each input its own range
+        half_range = np.diag(g) * (upper - lower) / 2
+        return np.diag(half_range**2 / 3)
+    return g @ np.diag(((upper - lower) / 2) ** 2 / 3) @ g.T

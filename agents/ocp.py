@@ -6,7 +6,7 @@ equality constraints (constant Jacobian).  Decision variables are the states
 ``X`` (N+1, 6) and the inputs, scaled by their bounds so Ipopt sees O(1) numbers (the
 torque bound is about 2e-6 N m).  Parameters, written per solve and never rebuilt:
 
-- ``x0`` (6,): the agent's measured state;
+- ``x0`` (nx,): the agent's measured state (6 in the plane, 12 in space: common/layout.py);
 - ``ref`` (N+1, 6): the leader's reference states, or a follower's slot states (the
   leader's predicted states shifted by the slot offset);
 - ``nbr`` (n, N+1, 2): the neighbours' predicted positions (m), followers only;
@@ -16,7 +16,7 @@ torque bound is about 2e-6 N m).  Parameters, written per solve and never rebuil
 - ``sepn`` (M, N, 2) and ``sepb`` (M, N): the separating half-planes against the M other
   agents' plans (agents/separation.py), ``sepn[j, k] . Gamma_k + s_j >= sepb[j, k]`` with
   one slack ``s_j >= 0`` per other agent (a decision variable, penalised exactly);
-- ``u_last`` (2,): the input applied over the step before (N, N m), for cost terms.
+- ``u_last`` (nu,): the input applied over the step before (N, N m), for cost terms.
 
 The transcription itself (symbols, cost, rows, bounds) is agents/transcription.py; this
 module builds the solvers on it and runs the receding horizon's warm starts and fallbacks.
@@ -55,8 +55,9 @@ from agents.separation import HalfPlanes
 from agents.separation import none as no_half_planes
 from agents.solver_call import SolverCall
 from agents.transcription import Transcription, transcribe
-from common.model import NU, NX, DiscreteModel, QuadrotorParams
+from common.model import DiscreteModel
 from common.scenario import CostSpec, SafetySpec, SolverSpec
+from common.vehicle import Vehicle
 
 STOPPED_SHORT = ("Maximum_Iterations_Exceeded", "Line_Search_Failed")
 """A fast method's statuses whose iterate, when feasible, is the warm start improved."""
@@ -69,7 +70,7 @@ class SolveResult:
     """One OCP solve."""
 
     control: np.ndarray
-    """First input to apply, (2,) in (N, N m)."""
+    """First input to apply, (nu,) in (N, N m)."""
     states: np.ndarray
     """Predicted states, (N+1, 6), row 0 is the initial state."""
     inputs: np.ndarray
@@ -118,7 +119,7 @@ class AgentOCP:
     def __init__(
         self,
         model: DiscreteModel,
-        params: QuadrotorParams,
+        params: Vehicle,
         cost: CostSpec,
         shape: OcpShape,
         solver: SolverSpec,
@@ -145,7 +146,11 @@ class AgentOCP:
         if self.plan.linear is not model:
             raise ValueError("plan: must be built on the OCP's own linear model")
         self._warm = warm_start
-        self._scale = params.input_bounds
+        self._layout = params.layout
+        self._input_map = params.input_map
+        diagonal = np.diag(self._input_map)
+        self._input_scale = diagonal if np.array_equal(np.diag(diagonal), self._input_map) else None
+        """G's diagonal when G is diagonal (the plane's bounds): u = v * scale, to the bit."""
         self._hover = params.hover_input
         if shape.n_others and safety is None:
             raise ValueError("n_others > 0 needs the safety spec (its penalty)")
@@ -257,29 +262,30 @@ class AgentOCP:
         solve_by: float | None = None,
         last_input: np.ndarray | None = None,
     ) -> SolveResult:
-        """Solve from state ``x0`` (6,) against ``reference`` (N+1, 6).
+        """Solve from state ``x0`` (nx,) against ``reference`` (N+1, nx).
 
-        ``neighbours`` (n, N+1, 2) are the neighbours' predicted positions (m), and
+        ``neighbours`` (n, N+1, dim) are the neighbours' predicted positions (m), and
         ``neighbour_weights`` (n,) scale their distance terms (0 for an unknown neighbour);
-        ``disturbance`` (N, 6) a known w; ``separation`` the half-planes against the other
-        agents (M, N) (None: none posed); ``last_input`` (2,) the input applied over the
+        ``disturbance`` (N, nx) a known w; ``separation`` the half-planes against the other
+        agents (M, N) (None: none posed); ``last_input`` (nu,) the input applied over the
         step before, (N, N m) (None: hover), what a cost term may weigh; ``solve_by``
         (monotonic s) when the answer is needed (:meth:`solve_problem`).  Never raises on a
         solver failure: the result then carries the safe control (shifted previous plan,
         else hover) and ``success=False``.
         """
         n, nb = self.shape.horizon_steps, self.shape.n_neighbours
+        nx, nu, dim = self._layout.nx, self._layout.nu, self._layout.dim
         x0 = np.asarray(x0, dtype=float)
         reference = np.asarray(reference, dtype=float)
-        if reference.shape != (n + 1, NX):
-            raise ValueError(f"reference: expected shape {(n + 1, NX)}, got {reference.shape}")
-        nbr = np.zeros((nb, n + 1, 2)) if neighbours is None else np.asarray(neighbours, dtype=float)
-        if nbr.shape != (nb, n + 1, 2):
-            raise ValueError(f"neighbours: expected shape {(nb, n + 1, 2)}, got {nbr.shape}")
-        w = np.zeros((n, NX)) if disturbance is None else np.asarray(disturbance, dtype=float)
-        if w.shape != (n, NX):
-            raise ValueError(f"disturbance: expected shape {(n, NX)}, got {w.shape}")
-        # CasADi matrices are column-major: a (NX, n+1) symbol is the row-major (n+1, NX) array.
+        if reference.shape != (n + 1, nx):
+            raise ValueError(f"reference: expected shape {(n + 1, nx)}, got {reference.shape}")
+        nbr = np.zeros((nb, n + 1, dim)) if neighbours is None else np.asarray(neighbours, dtype=float)
+        if nbr.shape != (nb, n + 1, dim):
+            raise ValueError(f"neighbours: expected shape {(nb, n + 1, dim)}, got {nbr.shape}")
+        w = np.zeros((n, nx)) if disturbance is None else np.asarray(disturbance, dtype=float)
+        if w.shape != (n, nx):
+            raise ValueError(f"disturbance: expected shape {(n, nx)}, got {w.shape}")
+        # CasADi matrices are column-major: a (nx, n+1) symbol is the row-major (n+1, nx) array.
         nbw = np.ones(nb) if neighbour_weights is None else np.asarray(neighbour_weights, dtype=float)
         if nbw.shape != (nb,):
             raise ValueError(f"neighbour_weights: expected shape {(nb,)}, got {nbw.shape}")
@@ -288,8 +294,8 @@ class AgentOCP:
         if sep.bounds.shape != (no, n):
             raise ValueError(f"separation: expected {(no, n)} rows, got {sep.bounds.shape}")
         last = self._hover if last_input is None else np.asarray(last_input, dtype=float)
-        if last.shape != (NU,):
-            raise ValueError(f"last_input: expected shape {(NU,)}, got {last.shape}")
+        if last.shape != (nu,):
+            raise ValueError(f"last_input: expected shape {(nu,)}, got {last.shape}")
         p = np.concatenate(
             [
                 x0,
@@ -348,7 +354,7 @@ class AgentOCP:
         iterations = int(stats.get("iter_count", -1))
         z = sol["x"]
         if not _succeeded(stats, sol):
-            return self._fallback(args["p"][:NX], status, iterations, elapsed)
+            return self._fallback(args["p"][: self._layout.nx], status, iterations, elapsed)
         self._last = {"x": z, "lam_x": sol["lam_x"], "lam_g": sol["lam_g"]}
         self._fallback_age = 0
         states, inputs = self._unpack(z)
@@ -400,9 +406,9 @@ class AgentOCP:
         )
 
     def first_input_scaled(self, z: np.ndarray) -> np.ndarray:
-        """The first input of a solution ``z`` as a fraction of its bound (the decision
-        variables are scaled so), (2,)."""
-        return z[self.transcription.n_dyn : self.transcription.n_dyn + NU].copy()
+        """The first input of a solution ``z`` as the solver sees it (nu,): in the plane a
+        fraction of its bound, in space the rotors' fractions of their most."""
+        return z[self.transcription.n_dyn : self.transcription.n_dyn + self._layout.nu].copy()
 
     def fail(self, x0: np.ndarray, reason: str) -> SolveResult:
         """The result of a solve that failed for ``reason`` without calling Ipopt: the same
@@ -424,11 +430,24 @@ class AgentOCP:
         self._fallback_age = 0
 
     def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """States (N+1, 6) and inputs (N, 2) in (N, N m) of a solution ``z``."""
+        """States (N+1, nx) and inputs (N, nu) in (N, N m) of a solution ``z``."""
         n, m = self.shape.horizon_steps, self.shape.moves
-        states = z[: self.transcription.n_dyn].reshape(n + 1, NX)
-        blocks = z[self.transcription.n_dyn : self.transcription.n_dyn + NU * m].reshape(m, NU) * self._scale
-        return states, problem.expand_moves(blocks, n, self.shape.move_block)
+        nx, nu = self._layout.nx, self._layout.nu
+        states = z[: self.transcription.n_dyn].reshape(n + 1, nx)
+        scaled = z[self.transcription.n_dyn : self.transcription.n_dyn + nu * m].reshape(m, nu)
+        return states, problem.expand_moves(self._to_inputs(scaled), n, self.shape.move_block)
+
+    def _to_inputs(self, scaled: np.ndarray) -> np.ndarray:
+        """Inputs (..., nu) (N, N m) of the solver's scaled ones: ``u = G v``."""
+        if self._input_scale is not None:
+            return scaled * self._input_scale
+        return scaled @ self._input_map.T
+
+    def _to_scaled(self, inputs: np.ndarray) -> np.ndarray:
+        """The solver's scaled inputs of ``inputs`` (..., nu): ``v = G^-1 u``."""
+        if self._input_scale is not None:
+            return inputs / self._input_scale
+        return np.linalg.solve(self._input_map, inputs.T).T
 
     def _pack(self, states: np.ndarray, inputs: np.ndarray, slack: np.ndarray | None = None) -> np.ndarray:
         """The decision vector of ``states`` and per-interval ``inputs`` (each move the
@@ -436,7 +455,7 @@ class AgentOCP:
         t = self.transcription
         slack = np.zeros(t.n_roll + t.n_sep + t.n_stop) if slack is None else slack
         moves = inputs[:: self.shape.move_block]
-        return np.concatenate([states.ravel(), (moves / self._scale).ravel(), slack])
+        return np.concatenate([states.ravel(), self._to_scaled(moves).ravel(), slack])
 
     def _initial_guess(self, x0: np.ndarray, reference: np.ndarray) -> dict[str, np.ndarray]:
         n = self.shape.horizon_steps
@@ -450,20 +469,21 @@ class AgentOCP:
                 "lam_g": np.zeros(self.transcription.n_g),
             }
         ns, no = self.transcription.n_roll, self.transcription.n_sep
+        nx, nu, tilt = self._layout.nx, self._layout.nu, len(self._layout.tilt)
         states, inputs = self._unpack(self._last["x"])
         states = _shift_rows(states)
         states[-1] = self.plan.step(states[-2], inputs[-1])
         states[0] = x0
         inputs = _shift_rows(inputs)
-        nxs, nus = self.transcription.n_dyn, self.transcription.n_dyn + NU * self.shape.moves
+        nxs, nus = self.transcription.n_dyn, self.transcription.n_dyn + nu * self.shape.moves
         last = self._last["x"]
-        slack = np.concatenate([_shift_rows(last[nus : nus + ns]) if ns else last[nus:nus], last[nus + ns :]])
+        slack = np.concatenate([_shift_steps(last[nus : nus + ns], tilt), last[nus + ns :]])
         lam_x = self._last["lam_x"]
         lam_x = np.concatenate(
             [
-                _shift_rows(lam_x[:nxs].reshape(n + 1, NX)).ravel(),
-                self._shift_moves(lam_x[nxs:nus].reshape(-1, NU)).ravel(),
-                _shift_rows(lam_x[nus : nus + ns]) if ns else np.zeros(0),
+                _shift_rows(lam_x[:nxs].reshape(n + 1, nx)).ravel(),
+                self._shift_moves(lam_x[nxs:nus].reshape(-1, nu)).ravel(),
+                _shift_steps(lam_x[nus : nus + ns], tilt),
                 lam_x[nus + ns :],
             ]
         )
@@ -472,8 +492,8 @@ class AgentOCP:
         sep_end = roll_end + no * n
         lam_g = np.concatenate(
             [
-                _shift_rows(lam_g[:nxs].reshape(n + 1, NX)).ravel(),
-                _shift_rows(lam_g[nxs:roll_end].reshape(n, 2)).ravel() if ns else np.zeros(0),
+                _shift_rows(lam_g[:nxs].reshape(n + 1, nx)).ravel(),
+                _shift_steps(lam_g[nxs:roll_end], 2 * tilt),
                 _shift_rows(lam_g[roll_end:sep_end].reshape(no, n).T).T.ravel() if no else np.zeros(0),
                 lam_g[sep_end:],  # the terminal box's: the window's end stays its end
             ]
@@ -518,3 +538,8 @@ def _succeeded(stats: dict, sol: dict[str, np.ndarray]) -> bool:
 def _shift_rows(a: np.ndarray) -> np.ndarray:
     """Drop the first row, repeat the last: the receding-horizon shift."""
     return np.concatenate([a[1:], a[-1:]], axis=0)
+
+
+def _shift_steps(a: np.ndarray, per_step: int) -> np.ndarray:
+    """:func:`_shift_rows` of a flat vector of ``per_step`` entries a step (empty: empty)."""
+    return _shift_rows(a.reshape(-1, per_step)).ravel() if a.size else a[:0]

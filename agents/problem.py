@@ -19,9 +19,9 @@ import casadi as ca
 import numpy as np
 
 from agents.plan_model import PlanModel
-from common.model import NU, NX, QuadrotorParams
 from common.plugins import COST_TERMS
 from common.scenario import CostTermSpec, ScenarioError
+from common.vehicle import Vehicle
 
 
 @dataclass(frozen=True)
@@ -29,17 +29,18 @@ class Trajectory:
     """One agent's decision variables over ``n`` intervals."""
 
     x: ca.SX
-    """States (NX, n + 1): (y m, vy m/s, z m, vz m/s, phi rad, phi' rad/s), column k at t_k."""
+    """States (nx, n + 1) in the vehicle's layout (common/layout.py; in the plane: y m,
+    vy m/s, z m, vz m/s, phi rad, phi' rad/s), column k at t_k."""
     v: ca.SX
-    """Free moves scaled by their bounds (NU, moves), what the solver sees (O(1) numbers):
-    one per interval, or one per block of intervals with move blocking."""
+    """Free moves (nu, moves) the vehicle's ``input_map`` takes to inputs, what the solver
+    sees (O(1) numbers): one per interval, or one per block of intervals with move blocking."""
     u: ca.SX
-    """Inputs (NU, n): thrust u1 (N) and torque u2 (N m) over [t_k, t_k+1)."""
+    """Inputs (nu, n) over [t_k, t_k+1) (in the plane: thrust u1 N, torque u2 N m)."""
     last_input: ca.SX
     """The input applied over the step before t_0 (NU,) in (N, N m): a parameter of the
     problem, written every solve (the hover input before the first), so a term can weigh
     the first move's change (an input-rate term)."""
-    params: QuadrotorParams
+    params: Vehicle
     """The vehicle's parameters: mass (kg), inertia (kg m^2), input bounds (N, N m)."""
 
     @property
@@ -57,21 +58,22 @@ def expand_moves(blocks: np.ndarray, n: int, move_block: int = 1) -> np.ndarray:
     return blocks if move_block == 1 else np.repeat(blocks, move_block, axis=0)[:n]
 
 
-def trajectory(name: str, n: int, params: QuadrotorParams, move_block: int = 1) -> Trajectory:
+def trajectory(name: str, n: int, params: Vehicle, move_block: int = 1) -> Trajectory:
     """Fresh symbols ``x<name>``, ``v<name>`` and ``u_last<name>`` for ``n`` intervals, the inputs held
     ``move_block`` intervals at a time (move blocking: a longer window for the same number
     of free moves)."""
-    x = ca.SX.sym(f"x{name}", NX, n + 1)
-    v = ca.SX.sym(f"v{name}", NU, moves(n, move_block))
+    nx, nu = params.layout.nx, params.layout.nu
+    x = ca.SX.sym(f"x{name}", nx, n + 1)
+    v = ca.SX.sym(f"v{name}", nu, moves(n, move_block))
     held = v if move_block == 1 else ca.horzcat(*[v[:, k // move_block] for k in range(n)])
-    last = ca.SX.sym(f"u_last{name}", NU)
-    return Trajectory(x, v, ca.diag(ca.DM(params.input_bounds)) @ held, last, params)
+    last = ca.SX.sym(f"u_last{name}", nu)
+    return Trajectory(x, v, ca.sparsify(ca.DM(params.input_map)) @ held, last, params)
 
 
 def dynamics(traj: Trajectory, x0: ca.SX, plan: PlanModel, w: ca.SX | None = None) -> list[ca.SX]:
     """The equality rows (each = 0): the start at ``x0``, then the planning model step by
     step (agents/plan_model.py), ``x_k+1 = F(x_k, u_k, w_k)`` with ``w`` a disturbance
-    preview (NX, n): on the linear model ``Ad x_k + Bd u_k + cd + Ed w_k``."""
+    preview (nx, n): on the linear model ``Ad x_k + Bd u_k + cd + Ed w_k``."""
     x, u = traj.x, traj.u
     rows = [x[:, 0] - x0]
     return rows + [
@@ -79,10 +81,12 @@ def dynamics(traj: Trajectory, x0: ca.SX, plan: PlanModel, w: ca.SX | None = Non
     ]
 
 
-def scaled_input_bounds(n: int, agents: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) of ``agents`` trajectories' scaled inputs, interval by interval: thrust
-    in [0, 1] of u1_max (rotors cannot pull), torque in [-1, 1] of u2_max."""
-    return np.tile([0.0, -1.0], n * agents), np.ones(NU * n * agents)
+def scaled_input_bounds(params: Vehicle, n: int, agents: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of ``agents`` trajectories' scaled inputs, interval by interval: the
+    vehicle's box (in the plane thrust in [0, 1] of u1_max, rotors cannot pull, and torque
+    in [-1, 1] of u2_max; in space each rotor in [0, 1] of its most)."""
+    lower, upper = params.scaled_bounds
+    return np.tile(lower, n * agents), np.tile(upper, n * agents)
 
 
 # -- cost terms from outside ----------------------------------------------------------------
@@ -97,7 +101,7 @@ class TermValue:
 
 
 class CostTerm(Protocol):
-    """A running or terminal cost on one agent's trajectory.  ``reference`` (NX, n + 1) is
+    """A running or terminal cost on one agent's trajectory.  ``reference`` (nx, n + 1) is
     what the agent steers to: the leader's reference states, a follower's slot states."""
 
     def __call__(self, trajectory: Trajectory, reference: ca.SX, dt_s: float) -> TermValue: ...

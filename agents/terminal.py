@@ -34,8 +34,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.model import DPHI, NX, PHI, VY, VZ, DiscreteModel, QuadrotorParams, Y, Z
+from common.layout import Layout
+from common.model import DiscreteModel
 from common.scenario import CostSpec
+from common.vehicle import Vehicle
 
 
 def riccati(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, tol: float = 1e-12) -> np.ndarray:
@@ -87,17 +89,18 @@ def lqr_gain(a: np.ndarray, b: np.ndarray, p: np.ndarray, r: np.ndarray) -> np.n
 
 
 def stage_weights(
-    cost: CostSpec, dt_s: float, leader: bool, n_neighbours: int
+    cost: CostSpec, dt_s: float, leader: bool, n_neighbours: int, layout: Layout
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(Q (6, 6), R (2, 2)): the agent's running cost per step as an LQR's weights."""
-    if leader:
-        qy, qz = cost.q_diag
-    else:
-        qy = qz = cost.slot_weight + cost.beta * n_neighbours / 2
-    q = np.zeros((NX, NX))
-    q[Y, Y], q[Z, Z] = qy, qz
-    q[PHI, PHI], q[DPHI, DPHI] = cost.attitude_diag
+    """(Q (nx, nx), R (nu, nu)): the agent's running cost per step as an LQR's weights."""
+    weights = cost.q_diag if leader else (cost.slot_weight + cost.beta * n_neighbours / 2,) * layout.dim
+    q = np.zeros((layout.nx, layout.nx))
+    q[layout.position, layout.position] = weights
+    q[layout.attitude, layout.attitude] = cost.attitude_diag
     return dt_s * q, dt_s * np.diag(cost.r_diag)
+
+
+def _weighs_position(q: np.ndarray, layout: Layout) -> bool:
+    return bool(np.all(q[layout.position, layout.position] > 0))
 
 
 RESPONSE_STEPS = 4000
@@ -130,14 +133,14 @@ def peak_input(model: DiscreteModel, q: np.ndarray, r: np.ndarray, x0: np.ndarra
 
 
 def reach_weights(
-    model: DiscreteModel, q: np.ndarray, r: np.ndarray, bounds: np.ndarray, reach_m: float
+    model: DiscreteModel, q: np.ndarray, r: np.ndarray, bounds: np.ndarray, reach_m: float, layout: Layout
 ) -> np.ndarray:
-    """R raised per input (thrust along z, torque along y) until the LQR's response from
-    ``reach_m`` (m) off, at rest, peaks within ``bounds`` (N, N m about hover); the least
-    such R by bisection on its logarithm."""
+    """R raised per input (``layout.reach``: thrust along z, in the plane the torque along
+    y) until the LQR's response from ``reach_m`` (m) off, at rest, peaks within ``bounds``
+    (N, N m about hover); the least such R by bisection on its logarithm."""
     r = r.copy()
-    for channel, axis in ((0, Z), (1, Y)):
-        x0 = np.zeros(NX)
+    for channel, axis in layout.reach:
+        x0 = np.zeros(layout.nx)
         x0[axis] = reach_m
         scaled = r.copy()
         if peak_input(model, q, scaled, x0, channel) <= bounds[channel]:
@@ -154,40 +157,31 @@ def reach_weights(
     return r
 
 
-def input_margins(params: QuadrotorParams) -> np.ndarray:
-    """How far each input may move from hover (N, N m): thrust up to its bound or down to
-    zero, whichever is nearer; torque to its bound."""
-    hover = params.hover_thrust_n
-    return np.array([min(params.thrust_max_n - hover, hover), params.torque_max_n_m])
-
-
 def terminal_weight(
-    cost: CostSpec, model: DiscreteModel, leader: bool, n_neighbours: int, params: QuadrotorParams
+    cost: CostSpec, model: DiscreteModel, leader: bool, n_neighbours: int, params: Vehicle
 ) -> np.ndarray:
-    """The (6, 6) terminal weight P of one agent's OCP, by ``cost.terminal``.
+    """The (nx, nx) terminal weight P of one agent's OCP, by ``cost.terminal``.
 
     A role whose running cost leaves a position unweighted (a follower with no neighbour
     and no slot weight) gets the diagonal P: there is no cost-to-go to take.
     """
     if cost.terminal == "diagonal":
         return np.diag(cost.p_diag)
-    q, r = stage_weights(cost, model.dt_s, leader, n_neighbours)
-    if q[Y, Y] <= 0 or q[Z, Z] <= 0:
+    layout = params.layout
+    q, r = stage_weights(cost, model.dt_s, leader, n_neighbours, layout)
+    if not _weighs_position(q, layout):
         return np.diag(cost.p_diag)
     if cost.terminal_reach_m > 0:
-        r = reach_weights(model, q, r, input_margins(params), cost.terminal_reach_m)
+        r = reach_weights(model, q, r, params.input_margins(), cost.terminal_reach_m, layout)
     return riccati(model.Ad, model.Bd, q, r)
 
 
-STOP_STATES = (VY, VZ, PHI, DPHI)
-"""The terminal states the stoppable box bounds (about the reference's): speeds, roll, roll rate."""
-
-
 def stoppable_limits(
-    cost: CostSpec, model: DiscreteModel, params: QuadrotorParams, leader: bool, n_neighbours: int
+    cost: CostSpec, model: DiscreteModel, params: Vehicle, leader: bool, n_neighbours: int
 ) -> np.ndarray | None:
-    """The stoppable terminal box's half-widths (vy m/s, vz m/s, phi rad, phi' rad/s), or
-    None without one (``cost.terminal_set = "none"``, or no reach).
+    """The stoppable terminal box's half-widths on the layout's ``stop`` states (in the
+    plane vy m/s, vz m/s, phi rad, phi' rad/s), or None without one
+    (``cost.terminal_set = "none"``, or no reach).
 
     The box is the largest speed, roll and roll rate of the reach LQR's own response
     (:func:`reach_weights`: the LQR that stays within the input bounds from
@@ -198,13 +192,14 @@ def stoppable_limits(
     """
     if cost.terminal_set == "none" or cost.terminal_reach_m <= 0:
         return None
-    q, r = stage_weights(cost, model.dt_s, leader, n_neighbours)
-    if q[Y, Y] <= 0 or q[Z, Z] <= 0:
+    layout = params.layout
+    q, r = stage_weights(cost, model.dt_s, leader, n_neighbours, layout)
+    if not _weighs_position(q, layout):
         return None
-    r = reach_weights(model, q, r, input_margins(params), cost.terminal_reach_m)
-    peak = np.zeros(NX)
-    for axis in (Y, Z):
-        x0 = np.zeros(NX)
+    r = reach_weights(model, q, r, params.input_margins(), cost.terminal_reach_m, layout)
+    peak = np.zeros(layout.nx)
+    for axis in layout.position:
+        x0 = np.zeros(layout.nx)
         x0[axis] = cost.terminal_reach_m
         peak = np.maximum(peak, np.abs(response(model, q, r, x0)[0]).max(axis=0))
-    return peak[list(STOP_STATES)]
+    return peak[list(layout.stop)]

@@ -7,8 +7,11 @@ named pieces, its cost (:func:`cost`), its soft rows (:func:`roll_rows`,
 (agents/ocp.py builds Ipopt and the fast method on it), as acados hands an ``AcadosOcp``
 description to its solver.  Layout of the decision vector ``x`` and the rows ``g``::
 
-    x = [X (NX, N+1) | V (NU, moves) | s_roll (N) | s_sep (M) | s_stop (4)]
-    g = [dynamics (NX (N+1)) | roll (2 N) | separation (M N) | stop box (2 x 4)]
+    x = [X (nx, N+1) | V (nu, moves) | s_roll (T N) | s_sep (M) | s_stop (S)]
+    g = [dynamics (nx (N+1)) | tilt (2 T N) | separation (M N) | stop box (2 S)]
+
+(nx, nu from the vehicle's layout, common/layout.py; T its tilt angles, S its stop states:
+in the plane 6, 2, 1 and 4)
     p = [x0 | ref | nbr | w | nbw | sepn | sepb | u_last]
 
 each soft part present only when the scenario asks for it (its size 0 otherwise).
@@ -24,9 +27,11 @@ import numpy as np
 from agents import cost_terms as terms
 from agents import problem
 from agents.plan_model import PlanModel
-from agents.terminal import STOP_STATES, stoppable_limits, terminal_weight
-from common.model import ATTITUDE, NX, POSITION, DiscreteModel, QuadrotorParams
+from agents.terminal import stoppable_limits, terminal_weight
+from common.layout import Layout
+from common.model import DiscreteModel
 from common.scenario import CostSpec, SafetySpec
+from common.vehicle import Vehicle
 
 
 @dataclass(frozen=True)
@@ -34,29 +39,30 @@ class Parameters:
     """The problem's parameter symbols, written per solve (agents/ocp.py ``solve``)."""
 
     x0: ca.SX
-    """The measured state (NX,)."""
+    """The measured state (nx,)."""
     ref: ca.SX
-    """The reference (or slot) states (NX, N+1)."""
+    """The reference (or slot) states (nx, N+1)."""
     nbr: ca.SX
-    """The neighbours' predicted positions (2 n, N+1) (m)."""
+    """The neighbours' predicted positions (dim n, N+1) (m)."""
     w: ca.SX
-    """A disturbance preview (NX, N)."""
+    """A disturbance preview (nx, N)."""
     nbw: ca.SX
     """1 per neighbour whose plan is known, 0 to drop its distance term (n,)."""
     sepn: ca.SX
-    """The separating half-planes' normals (2, M N): column j N + k is row (j, k + 1)'s."""
+    """The separating half-spaces' normals (dim, M N): column j N + k is row (j, k + 1)'s."""
     sepb: ca.SX
     """Their bounds (M N,) (m)."""
 
     @staticmethod
-    def symbols(n: int, n_neighbours: int, n_others: int) -> Parameters:
+    def symbols(n: int, n_neighbours: int, n_others: int, layout: Layout) -> Parameters:
+        nx, dim = layout.nx, layout.dim
         return Parameters(
-            ca.SX.sym("x0", NX),
-            ca.SX.sym("ref", NX, n + 1),
-            ca.SX.sym("nbr", 2 * n_neighbours, n + 1),
-            ca.SX.sym("w", NX, n),
+            ca.SX.sym("x0", nx),
+            ca.SX.sym("ref", nx, n + 1),
+            ca.SX.sym("nbr", dim * n_neighbours, n + 1),
+            ca.SX.sym("w", nx, n),
             ca.SX.sym("nbw", n_neighbours),
-            ca.SX.sym("sepn", 2, n_others * n),
+            ca.SX.sym("sepn", dim, n_others * n),
             ca.SX.sym("sepb", n_others * n),
         )
 
@@ -116,9 +122,10 @@ class Transcription:
     n_stop: int
     """The stoppable terminal box's slacks (4, or 0)."""
     terminal_weight: np.ndarray = field(repr=False)
-    """P (NX, NX) of the terminal cost (agents/terminal.py)."""
+    """P (nx, nx) of the terminal cost (agents/terminal.py)."""
     stop_limits: np.ndarray | None = None
-    """The stoppable box's half-widths on (vy m/s, vz m/s, phi rad, phi' rad/s), or None."""
+    """The stoppable box's half-widths on the layout's ``stop`` states (in the plane vy m/s,
+    vz m/s, phi rad, phi' rad/s), or None."""
     quadratic: bool = False
     """Whether the problem is a QP with linear rows (Ipopt then takes its Hessian as constant)."""
 
@@ -138,26 +145,27 @@ def cost(
     leader: bool,
     distances_m: np.ndarray,
     weight: np.ndarray,
-    params: QuadrotorParams,
+    params: Vehicle,
     method: str,
     dt_s: float,
 ) -> Cost:
     """The paper's running and terminal costs (agents/ocp.py's module docstring), the
     neighbour distances as least squares and the scenario's own terms (``cost.terms``)."""
     x, v, u = traj.x, traj.v, traj.u
-    n = traj.n
+    n, layout = traj.n, params.layout
     j = terms.control(u, params.hover_input, spec.r_diag, dt_s)
-    j += terms.attitude(x[list(ATTITUDE), 1:], spec.attitude_diag, dt_s)
-    pos = x[list(POSITION), 1:]
-    pos_ref = par.ref[list(POSITION), 1:]
+    j += terms.attitude(x[list(layout.attitude), 1:], spec.attitude_diag, dt_s)
+    pos = x[list(layout.position), 1:]
+    pos_ref = par.ref[list(layout.position), 1:]
     if leader:
         j += terms.tracking(pos, pos_ref, spec.q_diag, dt_s)
     else:
         j += terms.slot(pos, pos_ref, spec.slot_weight, dt_s)
     j_quadratic = j
     residuals = []
+    dim = layout.dim
     for i, d in enumerate(distances_m):
-        other, beta = par.nbr[2 * i : 2 * i + 2, 1:], spec.beta * par.nbw[i]
+        other, beta = par.nbr[dim * i : dim * (i + 1), 1:], spec.beta * par.nbw[i]
         j += terms.distance(pos, other, d, beta, dt_s)
         residuals.append(terms.distance_residuals(pos, other, d, beta, dt_s))
     terminal = terms.terminal(x[:, n], par.ref[:, n], weight)
@@ -176,19 +184,21 @@ def cost(
 
 
 def roll_rows(traj: problem.Trajectory, spec: CostSpec, dt_s: float) -> SoftRows:
-    """The soft roll bound ``|phi_k| <= roll_bound + s_k`` (attitude-bound scenario)."""
-    n = traj.n if spec.roll_bound_rad > 0 else 0
-    s = ca.SX.sym("s", n)
-    if not n:
+    """The soft tilt bound ``|angle_k| <= roll_bound + s_k`` on each tilt angle (in the
+    plane the roll; in space roll and pitch) (attitude-bound scenario)."""
+    tilt = traj.params.layout.tilt
+    size = traj.n * len(tilt) if spec.roll_bound_rad > 0 else 0
+    s = ca.SX.sym("s", size)
+    if not size:
         return SoftRows(s, [], np.zeros(0), np.zeros(0))
-    phi = traj.x[ATTITUDE[0], 1:].T
-    rows = [ca.vertcat(phi[k] - s[k], -phi[k] - s[k]) for k in range(n)]
+    angles = ca.vec(traj.x[list(tilt), 1:])  # step by step, each step's angles together
+    rows = [ca.vertcat(angles[k] - s[k], -angles[k] - s[k]) for k in range(size)]
     penalty = terms.slack(s, spec.roll_slack_weight, dt_s)
     return SoftRows(
         s,
         rows,
-        np.full(2 * n, -np.inf),
-        np.full(2 * n, spec.roll_bound_rad),
+        np.full(2 * size, -np.inf),
+        np.full(2 * size, spec.roll_bound_rad),
         penalty,
         quadratic_penalty=False,
     )
@@ -205,7 +215,7 @@ def separation_rows(
         return SoftRows(s, [], np.zeros(0), np.zeros(0))
     if safety is None:
         raise ValueError("n_others > 0 needs the safety spec (its penalty)")
-    pos = traj.x[list(POSITION), 1:]
+    pos = traj.x[list(traj.params.layout.position), 1:]
     rows = []
     for i in range(n_others):
         cols = slice(i * n, (i + 1) * n)
@@ -217,14 +227,15 @@ def separation_rows(
 def stop_rows(
     traj: problem.Trajectory, par: Parameters, spec: CostSpec, limits: np.ndarray | None
 ) -> SoftRows:
-    """The stoppable terminal box ``|x_N - ref_N| <= limit + s`` on (vy, vz, phi, phi')
-    (agents/terminal.py)."""
-    size = 0 if limits is None else len(STOP_STATES)
+    """The stoppable terminal box ``|x_N - ref_N| <= limit + s`` on the layout's ``stop``
+    states (in the plane vy, vz, phi, phi') (agents/terminal.py)."""
+    stop = list(traj.params.layout.stop)
+    size = 0 if limits is None else len(stop)
     s = ca.SX.sym("s_stop", size)
     if not size:
         return SoftRows(s, [], np.zeros(0), np.zeros(0))
     n = traj.n
-    e = traj.x[list(STOP_STATES), n] - par.ref[list(STOP_STATES), n]
+    e = traj.x[stop, n] - par.ref[stop, n]
     penalty = terms.slack(s, spec.terminal_stop_weight, 1.0)
     return SoftRows(s, [e - s, -e - s], np.full(2 * size, -np.inf), np.tile(limits, 2), penalty)
 
@@ -232,7 +243,7 @@ def stop_rows(
 def transcribe(
     model: DiscreteModel,
     plan: PlanModel,
-    params: QuadrotorParams,
+    params: Vehicle,
     spec: CostSpec,
     *,
     horizon_steps: int,
@@ -247,7 +258,7 @@ def transcribe(
     its soft rows and the bounds of both."""
     n, nb = horizon_steps, len(distances_m)
     traj = problem.trajectory("", n, params, move_block)
-    par = Parameters.symbols(n, nb, n_others)
+    par = Parameters.symbols(n, nb, n_others, params.layout)
     dynamics = problem.dynamics(traj, par.x0, plan, par.w)
     weight = terminal_weight(spec, model, leader, nb, params)
     objective = cost(traj, par, spec, leader, distances_m, weight, params, method, model.dt_s)
@@ -266,8 +277,8 @@ def transcribe(
     x = ca.veccat(traj.x, traj.v, *(part.slack for part in soft))
     p = ca.veccat(par.x0, par.ref, par.nbr, par.w, par.nbw, par.sepn, par.sepb, traj.last_input)
     g = ca.vertcat(*dynamics, *roll.rows, *sep.rows, *stop.rows)
-    n_dyn = NX * (n + 1)
-    lbv, ubv = problem.scaled_input_bounds(problem.moves(n, move_block))
+    n_dyn = params.layout.nx * (n + 1)
+    lbv, ubv = problem.scaled_input_bounds(params, problem.moves(n, move_block))
     n_soft = sum(part.size for part in soft)
     inf = np.full(n_dyn, np.inf)
     general = "general" in objective.forms

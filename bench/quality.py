@@ -5,7 +5,7 @@ Each configuration (scenario x noise kind x estimator x plant model) flies ``for
 sim`` for seeds 0-9 (``--seeds``) and reports, as median [min, max] over the seeds: the
 leader's tracking RMSE, each pair's distance RMSE, the estimation error (RMS of the
 agents' estimated position against the truth), the least separation of any two agents
-(truth), and per configuration the largest |roll|,
+(truth), and per configuration the largest |roll| (in space: roll or pitch),
 the runaways (a seed whose tracking or any pair RMSE is over 0.5 m), the seeds where an
 agent found another suspect (none is lying here: each is a false suspect), solver failures,
 solve-time median / p95 and Ipopt iterations.  Estimator ``none`` flies the paper's raw
@@ -29,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from common import scenario as scn
-from common.model import PHI, POSITION
 from common.scenario_cli import add_set_argument
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from runtime.blas import single_threaded_blas
@@ -38,7 +37,10 @@ from runtime.history import steps_arg
 SCENARIOS = {
     "paper": scn.DEFAULT_SCENARIO,
     "attitude-bound": scn.DEFAULT_SCENARIO.parent / "attitude-bound.toml",
+    "helix": scn.DEFAULT_SCENARIO.parent / "helix.toml",
 }
+DEFAULT_SCENARIOS = ("attitude-bound", "paper")
+"""Flown when ``--scenarios`` is not given (the plane's: docs/results.md's table)."""
 NOISE = ("none", "process", "localisation", "both")
 ESTIMATORS = ("kalman", "ekf", "none")
 DEFAULT_ESTIMATORS = ("kalman", "none")
@@ -65,9 +67,9 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
     scenario = scn.load(SCENARIOS[config["scenario"]], overrides(config, seed))
     result = run_closed_loop(scenario)
     doc = closed_loop_metrics(scenario, result, run=f"quality-{seed}")
+    position, tilt = list(scenario.layout.position), list(scenario.layout.tilt)
     est_err = [
-        result.estimates[a][:, list(POSITION)] - result.states[a][:-1, list(POSITION)]
-        for a in scenario.agents.ids
+        result.estimates[a][:, position] - result.states[a][:-1, position] for a in scenario.agents.ids
     ]
     pos_err = np.concatenate(est_err)
     return {
@@ -76,7 +78,7 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
         "pair_distance_rmse_m": doc["pair_distance_rmse_m"],
         "min_separation_m": doc["min_separation_m"],
         "estimation_rmse_m": float(np.sqrt(np.mean(np.sum(pos_err**2, axis=1)))),
-        "max_abs_roll_rad": float(max(np.abs(s[:, PHI]).max() for s in result.states.values())),
+        "max_abs_roll_rad": float(max(np.abs(s[:, tilt]).max() for s in result.states.values())),
         "solver_failures": int(sum(result.failures.values())),
         "suspects": {a: sorted(found) for a, found in result.suspects.items() if found},
         "solve_ms": [float(v * 1e3) for s in result.solve_s.values() for v in s],
@@ -211,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--seeds", type=steps_arg, default=frozenset(range(10)), help="e.g. 0-9 or 20-39")
-    parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS), default=sorted(SCENARIOS))
+    parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS), default=list(DEFAULT_SCENARIOS))
     parser.add_argument("--noise", nargs="+", choices=NOISE, default=list(NOISE))
     parser.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(DEFAULT_ESTIMATORS))
     parser.add_argument("--plants", nargs="+", choices=PLANTS, default=list(PLANTS))

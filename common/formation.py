@@ -272,5 +272,9 @@ def polygon_formation(leader: str, followers: tuple[str, ...], **numbers) -> For
 
 
 def slots_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
-    """The scenario's own slots (m), one per follower in order."""
-    return from_offsets(leader, followers, [tuple(s) for s in numbers["slots"]])
+    """The scenario's own slots (m), one per follower in order: (y, z) in the plane, each
+    tied to two agents before it; (x, y, z) in space, to three in general position."""
+    slots = [tuple(s) for s in numbers["slots"]]
+    if slots and len(slots[0]) == 3:
+        return from_offsets(leader, followers, slots, ties=3, general_position=True)
+    return from_offsets(leader, followers, slots)

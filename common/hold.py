@@ -25,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common import spatial_model as sm
 from common.model import DPHI, PHI, VY, VZ, QuadrotorParams
+from common.vehicle import Vehicle
 
 ROLL_LIMIT_RAD = 0.3
 """The largest tilt the hold commands to brake (rad)."""
@@ -64,3 +66,51 @@ class Hold:
         torque = p.ixx_kg_m2 * kr * (rate_ref - x[DPHI])
         thrust = p.mass_kg * (g - CLIMB_GAIN_PER_S * x[VZ])
         return np.clip([thrust, torque], [0.0, -p.torque_max_n_m], p.input_bounds)
+
+
+@dataclass(frozen=True)
+class SpatialHold:
+    """The same hold in space (common/spatial_model.py's state): the y-roll loop of
+    :class:`Hold` (``y'' = -g phi``), its mirror on x and pitch (``x'' = g theta``), the
+    yaw rate brought to rest, and the climb loop; each torque within what the rotors give
+    it alone (``input_margins``), the whole within the rotors' box (``saturate``)."""
+
+    params: sm.SpatialParams
+    dt_s: float
+
+    def gains(self, axis: int) -> tuple[float, float, float]:
+        """(kr, kp, kv) of body axis ``axis`` (0 roll, 1 pitch, 2 yaw) (1/s)."""
+        inertia = (self.params.ixx_kg_m2, self.params.iyy_kg_m2, self.params.izz_kg_m2)[axis]
+        a_max = self.params.input_margins()[1 + axis] / inertia
+        kr = min(a_max / RATE_LIMIT_RAD_S, HOLD_RATE_GAIN_DT / self.dt_s)
+        kp = kr / LOOP_RATIO
+        return kr, kp, kp / LOOP_RATIO
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """The input (4,) (N, N m) the vehicle flies from state ``x`` (12,), within its rotors."""
+        p = self.params
+        g = p.gravity_m_s2
+        inertia = (p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2)
+        # a tilt to brake: roll against +y speed, pitch against +x speed; yaw is not braked
+        angle_refs = (x[sm.VY] / g, -x[sm.VX] / g, None)
+        torques = []
+        for axis, (angle, rate, ref) in enumerate(
+            zip((sm.PHI, sm.THETA, sm.PSI), (sm.P, sm.Q, sm.R), angle_refs, strict=True)
+        ):
+            kr, kp, kv = self.gains(axis)
+            rate_ref = 0.0
+            if ref is not None:
+                tilt_ref = np.clip(kv * ref, -ROLL_LIMIT_RAD, ROLL_LIMIT_RAD)
+                rate_ref = np.clip(kp * (tilt_ref - x[angle]), -RATE_LIMIT_RAD_S, RATE_LIMIT_RAD_S)
+            margin = p.input_margins()[1 + axis]
+            torques.append(np.clip(inertia[axis] * kr * (rate_ref - x[rate]), -margin, margin))
+        thrust = p.mass_kg * (g - CLIMB_GAIN_PER_S * x[sm.VZ])
+        return p.saturate(np.array([max(thrust, 0.0), *torques]))
+
+
+def hold_for(params: Vehicle, dt_s: float) -> Hold | SpatialHold:
+    """The hold of the vehicle ``params`` describes: :class:`Hold` in the plane,
+    :class:`SpatialHold` in space."""
+    if isinstance(params, sm.SpatialParams):
+        return SpatialHold(params, dt_s)
+    return Hold(params, dt_s)

@@ -18,22 +18,28 @@ The discretisation is exact for inputs and noise held constant over a sample int
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-STATE_NAMES: tuple[str, ...] = ("y", "vy", "z", "vz", "phi", "dphi")
-STATE_UNITS: tuple[str, ...] = ("m", "m/s", "m", "m/s", "rad", "rad/s")
-INPUT_NAMES: tuple[str, ...] = ("u1", "u2")
-INPUT_UNITS: tuple[str, ...] = ("N", "N m")
+from common.layout import PLANAR, Layout
+
+if TYPE_CHECKING:
+    from common.vehicle import Vehicle
+
+STATE_NAMES: tuple[str, ...] = PLANAR.state_names
+STATE_UNITS: tuple[str, ...] = PLANAR.state_units
+INPUT_NAMES: tuple[str, ...] = PLANAR.input_names
+INPUT_UNITS: tuple[str, ...] = PLANAR.input_units
 Y, VY, Z, VZ, PHI, DPHI = range(6)
 U1, U2 = range(2)
-NX = len(STATE_NAMES)
-NU = len(INPUT_NAMES)
-POSITION = (Y, Z)
+NX = PLANAR.nx
+NU = PLANAR.nu
+POSITION = PLANAR.position
 """Indices of the planar position Gamma = (y, z) in the state."""
-ATTITUDE = (PHI, DPHI)
+ATTITUDE = PLANAR.attitude
 """Indices of roll and roll rate."""
-PROCESS_NOISE_ROWS = (VY, VZ, DPHI)
+PROCESS_NOISE_ROWS = PLANAR.process_noise
 """The paper's w = [0, w1, 0, w2, 0, w3]: noise enters the rate rows."""
 
 
@@ -77,6 +83,46 @@ class QuadrotorParams:
     def input_bounds(self) -> np.ndarray:
         """Upper bounds on |u| (N, N m), shape (2,)."""
         return np.array([self.thrust_max_n, self.torque_max_n_m])
+
+    # -- what every vehicle gives the OCP, the plant and the estimators (common/layout.py) --
+    @property
+    def layout(self) -> Layout:
+        """The planar state and input (common/layout.py ``PLANAR``)."""
+        return PLANAR
+
+    @property
+    def input_map(self) -> np.ndarray:
+        """G (2, 2) with ``u = G v``: the solver's inputs ``v`` are ``u`` as fractions of
+        their bounds (O(1) numbers: the torque bound is about 2e-6 N m)."""
+        return np.diag(self.input_bounds)
+
+    @property
+    def scaled_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of ``v``: thrust in [0, 1] of u1_max (rotors cannot pull), torque
+        in [-1, 1] of u2_max."""
+        return np.array([0.0, -1.0]), np.ones(NU)
+
+    def input_margins(self) -> np.ndarray:
+        """How far each input may move from hover on its own (N, N m): thrust up to its
+        bound or down to zero, whichever is nearer; torque to its bound."""
+        hover = self.hover_thrust_n
+        return np.array([min(self.thrust_max_n - hover, hover), self.torque_max_n_m])
+
+    def saturate(self, u: np.ndarray) -> np.ndarray:
+        """``u`` (2,) within the vehicle's bounds (N, N m): what its rotors can give."""
+        return np.clip(u, [0.0, -self.torque_max_n_m], self.input_bounds)
+
+    def hover_model(self, noise_gain: np.ndarray | None = None) -> ContinuousModel:
+        """The hover linearisation (:func:`continuous_model`)."""
+        return continuous_model(self, noise_gain)
+
+    def rates(self, x, u, sin=np.sin, cos=np.cos, tan=np.tan) -> list:
+        """xdot of the nonlinear vehicle (:func:`planar_rates`; ``tan`` unused in the plane)."""
+        return planar_rates(x, u, self, sin, cos)
+
+    def jacobian(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """d(xdot)/dx at ``x`` under ``u`` (:func:`nonlinear_jacobian`)."""
+        return nonlinear_jacobian(x, u, self)
 
 
 @dataclass(frozen=True)
@@ -190,7 +236,7 @@ def rollout(
     model: DiscreteModel, x0: np.ndarray, inputs: np.ndarray, noise: np.ndarray | None = None
 ) -> np.ndarray:
     """States from ``x0`` under ``inputs`` (K, 2) and optional held ``noise`` (K, 6): (K + 1, 6)."""
-    out = np.empty((inputs.shape[0] + 1, NX))
+    out = np.empty((inputs.shape[0] + 1, model.Ad.shape[0]))
     out[0] = x0
     for k, u in enumerate(inputs):
         out[k + 1] = step(model, out[k], u, None if noise is None else noise[k])
@@ -198,19 +244,27 @@ def rollout(
 
 
 def hover_rollout(model: DiscreteModel, x0: np.ndarray, steps: int) -> np.ndarray:
-    """States under hover input from ``x0``: shape (steps + 1, 6).
+    """States under hover input from ``x0``: shape (steps + 1, nx), any vehicle's model.
 
     Used to predict a neighbour that has not published a plan yet.
     """
-    out = np.empty((steps + 1, NX))
+    out = np.empty((steps + 1, model.Ad.shape[0]))
     out[0] = x0
-    u_hover = np.zeros(NU)
-    # Hover thrust exactly cancels the affine gravity term: Bd u_h + cd == 0 for u_h = [m g, 0].
-    u_hover[U1] = -model.cd[VZ] / model.Bd[VZ, U1]
-    offset = model.Bd @ u_hover + model.cd
+    offset = model.Bd @ hover_input_of(model) + model.cd
     for k in range(steps):
         out[k + 1] = model.Ad @ out[k] + offset
     return out
+
+
+def hover_input_of(model: DiscreteModel) -> np.ndarray:
+    """The input (N, N m) whose thrust cancels gravity's affine term: ``cd``'s largest row
+    (the vertical speed's) is met by the input that drives it most (the thrust), so
+    ``Bd u_h + cd`` vanishes there (``[m g, 0]`` in the plane, ``[m g, 0, 0, 0]`` in space)."""
+    row = int(np.argmax(np.abs(model.cd)))
+    col = int(np.argmax(np.abs(model.Bd[row])))
+    u_hover = np.zeros(model.Bd.shape[1])
+    u_hover[col] = -model.cd[row] / model.Bd[row, col]
+    return u_hover
 
 
 # -- the nonlinear planar quadrotor the linearisation came from ------------------------------
@@ -255,13 +309,14 @@ def nonlinear_step(
     x: np.ndarray,
     u: np.ndarray,
     kw: np.ndarray,
-    params: QuadrotorParams,
+    params: QuadrotorParams | Vehicle,
     dt_s: float,
     substeps: int = RK4_SUBSTEPS,
 ) -> np.ndarray:
-    """The nonlinear state after ``dt_s`` (s) with ``u`` (2,) and the noise rates ``kw``
-    (6,, the paper's K w) held, by classical RK4 in ``substeps`` steps."""
-    return rk4(lambda s: nonlinear_rates(s, u, params) + kw, x, dt_s, substeps)
+    """The nonlinear state after ``dt_s`` (s) with ``u`` (nu,) and the noise rates ``kw``
+    (nx,, the paper's K w) held, by classical RK4 in ``substeps`` steps: any vehicle's
+    (its ``rates``; the planar quadrotor's or common/spatial_model.py's)."""
+    return rk4(lambda s: np.array(params.rates(s, u)) + kw, x, dt_s, substeps)
 
 
 def nonlinear_jacobian(x: np.ndarray, u: np.ndarray, params: QuadrotorParams) -> np.ndarray:

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.model import POSITION, DiscreteModel, hover_rollout
+from common.layout import of_states
+from common.model import DiscreteModel, hover_rollout
 
 
 @dataclass(frozen=True)
@@ -16,14 +17,15 @@ class Plan:
     agent: str
     step: int
     states: np.ndarray
-    """(N+1, 6) in SI units (see common.model.STATE_NAMES)."""
+    """(N+1, nx) in SI units, the vehicle's layout (common/layout.py: 6 states in the
+    plane, 12 in space)."""
     position_sigma_m: float = 0.0
     """The sender's position uncertainty at row 0, one standard deviation (m): its filter's
     (agents/separation.py tightens the separation by it)."""
 
     def positions(self) -> np.ndarray:
-        """Predicted Gamma = (y, z), (N+1, 2) in m."""
-        return self.states[:, list(POSITION)]
+        """Predicted Gamma, (N+1, dim) in m: (y, z) in the plane, (x, y, z) in space."""
+        return self.states[:, list(of_states(self.states.shape[1]).position)]
 
 
 def prior_plan(
@@ -41,7 +43,7 @@ def prior_plan(
 
 def aged(plan: Plan, step: int, model: DiscreteModel) -> np.ndarray:
     """``plan``'s states re-indexed so row 0 is step ``step``: drop the elapsed rows and extend
-    the tail under hover (the Jacobi shift of distributed MPC).  Shape unchanged, (N+1, 6).
+    the tail under hover (the Jacobi shift of distributed MPC).  Shape unchanged, (N+1, nx).
     """
     lag = step - plan.step
     if lag < 0:

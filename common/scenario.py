@@ -17,7 +17,8 @@ import numpy as np
 
 from common.formation import Formation
 from common.formation import build as build_formation
-from common.model import DPHI, NX, PHI, POSITION, STATE_NAMES, QuadrotorParams, Y, Z
+from common.layout import LAYOUTS, PLANAR, Layout
+from common.model import NX, QuadrotorParams
 from common.plugins import (
     COST_TERMS,
     ESTIMATORS,
@@ -29,6 +30,8 @@ from common.plugins import (
 )
 from common.reference import SineReference
 from common.sensors import RelativeSensor, Sensor, SensorModel
+from common.spatial_model import SpatialParams
+from common.spatial_reference import HelixReference, LemniscateReference
 
 NOISE_KINDS = ("none", "process", "localisation", "both")
 SENSOR_SETS = ("fix_imu", "full_state", "custom")
@@ -118,28 +121,82 @@ class TimeSpec:
         return round(self.horizon_s / self.dt_s)
 
 
+VEHICLE_KINDS = tuple(LAYOUTS)
+
+
 @dataclass(frozen=True)
 class VehicleSpec:
-    """Quadrotor parameters (paper, Tables I and II)."""
+    """Quadrotor parameters (paper, Tables I and II; in space a Crazyflie 2.x's)."""
 
+    kind: str = "planar"
+    """planar: the paper's quadrotor in the YZ-plane (6 states, thrust and roll torque) |
+    spatial: the quadrotor in space (12 states, thrust and three torques from four rotors,
+    common/spatial_model.py)."""
     mass_kg: float = 0.028
     ixx_kg_m2: float = 6.4893e-6
     gravity_m_s2: float = 9.81
     thrust_max_over_hover: float = 1.2
-    """u1_max as a multiple of hover thrust m g."""
+    """Planar: u1_max as a multiple of hover thrust m g."""
     torque_max_over_ixx_rad_s2: float = math.pi / 10
-    """u2_max / Ixx (rad/s^2); the paper's u2_max = Ixx pi / 10."""
+    """Planar: u2_max / Ixx (rad/s^2); the paper's u2_max = Ixx pi / 10."""
+    iyy_kg_m2: float = 1.665560e-5
+    """Spatial: pitch inertia (kg m^2)."""
+    izz_kg_m2: float = 2.926165e-5
+    """Spatial: yaw inertia (kg m^2)."""
+    arm_m: float = 0.046
+    """Spatial: centre to each rotor (m), X configuration."""
+    yaw_torque_m: float = 0.005964552
+    """Spatial: reaction torque about z per newton of a rotor's thrust (m)."""
+    rotor_thrust_max_n: float = 0.15
+    """Spatial: the most one rotor pushes (N)."""
 
     def validate(self, path: str) -> None:
-        _require(path, self, positive=("mass_kg", "ixx_kg_m2", "gravity_m_s2", "torque_max_over_ixx_rad_s2"))
+        _one_of(f"{path}.kind", self.kind, VEHICLE_KINDS)
+        _require(
+            path,
+            self,
+            positive=(
+                "mass_kg",
+                "ixx_kg_m2",
+                "gravity_m_s2",
+                "torque_max_over_ixx_rad_s2",
+                "iyy_kg_m2",
+                "izz_kg_m2",
+                "arm_m",
+                "yaw_torque_m",
+                "rotor_thrust_max_n",
+            ),
+        )
         if not self.thrust_max_over_hover >= 1.0:
             raise ScenarioError(
                 f"{path}.thrust_max_over_hover",
                 f"must be >= 1 to hold hover, got {self.thrust_max_over_hover!r}",
             )
+        if self.kind == "spatial" and 4 * self.rotor_thrust_max_n <= self.mass_kg * self.gravity_m_s2:
+            raise ScenarioError(
+                f"{path}.rotor_thrust_max_n",
+                f"four rotors of {self.rotor_thrust_max_n} N cannot hold hover thrust "
+                f"{self.mass_kg * self.gravity_m_s2:.4g} N",
+            )
 
-    def params(self) -> QuadrotorParams:
-        """The physical parameters in SI units."""
+    @property
+    def layout(self) -> Layout:
+        """The state and input of this kind of vehicle (common/layout.py)."""
+        return LAYOUTS[self.kind]
+
+    def params(self) -> QuadrotorParams | SpatialParams:
+        """The physical parameters in SI units: the planar quadrotor's, or in space its."""
+        if self.kind == "spatial":
+            return SpatialParams(
+                mass_kg=self.mass_kg,
+                ixx_kg_m2=self.ixx_kg_m2,
+                iyy_kg_m2=self.iyy_kg_m2,
+                izz_kg_m2=self.izz_kg_m2,
+                gravity_m_s2=self.gravity_m_s2,
+                arm_m=self.arm_m,
+                yaw_torque_m=self.yaw_torque_m,
+                rotor_thrust_max_n=self.rotor_thrust_max_n,
+            )
         return QuadrotorParams(
             mass_kg=self.mass_kg,
             ixx_kg_m2=self.ixx_kg_m2,
@@ -158,17 +215,15 @@ class NoiseSpec:
     mean: float = 0.0
     sigma: float = 0.2
     process_gain_diag: tuple[float, ...] = (1.0,) * NX
-    """Diagonal of the paper's K; w enters the rate rows (m/s^2, m/s^2, rad/s^2)."""
+    """Diagonal of the paper's K, one per state (6 in the plane, 12 in space); w enters the
+    rate rows (m/s^2, m/s^2, rad/s^2)."""
     localisation_gain_diag: tuple[float, ...] = (1.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     """Per-state gain of the ``full_state`` sensor set's noise, times sigma (default: on
     position y, z only, in m: the paper's literal reading)."""
 
     def validate(self, path: str) -> None:
         _one_of(f"{path}.kind", self.kind, NOISE_KINDS)
-        _non_negative(f"{path}.sigma", self.sigma)
-        for name in ("process_gain_diag", "localisation_gain_diag"):
-            if len(getattr(self, name)) != NX:
-                raise ScenarioError(f"{path}.{name}", f"needs {NX} entries, got {len(getattr(self, name))}")
+        _non_negative(f"{path}.sigma", self.sigma)  # the gains' sizes: _check_dimensions
 
     @property
     def process(self) -> bool:
@@ -244,11 +299,18 @@ class CostSpec:
     terms: tuple[CostTermSpec, ...] = ()
     """More terms, from outside (agents/problem.py), in every agent's OCP of their roles."""
 
+    def sizes(self, layout: Layout) -> dict[str, int]:
+        """The entries each weight takes for a vehicle of ``layout``."""
+        return {
+            "q_diag": layout.dim,
+            "r_diag": layout.nu,
+            "p_diag": layout.nx,
+            "attitude_diag": len(layout.attitude),
+        }
+
     def validate(self, path: str) -> None:
-        for name, n in (("q_diag", 2), ("r_diag", 2), ("p_diag", NX), ("attitude_diag", 2)):
+        for name in ("q_diag", "r_diag", "p_diag", "attitude_diag"):  # their sizes: _check_dimensions
             values = getattr(self, name)
-            if len(values) != n:
-                raise ScenarioError(f"{path}.{name}", f"needs {n} entries, got {len(values)}")
             if any(v < 0 for v in values):
                 raise ScenarioError(f"{path}.{name}", f"weights must be >= 0, got {list(values)}")
         if any(v <= 0 for v in self.r_diag):
@@ -276,12 +338,7 @@ class SensorSpec:
     sigma: tuple[float, ...] = (0.2, 0.2)
     """Noise standard deviation per observed state, in its unit (m, m/s, rad, rad/s)."""
 
-    def validate(self, path: str) -> None:
-        for i, name in enumerate(self.states):
-            if name not in STATE_NAMES:
-                raise ScenarioError(
-                    f"{path}.states[{i}]", f"{name!r} is not a state ({', '.join(STATE_NAMES)})"
-                )
+    def validate(self, path: str) -> None:  # whether each is a state: _check_dimensions
         if len(set(self.states)) != len(self.states) or not self.states:
             raise ScenarioError(f"{path}.states", f"needs distinct states, got {list(self.states)}")
         if len(self.sigma) != len(self.states):
@@ -313,8 +370,8 @@ class SensorsSpec:
 
     def validate(self, path: str) -> None:
         _one_of(f"{path}.set", self.set, SENSOR_SETS)
-        if len(self.imu_sigma) != 2 or any(s < 0 for s in self.imu_sigma):
-            raise ScenarioError(f"{path}.imu_sigma", f"needs 2 entries >= 0, got {list(self.imu_sigma)}")
+        if any(s < 0 for s in self.imu_sigma):  # its size: _check_dimensions
+            raise ScenarioError(f"{path}.imu_sigma", f"needs entries >= 0, got {list(self.imu_sigma)}")
         if len(self.relative_sigma) != 2 or any(s < 0 for s in self.relative_sigma):
             raise ScenarioError(
                 f"{path}.relative_sigma", f"needs 2 entries >= 0, got {list(self.relative_sigma)}"
@@ -329,22 +386,22 @@ class SensorsSpec:
                 raise ScenarioError(f"{path}.devices[{i}].states", f"{sorted(twice)} observed twice")
             seen |= set(device.states)
 
-    def model(self, noise: "NoiseSpec") -> SensorModel:
-        """The sensors of this set under ``noise`` (its sigma, mean and whether it is on)."""
+    def model(self, noise: "NoiseSpec", layout: Layout = PLANAR) -> SensorModel:
+        """The sensors of this set on a vehicle of ``layout`` under ``noise`` (its sigma,
+        mean and whether it is on)."""
         if self.set == "fix_imu":
             sensors = (
-                Sensor("fix", (Y, Z), (noise.sigma, noise.sigma)),
-                Sensor("imu", (PHI, DPHI), tuple(self.imu_sigma)),
+                Sensor("fix", layout.position, (noise.sigma,) * layout.dim),
+                Sensor("imu", layout.imu, tuple(self.imu_sigma)),
             )
         elif self.set == "full_state":
             sigma = tuple(noise.sigma * g for g in noise.localisation_gain_diag)
-            sensors = (Sensor("full_state", tuple(range(NX)), sigma),)
+            sensors = (Sensor("full_state", tuple(range(layout.nx)), sigma),)
         else:
             sensors = tuple(
-                Sensor(d.name, tuple(STATE_NAMES.index(s) for s in d.states), tuple(d.sigma))
-                for d in self.devices
+                Sensor(d.name, tuple(layout.index(s) for s in d.states), tuple(d.sigma)) for d in self.devices
             )
-        return SensorModel(sensors, noisy=noise.localisation, mean=noise.mean)
+        return SensorModel(sensors, noisy=noise.localisation, mean=noise.mean, names=layout.state_names)
 
 
 @dataclass(frozen=True)
@@ -394,9 +451,15 @@ class PlantSpec:
         _one_of(f"{path}.model", self.model, PLANT_MODELS)
 
 
+REFERENCE_KINDS = {"sine": "planar", "helix": "spatial", "lemniscate": "spatial"}
+"""The leader's references, and the vehicle kind each is drawn for."""
+
+
 @dataclass(frozen=True)
 class ReferenceSpec:
-    """The leader's reference, Gamma_r(t) = (y0 + v t, z0 + a sin(omega t))."""
+    """The leader's reference: ``sine``, Gamma_r(t) = (y0 + v t, z0 + a sin(omega t)) in the
+    plane; in space ``helix``, (cx + R cos(w t), cy + R sin(w t), z0 + c t), or
+    ``lemniscate``, (cx + R sin(w t), cy + (R / 2) sin(2 w t), z0) (common/spatial_reference.py)."""
 
     kind: str = "sine"
     y_speed_m_s: float = 0.5
@@ -404,13 +467,32 @@ class ReferenceSpec:
     z_offset_m: float = 1.0
     z_amplitude_m: float = 0.5
     z_omega_rad_s: float = 0.5
+    radius_m: float = 1.0
+    """Helix: its radius R; lemniscate: its half width (m)."""
+    omega_rad_s: float = 0.5
+    """Helix, lemniscate: the rate w (rad/s)."""
+    climb_m_s: float = 0.1
+    """Helix: its climb rate c (m/s)."""
+    centre_m: tuple[float, ...] = (0.0, 0.0)
+    """Helix, lemniscate: the axis or centre (cx, cy) (m)."""
+    z_start_m: float = 1.0
+    """Helix: the height at t = 0; lemniscate: its height (m)."""
 
     def validate(self, path: str) -> None:
-        if self.kind != "sine":
-            raise ScenarioError(f"{path}.kind", f"must be 'sine', got {self.kind!r}")
+        if self.kind not in REFERENCE_KINDS:
+            raise ScenarioError(f"{path}.kind", f"must be one of {list(REFERENCE_KINDS)}, got {self.kind!r}")
         _non_negative(f"{path}.z_omega_rad_s", self.z_omega_rad_s)
+        _positive(f"{path}.radius_m", self.radius_m)
+        if len(self.centre_m) != 2:
+            raise ScenarioError(f"{path}.centre_m", f"needs (x, y), got {list(self.centre_m)}")
 
-    def trajectory(self) -> SineReference:
+    def trajectory(self) -> SineReference | HelixReference | LemniscateReference:
+        """The reference of this kind (``state(t_s)`` in its vehicle's layout)."""
+        centre = (self.centre_m[0], self.centre_m[1])
+        if self.kind == "helix":
+            return HelixReference(self.radius_m, self.omega_rad_s, self.climb_m_s, centre, self.z_start_m)
+        if self.kind == "lemniscate":
+            return LemniscateReference(self.radius_m, self.omega_rad_s, centre, self.z_start_m)
         return SineReference(
             y_speed_m_s=self.y_speed_m_s,
             y_start_m=self.y_start_m,
@@ -466,8 +548,8 @@ class FormationSpec:
                 "must exceed d_follower_follower_m / 2 for a triangle",
             )
         for i, slot in enumerate(self.slots):
-            if len(slot) != 2:
-                raise ScenarioError(f"{path}.slots[{i}]", f"needs (y, z), got {list(slot)}")
+            if len(slot) not in (2, 3):
+                raise ScenarioError(f"{path}.slots[{i}]", f"needs (y, z) or (x, y, z), got {list(slot)}")
         times = [c.at_s for c in self.changes]
         if times != sorted(times):
             raise ScenarioError(f"{path}.changes", f"at_s must increase, got {times}")
@@ -744,9 +826,14 @@ class Scenario:
     plant: PlantSpec = field(default_factory=PlantSpec)
     safety: SafetySpec = field(default_factory=SafetySpec)
 
+    @property
+    def layout(self) -> Layout:
+        """Where the position and the rest sit in every agent's state (common/layout.py)."""
+        return self.vehicle.layout
+
     def sensor_model(self) -> SensorModel:
         """Every agent's sensors under this scenario's noise."""
-        return self.sensors.model(self.noise)
+        return self.sensors.model(self.noise, self.layout)
 
     def relative_sensor(self) -> RelativeSensor:
         """Every agent's range-and-bearing sensor to the others under this scenario's noise."""
@@ -788,7 +875,7 @@ class Scenario:
                 spacing_m=f.spacing_m,
                 d_leader_follower_m=f.d_leader_follower_m,
                 d_follower_follower_m=f.d_follower_follower_m,
-                slots=tuple((s[0], s[1]) for s in f.slots),
+                slots=tuple(tuple(s) for s in f.slots),
                 options=f.options,
             )
         except ValueError as exc:
@@ -807,7 +894,7 @@ class Scenario:
         out = {}
         for agent in self.agents.ids:
             x0 = ref0.copy()
-            x0[list(POSITION)] += geometry.offset(agent)
+            x0[list(self.layout.position)] += geometry.offset(agent)
             out[agent] = x0
         return out
 
@@ -892,6 +979,7 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
         rng = np.random.default_rng(scenario.seed)
         leader = scenario.agents.ids[int(rng.integers(len(scenario.agents.ids)))]
         scenario = dataclasses.replace(scenario, agents=dataclasses.replace(scenario.agents, leader=leader))
+    _check_dimensions(scenario)
     scenario.formation_geometry()  # the agents must fit the formation
     for i, change in enumerate(scenario.formation.changes):
         if sorted(change.order) != sorted(scenario.agents.ids):
@@ -907,6 +995,66 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
     if block > steps:
         raise ScenarioError("solver.move_block", f"must be at most the window's {steps} steps, got {block}")
     return scenario
+
+
+SPATIAL_METHODS = ("ipopt",)
+"""The solve methods that fly in space so far (the fast paths plan in the plane only)."""
+
+
+def _check_dimensions(scenario: Scenario) -> None:
+    """Every per-state, per-input and per-axis list sized for the vehicle's layout, and what
+    does not fly in its dimension yet refused by name."""
+    layout = scenario.layout
+    sizes = {f"cost.{k}": n for k, n in scenario.cost.sizes(layout).items()}
+    sizes |= {"noise.process_gain_diag": layout.nx, "noise.localisation_gain_diag": layout.nx}
+    sizes["sensors.imu_sigma"] = len(layout.imu)
+    for dotted, n in sizes.items():
+        section, name = dotted.split(".")
+        values = getattr(getattr(scenario, section), name)
+        if len(values) != n:
+            raise ScenarioError(
+                dotted,
+                f"needs {n} entries for a {layout.kind} vehicle ({layout.nx} states), got {len(values)}",
+            )
+    for i, device in enumerate(scenario.sensors.devices):
+        for j, name in enumerate(device.states):
+            if name not in layout.state_names:
+                raise ScenarioError(
+                    f"sensors.devices[{i}].states[{j}]",
+                    f"{name!r} is not a {layout.kind} state ({', '.join(layout.state_names)})",
+                )
+    drawn_for = REFERENCE_KINDS[scenario.reference.kind]
+    if drawn_for != layout.kind:
+        raise ScenarioError(
+            "reference.kind",
+            f"{scenario.reference.kind!r} is drawn for a {drawn_for} vehicle, not a {layout.kind} one",
+        )
+    geometry = scenario.formation_geometry()
+    dims = {len(geometry.offset(a)) for a in scenario.agents.ids}
+    if dims != {layout.dim}:
+        raise ScenarioError(
+            "formation.kind",
+            f"{scenario.formation.kind!r} places slots in {sorted(dims)} dimensions; "
+            f"a {layout.kind} vehicle flies in {layout.dim}",
+        )
+    if layout.kind == "planar":
+        return
+    for role in ("leader", "follower"):
+        method = getattr(scenario.solver, f"{role}_method")
+        if method not in SPATIAL_METHODS:
+            raise ScenarioError(
+                f"solver.{role}_method",
+                f"{method!r} does not fly in space yet: use {', '.join(SPATIAL_METHODS)}",
+            )
+    for dotted, value, off in (
+        ("safety.separation_m", scenario.safety.separation_m, 0.0),
+        ("sensors.relative_range_m", scenario.sensors.relative_range_m, 0.0),
+        ("cost.roll_bound_rad", scenario.cost.roll_bound_rad, 0.0),
+    ):
+        if value != off:
+            raise ScenarioError(dotted, f"is not flown in space yet: set it to {off}, got {value}")
+    if scenario.safety.obstacles:
+        raise ScenarioError("safety.obstacles", "obstacles are not flown in space yet")
 
 
 def _check_separation_methods(scenario: Scenario) -> None:

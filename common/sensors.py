@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.model import NX, STATE_NAMES
+from common.model import STATE_NAMES
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ class Sensor:
 
     name: str
     states: tuple[int, ...]
-    """State indices (common.model.Y .. DPHI)."""
+    """State indices (the vehicle's layout, common/layout.py)."""
     sigma: tuple[float, ...]
     """Standard deviation per observed state (m, m/s, rad, rad/s)."""
 
@@ -35,6 +35,8 @@ class SensorModel:
     """Whether the noise is on (the scenario's noise kind includes localisation)."""
     mean: float = 0.0
     """Bias of every noisy reading (the paper's mu), in the reading's unit."""
+    names: tuple[str, ...] = STATE_NAMES
+    """The vehicle's state names (its layout's: the plane's six by default, space's twelve)."""
 
     def __post_init__(self) -> None:
         seen = [s for sensor in self.sensors for s in sensor.states]
@@ -60,19 +62,19 @@ class SensorModel:
 
     @property
     def C(self) -> np.ndarray:
-        """(m, 6) measurement matrix."""
-        c = np.zeros((len(self.observed), NX))
+        """(m, nx) measurement matrix."""
+        c = np.zeros((len(self.observed), len(self.names)))
         c[np.arange(len(self.observed)), list(self.observed)] = 1.0
         return c
 
     @property
     def unobserved(self) -> tuple[str, ...]:
         """Names of the states no sensor measures."""
-        return tuple(STATE_NAMES[i] for i in range(NX) if i not in self.observed)
+        return tuple(name for i, name in enumerate(self.names) if i not in self.observed)
 
     def measure(self, x: np.ndarray, standard_normal: np.ndarray) -> np.ndarray:
-        """The reading of true state ``x`` (6,) given one standard-normal draw per state
-        (6,): drawing all six whatever is observed keeps a seed's stream the same across
+        """The reading of true state ``x`` (nx,) given one standard-normal draw per state
+        (nx,): drawing them all whatever is observed keeps a seed's stream the same across
         sensor sets."""
         z = np.asarray(standard_normal, dtype=float)[list(self.observed)]
         clean = np.asarray(x, dtype=float)[list(self.observed)]

@@ -1,6 +1,7 @@
 """Formations in space: slots as (x, y, z) offsets from the leader (m), and the distance
 graph they imply (common/formation.py's Formation and from_slots, in three dimensions).
-Numerics only: the product flies the planar formations today."""
+A scenario names them as ``formation.kind``: tetrahedron, cone, ring (and slots with
+(x, y, z) offsets)."""
 
 from __future__ import annotations
 
@@ -94,3 +95,24 @@ def from_offsets(leader: str, followers: tuple[str, ...], offsets) -> Formation:
     minimally rigid graph: each follower tied to three agents placed before it, in general
     position with it (common.formation.sparse_rigid)."""
     return planar_from_offsets(leader, followers, offsets, ties=3, general_position=True)
+
+
+# -- the registered kinds in space (pyproject.toml, quad_formation.formations) --------------
+def tetrahedron_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """Four agents in a regular tetrahedron of edge ``spacing_m`` (m), the leader at its apex."""
+    if len(followers) != 3:
+        raise ValueError(f"formation: the tetrahedron needs exactly 3 followers, got {len(followers)}")
+    return tetrahedron(leader, (followers[0], followers[1], followers[2]), numbers["spacing_m"])
+
+
+def cone_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """The wedge in space: rows behind the leader on four arms, ``spacing_m`` apart (cone_offsets)."""
+    return from_offsets(leader, followers, cone_offsets(len(followers), numbers["spacing_m"]))
+
+
+def ring_formation(leader: str, followers: tuple[str, ...], **numbers) -> Formation:
+    """The followers on a ring of radius ``spacing_m`` about the travel axis, ``spacing_m``
+    behind the leader (ring_offsets)."""
+    spacing = numbers["spacing_m"]
+    return from_offsets(leader, followers, ring_offsets(len(followers), spacing, spacing))
+

@@ -16,7 +16,8 @@ decouples into four chains (:data:`CHAINS`): x and pitch (``x'' = g theta``), y 
 (``y'' = -g phi``), z and thrust, and yaw.
 
 The rotors, in the X configuration of a Crazyflie 2.x, map to ``u`` by :meth:`SpatialParams.mixer`.
-This module is numerics only: the product flies the planar model today.
+The solver's inputs are the rotor thrusts as fractions of their most (``input_map``), so
+the rotors' limits are the box [0, 1]^4 of the OCP's variables.
 """
 
 from __future__ import annotations
@@ -25,17 +26,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.layout import SPATIAL, Layout
 from common.model import ContinuousModel, QuadrotorParams
 
-STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
-STATE_UNITS: tuple[str, ...] = ("m",) * 3 + ("m/s",) * 3 + ("rad",) * 3 + ("rad/s",) * 3
-INPUT_NAMES: tuple[str, ...] = ("T", "tau_x", "tau_y", "tau_z")
-INPUT_UNITS: tuple[str, ...] = ("N", "N m", "N m", "N m")
+JACOBIAN_STEP = 1e-6
+"""The central difference's step for :meth:`SpatialParams.jacobian` (state units)."""
+
+STATE_NAMES: tuple[str, ...] = SPATIAL.state_names
+STATE_UNITS: tuple[str, ...] = SPATIAL.state_units
+INPUT_NAMES: tuple[str, ...] = SPATIAL.input_names
+INPUT_UNITS: tuple[str, ...] = SPATIAL.input_units
 PX, PY, PZ, VX, VY, VZ, PHI, THETA, PSI, P, Q, R = range(12)
 T, TAU_X, TAU_Y, TAU_Z = range(4)
-NX = len(STATE_NAMES)
-NU = len(INPUT_NAMES)
-POSITION = (PX, PY, PZ)
+NX = SPATIAL.nx
+NU = SPATIAL.nu
+POSITION = SPATIAL.position
 CHAINS: dict[str, tuple[tuple[int, ...], tuple[int, ...]]] = {
     "x-pitch": ((PX, VX, THETA, Q), (TAU_Y,)),
     "y-roll": ((PY, VY, PHI, P), (TAU_X,)),
@@ -132,6 +137,55 @@ class SpatialParams:
     def rotor_thrusts(self, u: np.ndarray) -> np.ndarray:
         """The rotor thrusts f (4,) (N) that give ``u`` (4,): ``M^-1 u``."""
         return np.linalg.solve(self.mixer, np.asarray(u, dtype=float))
+
+    # -- what every vehicle gives the OCP, the plant and the estimators (common/vehicle.py) --
+    @property
+    def layout(self) -> Layout:
+        """The state and input in space (common/layout.py ``SPATIAL``)."""
+        return SPATIAL
+
+    @property
+    def input_map(self) -> np.ndarray:
+        """G (4, 4) with ``u = G v``: ``v`` the rotor thrusts as fractions of
+        ``rotor_thrust_max_n``, so the rotors' limits are the box [0, 1]^4."""
+        return self.mixer * self.rotor_thrust_max_n
+
+    @property
+    def scaled_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of ``v``: each rotor in [0, 1] of its most (it only pushes)."""
+        return np.zeros(NU), np.ones(NU)
+
+    def input_margins(self) -> np.ndarray:
+        """How far each input may move from hover on its own within the rotors' box (N, N m):
+        the thrust until a rotor reaches its most or zero; a torque by pairs of rotors
+        moving apart from hover by the same thrust, until one of them does."""
+        hover = self.hover_thrust_n / 4
+        apart = min(self.rotor_thrust_max_n - hover, hover)
+        d = self.arm_m / np.sqrt(2.0)
+        return np.array([4 * apart, 4 * d * apart, 4 * d * apart, 4 * self.yaw_torque_m * apart])
+
+    def saturate(self, u: np.ndarray) -> np.ndarray:
+        """``u`` (4,) with each rotor's thrust clipped to [0, rotor_thrust_max_n] (N, N m)."""
+        return self.mixer @ np.clip(self.rotor_thrusts(u), 0.0, self.rotor_thrust_max_n)
+
+    def hover_model(self, noise_gain: np.ndarray | None = None) -> ContinuousModel:
+        """The hover linearisation (:func:`hover_model`)."""
+        return hover_model(self, noise_gain)
+
+    def rates(self, x, u, sin=np.sin, cos=np.cos, tan=np.tan) -> list:
+        """xdot of the nonlinear vehicle (:func:`spatial_rates`)."""
+        return spatial_rates(x, u, self, sin, cos, tan)
+
+    def jacobian(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """d(xdot)/dx (12, 12) at ``x`` under ``u``, by central differences of
+        :func:`spatial_rates` (error about 1e-10 of its entries)."""
+        x = np.asarray(x, dtype=float)
+        steps = JACOBIAN_STEP * np.eye(NX)
+        cols = [
+            (nonlinear_rates(x + h, u, self) - nonlinear_rates(x - h, u, self)) / (2 * JACOBIAN_STEP)
+            for h in steps
+        ]
+        return np.stack(cols, axis=1)
 
     def within_rotor_limits(self, u: np.ndarray) -> bool:
         """Whether every rotor's thrust for ``u`` is in [0, rotor_thrust_max_n] (a rotor

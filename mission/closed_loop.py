@@ -17,7 +17,6 @@ import numpy as np
 from agents.centralised import CentralisedOCP
 from agents.controller import AgentController, Decision
 from agents.estimator import build_estimator
-from common.model import NU, NX
 from common.plan import Plan
 from common.scenario import Scenario
 from plant.sim import Plant
@@ -31,14 +30,14 @@ class ClosedLoopResult:
     times_s: np.ndarray
     """(K+1,) sample times (s), t_0 .. t_K."""
     states: dict[str, np.ndarray]
-    """True states per agent, (K+1, 6)."""
+    """True states per agent, (K+1, nx)."""
     controls: dict[str, np.ndarray]
-    """Applied controls per agent, (K, 2)."""
+    """Applied controls per agent, (K, nu)."""
     solve_s: dict[str, list[float]] = field(default_factory=dict)
     failures: dict[str, int] = field(default_factory=dict)
     iterations: dict[str, list[int]] = field(default_factory=dict)
     estimates: dict[str, np.ndarray] = field(default_factory=dict)
-    """Each agent's state estimate per step, (K, 6): row k at t_k, what it planned from."""
+    """Each agent's state estimate per step, (K, nx): row k at t_k, what it planned from."""
     suspects: dict[str, dict[str, int]] = field(default_factory=dict)
     """Per agent, the others it found suspect and the step each became one (agents/separation.py)."""
 
@@ -50,14 +49,15 @@ class _Trace:
         self.ids = scenario.agents.ids
         self.steps = scenario.time.steps
         self.dt_s = scenario.time.dt_s
-        self.states = {a: np.empty((self.steps + 1, NX)) for a in self.ids}
-        self.controls = {a: np.empty((self.steps, NU)) for a in self.ids}
+        nx, nu = scenario.layout.nx, scenario.layout.nu
+        self.states = {a: np.empty((self.steps + 1, nx)) for a in self.ids}
+        self.controls = {a: np.empty((self.steps, nu)) for a in self.ids}
         for a in self.ids:
             self.states[a][0] = plant.states[a]
         self.solve_s: dict[str, list[float]] = {a: [] for a in self.ids}
         self.iterations: dict[str, list[int]] = {a: [] for a in self.ids}
         self.failures = dict.fromkeys(self.ids, 0)
-        self.estimates = {a: np.empty((self.steps, NX)) for a in self.ids}
+        self.estimates = {a: np.empty((self.steps, nx)) for a in self.ids}
 
     def record(
         self,

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.model import NX, PROCESS_NOISE_ROWS
+from common.layout import PLANAR, Layout
 from common.scenario import NoiseSpec
 
 
@@ -35,15 +35,17 @@ def noise_streams(seed: int, agents: tuple[str, ...]) -> dict[str, AgentNoise]:
     return out
 
 
-def process_sample(rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:
-    """One held w for a control interval, (6,) with entries on the rate rows."""
-    return process_sequence(rng, spec, 1)[0]
+def process_sample(rng: np.random.Generator, spec: NoiseSpec, layout: Layout = PLANAR) -> np.ndarray:
+    """One held w for a control interval, (nx,) with entries on the layout's rate rows."""
+    return process_sequence(rng, spec, 1, layout)[0]
 
 
-def process_sequence(rng: np.random.Generator, spec: NoiseSpec, steps: int) -> np.ndarray:
-    """``steps`` held process-noise samples at once, (steps, 6); same draws as repeated
+def process_sequence(
+    rng: np.random.Generator, spec: NoiseSpec, steps: int, layout: Layout = PLANAR
+) -> np.ndarray:
+    """``steps`` held process-noise samples at once, (steps, nx); same draws as repeated
     :func:`process_sample` calls."""
-    w = np.zeros((steps, NX))
-    rows = list(PROCESS_NOISE_ROWS)
+    w = np.zeros((steps, layout.nx))
+    rows = list(layout.process_noise)
     w[:, rows] = rng.normal(spec.mean, spec.sigma, size=(steps, len(rows)))
     return w

@@ -18,7 +18,6 @@ import numpy as np
 
 from common.configuration import flown_configuration
 from common.formation import Formation
-from common.model import POSITION
 from common.scenario import Scenario
 from common.timing import timing_summary
 
@@ -152,12 +151,13 @@ def score_scenario(
 ) -> dict[str, Any]:
     """The metrics document of a flown ``scenario``.
 
-    ``states`` are true states per agent, (K + 1, 6), rows t_0 .. t_K; the document scores
+    ``states`` are true states per agent, (K + 1, nx), rows t_0 .. t_K; the document scores
     t_1 .. t_K, the states the controllers produced (t_0 is given, not achieved).
     """
     steps = next(iter(states.values())).shape[0] - 1
     t = np.arange(1, steps + 1) * scenario.time.dt_s
-    clearance = obstacle_clearance({a: s[1:, list(POSITION)] for a, s in states.items()}, scenario)
+    position = list(scenario.layout.position)
+    clearance = obstacle_clearance({a: s[1:, position] for a, s in states.items()}, scenario)
     extra = {"configuration": flown_configuration(scenario), **(extra or {})}
     if clearance:
         extra["obstacle_clearance_m"] = clearance
@@ -168,7 +168,7 @@ def score_scenario(
         leader=scenario.leader,
         followers=scenario.followers,
         formation=scenario.formation_geometry(),
-        positions={a: s[1:, list(POSITION)] for a, s in states.items()},
+        positions={a: s[1:, position] for a, s in states.items()},
         reference_positions=scenario.reference.trajectory().position(t),
         solve_s=solve_s,
         deadline_misses=deadline_misses or dict.fromkeys(scenario.agents.ids, 0),
@@ -194,7 +194,7 @@ def score_with_handovers(
     steps = len(leader_at)
     t = np.arange(1, steps + 1) * scenario.time.dt_s
     ref = scenario.reference.trajectory().position(t)
-    pos = {a: s[1 : steps + 1][:, list(POSITION)] for a, s in states.items()}
+    pos = {a: s[1 : steps + 1][:, list(scenario.layout.position)] for a, s in states.items()}
     lead_err = [pos[lead][k] - ref[k] for k, lead in enumerate(leader_at) if not excluded[lead][k]]
     sq: dict[str, list[float]] = {a: [] for a in scenario.agents.ids}
     pairs: dict[str, list[float]] = {}

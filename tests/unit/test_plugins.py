@@ -21,7 +21,17 @@ from common.scenario_cli import add_scenario_arguments
 
 def test_the_built_in_names_in_their_order() -> None:
     assert plugins.ESTIMATORS.names() == ("kalman", "ekf", "none")
-    shapes = ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots")
+    shapes = (
+        "triangle",
+        "wedge",
+        "line_abreast",
+        "line_trail",
+        "polygon",
+        "slots",
+        "tetrahedron",
+        "cone",
+        "ring",
+    )
     assert plugins.FORMATIONS.names() == shapes
     assert plugins.LEADER_METHODS.names() == ("ipopt", "piqp", "daqp", "rti")
     assert plugins.FOLLOWER_METHODS.names() == ("ipopt", "sqp", "gn", "rti")

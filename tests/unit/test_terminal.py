@@ -16,6 +16,7 @@ from agents.terminal import (
     terminal_weight,
 )
 from common import scenario as scn
+from common.layout import PLANAR
 from common.model import NX, Y, Z, continuous_model, discretise
 
 
@@ -33,7 +34,7 @@ def test_the_scalar_riccati_equation_has_the_golden_ratio_for_its_root() -> None
 
 def test_the_paper_models_weight_solves_its_riccati_equation_and_stabilises() -> None:
     s, _params, m = _paper()
-    q, r = stage_weights(s.cost, m.dt_s, True, 0)
+    q, r = stage_weights(s.cost, m.dt_s, True, 0, PLANAR)
     p = riccati(m.Ad, m.Bd, q, r)
     a, b = m.Ad, m.Bd
     residual = q + a.T @ p @ a - a.T @ p @ b @ np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a) - p
@@ -46,7 +47,7 @@ def test_the_paper_models_weight_solves_its_riccati_equation_and_stabilises() ->
 def test_the_weight_is_the_limit_of_the_finite_horizon_recursion() -> None:
     """An independent computation: the Riccati recursion from P = Q, run long, converges to it."""
     s, _params, m = _paper()
-    q, r = stage_weights(s.cost, m.dt_s, True, 0)
+    q, r = stage_weights(s.cost, m.dt_s, True, 0, PLANAR)
     p = q.copy()
     a, b = m.Ad, m.Bd
     for _ in range(20000):
@@ -58,11 +59,11 @@ def test_the_reach_makes_the_lqrs_response_from_it_peak_at_its_bound_and_no_lowe
     """R raised per input just enough: from the reach at rest the LQR's torque (along y) and
     thrust (along z) peak within their bounds, and with R 1 % lower past them."""
     s, params, m = _paper()
-    q, r = stage_weights(s.cost, m.dt_s, True, 0)
+    q, r = stage_weights(s.cost, m.dt_s, True, 0, PLANAR)
     bounds = np.array(
         [min(params.thrust_max_n - params.hover_thrust_n, params.hover_thrust_n), params.torque_max_n_m]
     )
-    raised = reach_weights(m, q, r, bounds, 2.0)
+    raised = reach_weights(m, q, r, bounds, 2.0, PLANAR)
     for channel, axis in ((0, Z), (1, Y)):
         x0 = np.zeros(NX)
         x0[axis] = 2.0
