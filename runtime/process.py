@@ -175,6 +175,8 @@ def run_process(
 
     def inner() -> int:
         local = scenario or (scn.load(scenario_file, overrides) if scenario_file else None)
+        if local is not None:
+            scn.check_distributed(local)
         if local is not None and check is not None:
             check(local)  # before waiting on any peer
         keys = Keys(bus.run)
@@ -187,6 +189,7 @@ def run_process(
             else:
                 fetched, nonce = fetch_scenario(session, keys, stop)
                 flown = local or fetched
+                scn.check_distributed(flown)
                 if check is not None:
                     check(flown)
             ctx = ProcessContext(name, log, stop, session, keys, flown, bus, resources, nonce)
