@@ -36,7 +36,6 @@ from agents.methods import fast_solver
 from agents.ocp import AgentOCP
 from agents.solver_call import SolverCall
 from common import scenario as scn
-from common.model import NU, NX
 from common.scenario_cli import add_set_argument
 from mission.closed_loop import run_closed_loop
 from runtime.blas import single_threaded_blas
@@ -133,7 +132,8 @@ def record_and_compare(noise: str, args: argparse.Namespace) -> list[dict]:
                 times[name].append(time.perf_counter() - start)
                 ok = bool(call.stats().get("success", False)) and np.all(np.isfinite(sol["x"]))
                 failed[name] += not ok
-                first[name].append(c.ocp.first_input_scaled(sol["x"]) if ok else np.full(NU, np.nan))
+                missing = np.full(scenario.layout.nu, np.nan)
+                first[name].append(c.ocp.first_input_scaled(sol["x"]) if ok else missing)
         conditioning = _conditioning(c.ocp) if c.is_leader and c.ocp.plan.is_linear else {}
         reference = np.asarray(first.pop("reference"))
         ipopt_median = float(np.median(times["ipopt"]))
@@ -174,7 +174,7 @@ def _methods(ocp: AgentOCP, spec: scn.SolverSpec) -> dict[str, SolverCall | Cond
         fast = ("piqp", "daqp")
     else:
         fast = ("gn",) if ocp.shape.n_others else ("sqp", "gn")
-    n_dyn = NX * (ocp.shape.horizon_steps + 1)
+    n_dyn = ocp.params.layout.nx * (ocp.shape.horizon_steps + 1)
     return {
         "ipopt": SolverCall(ca.nlpsol("ipopt", "ipopt", ocp.problem_dict, ocp.ipopt_options)),
         **{
@@ -192,7 +192,8 @@ def _conditioning(ocp: AgentOCP) -> dict[str, float]:
     hessian = ca.Function("h", [problem["x"], problem["p"]], [ca.hessian(problem["f"], problem["x"])[0]])
     sparse = np.linalg.eigvalsh(np.array(hessian(0, 0)))
     nonzero = np.abs(sparse[np.abs(sparse) > 1e-300])
-    condensed = np.linalg.eigvalsh(CondensedQP(problem, NX * (ocp.shape.horizon_steps + 1)).hessian)
+    n_dyn = ocp.params.layout.nx * (ocp.shape.horizon_steps + 1)
+    condensed = np.linalg.eigvalsh(CondensedQP(problem, n_dyn).hessian)
     return {
         "hessian_condition_sparse": float(nonzero.max() / nonzero.min()),
         "hessian_condition_condensed": float(condensed.max() / condensed.min()),

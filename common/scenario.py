@@ -997,7 +997,7 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
     return scenario
 
 
-SPATIAL_METHODS = ("ipopt",)
+SPATIAL_METHODS = ("ipopt", "piqp", "daqp", "gn", "sqp", "rti")
 """The solve methods that fly in space so far (the fast paths plan in the plane only)."""
 
 
