@@ -1057,19 +1057,6 @@ def _check_dimensions(scenario: Scenario) -> None:
         raise ScenarioError("safety.obstacles", "obstacles are not flown in space yet")
 
 
-def check_distributed(scenario: Scenario) -> None:
-    """Whether the distributed runtime can fly ``scenario``: its wire protocol (v3,
-    docs/protocol.md) carries the plane's 6 states and 2 inputs, so a spatial vehicle flies
-    in one process (``formation sim``) only, so far; a ScenarioError naming
-    ``vehicle.kind`` otherwise."""
-    if scenario.layout.kind != "planar":
-        raise ScenarioError(
-            "vehicle.kind",
-            f"{scenario.layout.kind!r} flies in one process only so far (formation sim): the wire "
-            "protocol carries planar states",
-        )
-
-
 def _check_separation_methods(scenario: Scenario) -> None:
     """CasADi's sqpmethod stalls on soft rows (the separation's: Search_Direction_Becomes_Too_Small
     on recorded problems; the stoppable terminal box's: fast failures on every problem), so

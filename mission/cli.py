@@ -19,7 +19,7 @@ from typing import Any
 
 from common import names
 from common.errors import INTERRUPTED_EXIT
-from common.scenario import TABLE2_SCENARIO, Scenario, check_distributed
+from common.scenario import TABLE2_SCENARIO, Scenario
 from common.scenario_cli import (
     HelpFormatter,
     add_scenario_arguments,
@@ -155,7 +155,6 @@ def cmd_compile(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)  # fail here, before any process starts
-    check_distributed(scenario)
     # the second and a random tag: two started in the same second never share a run
     run = args.run or f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
     if holds_flight(Path(args.out) / run):
@@ -248,7 +247,6 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_compose(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
-    check_distributed(scenario)
     flags = list(scenario_flags(args))
     flags[1] = f"/scenarios/{Path(args.scenario).name}"  # the scenarios/ folder is mounted there
     if args.hosts:

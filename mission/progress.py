@@ -12,7 +12,6 @@ import numpy as np
 import zenoh
 
 from common import scenario as scn
-from common.model import POSITION
 from runtime import wire
 from runtime.bus import Keys
 
@@ -28,6 +27,8 @@ class Progress:
         self.stream = stream
         self.tty = stream.isatty()
         self._expect = wire.Expect(frozenset(scenario.agents.ids))
+        self._registry = wire.kinds(scenario.layout)
+        self._position = list(scenario.layout.position)
         self._reference = scenario.reference.trajectory()
         self._lock = threading.Lock()
         self._step = 0
@@ -39,7 +40,7 @@ class Progress:
 
     def on_truth(self, sample: zenoh.Sample) -> None:
         try:
-            msg = wire.decode(sample.payload.to_bytes(), wire.Truth, self._expect)
+            msg = self._registry.decode(sample.payload.to_bytes(), wire.Truth, self._expect)
         except wire.WireError:
             return  # the logger counts bad payloads; the progress bar only shows
         with self._lock:
@@ -48,7 +49,7 @@ class Progress:
             self._step = max(self._step, msg.step)
             self._misses += msg.failsafe
             if msg.agent == self.scenario.leader:
-                err = msg.state[list(POSITION)] - self._reference.position(msg.t_s)
+                err = msg.state[self._position] - self._reference.position(msg.t_s)
                 self._sq_err += float(np.dot(err, err))
                 self._samples += 1
 

@@ -27,7 +27,6 @@ from common import names
 from common import scenario as scn
 from common.configuration import flown_configuration
 from common.errors import MissionAborted
-from common.model import NU, NX, POSITION
 from common.scenario_cli import HelpFormatter, add_scenario_arguments
 from recorder.flight_log import FILE_NAME as FLIGHT_LOG
 from recorder.flight_log import FlightLog, claim_run_dir, json_safe, write_run
@@ -88,14 +87,15 @@ class Recorder:
         # plant's link (its clock) may lag its reading of the agents' by many steps
         steps = scenario.time.steps
         self.gate = wire.StepWindow(lambda: -1, behind=steps, ahead=steps)
-        self.states = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
+        nx, nu = scenario.layout.nx, scenario.layout.nu
+        self.states = {a: np.full((steps + 1, nx), np.nan) for a in scenario.agents.ids}
         for a, x0 in scenario.initial_states().items():
             self.states[a][0] = x0
-        self.controls = {a: np.full((steps, NU), np.nan) for a in scenario.agents.ids}
+        self.controls = {a: np.full((steps, nu), np.nan) for a in scenario.agents.ids}
         self.failsafe = {a: np.zeros(steps, dtype=bool) for a in scenario.agents.ids}
         self.solve_s: dict[str, dict[int, float]] = {a: {} for a in scenario.agents.ids}
         self.fallbacks: dict[str, set[int]] = {a: set() for a in scenario.agents.ids}
-        self.estimates = {a: np.full((steps + 1, NX), np.nan) for a in scenario.agents.ids}
+        self.estimates = {a: np.full((steps + 1, nx), np.nan) for a in scenario.agents.ids}
         self.suspects: dict[str, dict[str, int]] = {a: {} for a in scenario.agents.ids}
         """Per agent, the others it reported suspect and the first step it did."""
         self.transitions: dict[str, list[tuple[int, bool]]] = {a: [] for a in scenario.agents.ids}
@@ -340,7 +340,10 @@ class SceneFeed:
                 failsafe=frozenset(a for a in truth if interval and rec.failsafe[a][k]),
                 departed=frozenset(a for a in truth if rec.departed_at(a, k)),
                 plans={a: p for a in truth if (p := rec.plans[a].pop(k, None)) is not None},
-                trails={a: rec.states[a][max(0, k - TRAIL_STEPS) : k + 1][:, list(POSITION)] for a in truth},
+                trails={
+                    a: rec.states[a][max(0, k - TRAIL_STEPS) : k + 1][:, list(rec.scenario.layout.position)]
+                    for a in truth
+                },
                 estimates={
                     a: rec.estimates[a][k].copy() for a in truth if not np.isnan(rec.estimates[a][k, 0])
                 },
@@ -398,6 +401,7 @@ def record_run(
         scenario.agents.ids,
         scn.to_dict(scenario),
         configuration=flown_configuration(scenario),
+        registry=ctx.registry,
     )
     ctx.on_close(flight.close)
     view = LiveView(scenario, flight, live_port, live_host)
@@ -415,7 +419,7 @@ def record_run(
     ctx.on_close(rec.presence.undeclare)
     feed = SceneFeed(rec, view)
     receiver = ctx.receiver(rec.expect, rec.rejects)
-    for kind in wire.KINDS:
+    for kind in ctx.registry:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         on_sample = receiver.callback(kind.cls, rec.record, rec.gate if kind.from_agent else None)
         ctx.subscribe(key, on_sample if not miss_steps else _missing(on_sample, miss_steps))
@@ -488,7 +492,7 @@ def recover(ctx: ProcessContext, rec: Recorder, receiver: Receiver, steps: int) 
     # an answer whose broadcast came in meanwhile (a late one) is refused as a duplicate, as
     # it should be, but it is no bad message: only the answers' other refusals are counted
     answers = _AnswerRejects(rec.rejects)
-    taker = Receiver(receiver.keys, receiver.expect, answers)
+    taker = Receiver(receiver.keys, receiver.expect, answers, receiver.registry)
     for cls, replies in pending:
         for reply in replies:
             if reply.ok is not None and (msg := taker.take(reply.ok, cls, rec.gate)) is not None:

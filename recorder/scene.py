@@ -3,7 +3,9 @@
 Pure: a step's truth, plans, estimates and solve times in, Foxglove's well-known messages
 and JSON plot records out (recorder/live_view.py sends them to a live WebSocket and to the
 flight log, the same bytes to both).  The paper's YZ-plane is the scene's y-z plane
-(x = 0, z up); a quadrotor is a flat box tilted by its roll phi about x.
+(x = 0, z up), a quadrotor a flat box tilted by its roll phi about x; in space (x, y, z)
+are the scene's, a quadrotor its X of two arms and four rotors, turned by its Z-Y-X Euler
+angles.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from foxglove import messages as fm
 
-from common.model import PHI, POSITION
+from common.layout import Layout
 from common.scenario import Scenario
 
 FRAME = "world"
@@ -22,6 +24,11 @@ TRAIL_STEPS = 20
 """Truth positions behind each quadrotor drawn as its trail (1 s of the paper's dt)."""
 BODY_M = (0.05, 0.5, 0.08)
 """The drawn body, x (depth), y (arm span), z (height) in m."""
+ARM_M = (0.35, 0.03, 0.03)
+"""In space: each of the two crossed arms, length, width, height (m; drawn 2.5 times the
+Crazyflie's, as the plane's body is, to be seen at the formation's scale)."""
+ROTOR_M = (0.14, 0.14, 0.02)
+"""In space: each rotor's disc, diameter and thickness (m), at an arm's end."""
 REFERENCE_POINTS = 100
 REFERENCE_EVERY = 20
 """Steps between two drawings of the whole reference curve (it does not move; a viewer
@@ -44,19 +51,19 @@ class StepView:
     step: int
     t_s: float
     truth: dict[str, np.ndarray]
-    """Agent -> true state (6,) at t_s."""
+    """Agent -> true state (nx,) at t_s."""
     leader: str
     failsafe: frozenset[str] = frozenset()
     """Agents flown on the fail-safe over the interval before t_s."""
     departed: frozenset[str] = frozenset()
     plans: dict[str, np.ndarray] = field(default_factory=dict)
-    """Agent -> its solved plan of this step, (N+1, 6)."""
+    """Agent -> its solved plan of this step, (N+1, nx)."""
     trails: dict[str, np.ndarray] = field(default_factory=dict)
-    """Agent -> its last true positions up to t_s, (K, 2) in m."""
+    """Agent -> its last true positions up to t_s, (K, dim) in m."""
     estimates: dict[str, np.ndarray] = field(default_factory=dict)
-    """Agent -> its estimated state (6,) at t_s."""
+    """Agent -> its estimated state (nx,) at t_s."""
     controls: dict[str, np.ndarray] = field(default_factory=dict)
-    """Agent -> the input (2,) applied over the interval from t_s (N, N m)."""
+    """Agent -> the input (nu,) applied over the interval from t_s (N, N m)."""
     solve_ms: dict[str, float] = field(default_factory=dict)
 
 
@@ -66,8 +73,10 @@ class SceneBuilder:
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         self.params = scenario.vehicle.params()
+        self.layout: Layout = scenario.layout
+        self._pos = list(self.layout.position)
         t = np.linspace(0.0, scenario.time.duration_s, REFERENCE_POINTS)
-        self._reference = scenario.reference.trajectory().state(t)[:, list(POSITION)]
+        self._reference = scenario.reference.trajectory().state(t)[:, self._pos]
         self._reference_fn = scenario.reference.trajectory()
 
     def scene(self, view: StepView) -> fm.SceneUpdate:
@@ -86,12 +95,12 @@ class SceneBuilder:
         bounds, solve times, estimates against the truth."""
         t = view.t_s
         records: dict[str, dict] = {}
-        ref = self._reference_fn.state(np.array([t]))[0, list(POSITION)]
+        ref = self._reference_fn.state(np.array([t]))[0, self._pos]
         lead = view.truth.get(view.leader)
         if lead is not None:
             records["/plot/tracking"] = {
                 "t_s": t,
-                "error_m": float(np.linalg.norm(lead[list(POSITION)] - ref)),
+                "error_m": float(np.linalg.norm(lead[self._pos] - ref)),
             }
         pairs = {f"{a}-{b}": err for (a, b), err in self._pair_errors(view).items()}
         records["/plot/pairs"] = {"t_s": t, **pairs}
@@ -103,26 +112,37 @@ class SceneBuilder:
             "limit_m": self.scenario.safety.separation_m,
         }
         for agent, u in view.controls.items():
-            records[f"/plot/control/{agent}"] = {
-                "t_s": t,
-                "thrust_n": float(u[0]),
-                "torque_n_m": float(u[1]),
-                "thrust_max_n": self.params.thrust_max_n,
-                "torque_max_n_m": self.params.torque_max_n_m,
-            }
+            records[f"/plot/control/{agent}"] = {"t_s": t, **self._control_record(u)}
         for agent, ms in view.solve_ms.items():
             records[f"/plot/solve/{agent}"] = {"t_s": t, "solve_ms": ms}
+        names = [self.layout.state_names[i] for i in self._pos]
         for agent, est in view.estimates.items():
             true = view.truth.get(agent)
             if true is not None:
                 records[f"/plot/estimate/{agent}"] = {
                     "t_s": t,
-                    "y_est_m": float(est[POSITION[0]]),
-                    "z_est_m": float(est[POSITION[1]]),
-                    "y_true_m": float(true[POSITION[0]]),
-                    "z_true_m": float(true[POSITION[1]]),
+                    **{f"{n}_est_m": float(est[i]) for n, i in zip(names, self._pos, strict=True)},
+                    **{f"{n}_true_m": float(true[i]) for n, i in zip(names, self._pos, strict=True)},
                 }
         return records
+
+    def _control_record(self, u: np.ndarray) -> dict[str, float]:
+        """An input against its bounds: the plane's thrust and torque; in space the thrust,
+        the three torques and each rotor's thrust against its most (N, N m)."""
+        p = self.params
+        if self.layout.kind == "planar":
+            return {
+                "thrust_n": float(u[0]),
+                "torque_n_m": float(u[1]),
+                "thrust_max_n": p.thrust_max_n,
+                "torque_max_n_m": p.torque_max_n_m,
+            }
+        record = {
+            f"{n}_{unit.replace(' ', '_').lower()}": float(v)
+            for n, unit, v in zip(self.layout.input_names, self.layout.input_units, u, strict=True)
+        }
+        record |= {f"rotor{i + 1}_n": float(f) for i, f in enumerate(p.rotor_thrusts(u))}
+        return record | {"rotor_max_n": p.rotor_thrust_max_n}
 
     # -- entities -------------------------------------------------------------------------
     def _quad(self, agent: str, x: np.ndarray, view: StepView, stamp: fm.Timestamp) -> fm.SceneEntity:
@@ -135,17 +155,12 @@ class SceneBuilder:
             if agent == view.leader
             else _FOLLOWER
         )
-        y, z = (float(x[i]) for i in POSITION)
-        phi = float(x[PHI])
-        body = fm.CubePrimitive(
-            pose=fm.Pose(position=_point(y, z), orientation=_roll(phi)),
-            size=fm.Vector3(x=BODY_M[0], y=BODY_M[1], z=BODY_M[2]),
-            color=_color(colour),
-        )
+        centre = self._world(x[self._pos])
+        cubes, cylinders = self._body(x, centre, colour)
         state = "departed" if agent in view.departed else "fail-safe" if agent in view.failsafe else ""
         label = f"{agent}{' (leader)' if agent == view.leader else ''}{' ' + state if state else ''}"
         text = fm.TextPrimitive(
-            pose=fm.Pose(position=_point(y, z + 0.35), orientation=_roll(0.0)),
+            pose=fm.Pose(position=_vector(centre + [0.0, 0.0, 0.35]), orientation=_roll(0.0)),
             billboard=True,
             font_size=14.0,
             scale_invariant=True,
@@ -155,18 +170,68 @@ class SceneBuilder:
         lines = []
         plan = view.plans.get(agent)
         if plan is not None:
-            lines.append(_strip(plan[:, list(POSITION)], colour, 0.02))
+            lines.append(_strip(plan[:, self._pos], colour, 0.02))
         trail = view.trails.get(agent)
         if trail is not None and len(trail) > 1:
             lines.append(_strip(trail, (*colour[:3], 0.35), 0.03))
         return fm.SceneEntity(
-            timestamp=stamp, frame_id=FRAME, id=f"quad/{agent}", cubes=[body], texts=[text], lines=lines
+            timestamp=stamp,
+            frame_id=FRAME,
+            id=f"quad/{agent}",
+            cubes=cubes,
+            cylinders=cylinders,
+            texts=[text],
+            lines=lines,
         )
+
+    def _world(self, position: np.ndarray) -> np.ndarray:
+        """A position (dim,) in the scene's (x, y, z) (m): the plane's (y, z) at x = 0."""
+        return np.array([0.0, *position]) if self.layout.dim == 2 else np.asarray(position, dtype=float)
+
+    def _body(
+        self, x: np.ndarray, centre: np.ndarray, colour: RGBA
+    ) -> tuple[list[fm.CubePrimitive], list[fm.CylinderPrimitive]]:
+        """The quadrotor drawn at ``centre``: the plane's flat box rolled by phi; in space
+        two crossed arms and four rotors turned by the Z-Y-X Euler angles."""
+        if self.layout.kind == "planar":
+            body = fm.CubePrimitive(
+                pose=fm.Pose(position=_vector(centre), orientation=_roll(float(x[self.layout.tilt[0]]))),
+                size=fm.Vector3(x=BODY_M[0], y=BODY_M[1], z=BODY_M[2]),
+                color=_color(colour),
+            )
+            return [body], []
+        phi, theta, psi = (float(x[i]) for i in self.layout.attitude[:3])
+        turn = _euler_zyx(phi, theta, psi)
+        arms = []
+        for angle in (math.pi / 4, -math.pi / 4):  # the X configuration
+            arms.append(
+                fm.CubePrimitive(
+                    pose=fm.Pose(
+                        position=_vector(centre), orientation=_quaternion(_compose(turn, _yaw(angle)))
+                    ),
+                    size=fm.Vector3(x=ARM_M[0], y=ARM_M[1], z=ARM_M[2]),
+                    color=_color(colour),
+                )
+            )
+        rotation = _matrix(turn)
+        rotors = []
+        for angle in np.deg2rad([45.0, 135.0, 225.0, 315.0]):
+            tip = centre + rotation @ (ARM_M[0] / 2 * np.array([math.cos(angle), math.sin(angle), 0.0]))
+            rotors.append(
+                fm.CylinderPrimitive(
+                    pose=fm.Pose(position=_vector(tip), orientation=_quaternion(turn)),
+                    size=fm.Vector3(x=ROTOR_M[0], y=ROTOR_M[1], z=ROTOR_M[2]),
+                    bottom_scale=1.0,
+                    top_scale=1.0,
+                    color=_color((*colour[:3], 0.6)),
+                )
+            )
+        return arms, rotors
 
     def _edges(self, view: StepView, stamp: fm.Timestamp) -> fm.SceneEntity:
         lines = []
         for (a, b), err in self._pair_errors(view).items():
-            pa, pb = view.truth[a][list(POSITION)], view.truth[b][list(POSITION)]
+            pa, pb = view.truth[a][self._pos], view.truth[b][self._pos]
             lines.append(_strip(np.vstack([pa, pb]), _error_colour(err), 0.015))
         return fm.SceneEntity(timestamp=stamp, frame_id=FRAME, id="formation", lines=lines)
 
@@ -178,14 +243,12 @@ class SceneBuilder:
         for (a, b), d in self._separations(view).items():
             if d >= limit:
                 continue
-            pa, pb = view.truth[a][list(POSITION)], view.truth[b][list(POSITION)]
+            pa, pb = view.truth[a][self._pos], view.truth[b][self._pos]
             lines.append(_strip(np.vstack([pa, pb]), _TOO_CLOSE, 0.04))
-            mid = (pa + pb) / 2.0
+            mid = self._world((pa + pb) / 2.0)
             texts.append(
                 fm.TextPrimitive(
-                    pose=fm.Pose(
-                        position=_point(float(mid[0]), float(mid[1]) - 0.12), orientation=_roll(0.0)
-                    ),
+                    pose=fm.Pose(position=_vector(mid - [0.0, 0.0, 0.12]), orientation=_roll(0.0)),
                     billboard=True,
                     font_size=13.0,
                     scale_invariant=True,
@@ -201,13 +264,16 @@ class SceneBuilder:
         out = {}
         for i, a in enumerate(ids):
             for b in ids[i + 1 :]:
-                d = view.truth[a][list(POSITION)] - view.truth[b][list(POSITION)]
-                out[(a, b)] = float(np.hypot(d[0], d[1]))
+                d = view.truth[a][self._pos] - view.truth[b][self._pos]
+                out[(a, b)] = float(np.hypot(d[0], d[1])) if d.size == 2 else float(np.linalg.norm(d))
         return out
 
     def _reference_entity(self, stamp: fm.Timestamp) -> fm.SceneEntity:
         return fm.SceneEntity(
-            timestamp=stamp, frame_id=FRAME, id="reference", lines=[_strip(self._reference, _REFERENCE, 0.01)]
+            timestamp=stamp,
+            frame_id=FRAME,
+            id="reference",
+            lines=[_strip(self._reference, _REFERENCE, 0.01)],
         )
 
     def _pair_errors(self, view: StepView) -> dict[tuple[str, str], float]:
@@ -221,7 +287,7 @@ class SceneBuilder:
             for b, desired in geometry.neighbours(a).items():
                 pair = (a, b) if order[a] < order[b] else (b, a)  # named in the scenario's order
                 if b in view.truth and pair not in errors:
-                    d = float(np.linalg.norm(view.truth[a][list(POSITION)] - view.truth[b][list(POSITION)]))
+                    d = float(np.linalg.norm(view.truth[a][self._pos] - view.truth[b][self._pos]))
                     errors[pair] = abs(d - desired)
         return errors
 
@@ -231,8 +297,8 @@ def _timestamp(t_s: float) -> fm.Timestamp:
     return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
 
 
-def _point(y: float, z: float) -> fm.Vector3:
-    return fm.Vector3(x=0.0, y=y, z=z)
+def _vector(p: np.ndarray) -> fm.Vector3:
+    return fm.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
 def _roll(phi: float) -> fm.Quaternion:
@@ -240,18 +306,71 @@ def _roll(phi: float) -> fm.Quaternion:
     return fm.Quaternion(x=math.sin(phi / 2), y=0.0, z=0.0, w=math.cos(phi / 2))
 
 
+def _yaw(psi: float) -> np.ndarray:
+    """A rotation by ``psi`` (rad) about z, as (x, y, z, w)."""
+    return np.array([0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2)])
+
+
+def _euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R = Rz(psi) Ry(theta) Rx(phi) (common/spatial_model.py's attitude) as a quaternion
+    (x, y, z, w)."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return np.array(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    )
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation ``a`` then, in its frame, ``b``: the product a b of (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+def _quaternion(q: np.ndarray) -> fm.Quaternion:
+    return fm.Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
+def _matrix(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix (3, 3) of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
 def _color(rgba: RGBA) -> fm.Color:
     return fm.Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
 def _strip(points: np.ndarray, colour: RGBA, thickness_m: float) -> fm.LinePrimitive:
-    """A line through ``points`` (K, 2) of (y, z) in m."""
+    """A line through ``points`` (K, dim) in m: (y, z) in the plane (at x = 0), (x, y, z)
+    in space."""
+    world = points if points.shape[1] == 3 else np.column_stack([np.zeros(len(points)), points])
     return fm.LinePrimitive(
         type=fm.LinePrimitiveLineType.LineStrip,
-        pose=fm.Pose(position=_point(0.0, 0.0), orientation=_roll(0.0)),
+        pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=_roll(0.0)),
         thickness=thickness_m,
         scale_invariant=False,
-        points=[fm.Point3(x=0.0, y=float(p[0]), z=float(p[1])) for p in points],
+        points=[fm.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in world],
         color=_color(colour),
     )
 

@@ -116,9 +116,14 @@ class ProcessContext:
     run_nonce: str
     """This flight's identity: every message carries it, one of another flight is rejected."""
 
+    @property
+    def registry(self) -> wire.Registry:
+        """The message kinds of this flight's vehicle (runtime/wire/messages.py ``kinds``)."""
+        return wire.kinds(self.scenario.layout)
+
     def encode(self, msg: wire.Message) -> bytes:
         """``msg`` on the wire, bound to this flight."""
-        return wire.encode(msg, run=self.run_nonce)
+        return self.registry.encode(msg, run=self.run_nonce)
 
     def hold(self, resource: T) -> T:
         """Keep a Zenoh declaration (or any context manager) until the process ends."""
@@ -130,7 +135,7 @@ class ProcessContext:
 
     def receiver(self, expect: wire.Expect, rejects: wire.RejectCounter) -> Receiver:
         """How this process takes samples in (runtime/receiver.py), against ``expect``."""
-        return Receiver(self.keys, expect, rejects)
+        return Receiver(self.keys, expect, rejects, self.registry)
 
     def publisher(self, key: str) -> zenoh.Publisher:
         return self.hold(self.session.declare_publisher(key))
@@ -175,8 +180,6 @@ def run_process(
 
     def inner() -> int:
         local = scenario or (scn.load(scenario_file, overrides) if scenario_file else None)
-        if local is not None:
-            scn.check_distributed(local)
         if local is not None and check is not None:
             check(local)  # before waiting on any peer
         keys = Keys(bus.run)
@@ -189,7 +192,6 @@ def run_process(
             else:
                 fetched, nonce = fetch_scenario(session, keys, stop)
                 flown = local or fetched
-                scn.check_distributed(flown)
                 if check is not None:
                     check(flown)
             ctx = ProcessContext(name, log, stop, session, keys, flown, bus, resources, nonce)

@@ -23,13 +23,17 @@ class Receiver:
     keys: Keys
     expect: wire.Expect
     rejects: wire.RejectCounter
+    registry: wire.Registry = wire.KINDS
+    """The flight's message kinds (sized for its vehicle: ``wire.kinds``)."""
 
     def take(self, sample: zenoh.Sample, cls: type[M], gate: wire.StepWindow | None = None) -> M | None:
         """The message of ``cls`` in ``sample``, or None (refused and counted).  A kind sent by
         an agent must come from the agent its key names; ``gate`` admits each position once."""
         from_agent = wire.KINDS.of(cls).from_agent
         key_agent = self.keys.last_segment(str(sample.key_expr)) if from_agent else None
-        msg = wire.receive(sample.payload.to_bytes(), cls, self.expect, self.rejects, key_agent, gate)
+        msg = wire.receive(
+            sample.payload.to_bytes(), cls, self.expect, self.rejects, key_agent, gate, self.registry
+        )
         return msg  # type: ignore[return-value]  # receive gives the class it was asked for
 
     def callback(

@@ -2,10 +2,11 @@
 
 By concern: :mod:`runtime.wire.codecs` (the value of each field, and the envelope: version,
 size, msgpack), :mod:`runtime.wire.messages` (the kinds: a :class:`Message` dataclass each,
-declared once in :data:`KINDS`, from which encoding, validated decoding, the flight log's
-record and its JSON Schema all derive) and :mod:`runtime.wire.admission` (what a receiver
-lets in: :func:`receive`, :class:`StepWindow`, :class:`RejectCounter`).  This package is
-their public face: ``from common import wire`` and ``wire.decode(...)``.
+declared once in :func:`kinds`, sized for a vehicle's layout (:data:`KINDS`: the plane's),
+from which encoding, validated decoding, the flight log's record and its JSON Schema all
+derive) and :mod:`runtime.wire.admission` (what a receiver lets in: :func:`receive`,
+:class:`StepWindow`, :class:`RejectCounter`).  This package is their public face:
+``from common import wire`` and ``wire.decode(...)``.
 
 :func:`decode` turns bytes into a frozen message or raises :class:`WireError` with a short
 machine-readable reason; receivers count the reasons and carry on.
@@ -46,6 +47,7 @@ from runtime.wire.messages import (
     Truth,
     decode,
     encode,
+    kinds,
 )
 
 __all__ = [
@@ -82,6 +84,7 @@ __all__ = [
     "decode_document",
     "encode",
     "encode_document",
+    "kinds",
     "order",
     "position",
     "receive",

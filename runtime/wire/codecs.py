@@ -18,9 +18,9 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from common.model import NX, STATE_NAMES
+from common.layout import PLANAR
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 MAX_PAYLOAD_BYTES = 1 << 20
 MAX_PLAN_ROWS = 10_000
 MAX_STEP = 10**9
@@ -225,43 +225,50 @@ class LaterRows(Rows):
 
 @dataclass(frozen=True)
 class StateIndices:
-    """Distinct state indices (1 to 6 of them) in a chosen order; the flight log writes
-    their names (``["y", "z", "phi", "dphi"]``)."""
+    """Distinct indices of the vehicle's states (1 to all of them) in a chosen order; the
+    flight log writes their names (``["y", "z", "phi", "dphi"]``)."""
+
+    names: tuple[str, ...] = PLANAR.state_names
+    """The vehicle's state names (common/layout.py)."""
 
     def encode(self, name: str, value: tuple[int, ...]) -> dict[str, Any]:
         return {name: [int(i) for i in value]}
 
     def decode(self, raw: dict[str, Any], name: str) -> tuple[int, ...]:
         value = raw.get(name)
-        if not isinstance(value, list) or not 1 <= len(value) <= NX:
+        nx = len(self.names)
+        if not isinstance(value, list) or not 1 <= len(value) <= nx:
             raise WireError("bad_field", name)
-        if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < NX for i in value):
+        if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < nx for i in value):
             raise WireError("bad_field", name)
         if len(set(value)) != len(value):
             raise WireError("bad_field", name)
         return tuple(value)
 
     def record(self, value: tuple[int, ...]) -> Any:
-        return [STATE_NAMES[i] for i in value]
+        return [self.names[i] for i in value]
 
     def schema(self, description: str) -> dict[str, Any]:
         return {
             "type": "array",
-            "items": {"type": "string", "enum": list(STATE_NAMES)},
+            "items": {"type": "string", "enum": list(self.names)},
             "description": description,
         }
 
 
 @dataclass(frozen=True)
 class Readings:
-    """1 to 6 float64 values whose meaning another field gives (a measurement's rows)."""
+    """1 to ``most`` float64 values (the vehicle's state count) whose meaning another field
+    gives (a measurement's rows)."""
+
+    most: int = PLANAR.nx
 
     def encode(self, name: str, value: np.ndarray) -> dict[str, Any]:
         return {name: _floats(value)}
 
     def decode(self, raw: dict[str, Any], name: str) -> np.ndarray:
         value = raw.get(name)
-        if not isinstance(value, bytes) or not 1 <= len(value) // _F64.itemsize <= NX:
+        if not isinstance(value, bytes) or not 1 <= len(value) // _F64.itemsize <= self.most:
             raise WireError("bad_size" if isinstance(value, bytes) else "bad_field", name)
         return _array_from(value, name, len(value) // _F64.itemsize)
 

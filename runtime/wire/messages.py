@@ -1,14 +1,18 @@
-"""The message kinds: a frozen dataclass per kind and its declaration in :data:`KINDS`.
+"""The message kinds: a frozen dataclass per kind and its declaration in :func:`kinds`.
 
 Each kind is declared once, as a :class:`Kind` in a :class:`Registry`: its dataclass (a
 :class:`Message`) and the codec of each field.  Encoding, decoding with validation, the
 flight log's JSON record and its JSON Schema are all derived from that one declaration, so
 adding a kind is a dataclass and an entry (docs/protocol.md lists the fields).
+
+The states' and inputs' sizes and names are the flight's vehicle's (common/layout.py): a
+process speaks ``kinds(scenario.layout)``; :data:`KINDS` is the plane's.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -16,7 +20,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from common.model import INPUT_NAMES, INPUT_UNITS, NU, STATE_NAMES, STATE_UNITS
+from common.layout import PLANAR, Layout
 from runtime.wire.codecs import (
     SCHEMA_VERSION,
     ClaimRef,
@@ -173,8 +177,8 @@ class Control(AgentStep):
     solve_s: float
     iterations: int
     success: bool
-    ahead: np.ndarray = field(default_factory=lambda: np.zeros((0, NU)))
-    """(rows, 2) N, N m: the plan's inputs from step + 1 on."""
+    ahead: np.ndarray = field(default_factory=lambda: np.zeros((0, PLANAR.nu)))
+    """(rows, nu) N, N m: the plan's inputs from step + 1 on."""
 
 
 @dataclass(frozen=True)
@@ -212,11 +216,6 @@ def _readings_match(msg: Measurement, expect: Expect) -> None:
 def _plan_rows(msg: PlanBroadcast, expect: Expect) -> None:
     if expect.plan_rows and msg.states.shape[0] != expect.plan_rows:
         raise WireError("bad_size", "rows")
-
-
-_STATE = Vector(STATE_NAMES, STATE_UNITS)
-_SQUARED = tuple(f"({u})^2" for u in STATE_UNITS)
-_INPUT = Vector(INPUT_NAMES, INPUT_UNITS)
 
 
 class Registry:
@@ -304,8 +303,18 @@ def _check_sender(agent: str, expect: Expect, key_agent: str | None) -> None:
         raise WireError("sender_mismatch", f"{agent[:32]} on key of {key_agent[:32]}")
 
 
-KINDS = Registry(
-    [
+@functools.cache
+def kinds(layout: Layout) -> Registry:
+    """Every message kind, its states and inputs sized and named for ``layout``'s vehicle
+    (6 states and 2 inputs in the plane, 12 and 4 in space): one registry per layout."""
+    state = Vector(layout.state_names, layout.state_units)
+    squared = tuple(f"({u})^2" for u in layout.state_units)
+    inputs = Vector(layout.input_names, layout.input_units)
+    return Registry(_declarations(layout, state, Vector(layout.state_names, squared), inputs))
+
+
+def _declarations(layout: Layout, state: Vector, squared: Vector, inputs: Vector) -> list[Kind]:
+    return [
         Kind(
             "measurement",
             Measurement,
@@ -313,8 +322,10 @@ KINDS = Registry(
                 AGENT,
                 STEP,
                 TIME,
-                Field("observed", StateIndices(), "the states read, in the order of values"),
-                Field("values", Readings(), "the readings at t_s, in the observed states' units"),
+                Field(
+                    "observed", StateIndices(layout.state_names), "the states read, in the order of values"
+                ),
+                Field("values", Readings(layout.nx), "the readings at t_s, in the observed states' units"),
                 Field("deadline_s", Number(), "how long the plant waits for this step's control (s)"),
                 Field(
                     "held_s",
@@ -337,9 +348,9 @@ KINDS = Registry(
                 AGENT,
                 STEP,
                 TIME,
-                Field("state", _STATE, "the agent's estimate of its state at t_s"),
-                Field("covariance_diag", Vector(STATE_NAMES, _SQUARED), "diagonal of its covariance"),
-                Field("innovation", Readings(), "reading minus its prediction, per observed state"),
+                Field("state", state, "the agent's estimate of its state at t_s"),
+                Field("covariance_diag", squared, "diagonal of its covariance"),
+                Field("innovation", Readings(layout.nx), "reading minus its prediction, per observed state"),
                 Field("suspects", Names(), "the agents it has found suspect so far (missing: none)"),
                 Field(
                     "sent",
@@ -356,8 +367,8 @@ KINDS = Registry(
                 AGENT,
                 STEP,
                 TIME,
-                Field("state", _STATE, "ground truth at t_s"),
-                Field("control", _INPUT, "input applied over the interval before t_s (saturated)"),
+                Field("state", state, "ground truth at t_s"),
+                Field("control", inputs, "input applied over the interval before t_s (saturated)"),
                 Field(
                     "failsafe",
                     Flag(),
@@ -372,13 +383,13 @@ KINDS = Registry(
             (
                 AGENT,
                 STEP,
-                Field("u", _INPUT, "input for the interval from t_s"),
+                Field("u", inputs, "input for the interval from t_s"),
                 Field("solve_s", Number(), "solver wall time (s)"),
                 Field("iterations", Integer(), "solver iterations"),
                 Field("success", Flag(), "false: the safe fallback"),
                 Field(
                     "ahead",
-                    LaterRows(INPUT_NAMES, INPUT_UNITS, "ahead_rows"),
+                    LaterRows(layout.input_names, layout.input_units, "ahead_rows"),
                     "the plan's inputs for the intervals after this one, row 0 from t_s + dt (missing: none)",
                 ),
             ),
@@ -390,7 +401,9 @@ KINDS = Registry(
             (
                 AGENT,
                 STEP,
-                Field("states", Rows(STATE_NAMES, STATE_UNITS), "predicted states, row 0 at t_s"),
+                Field(
+                    "states", Rows(layout.state_names, layout.state_units), "predicted states, row 0 at t_s"
+                ),
                 Field("prior", Flag(), "hover plan announced before the first solve"),
                 Field(
                     "position_sigma_m",
@@ -410,7 +423,10 @@ KINDS = Registry(
             from_agent=False,
         ),
     ]
-)
+
+
+KINDS = kinds(PLANAR)
+"""The plane's message kinds (the paper's vehicle)."""
 
 
 def encode(msg: Message, run: str = "") -> bytes:

@@ -158,7 +158,7 @@ def spawn(tmp_path: Path) -> Iterator:
         port = free_port()
         run = f"it-{topology}-{port}"
         specs = mission_commands(
-            scn.load().agents.ids,
+            scn.load(scenario_file or scn.DEFAULT_SCENARIO).agents.ids,
             scenario_args=("--scenario", str(scenario_file or scn.DEFAULT_SCENARIO), *overrides),
             topology=topology,
             port=port,

@@ -75,6 +75,37 @@ def test_lockstep_mission_with_the_optional_ingredients_equals_single_process(sp
         np.testing.assert_allclose(run.states(agent), reference.states[agent], rtol=0, atol=1e-9)
 
 
+SPACE = {
+    "noise.kind": "both",
+    "seed": 3,
+    "time.duration_s": 4.0,
+    "solver.leader_method": "daqp",
+    "solver.follower_method": "gn",
+}
+
+
+def test_a_lockstep_flight_in_space_equals_single_process(spawn, tmp_path: Path) -> None:
+    """scenarios/helix.toml over Zenoh: 12 states and 4 inputs on the wire (protocol v4),
+    four agents in their tetrahedron, by the fast paths, with both noise kinds."""
+    unhurried = tmp_path / "helix.toml"
+    text = (scn.DEFAULT_SCENARIO.parent / "helix.toml").read_text()
+    # Ipopt's cap well inside the deadline: a fast solve stopped short is then taken over by
+    # Ipopt, as in one process, never flown for want of time (agents/ocp.py solve_problem)
+    unhurried.write_text(text + "\n[solver]\nmax_wall_time_s = 5.0\n\n[runtime]\nstep_deadline_s = 30.0\n")
+    run = spawn("peer", setting_args(SPACE), scenario_file=unhurried)
+    assert all(code == 0 for code in run.codes.values()), run.codes
+    scenario = scn.load(unhurried, overrides=SPACE)
+    reference = run_closed_loop(scenario)
+    for agent in scenario.agents.ids:
+        assert run.states(agent).shape == (81, 12)
+        np.testing.assert_allclose(run.states(agent), reference.states[agent], rtol=0, atol=1e-9)
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    ref_doc = closed_loop_metrics(scenario, reference, run="ref")
+    assert doc["tracking_rmse_m"] == pytest.approx(ref_doc["tracking_rmse_m"], rel=1e-9)
+    assert doc["pair_distance_rmse_m"] == pytest.approx(ref_doc["pair_distance_rmse_m"], rel=1e-9)
+    assert doc["lost_messages"] == {} and doc["steps"] == 80
+
+
 def _no_survivors(run) -> None:
     for pid in run.pids:
         with pytest.raises(ProcessLookupError):

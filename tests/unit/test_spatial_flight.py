@@ -148,10 +148,3 @@ def test_a_spatial_scenario_sized_for_the_plane_names_the_field(
 def test_the_plane_refuses_a_reference_drawn_for_space() -> None:
     with pytest.raises(scn.ScenarioError, match="'helix' is drawn for a spatial vehicle"):
         scn.load(overrides={"reference.kind": "helix"})
-
-
-def test_the_distributed_runtime_refuses_a_spatial_scenario_by_name(helix: scn.Scenario) -> None:
-    with pytest.raises(scn.ScenarioError, match="flies in one process only so far") as err:
-        scn.check_distributed(helix)
-    assert str(err.value).startswith("vehicle.kind")
-    scn.check_distributed(scn.load())  # the plane flies
