@@ -290,9 +290,11 @@ class AgentOCP:
         if nbw.shape != (nb,):
             raise ValueError(f"neighbour_weights: expected shape {(nb,)}, got {nbw.shape}")
         no = self.shape.n_others
-        sep = no_half_planes(no, n) if separation is None else separation
-        if sep.bounds.shape != (no, n):
-            raise ValueError(f"separation: expected {(no, n)} rows, got {sep.bounds.shape}")
+        sep = no_half_planes(no, n, dim) if separation is None else separation
+        if sep.bounds.shape != (no, n) or sep.normals.shape != (no, n, dim):
+            raise ValueError(
+                f"separation: expected {(no, n)} rows in {dim} dimensions, got {sep.normals.shape}"
+            )
         last = self._hover if last_input is None else np.asarray(last_input, dtype=float)
         if last.shape != (nu,):
             raise ValueError(f"last_input: expected shape {(nu,)}, got {last.shape}")

@@ -28,12 +28,14 @@ infeasible.  This module is the pure numerics; agents/ocp.py poses the rows.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from common.scenario import SafetySpec
-from common.sensors import RelativeSensor
+from common.layout import of_states
+from common.scenario import Obstacle, SafetySpec
+from common.sensors import RelativeSensor, SpatialRelativeSensor
 
 INACTIVE_BOUND_M = -1.0
 """The bound of a row not posed: ``0 . p + s >= -1`` holds at s = 0 for every p."""
@@ -52,8 +54,8 @@ class HalfPlanes:
     """The separation rows of one solve: ``normals[j, k] . p_k + s_j >= bounds[j, k]``."""
 
     normals: np.ndarray
-    """(M, N, 2) unit normals (y, z) (in space, :func:`half_spaces`: (M, N, 3)), or zeros for
-    a row not posed."""
+    """(M, N, dim) unit normals ((y, z) in the plane, (x, y, z) in space), or zeros for a
+    row not posed."""
     bounds: np.ndarray
     """(M, N) right-hand sides (m)."""
 
@@ -70,9 +72,10 @@ def is_silent(plan_step: int, step: int) -> bool:
     return step - 1 - plan_step > STALE_STEPS
 
 
-def none(others: int, steps: int) -> HalfPlanes:
-    """Every row left out: ``others`` agents over ``steps`` horizon steps."""
-    return HalfPlanes(np.zeros((others, steps, 2)), np.full((others, steps), INACTIVE_BOUND_M))
+def none(others: int, steps: int, dim: int = 2) -> HalfPlanes:
+    """Every row left out: ``others`` agents over ``steps`` horizon steps, in ``dim``
+    dimensions (2 in the plane, 3 in space)."""
+    return HalfPlanes(np.zeros((others, steps, dim)), np.full((others, steps), INACTIVE_BOUND_M))
 
 
 def half_planes(
@@ -86,8 +89,9 @@ def half_planes(
 ) -> HalfPlanes:
     """The half-planes keeping ``own`` plan's positions clear of the ``others``'.
 
-    ``own`` (N, 2): the linearisation point, the agent's own previous plan (m) at the
-    horizon steps 1..N; ``others`` (M, N, 2): the other agents' predicted positions at the
+    ``own`` (N, d): the linearisation point, the agent's own previous plan (m) at the
+    horizon steps 1..N (d = 2 in the plane, 3 in space); ``others`` (M, N, d): the other
+    agents' predicted positions at the
     same steps (m); ``other_sigma_m`` (M,) or (M, N): each one's position standard
     deviation (m), or its deviation at each horizon step (a sensed track's grows);
     ``own_sigma_m``: the agent's own (m); ``confidence_sigmas`` the tightening, one or one
@@ -99,8 +103,11 @@ def half_planes(
     own = np.asarray(own, dtype=float)
     others = np.asarray(others, dtype=float)
     m, n = others.shape[:2]
-    if own.shape != (n, 2) or others.shape != (m, n, 2):
-        raise ValueError(f"own {own.shape} and others {others.shape}: expected (N, 2) and (M, N, 2)")
+    d = own.shape[-1]
+    if own.shape != (n, d) or others.shape != (m, n, d) or d not in (2, 3):
+        raise ValueError(
+            f"own {own.shape} and others {others.shape}: expected (N, d) and (M, N, d), d 2 or 3"
+        )
     other_sigma = np.asarray(other_sigma_m, dtype=float)
     other_sigma = other_sigma[:, None] if other_sigma.ndim == 1 else other_sigma
     if other_sigma.shape not in ((m, 1), (m, n)):
@@ -130,7 +137,7 @@ class Nearest:
 
 def nearest(planes: HalfPlanes, own: np.ndarray, others: np.ndarray, budget: int) -> Nearest:
     """The rows of at most ``budget`` of the M others: of those with a posed row, the ones
-    nearest ``own`` plan (N, 2) over the horizon (``others`` (M, N, 2), m), kept in their
+    nearest ``own`` plan (N, d) over the horizon (``others`` (M, N, d), m), kept in their
     order (a row's warm start stays with its agent while the set holds); padded to
     ``budget`` rows with inactive ones.  With M <= ``budget`` the rows are ``planes``
     itself."""
@@ -145,7 +152,7 @@ def nearest(planes: HalfPlanes, own: np.ndarray, others: np.ndarray, budget: int
     out = posed.copy()
     out[kept] = False
     left = np.flatnonzero(out)
-    pad = none(budget - kept.size, n)
+    pad = none(budget - kept.size, n, planes.normals.shape[-1])
     rows = HalfPlanes(
         np.concatenate([planes.normals[kept], pad.normals]), np.concatenate([planes.bounds[kept], pad.bounds])
     )
@@ -155,18 +162,33 @@ def nearest(planes: HalfPlanes, own: np.ndarray, others: np.ndarray, budget: int
 def obstacle_half_planes(
     own: np.ndarray, own_sigma_m: float, safety: SafetySpec, confidence_sigmas: float
 ) -> HalfPlanes:
-    """The half-planes keeping ``own`` plan's positions (N, 2) clear of every obstacle of
+    """The half-planes keeping ``own`` plan's positions (N, d) clear of every obstacle of
     ``safety``: its radius plus ``obstacle_clearance_m`` plus ``confidence_sigmas`` of our own
-    position sigma (m) (the obstacle is where the map says; we are only where our filter says)."""
+    position sigma (m) (the obstacle is where the map says; we are only where our filter says).
+    In the plane an obstacle is a disc about (y, z); in space a sphere about (x, y, z), or a
+    vertical cylinder about the line through (x, y), kept clear of at each step from its
+    axis's point at the plan's own height (a horizontal normal)."""
     own = np.asarray(own, dtype=float)
+    n, d = own.shape
     if not safety.obstacles:
-        return none(0, own.shape[0])
-    centres = np.array([[o.y_m, o.z_m] for o in safety.obstacles])
-    others = np.repeat(centres[:, None, :], own.shape[0], axis=1)
+        return none(0, n, d)
+    others = np.stack([_nearest_point(o, own) for o in safety.obstacles])  # (M, N, d)
     radius = np.array([o.radius_m for o in safety.obstacles])
     return _planes(
         own, others, radius + safety.obstacle_clearance_m + confidence_sigmas * own_sigma_m, safety
     )
+
+
+def _nearest_point(obstacle: Obstacle, own: np.ndarray) -> np.ndarray:
+    """The point of ``obstacle``'s centre (a disc's, a sphere's) or axis (a vertical
+    cylinder's) each of ``own`` (N, d) positions is measured from (m), (N, d)."""
+    n, d = own.shape
+    if d == 2:
+        return np.tile([obstacle.y_m, obstacle.z_m], (n, 1))
+    centre = np.tile([obstacle.x_m, obstacle.y_m, obstacle.z_m], (n, 1))
+    if obstacle.kind == "cylinder":
+        centre[:, 2] = own[:, 2]  # the axis's point level with the plan
+    return centre
 
 
 def stacked(*planes: HalfPlanes) -> HalfPlanes:
@@ -178,37 +200,33 @@ def stacked(*planes: HalfPlanes) -> HalfPlanes:
 
 
 def _planes(own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, safety: SafetySpec) -> HalfPlanes:
-    """Rows keeping ``own`` (N, 2) at least ``radius_m[j]`` (per step where (M, N)) from
-    ``others[j]`` (M, N, 2)."""
-    radius = np.asarray(radius_m, dtype=float)
-    radius = radius[:, None] if radius.ndim == 1 else radius  # (M, 1) or (M, N)
-    rel = own[None] - others  # (M, N, 2)
-    dist = np.linalg.norm(rel, axis=-1)  # (M, N)
-    up = np.broadcast_to(np.array([0.0, 1.0]), rel.shape)
-    normals = np.where(dist[..., None] > COINCIDENT_M, rel / np.maximum(dist, COINCIDENT_M)[..., None], up)
-    c, s = np.cos(safety.rotation_rad), np.sin(safety.rotation_rad)
-    normals = normals @ np.array([[c, s], [-s, c]])  # each row turned counter-clockwise
-    bounds = np.sum(normals * others, axis=-1) + radius
-    posed = dist <= radius + safety.activation_m
-    return HalfPlanes(
-        normals=np.where(posed[..., None], normals, 0.0),
-        bounds=np.where(posed, bounds, INACTIVE_BOUND_M),
-    )
+    """Rows keeping ``own`` (N, d) at least ``radius_m[j]`` (per step where (M, N)) from
+    ``others[j]`` (M, N, d), by ``safety``'s activation and, in the plane, its turn."""
+    return half_spaces(own, others, radius_m, safety.activation_m, safety.rotation_rad)
 
 
-def half_spaces(own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, activation_m: float) -> HalfPlanes:
-    """The separating half-spaces in any dimension d (space: d = 3, no turn of the normals):
-    rows keeping ``own`` (N, d) at least ``radius_m[j]`` (per step where (M, N)) from
-    ``others[j]`` (M, N, d), posed where the predicted distance is within the radius plus
-    ``activation_m``; normals (M, N, d), along the last axis (up) where the two coincide."""
+def half_spaces(
+    own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, activation_m: float, rotation_rad: float = 0.0
+) -> HalfPlanes:
+    """The separating half-spaces in the plane (d = 2) or in space (d = 3): rows keeping
+    ``own`` (N, d) at least ``radius_m[j]`` (per step where (M, N)) from ``others[j]``
+    (M, N, d), posed where the predicted distance is within the radius plus
+    ``activation_m``; normals (M, N, d), along the last axis (up) where the two coincide,
+    in the plane each turned counter-clockwise by ``rotation_rad`` (a right-hand rule; in
+    space it must be 0)."""
     own, others = np.asarray(own, dtype=float), np.asarray(others, dtype=float)
     radius = np.asarray(radius_m, dtype=float)
     radius = radius[:, None] if radius.ndim == 1 else radius  # (M, 1) or (M, N)
     rel = own[None] - others  # (M, N, d)
-    dist = np.linalg.norm(rel, axis=-1)
+    dist = np.linalg.norm(rel, axis=-1)  # (M, N)
     up = np.zeros(rel.shape[-1])
     up[-1] = 1.0
     normals = np.where(dist[..., None] > COINCIDENT_M, rel / np.maximum(dist, COINCIDENT_M)[..., None], up)
+    if rel.shape[-1] == 2:
+        c, s = np.cos(rotation_rad), np.sin(rotation_rad)
+        normals = normals @ np.array([[c, s], [-s, c]])
+    elif rotation_rad:
+        raise ValueError("rotation_rad: the normals are turned in the plane only")
     bounds = np.sum(normals * others, axis=-1) + radius
     posed = dist <= radius + activation_m
     return HalfPlanes(
@@ -218,9 +236,10 @@ def half_spaces(own: np.ndarray, others: np.ndarray, radius_m: np.ndarray, activ
 
 def position_sigma(covariance_diag: np.ndarray) -> float:
     """One standard deviation of a position estimate (m) from a state covariance diagonal
-    (6,): the larger of y's and z's, so the disc covers the ellipse's long axis."""
+    (nx,): the largest of its position axes' (y's and z's in the plane, x's, y's and z's in
+    space), so the disc or ball covers the ellipsoid's long axis."""
     c = np.asarray(covariance_diag, dtype=float)
-    return float(np.sqrt(max(c[0], c[2], 0.0)))
+    return float(np.sqrt(max(*c[list(of_states(c.size).position)], 0.0)))
 
 
 def aged_sigma(sigma_m: float, age_steps: int, dt_s: float, safety: SafetySpec) -> float:
@@ -235,16 +254,16 @@ class _Watched:
     """What the relative sensor has told one agent about one other."""
 
     offset: np.ndarray | None = None
-    """Filtered (sensed - broadcast) position at row 0 (m), (2,)."""
+    """Filtered (sensed - broadcast) position at row 0 (m), (dim,)."""
     failures: int = 0
     """Consecutive readings that failed the gate."""
     suspect_since: int | None = None
     sensed: np.ndarray | None = None
-    """The last sensed position (m), (2,), and its step and one-axis sigma (m)."""
+    """The last sensed position (m), (dim,), and its step and one-axis sigma (m)."""
     sensed_step: int = -1
     sensed_sigma_m: float = 0.0
     velocity: np.ndarray | None = None
-    """The sensed track's velocity (m/s), (2,): an alpha-beta filter of the sensed positions."""
+    """The sensed track's velocity (m/s), (dim,): an alpha-beta filter of the sensed positions."""
 
 
 class NeighbourWatch:
@@ -252,20 +271,24 @@ class NeighbourWatch:
 
     Per reading: the sensed position ``s`` (own estimate plus range and bearing) against the
     broadcast one ``q`` (its plan's row 0 for this step): ``nu = s - q`` with covariance
-    ``(sigma_rel^2 + sigma_own^2 + sigma_other^2) I``; a chi-square (2 dof) above the
-    ``gate_probability`` quantile fails.  ``suspect_after`` consecutive failures make the
+    ``(sigma_rel^2 + sigma_own^2 + sigma_other^2) I``; a chi-square (2 dof in the plane, 3
+    in space) above the ``gate_probability`` quantile fails.  ``suspect_after`` consecutive failures make the
     other suspect for the rest of the flight.  An honest other's plan is shifted by the
     filtered ``nu`` (the two estimates' error, which the plans alone cannot see); a suspect is
     held at its sensed position instead.
     """
 
     def __init__(
-        self, others: tuple[str, ...], safety: SafetySpec, sensor: RelativeSensor, dt_s: float
+        self,
+        others: tuple[str, ...],
+        safety: SafetySpec,
+        sensor: RelativeSensor | SpatialRelativeSensor,
+        dt_s: float,
     ) -> None:
         self.safety = safety
         self.sensor = sensor
         self.dt_s = dt_s
-        self.gate = -2.0 * np.log(1.0 - safety.gate_probability)  # chi-square, 2 dof
+        self.gate = chi_square_quantile(safety.gate_probability, sensor.dim)
         self._watched = {a: _Watched() for a in others}
 
     @property
@@ -282,7 +305,7 @@ class NeighbourWatch:
         readings: dict[str, np.ndarray],
     ) -> list[str]:
         """Check this step's ``readings`` (other -> (range, bearing)) from our estimated
-        position ``own`` (2,) against each other's ``broadcast`` (other -> (position (2,),
+        position ``own`` (dim,) against each other's ``broadcast`` (other -> (position (dim,),
         sigma m)); the agents that became suspect at this step."""
         newly = []
         for other, reading in readings.items():
@@ -311,7 +334,7 @@ class NeighbourWatch:
     def _track(self, w: _Watched, sensed: np.ndarray, step: int) -> None:
         """Fold a sensed position into the other's alpha-beta track."""
         if w.sensed is None or w.velocity is None:
-            w.sensed, w.velocity = sensed, np.zeros(2)
+            w.sensed, w.velocity = sensed, np.zeros(sensed.size)
         else:
             elapsed = max(step - w.sensed_step, 1) * self.dt_s
             predicted = w.sensed + w.velocity * elapsed
@@ -321,7 +344,7 @@ class NeighbourWatch:
         w.sensed_step = step
 
     def offset(self, other: str) -> tuple[np.ndarray, float] | None:
-        """The filtered correction of ``other``'s plan (m, (2,)) and its one-axis sigma (m),
+        """The filtered correction of ``other``'s plan (m, (dim,)) and its one-axis sigma (m),
         or None without a reading yet."""
         w = self._watched.get(other)
         if w is None or w.offset is None:
@@ -331,7 +354,7 @@ class NeighbourWatch:
 
     def sensed(self, other: str, step: int, rows: int) -> tuple[np.ndarray, float] | None:
         """Where the sensed track puts ``other`` at steps ``step`` .. ``step + rows - 1``
-        (m, (rows, 2)): its filtered position carried on at its filtered velocity, and its
+        (m, (rows, dim)): its filtered position carried on at its filtered velocity, and its
         sigma at each of those steps (m, (rows,)): grown with the last reading's age
         (``safety.silent_growth_m_s``), then by ``safety.track_growth_m_s`` per second
         ahead (the farther ahead, the less a track that may turn is known), up to
@@ -346,3 +369,19 @@ class NeighbourWatch:
         sigma = aged_sigma(w.sensed_sigma_m, age, self.dt_s, safety)
         grown = sigma + safety.track_growth_m_s * np.arange(rows) * self.dt_s
         return track, np.minimum(grown, max(sigma, safety.silent_sigma_max_m))
+
+
+def chi_square_quantile(probability: float, dof: int) -> float:
+    """The ``probability`` quantile of the chi-square distribution of ``dof`` (2 or 3)
+    degrees of freedom: in closed form for 2, ``-2 ln(1 - p)``; for 3 by bisection of its
+    CDF ``erf(sqrt(x / 2)) - sqrt(2 x / pi) exp(-x / 2)`` (to 1e-12 of x)."""
+    if dof == 2:
+        return float(-2.0 * np.log(1.0 - probability))
+    if dof != 3:
+        raise ValueError(f"dof: 2 or 3, got {dof}")
+    lo, hi = 0.0, 200.0
+    while hi - lo > 1e-12 * hi:
+        mid = 0.5 * (lo + hi)
+        cdf = math.erf(math.sqrt(mid / 2)) - math.sqrt(2 * mid / math.pi) * math.exp(-mid / 2)
+        lo, hi = (mid, hi) if cdf < probability else (lo, mid)
+    return 0.5 * (lo + hi)

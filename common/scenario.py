@@ -29,7 +29,7 @@ from common.plugins import (
     UnknownPlugin,
 )
 from common.reference import SineReference
-from common.sensors import RelativeSensor, Sensor, SensorModel
+from common.sensors import RelativeSensor, Sensor, SensorModel, SpatialRelativeSensor
 from common.spatial_model import SpatialParams
 from common.spatial_reference import HelixReference, LemniscateReference
 
@@ -122,6 +122,9 @@ class TimeSpec:
 
 
 VEHICLE_KINDS = tuple(LAYOUTS)
+OBSTACLE_KINDS = ("disc", "sphere", "cylinder")
+OBSTACLES_IN = {"planar": ("disc",), "spatial": ("sphere", "cylinder")}
+"""The obstacle kinds each vehicle kind flies among."""
 
 
 @dataclass(frozen=True)
@@ -372,9 +375,9 @@ class SensorsSpec:
         _one_of(f"{path}.set", self.set, SENSOR_SETS)
         if any(s < 0 for s in self.imu_sigma):  # its size: _check_dimensions
             raise ScenarioError(f"{path}.imu_sigma", f"needs entries >= 0, got {list(self.imu_sigma)}")
-        if len(self.relative_sigma) != 2 or any(s < 0 for s in self.relative_sigma):
+        if any(s < 0 for s in self.relative_sigma):  # its size: _check_dimensions
             raise ScenarioError(
-                f"{path}.relative_sigma", f"needs 2 entries >= 0, got {list(self.relative_sigma)}"
+                f"{path}.relative_sigma", f"needs entries >= 0, got {list(self.relative_sigma)}"
             )
         _non_negative(f"{path}.relative_range_m", self.relative_range_m)
         if self.set == "custom" and not self.devices:
@@ -658,13 +661,20 @@ class LinksSpec:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A static disc in the YZ-plane (a pillar seen end on): centre (m) and radius (m)."""
+    """A static obstacle: in the plane a disc in the YZ-plane (a pillar seen end on); in
+    space a sphere, or a vertical cylinder (a pillar) through (x, y) of every height."""
 
+    kind: str = "disc"
+    """disc (planar) | sphere | cylinder (spatial)."""
+    x_m: float = 0.0
+    """In space: the centre's (sphere) or the axis's (cylinder) x (m)."""
     y_m: float = 0.0
     z_m: float = 0.0
+    """The centre's height (disc, sphere; a cylinder has every height) (m)."""
     radius_m: float = 0.1
 
     def validate(self, path: str) -> None:
+        _one_of(f"{path}.kind", self.kind, OBSTACLE_KINDS)
         _positive(f"{path}.radius_m", self.radius_m)
 
 
@@ -835,9 +845,14 @@ class Scenario:
         """Every agent's sensors under this scenario's noise."""
         return self.sensors.model(self.noise, self.layout)
 
-    def relative_sensor(self) -> RelativeSensor:
-        """Every agent's range-and-bearing sensor to the others under this scenario's noise."""
+    def relative_sensor(self) -> RelativeSensor | SpatialRelativeSensor:
+        """Every agent's relative sensor to the others under this scenario's noise: range
+        and bearing in the plane, range, azimuth and elevation in space."""
         sigma = tuple(self.sensors.relative_sigma)
+        if self.layout.kind == "spatial":
+            return SpatialRelativeSensor(
+                self.sensors.relative_range_m, (sigma[0], sigma[1], sigma[2]), self.noise.localisation
+            )
         return RelativeSensor(self.sensors.relative_range_m, (sigma[0], sigma[1]), self.noise.localisation)
 
     @property
@@ -997,10 +1012,6 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
     return scenario
 
 
-SPATIAL_METHODS = ("ipopt", "piqp", "daqp", "gn", "sqp", "rti")
-"""The solve methods that fly in space so far (the fast paths plan in the plane only)."""
-
-
 def _check_dimensions(scenario: Scenario) -> None:
     """Every per-state, per-input and per-axis list sized for the vehicle's layout, and what
     does not fly in its dimension yet refused by name."""
@@ -1008,6 +1019,7 @@ def _check_dimensions(scenario: Scenario) -> None:
     sizes = {f"cost.{k}": n for k, n in scenario.cost.sizes(layout).items()}
     sizes |= {"noise.process_gain_diag": layout.nx, "noise.localisation_gain_diag": layout.nx}
     sizes["sensors.imu_sigma"] = len(layout.imu)
+    sizes["sensors.relative_sigma"] = 1 + (layout.dim - 1)  # range, then the angles
     for dotted, n in sizes.items():
         section, name = dotted.split(".")
         values = getattr(getattr(scenario, section), name)
@@ -1037,24 +1049,17 @@ def _check_dimensions(scenario: Scenario) -> None:
             f"{scenario.formation.kind!r} places slots in {sorted(dims)} dimensions; "
             f"a {layout.kind} vehicle flies in {layout.dim}",
         )
-    if layout.kind == "planar":
-        return
-    for role in ("leader", "follower"):
-        method = getattr(scenario.solver, f"{role}_method")
-        if method not in SPATIAL_METHODS:
+    for i, obstacle in enumerate(scenario.safety.obstacles):
+        if obstacle.kind not in OBSTACLES_IN[layout.kind]:
             raise ScenarioError(
-                f"solver.{role}_method",
-                f"{method!r} does not fly in space yet: use {', '.join(SPATIAL_METHODS)}",
+                f"safety.obstacles[{i}].kind",
+                f"a {layout.kind} vehicle flies among {' or '.join(OBSTACLES_IN[layout.kind])} obstacles, "
+                f"not {obstacle.kind!r}",
             )
-    for dotted, value, off in (
-        ("safety.separation_m", scenario.safety.separation_m, 0.0),
-        ("sensors.relative_range_m", scenario.sensors.relative_range_m, 0.0),
-        ("cost.roll_bound_rad", scenario.cost.roll_bound_rad, 0.0),
-    ):
-        if value != off:
-            raise ScenarioError(dotted, f"is not flown in space yet: set it to {off}, got {value}")
-    if scenario.safety.obstacles:
-        raise ScenarioError("safety.obstacles", "obstacles are not flown in space yet")
+    if layout.kind == "spatial" and scenario.safety.rotation_rad != 0:
+        raise ScenarioError(
+            "safety.rotation_rad", "the normals are turned in the plane only: set it to 0 in space"
+        )
 
 
 def _check_separation_methods(scenario: Scenario) -> None:

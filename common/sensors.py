@@ -94,6 +94,8 @@ class RelativeSensor:
     sigma: tuple[float, float]
     """Noise on range (m) and bearing (rad)."""
     noisy: bool
+    dim = 2
+    """The positions it reads between: the plane's (y, z)."""
 
     def read(self, own: np.ndarray, other: np.ndarray, standard_normal: np.ndarray) -> np.ndarray | None:
         """The reading (2,) of the true positions ``own`` and ``other`` (2,) given two
@@ -118,12 +120,14 @@ class SpatialRelativeSensor:
     """Range, azimuth and elevation to every other agent within ``range_m`` in space (the
     3D reading of :class:`RelativeSensor`): ``(range m, azimuth rad, elevation rad)``, the
     azimuth ``atan2(dy, dx)`` and the elevation ``atan2(dz, hypot(dx, dy))`` of the other
-    from the reader.  Numerics only: the product flies the planar sensor today."""
+    from the reader (``sensors.relative_range_m`` of a spatial scenario)."""
 
     range_m: float
     sigma: tuple[float, float, float]
     """Noise on range (m), azimuth and elevation (rad)."""
     noisy: bool
+    dim = 3
+    """The positions it reads between: (x, y, z)."""
 
     def read(self, own: np.ndarray, other: np.ndarray, standard_normal: np.ndarray) -> np.ndarray | None:
         """The reading (3,) of the true positions ``own`` and ``other`` (3,) given three

@@ -115,4 +115,3 @@ def ring_formation(leader: str, followers: tuple[str, ...], **numbers) -> Format
     behind the leader (ring_offsets)."""
     spacing = numbers["spacing_m"]
     return from_offsets(leader, followers, ring_offsets(len(followers), spacing, spacing))
-

@@ -64,14 +64,15 @@ class Plant:
 
     def measure_relative(self) -> dict[str, dict[str, np.ndarray]]:
         """What each agent's relative sensor reads at step ``k``: per agent, per other agent
-        in range, ``(range m, bearing rad)`` (common.sensors.RelativeSensor)."""
+        in range, ``(range m, bearing rad)`` in the plane, ``(range m, azimuth rad,
+        elevation rad)`` in space (common.sensors)."""
         out: dict[str, dict[str, np.ndarray]] = {}
         for agent, x in self.states.items():
             out[agent] = {}
             for other, y in self.states.items():
                 if other == agent:
                     continue
-                draw = self._noise[agent].relative.standard_normal(2)  # drawn in range or not
+                draw = self._noise[agent].relative.standard_normal(self.relative.dim)  # in range or not
                 pos = list(self.layout.position)
                 reading = self.relative.read(x[pos], y[pos], draw)
                 if reading is not None:

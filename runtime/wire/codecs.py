@@ -281,9 +281,11 @@ class Readings:
 
 @dataclass(frozen=True)
 class RelativeReadings:
-    """A map from another agent's id to a (range m, bearing rad) reading of it, each as 16
-    bytes of float64; missing is empty, at most 256 entries, ranges >= 0."""
+    """A map from another agent's id to a reading of it, ``size`` float64 each: (range m,
+    bearing rad) in the plane (16 bytes), (range m, azimuth rad, elevation rad) in space
+    (24 bytes); missing is empty, at most 256 entries, ranges >= 0."""
 
+    size: int = 2
     MAX_ENTRIES = 256
 
     def encode(self, name: str, value: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -297,16 +299,22 @@ class RelativeReadings:
         for key, reading in value.items():
             if not isinstance(key, str) or not 0 < len(key) <= MAX_TEXT:
                 raise WireError("bad_field", name)
-            out[key] = _array_from(reading, name, 2)
+            out[key] = _array_from(reading, name, self.size)
             if out[key][0] < 0:
                 raise WireError("bad_field", name)
         return out
 
     def record(self, value: dict[str, np.ndarray]) -> Any:
-        return {k: {"range_m": float(v[0]), "bearing_rad": float(v[1])} for k, v in value.items()}
+        if self.size == 2:
+            return {k: {"range_m": float(v[0]), "bearing_rad": float(v[1])} for k, v in value.items()}
+        return {
+            k: {"range_m": float(v[0]), "azimuth_rad": float(v[1]), "elevation_rad": float(v[2])}
+            for k, v in value.items()
+        }
 
     def schema(self, description: str) -> dict[str, Any]:
-        reading = _named_schema(("range_m", "bearing_rad"), ("m", "rad"), {"type": "number"}, "one reading")
+        names = ("range_m", "bearing_rad") if self.size == 2 else ("range_m", "azimuth_rad", "elevation_rad")
+        reading = _named_schema(names, ("m",) + ("rad",) * (self.size - 1), {"type": "number"}, "one reading")
         return {"type": "object", "additionalProperties": reading, "description": description}
 
 

@@ -334,7 +334,7 @@ def _declarations(layout: Layout, state: Vector, squared: Vector, inputs: Vector
                 ),
                 Field(
                     "relative",
-                    RelativeReadings(),
+                    RelativeReadings(layout.dim),
                     "other agent id -> (range m, bearing rad) of the relative sensor (missing: none)",
                 ),
             ),

@@ -32,6 +32,9 @@ FIELDS = {  # kind -> (required, optional), as the table lists them
     "event": ({"event", "step", "detail"}, set()),
 }
 HEADER = {"v", "kind", "run"}
+SIZES = {"planar": (6, 2, [0, 2]), "spatial": (12, 4, [0, 1, 2])}
+"""vehicle.kind -> (nx, nu, the position's indices), as "Conventions" lists them."""
+HELIX = Path(__file__).resolve().parents[2] / "scenarios" / "helix.toml"
 
 
 def f64(raw: bytes, *shape: int) -> np.ndarray:
@@ -97,23 +100,48 @@ def record(listener: Listener):
 
 
 def slots_and_edges(sc: dict, leader: str) -> tuple[dict, list[tuple[str, str, float]]]:
-    """The triangle of "Slots and the distance graph"."""
+    """The triangle or the tetrahedron of "Slots and the distance graph" (every pair an edge)."""
     f, ids = sc["formation"], sc["agents"]["ids"]
-    assert f["kind"] == "triangle"
     followers = [a for a in ids if a != leader]
-    d_lf, half = f["d_leader_follower_m"], f["d_follower_follower_m"] / 2
-    h = np.sqrt(d_lf**2 - half**2)
-    slots = {leader: (0.0, 0.0), followers[0]: (-h, half), followers[1]: (-h, -half)}
+    if f["kind"] == "triangle":
+        d_lf, half = f["d_leader_follower_m"], f["d_follower_follower_m"] / 2
+        h = np.sqrt(d_lf**2 - half**2)
+        slots = {leader: (0.0, 0.0), followers[0]: (-h, half), followers[1]: (-h, -half)}
+    else:
+        assert f["kind"] == "tetrahedron"
+        e = f["spacing_m"]
+        a = np.deg2rad([90.0, 210.0, 330.0])
+        corners = [(-e * np.sqrt(2 / 3), e / np.sqrt(3) * np.cos(x), e / np.sqrt(3) * np.sin(x)) for x in a]
+        slots = {leader: (0.0, 0.0, 0.0), **dict(zip(followers, corners, strict=True))}
     edges = [
-        (a, b, float(np.hypot(*np.subtract(slots[a], slots[b])))) for a, b in itertools.combinations(slots, 2)
+        (a, b, float(np.linalg.norm(np.subtract(slots[a], slots[b]))))
+        for a, b in itertools.combinations(slots, 2)
     ]
     return slots, edges
 
 
-def decode(samples: list, nonce: str, ids: list, steps: int, n: int) -> tuple:
+def reference(sc: dict, t: np.ndarray) -> np.ndarray:
+    """Gamma_r at ``t`` by the scenario map's ``reference.kind``."""
+    r = sc["reference"]
+    if r["kind"] == "sine":
+        return np.stack(
+            [
+                r["y_start_m"] + r["y_speed_m_s"] * t,
+                r["z_offset_m"] + r["z_amplitude_m"] * np.sin(r["z_omega_rad_s"] * t),
+            ],
+            1,
+        )
+    assert r["kind"] == "helix"
+    (cx, cy), big_r, w = r["centre_m"], r["radius_m"], r["omega_rad_s"]
+    return np.stack(
+        [cx + big_r * np.cos(w * t), cy + big_r * np.sin(w * t), r["z_start_m"] + r["climb_m_s"] * t], 1
+    )
+
+
+def decode(samples: list, nonce: str, ids: list, steps: int, n: int, nx: int, nu: int) -> tuple:
     """Every sample checked against its table: (truth rows per agent, the claims the solved
     plans of each step follow, the kinds seen, the metrics document)."""
-    truth = {a: np.full((steps + 1, 6), np.nan) for a in ids}
+    truth = {a: np.full((steps + 1, nx), np.nan) for a in ids}
     follows: dict[int, set] = {}
     kinds = set()
     metrics = None
@@ -121,7 +149,7 @@ def decode(samples: list, nonce: str, ids: list, steps: int, n: int) -> tuple:
         kind = raw.get("kind")
         if key.endswith("/scenario"):
             continue
-        assert raw["v"] == 3 and raw["run"] == nonce, (key, raw)
+        assert raw["v"] == 4 and raw["run"] == nonce, (key, raw)
         if kind == "metrics":
             metrics = raw["body"]
             continue
@@ -133,46 +161,49 @@ def decode(samples: list, nonce: str, ids: list, steps: int, n: int) -> tuple:
         kinds.add(kind)
         if kind == "truth":
             assert raw["step"] >= 1
-            truth[raw["agent"]][raw["step"]] = f64(raw["state"], 6)
+            truth[raw["agent"]][raw["step"]] = f64(raw["state"], nx)
+            f64(raw["control"], nu)
         elif kind == "plan":
-            f64(raw["states"], raw["rows"], 6)  # N + 1 rows of 6
+            f64(raw["states"], raw["rows"], nx)  # N + 1 rows of nx
             assert raw["rows"] == n + 1
             if not raw["prior"]:
                 follows.setdefault(raw["step"], set()).add(tuple(raw["follows"]))
         elif kind == "measurement":
             assert f64(raw["values"], len(raw["observed"])).size == len(raw["observed"])
+            assert all(0 <= i < nx for i in raw["observed"])
             assert all(f64(r, 2)[0] >= 0 for r in raw.get("relative", {}).values())
         elif kind == "control":
-            f64(raw["u"], 2)
-            f64(raw.get("ahead", b""), raw.get("ahead_rows", 0), 2)
+            f64(raw["u"], nu)
+            f64(raw.get("ahead", b""), raw.get("ahead_rows", 0), nu)
     return truth, follows, kinds, metrics
 
 
-def test_a_client_from_the_page_alone_decodes_every_message_and_scores_the_flight(spawn) -> None:
+@pytest.mark.parametrize(
+    ("scenario_file", "extra"),
+    [(None, ()), (HELIX, ("--duration", "4", "--leader-method", "daqp", "--follower-method", "gn"))],
+    ids=["plane", "space"],
+)
+def test_a_client_from_the_page_alone_decodes_every_message_and_scores_the_flight(
+    spawn, scenario_file: Path | None, extra: tuple
+) -> None:
     listener = Listener()
-    run = spawn("peer", ("--noise", "localisation", "--seed", "3"), during=record(listener))
+    flags = ("--noise", "localisation", "--seed", "3", *extra)
+    run = spawn("peer", flags, during=record(listener), scenario_file=scenario_file)
     assert all(code == 0 for code in run.codes.values()), run.codes
     (_, reply), *samples = listener.samples
     nonce, sc = reply["body"]["run_nonce"], reply["body"]["scenario"]
-    assert reply["v"] == 3 and reply["kind"] == "scenario" and reply["run"] == nonce
+    assert reply["v"] == 4 and reply["kind"] == "scenario" and reply["run"] == nonce
+    nx, nu, position = SIZES[sc["vehicle"]["kind"]]
     ids, dt, n = sc["agents"]["ids"], sc["time"]["dt_s"], round(sc["time"]["horizon_s"] / sc["time"]["dt_s"])
     steps = round(sc["time"]["duration_s"] / dt)
-    truth, follows, kinds, metrics = decode(samples, nonce, ids, steps, n)
+    truth, follows, kinds, metrics = decode(samples, nonce, ids, steps, n, nx, nu)
     assert kinds == set(FIELDS) and metrics is not None
     # who led: every solved plan of every step follows the same claim, the leader's of term 0
     assert {c for s in follows.values() for c in s} == {(0, sc["agents"]["leader"])}
     # the score, by the page's formulas, on truth rows 1..K
     leader = sc["agents"]["leader"]
-    r = sc["reference"]
-    t = np.arange(1, steps + 1) * dt
-    ref = np.stack(
-        [
-            r["y_start_m"] + r["y_speed_m_s"] * t,
-            r["z_offset_m"] + r["z_amplitude_m"] * np.sin(r["z_omega_rad_s"] * t),
-        ],
-        1,
-    )
-    pos = {a: truth[a][1:, [0, 2]] for a in ids}
+    ref = reference(sc, np.arange(1, steps + 1) * dt)
+    pos = {a: truth[a][1:, position] for a in ids}
     assert not any(np.isnan(p).any() for p in pos.values())
     tracking = np.sqrt(np.mean(np.sum((pos[leader] - ref) ** 2, axis=1)))
     assert tracking == pytest.approx(metrics["tracking_rmse_m"], rel=1e-9)

@@ -132,8 +132,9 @@ def test_four_agents_fly_the_helix_in_their_tetrahedron_with_no_noise(helix: scn
             "formation.kind",
             r"in \[2\] dimensions",
         ),
-        ({"solver.follower_method": "gn"}, "solver.follower_method", "does not fly in space yet"),
-        ({"safety.separation_m": 0.3}, "safety.separation_m", "not flown in space yet"),
+        ({"sensors.relative_sigma": [0.05, 0.05]}, "sensors.relative_sigma", "needs 3 entries"),
+        ({"safety.rotation_rad": 0.1}, "safety.rotation_rad", "turned in the plane only"),
+        ({"safety.obstacles": [{"kind": "disc"}]}, "safety.obstacles[0].kind", "among sphere or cylinder"),
         ({"vehicle.rotor_thrust_max_n": 0.05}, "vehicle.rotor_thrust_max_n", "cannot hold hover"),
     ],
 )

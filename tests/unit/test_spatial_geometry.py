@@ -27,7 +27,7 @@ def test_each_reference_state_carries_the_derivative_of_its_position(reference) 
     assert states.shape == (401, sm.NX)
     np.testing.assert_allclose(states[:, list(sm.POSITION)], reference.position(t))
     np.testing.assert_allclose(states[:, [sm.VX, sm.VY, sm.VZ]], numeric, atol=1e-8)
-    assert not states[:, sm.PHI :].any()  # level, attitude at rest
+    assert not states[:, [sm.PSI, sm.R]].any()  # no yaw: the tilt flies the curve (test_spatial_flight.py)
 
 
 def test_the_helix_keeps_its_radius_and_climbs_at_its_rate() -> None:
