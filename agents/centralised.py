@@ -85,12 +85,16 @@ class CentralisedOCP:
         x0 = {a: ca.SX.sym(f"x0_{a}", nx) for a in self.ids}
         ref = ca.SX.sym("ref", nx, n + 1)
         g, j = [], 0
+        lead = xs[sc.leader]
+        attitude = list(layout.attitude)
         for a in self.ids:
             x, u = xs[a], trajs[a].u
             g += problem.dynamics(trajs[a], x0[a], self.plan)
             j += terms.control(u, self._hover, cost.r_diag, dt)
-            j += terms.attitude(x[list(layout.attitude), 1:], cost.attitude_diag, dt)
-        lead = xs[sc.leader]
+            att = x[attitude, 1:]
+            if cost.attitude_about == "reference":  # the leader's reference, a slot's: the leader's
+                att = att - (ref if a == sc.leader else lead)[attitude, 1:]
+            j += terms.attitude(att, cost.attitude_diag, dt)
         j += terms.tracking(lead[position, 1:], ref[position, 1:], cost.q_diag, dt)
         j += terms.terminal(lead[:, n], ref[:, n], terminal_weight(cost, m, True, 0, self.params))
         for term in problem.extra_terms(cost.terms, True, trajs[sc.leader], ref, dt):

@@ -57,8 +57,10 @@ def _distance_error(pos: ca.SX, other: ca.SX, d_m: float | ca.SX) -> ca.SX:
 
 
 def attitude(roll: ca.SX, attitude_diag: tuple[float, ...], dt_s: float) -> ca.SX:
-    """dt sum_k (w_phi phi_k^2 + w_dphi phi'_k^2) on ``roll`` (2, K) = (phi, phi') rows: not
-    in Table II; it damps the lateral loop (docs/architecture.md).  Zero weights add nothing."""
+    """dt sum_k (w_phi phi_k^2 + w_dphi phi'_k^2) on ``roll`` (2, K) = (phi, phi') rows (in
+    space the angles' and body rates' six, each about zero or about the reference's,
+    ``cost.attitude_about``): not in Table II; it damps the lateral loop
+    (docs/architecture.md).  Zero weights add nothing."""
     if not any(attitude_diag):
         return ca.SX(0)
     return dt_s * ca.sum2(ca.sum1(roll * (ca.DM(np.diag(attitude_diag)) @ roll)))

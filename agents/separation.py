@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.layout import of_states
-from common.scenario import Obstacle, SafetySpec
+from common.scenario import SafetySpec
 from common.sensors import RelativeSensor, SpatialRelativeSensor
 
 INACTIVE_BOUND_M = -1.0
@@ -172,23 +172,11 @@ def obstacle_half_planes(
     n, d = own.shape
     if not safety.obstacles:
         return none(0, n, d)
-    others = np.stack([_nearest_point(o, own) for o in safety.obstacles])  # (M, N, d)
+    others = np.stack([o.centres(own) for o in safety.obstacles])  # (M, N, d)
     radius = np.array([o.radius_m for o in safety.obstacles])
     return _planes(
         own, others, radius + safety.obstacle_clearance_m + confidence_sigmas * own_sigma_m, safety
     )
-
-
-def _nearest_point(obstacle: Obstacle, own: np.ndarray) -> np.ndarray:
-    """The point of ``obstacle``'s centre (a disc's, a sphere's) or axis (a vertical
-    cylinder's) each of ``own`` (N, d) positions is measured from (m), (N, d)."""
-    n, d = own.shape
-    if d == 2:
-        return np.tile([obstacle.y_m, obstacle.z_m], (n, 1))
-    centre = np.tile([obstacle.x_m, obstacle.y_m, obstacle.z_m], (n, 1))
-    if obstacle.kind == "cylinder":
-        centre[:, 2] = own[:, 2]  # the axis's point level with the plan
-    return centre
 
 
 def stacked(*planes: HalfPlanes) -> HalfPlanes:

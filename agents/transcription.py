@@ -154,7 +154,10 @@ def cost(
     x, v, u = traj.x, traj.v, traj.u
     n, layout = traj.n, params.layout
     j = terms.control(u, params.hover_input, spec.r_diag, dt_s)
-    j += terms.attitude(x[list(layout.attitude), 1:], spec.attitude_diag, dt_s)
+    attitude = x[list(layout.attitude), 1:]
+    if spec.attitude_about == "reference":
+        attitude = attitude - par.ref[list(layout.attitude), 1:]
+    j += terms.attitude(attitude, spec.attitude_diag, dt_s)
     pos = x[list(layout.position), 1:]
     pos_ref = par.ref[list(layout.position), 1:]
     if leader:

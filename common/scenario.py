@@ -40,6 +40,7 @@ PLAN_MODELS = PLANT_MODELS
 """What an agent may plan on (agents/plan_model.py): the same two models."""
 TERMINAL_KINDS = ("lqr", "diagonal")
 TERMINAL_SETS = ("stoppable", "none")
+ATTITUDE_ABOUT = ("zero", "reference")
 """``cost.terminal``: the LQR cost-to-go (agents/terminal.py), or Table II's diag(p_diag)."""
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
 TABLE2_SCENARIO = DEFAULT_SCENARIO.parent / "paper-table2.toml"
@@ -298,7 +299,12 @@ class CostSpec:
     attitude_diag: tuple[float, ...] = (0.0, 0.0)
     """Every agent's running weight on roll phi (1/rad^2) and roll rate phi' (s^2/rad^2):
     not in Table II (0, 0 is its literal cost); a small roll-rate weight damps the lateral
-    loop under noise (docs/architecture.md)."""
+    loop under noise (docs/architecture.md).  In space one per angle and body rate (phi,
+    theta, psi, p, q, r)."""
+    attitude_about: str = "zero"
+    """What ``attitude_diag`` weighs the attitude's departure from: ``"zero"`` (level and
+    at rest: the plane's cost) or ``"reference"`` (the reference's or the slot's own
+    attitude, the tilt a curved path needs: a spatial scenario's default)."""
     terms: tuple[CostTermSpec, ...] = ()
     """More terms, from outside (agents/problem.py), in every agent's OCP of their roles."""
 
@@ -318,7 +324,11 @@ class CostSpec:
                 raise ScenarioError(f"{path}.{name}", f"weights must be >= 0, got {list(values)}")
         if any(v <= 0 for v in self.r_diag):
             raise ScenarioError(f"{path}.r_diag", f"R must be positive definite, got {list(self.r_diag)}")
-        for name, kinds in (("terminal", TERMINAL_KINDS), ("terminal_set", TERMINAL_SETS)):
+        for name, kinds in (
+            ("terminal", TERMINAL_KINDS),
+            ("terminal_set", TERMINAL_SETS),
+            ("attitude_about", ATTITUDE_ABOUT),
+        ):
             if getattr(self, name) not in kinds:
                 raise ScenarioError(
                     f"{path}.{name}", f"must be one of {list(kinds)}, got {getattr(self, name)!r}"
@@ -677,6 +687,27 @@ class Obstacle:
         _one_of(f"{path}.kind", self.kind, OBSTACLE_KINDS)
         _positive(f"{path}.radius_m", self.radius_m)
 
+    def centres(self, positions: np.ndarray) -> np.ndarray:
+        """The point each of ``positions`` (K, d) is measured from (m), (K, d): a disc's
+        centre (y, z) in the plane, a sphere's (x, y, z), a vertical cylinder's axis at
+        each position's own height."""
+        positions = np.asarray(positions, dtype=float)
+        k, d = positions.shape
+        if d == 2:
+            return np.tile([self.y_m, self.z_m], (k, 1))
+        centre = np.tile([self.x_m, self.y_m, self.z_m], (k, 1))
+        if self.kind == "cylinder":
+            centre[:, 2] = positions[:, 2]
+        return centre
+
+    def clearance_m(self, positions: np.ndarray) -> np.ndarray:
+        """How far each of ``positions`` (K, d) is outside the obstacle's surface (m; < 0
+        inside), (K,)."""
+        return (
+            np.linalg.norm(np.asarray(positions, dtype=float) - self.centres(positions), axis=-1)
+            - self.radius_m
+        )
+
 
 @dataclass(frozen=True)
 class SafetySpec:
@@ -987,9 +1018,45 @@ def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
 
 
+SPATIAL_DEFAULTS: dict[str, Any] = {
+    "vehicle.ixx_kg_m2": 1.657171e-5,
+    "noise.process_gain_diag": [1.0] * 12,
+    "noise.localisation_gain_diag": [1.0] * 3 + [0.0] * 9,
+    "cost.q_diag": [1.0] * 3,
+    "cost.r_diag": [1.0, 1e4, 1e4, 1e4],
+    "cost.p_diag": [1.0] * 12,
+    "cost.attitude_diag": [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+    "cost.attitude_about": "reference",
+    "sensors.imu_sigma": [0.01] * 3 + [0.02] * 3,
+    "sensors.relative_sigma": [0.05] * 3,
+    "reference.kind": "helix",
+    "formation.kind": "cone",
+}
+"""What a ``vehicle.kind = "spatial"`` scenario takes for a key it leaves out, where the
+plane's default would not fit (scenarios/helix.toml sets each and says why): a
+Crazyflie 2.x's roll inertia, every per-state and per-input list sized for 12 states and
+4 inputs, a reference and a formation drawn in space."""
+
+
+def with_spatial_defaults(raw: dict[str, Any]) -> dict[str, Any]:
+    """``raw`` with :data:`SPATIAL_DEFAULTS` filled in where it leaves them out, when its
+    vehicle flies in space (unchanged otherwise)."""
+    vehicle = raw.get("vehicle")
+    if not (isinstance(vehicle, dict) and vehicle.get("kind") == "spatial"):
+        return raw
+    out = _deep_copy(raw)
+    for dotted, value in SPATIAL_DEFAULTS.items():
+        section, key = dotted.split(".")
+        table = out.setdefault(section, {})
+        if isinstance(table, dict):
+            table.setdefault(key, _deep_copy(value))
+    return out
+
+
 def from_dict(raw: dict[str, Any]) -> Scenario:
-    """Validate a raw (TOML-shaped) dict into a Scenario; resolves ``agents.leader = "random"``."""
-    scenario: Scenario = _build(Scenario, raw, "")
+    """Validate a raw (TOML-shaped) dict into a Scenario; resolves ``agents.leader = "random"``;
+    a spatial vehicle's lists default to space's (:data:`SPATIAL_DEFAULTS`)."""
+    scenario: Scenario = _build(Scenario, with_spatial_defaults(raw), "")
     if scenario.agents.leader == "random":
         rng = np.random.default_rng(scenario.seed)
         leader = scenario.agents.ids[int(rng.integers(len(scenario.agents.ids)))]

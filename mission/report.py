@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.animation import FuncAnimation, PillowWriter
 
 from common import scenario as scn
-from common.model import INPUT_NAMES, POSITION, STATE_NAMES, STATE_UNITS, U1, U2
+from common.layout import of_states
 from recorder import metrics
 from recorder.flight_log import FILE_NAME, SCENARIO_METADATA, read_log
 
@@ -35,9 +35,9 @@ class FlightData:
     times_s: np.ndarray
     """(K,) simulated times of the truth samples (s)."""
     states: dict[str, np.ndarray]
-    """(K, 6) true states per agent."""
+    """(K, nx) true states per agent (the vehicle's layout: 6 in the plane, 12 in space)."""
     controls: dict[str, np.ndarray]
-    """(K, 2) applied inputs per agent (over the interval ending at each sample)."""
+    """(K, nu) applied inputs per agent (over the interval ending at each sample)."""
     failsafe: dict[str, np.ndarray]
     solve_ms: dict[str, np.ndarray]
     estimates: dict[str, dict[int, dict]]
@@ -79,12 +79,16 @@ def read_flight(run_dir: Path) -> FlightData:
     if scenario_dict is None:
         raise ValueError(f"{path}: no scenario metadata")
     scenario = scn.from_dict(scenario_dict)
+    layout = scenario.layout
     steps = sorted(set.intersection(*(set(d) for d in truth.values()))) if truth else []
     if not steps:
         raise ValueError(f"{path}: no truth messages")
-    states = {a: np.array([[d[k]["state"][n] for n in STATE_NAMES] for k in steps]) for a, d in truth.items()}
+    states = {
+        a: np.array([[d[k]["state"][n] for n in layout.state_names] for k in steps]) for a, d in truth.items()
+    }
     controls = {
-        a: np.array([[d[k]["control"][n] for n in INPUT_NAMES] for k in steps]) for a, d in truth.items()
+        a: np.array([[d[k]["control"][n] for n in layout.input_names] for k in steps])
+        for a, d in truth.items()
     }
     failsafe = {a: np.array([d[k]["failsafe"] for k in steps]) for a, d in truth.items()}
     return FlightData(
@@ -115,8 +119,9 @@ def estimation_errors(d: FlightData, agent: str) -> dict[str, np.ndarray]:
     est = d.estimates.get(agent, {})
     steps = np.array(sorted(set(est) & set(truth)), dtype=int)
     out = {}
-    for name in ("y", "z"):
-        i = STATE_NAMES.index(name)
+    layout = d.scenario.layout
+    for i in layout.position:
+        name = layout.state_names[i]
         true = np.array([truth[k][i] for k in steps])
         fix = np.array([d.readings.get(agent, {}).get(k, {}).get(name, np.nan) for k in steps])
         out[name] = np.array(
@@ -136,7 +141,10 @@ def plot_estimates(d: FlightData, out: Path) -> Path | None:
     agents = [a for a in d.scenario.agents.ids if d.estimates.get(a)]
     if not agents:
         return None
-    fig, axes = plt.subplots(len(agents), 2, figsize=(10, 2.4 * len(agents)), sharex=True, squeeze=False)
+    dim = d.scenario.layout.dim
+    fig, axes = plt.subplots(
+        len(agents), dim, figsize=(5 * dim, 2.4 * len(agents)), sharex=True, squeeze=False
+    )
     for row, agent in enumerate(agents):
         for col, (name, (steps, err, band, fix)) in enumerate(estimation_errors(d, agent).items()):
             ax = axes[row][col]
@@ -156,7 +164,29 @@ def plot_estimates(d: FlightData, out: Path) -> Path | None:
 
 
 def _pos(x: np.ndarray) -> np.ndarray:
-    return x[:, list(POSITION)]
+    """The positions (K, dim) of states (K, nx): (y, z) in the plane, (x, y, z) in space."""
+    return x[:, list(of_states(x.shape[1]).position)]
+
+
+def _axes(d: FlightData, figsize: tuple[float, float]) -> tuple[plt.Figure, plt.Axes]:
+    """A figure's one plot of positions: the YZ-plane's, or in space a 3D one (x, y, z)."""
+    if d.scenario.layout.dim == 2:
+        fig, ax = plt.subplots(figsize=figsize)
+        ax.set_xlabel("y [m]")
+        ax.set_ylabel("z [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        return fig, ax
+    fig = plt.figure(figsize=(figsize[0], max(figsize[1], 6.0)))
+    ax = fig.add_subplot(projection="3d")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    return fig, ax
+
+
+def _line(ax: plt.Axes, points: np.ndarray, *args: Any, **kwargs: Any) -> Any:
+    """A line through ``points`` (K, dim) on a plane's or a 3D axes."""
+    return ax.plot(*(points[:, i] for i in range(points.shape[1])), *args, **kwargs)
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -168,12 +198,14 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 def plot_leader_states(d: FlightData, out: Path) -> Path:
     leader = d.scenario.leader
+    layout = d.scenario.layout
     ref = d.scenario.reference.trajectory().state(d.times_s)
-    fig, axes = plt.subplots(3, 2, figsize=(9, 7), sharex=True)
+    rows, cols = (3, 2) if layout.nx == 6 else (4, 3)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 2.3 * rows), sharex=True)
     for i, ax in enumerate(axes.ravel()):
         ax.plot(d.times_s, d.states[leader][:, i], color="tab:red", label="leader")
         ax.plot(d.times_s, ref[:, i], "k--", lw=1, label="reference")
-        ax.set_ylabel(f"{STATE_NAMES[i]} [{STATE_UNITS[i]}]")
+        ax.set_ylabel(f"{layout.state_names[i]} [{layout.state_units[i]}]")
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
@@ -183,17 +215,19 @@ def plot_leader_states(d: FlightData, out: Path) -> Path:
 
 
 def plot_leader_controls(d: FlightData, out: Path) -> Path:
+    if d.scenario.layout.kind == "spatial":
+        return _plot_rotor_thrusts(d, out)
     leader = d.scenario.leader
     p = d.scenario.vehicle.params()
     u = d.controls[leader]
     t0 = d.times_s - d.scenario.time.dt_s  # an input is applied over [t_k-1, t_k)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    a1.step(t0, u[:, U1], where="post", color="tab:red", label="u1")
+    a1.step(t0, u[:, 0], where="post", color="tab:red", label="u1")
     a1.axhline(p.thrust_max_n, color="k", ls="--", lw=1, label=f"bound {p.thrust_max_n:.3f} N")
     a1.axhline(p.hover_thrust_n, color="grey", ls=":", lw=1, label=f"hover m g = {p.hover_thrust_n:.3f} N")
     a1.set_ylabel("thrust u1 [N]")
     a1.legend(loc="best", fontsize=8)
-    a2.step(t0, u[:, U2] * 1e6, where="post", color="tab:blue", label="u2")
+    a2.step(t0, u[:, 1] * 1e6, where="post", color="tab:blue", label="u2")
     for sign in (1, -1):
         a2.axhline(sign * p.torque_max_n_m * 1e6, color="k", ls="--", lw=1)
     a2.set_ylabel("torque u2 [µN m]")
@@ -202,6 +236,34 @@ def plot_leader_controls(d: FlightData, out: Path) -> Path:
     for ax in (a1, a2):
         ax.grid(alpha=0.3)
     fig.suptitle(f"Leader control inputs ({d.run})")
+    return _save(fig, out / "leader_controls.png")
+
+
+def _plot_rotor_thrusts(d: FlightData, out: Path) -> Path:
+    """In space: the leader's collective thrust, its three torques, and each rotor's
+    thrust (the mixer's inverse of its input) against the rotors' box."""
+    leader = d.scenario.leader
+    p = d.scenario.vehicle.params()
+    u = d.controls[leader]
+    t0 = d.times_s - d.scenario.time.dt_s
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    a1.step(t0, u[:, 0], where="post", color="tab:red", label="T")
+    a1.axhline(p.hover_thrust_n, color="grey", ls=":", lw=1, label=f"hover m g = {p.hover_thrust_n:.3f} N")
+    a1.set_ylabel("thrust T [N]")
+    for i, name in enumerate(("tau_x", "tau_y", "tau_z"), start=1):
+        a2.step(t0, u[:, i] * 1e3, where="post", label=name)
+    a2.set_ylabel("torques [mN m]")
+    rotors = np.linalg.solve(p.mixer, u.T).T
+    for i in range(4):
+        a3.step(t0, rotors[:, i], where="post", label=f"rotor {i + 1}")
+    for bound in (0.0, p.rotor_thrust_max_n):
+        a3.axhline(bound, color="k", ls="--", lw=1)
+    a3.set_ylabel("rotor thrust [N]")
+    a3.set_xlabel("t [s]")
+    for ax in (a1, a2, a3):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    fig.suptitle(f"Leader inputs and rotor thrusts ({d.run})")
     return _save(fig, out / "leader_controls.png")
 
 
@@ -222,23 +284,20 @@ def plot_tracking_error(d: FlightData, out: Path) -> Path:
 
 
 def plot_trajectories(runs: list[FlightData], out: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(9, 4))
     first = runs[0]
+    fig, ax = _axes(first, (9, 4))
     t = np.linspace(0, first.scenario.time.duration_s, 400)
     ref = first.scenario.reference.trajectory().position(t)
-    ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference Γ_r")
+    _line(ax, ref, "k--", lw=1, label="reference Γ_r")
     for style, d in zip(("-", ":"), runs, strict=False):
         for c, agent in zip(COLOURS, d.scenario.agents.ids, strict=False):
-            xy = _pos(d.states[agent])
-            ax.plot(
-                xy[:, 0], xy[:, 1], style, color=c, label=f"{agent} ({d.run}, noise {d.scenario.noise.kind})"
-            )
-    ax.set_xlabel("y [m]")
-    ax.set_ylabel("z [m]")
-    ax.set_aspect("equal", adjustable="datalim")
+            label = f"{agent} ({d.run}, noise {d.scenario.noise.kind})"
+            _line(ax, _pos(d.states[agent]), style, color=c, label=label)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    ax.set_title("Trajectories in the YZ-plane")
+    ax.set_title(
+        "Trajectories in the YZ-plane" if first.scenario.layout.dim == 2 else "Trajectories in space"
+    )
     return _save(fig, out / "trajectories.png")
 
 
@@ -246,30 +305,29 @@ def _triangle(ax: plt.Axes, d: FlightData, k: int, alpha: float = 1.0) -> None:
     edges = d.scenario.formation_geometry().edges
     for e in edges:
         a, b = _pos(d.states[e.a])[k], _pos(d.states[e.b])[k]
-        ax.plot([a[0], b[0]], [a[1], b[1]], color="grey", lw=1, alpha=alpha)
+        _line(ax, np.vstack([a, b]), color="grey", lw=1, alpha=alpha)
     for c, agent in zip(COLOURS, d.scenario.agents.ids, strict=False):
-        p = _pos(d.states[agent])[k]
-        ax.plot(p[0], p[1], "o", color=c, ms=5, alpha=alpha)
+        _line(ax, _pos(d.states[agent])[k : k + 1], "o", color=c, ms=5, alpha=alpha)
 
 
 def plot_formation_snapshots(d: FlightData, out: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(10, 3.8))
-    ax.plot(d.reference[:, 0], d.reference[:, 1], "k--", lw=1, label="reference Γ_r")
+    fig, ax = _axes(d, (10, 3.8))
+    _line(ax, d.reference, "k--", lw=1, label="reference Γ_r")
     every = max(1, round(1.0 / d.scenario.time.dt_s))
     for k in range(every - 1, len(d.times_s), every):
         _triangle(ax, d, k)
-        ax.annotate(
-            f"{d.times_s[k]:.0f} s",
-            _pos(d.states[d.scenario.leader])[k],
-            xytext=(3, 6),
-            textcoords="offset points",
-            fontsize=7,
-        )
+        if d.scenario.layout.dim == 2:
+            ax.annotate(
+                f"{d.times_s[k]:.0f} s",
+                _pos(d.states[d.scenario.leader])[k],
+                xytext=(3, 6),
+                textcoords="offset points",
+                fontsize=7,
+            )
+        else:
+            ax.text(*_pos(d.states[d.scenario.leader])[k], f" {d.times_s[k]:.0f} s", fontsize=7)
     for c, agent in zip(COLOURS, d.scenario.agents.ids, strict=False):
         ax.plot([], [], "o", color=c, label=agent)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("y [m]")
-    ax.set_ylabel("z [m]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     ax.set_title(f"Formation every second ({d.run})")
@@ -340,36 +398,42 @@ def plot_solve_times(d: FlightData, out: Path) -> Path:
 
 def animate(d: FlightData, out: Path, frame_every: int = 2, fps: int = 20) -> Path:
     """``formation.gif``: the formation flying the reference, with short trails."""
-    fig, ax = plt.subplots(figsize=(6.4, 3.0), dpi=70)
-    ax.plot(d.reference[:, 0], d.reference[:, 1], "k--", lw=0.8)
+    dim = d.scenario.layout.dim
+    fig, ax = _axes(d, (6.4, 3.0))
+    fig.set_dpi(70)
+    _line(ax, d.reference, "k--", lw=0.8)
     allxy = np.concatenate([_pos(s) for s in d.states.values()])
-    ax.set_xlim(allxy[:, 0].min() - 0.3, allxy[:, 0].max() + 0.3)
-    ax.set_ylim(allxy[:, 1].min() - 0.3, allxy[:, 1].max() + 0.3)
-    ax.set_aspect("equal")
-    ax.set_xlabel("y [m]")
-    ax.set_ylabel("z [m]")
+    limits = (ax.set_xlim, ax.set_ylim) if dim == 2 else (ax.set_xlim, ax.set_ylim, ax.set_zlim)
+    for i, set_limit in enumerate(limits):
+        set_limit(allxy[:, i].min() - 0.3, allxy[:, i].max() + 0.3)
     edges = d.scenario.formation_geometry().edges
-    lines = [ax.plot([], [], color="grey", lw=1)[0] for _ in edges]
+    empty = np.zeros((0, dim))
+    lines = [_line(ax, empty, color="grey", lw=1)[0] for _ in edges]
     dots = {
-        a: ax.plot([], [], "o", color=c, ms=6, label=a)[0]
+        a: _line(ax, empty, "o", color=c, ms=6, label=a)[0]
         for c, a in zip(COLOURS, d.scenario.agents.ids, strict=False)
     }
     trails = {
-        a: ax.plot([], [], "-", color=c, lw=0.8, alpha=0.6)[0]
+        a: _line(ax, empty, "-", color=c, lw=0.8, alpha=0.6)[0]
         for c, a in zip(COLOURS, d.scenario.agents.ids, strict=False)
     }
     title = ax.set_title("")
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
 
+    def place(artist: Any, points: np.ndarray) -> None:
+        if dim == 2:
+            artist.set_data(points[:, 0], points[:, 1])
+        else:
+            artist.set_data_3d(points[:, 0], points[:, 1], points[:, 2])
+
     def draw(k: int) -> list:
         for line, e in zip(lines, edges, strict=True):
-            a, b = _pos(d.states[e.a])[k], _pos(d.states[e.b])[k]
-            line.set_data([a[0], b[0]], [a[1], b[1]])
+            place(line, np.vstack([_pos(d.states[e.a])[k], _pos(d.states[e.b])[k]]))
         for agent, dot in dots.items():
             xy = _pos(d.states[agent])
-            dot.set_data([xy[k, 0]], [xy[k, 1]])
-            trails[agent].set_data(xy[max(0, k - 20) : k + 1, 0], xy[max(0, k - 20) : k + 1, 1])
+            place(dot, xy[k : k + 1])
+            place(trails[agent], xy[max(0, k - 20) : k + 1])
         title.set_text(f"{d.run}: t = {d.times_s[k]:.2f} s")
         return [*lines, *dots.values(), *trails.values(), title]
 

@@ -125,14 +125,14 @@ def separation_figures(positions: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def obstacle_clearance(positions: dict[str, np.ndarray], scenario: Scenario) -> dict[str, float]:
-    """Per agent, the least distance from its positions (K, 2) to any obstacle's edge (m)
-    (negative: inside it); empty without obstacles."""
+    """Per agent, the least distance from its positions (K, dim) to any obstacle's surface
+    (m) (negative: inside it); empty without obstacles."""
     obstacles = scenario.safety.obstacles
     if not obstacles:
         return {}
     out = {}
     for agent, pos in positions.items():
-        gaps = [np.linalg.norm(np.asarray(pos) - [o.y_m, o.z_m], axis=-1) - o.radius_m for o in obstacles]
+        gaps = [o.clearance_m(pos) for o in obstacles]
         every = np.concatenate(gaps)
         every = every[np.isfinite(every)]
         out[agent] = float(np.min(every)) if every.size else float("nan")

@@ -149,3 +149,62 @@ def test_a_spatial_scenario_sized_for_the_plane_names_the_field(
 def test_the_plane_refuses_a_reference_drawn_for_space() -> None:
     with pytest.raises(scn.ScenarioError, match="'helix' is drawn for a spatial vehicle"):
         scn.load(overrides={"reference.kind": "helix"})
+
+
+def test_the_chi_square_gate_in_space_is_the_3_dof_quantile() -> None:
+    from agents.separation import chi_square_quantile
+
+    assert chi_square_quantile(0.9999, 2) == pytest.approx(-2 * np.log(1e-4))
+    assert chi_square_quantile(0.9999, 3) == pytest.approx(21.10751, abs=1e-4)  # tables: 21.108
+    assert chi_square_quantile(0.95, 3) == pytest.approx(7.814728, abs=1e-5)
+
+
+def test_a_sphere_and_a_cylinder_are_kept_clear_of_from_their_centre_and_axis() -> None:
+    sphere = scn.Obstacle(kind="sphere", x_m=1.0, y_m=2.0, z_m=3.0, radius_m=0.5)
+    pillar = scn.Obstacle(kind="cylinder", x_m=1.0, y_m=2.0, radius_m=0.5)
+    p = np.array([[1.0, 2.0, 4.0], [4.0, 6.0, 3.0], [1.0, 2.5, -7.0]])
+    np.testing.assert_allclose(sphere.clearance_m(p), [0.5, 5.0 - 0.5, np.sqrt(0.25 + 100.0) - 0.5])
+    np.testing.assert_allclose(pillar.clearance_m(p), [-0.5, 4.5, 0.0])  # every height the same
+    disc = scn.Obstacle(y_m=1.0, z_m=1.0, radius_m=0.2)
+    np.testing.assert_allclose(disc.clearance_m(np.array([[1.0, 2.0]])), [0.8])
+
+
+def test_a_plan_through_a_pillar_meets_a_horizontal_half_space_at_its_surface() -> None:
+    from agents.separation import obstacle_half_planes
+
+    safety = scn.SafetySpec(
+        obstacles=(scn.Obstacle(kind="cylinder", x_m=0.0, y_m=0.0, radius_m=0.2),),
+        obstacle_clearance_m=0.1,
+        activation_m=1.0,
+    )
+    own = np.array([[0.5, 0.0, 1.0], [0.0, 0.4, 2.0]])
+    rows = obstacle_half_planes(own, 0.0, safety, 0.0)
+    np.testing.assert_allclose(rows.normals[0], [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # no z: a wall
+    np.testing.assert_allclose(rows.bounds[0], [0.3, 0.3])  # radius and clearance from the axis
+
+
+def test_a_spatial_scenario_takes_spaces_lists_where_it_leaves_them_out() -> None:
+    s = scn.from_dict({"vehicle": {"kind": "spatial"}, "agents": {"ids": ["leader", "f1", "f2", "f3", "f4"]}})
+    assert s.layout is SPATIAL and len(s.cost.p_diag) == 12 and len(s.noise.process_gain_diag) == 12
+    assert (s.reference.kind, s.formation.kind, s.cost.attitude_about) == ("helix", "cone", "reference")
+    assert s.vehicle.ixx_kg_m2 == pytest.approx(1.657171e-5)
+    assert scn.load().cost.attitude_about == "zero"  # the plane's cost is as it was
+
+
+@pytest.mark.parametrize("name", ["helix", "swap3d", "pillars"])
+def test_each_spatial_scenario_loads_and_sizes_every_list(name: str) -> None:
+    s = scn.load(Path(scn.DEFAULT_SCENARIO).parent / f"{name}.toml")
+    assert s.layout is SPATIAL
+    assert s.sensor_model().C.shape[1] == 12
+    assert {len(s.formation_geometry().offset(a)) for a in s.agents.ids} == {3}
+
+
+def test_the_scene_draws_a_quadrotor_in_space_turned_by_its_euler_angles() -> None:
+    from recorder.scene import _euler_zyx, _matrix
+
+    phi, theta, psi = 0.2, -0.3, 0.7
+    x = np.zeros(sm.NX)
+    x[[sm.PHI, sm.THETA, sm.PSI]] = phi, theta, psi
+    p = sm.SpatialParams()
+    thrust_direction = np.array(sm.spatial_rates(x, [p.mass_kg, 0, 0, 0], p)[3:6]) + [0, 0, p.gravity_m_s2]
+    np.testing.assert_allclose(_matrix(_euler_zyx(phi, theta, psi)) @ [0, 0, 1], thrust_direction, atol=1e-12)
