@@ -252,7 +252,7 @@ def cmd_compose(args: argparse.Namespace) -> int:
     if args.hosts:
         text = hosts_compose_yaml(scenario.agents.ids)
     else:
-        text = compose_yaml(scenario.agents.ids, tuple(flags) if len(flags) > 2 else (), run=args.run)
+        text = compose_yaml(scenario.agents.ids, tuple(flags), run=args.run)
     if args.output == "-":
         print(text, end="")
     else:

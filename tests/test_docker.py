@@ -160,6 +160,27 @@ def test_compose_file_is_generated_from_the_scenario() -> None:
     assert (ROOT / "docker-compose.yml").read_text() == compose_yaml(scn.load().agents.ids)
 
 
+def test_the_helix_compose_file_is_generated_from_its_scenario(tmp_path: Path) -> None:
+    """``docker compose -f docker-compose.helix.yml up`` (or ``COMPOSE_FILE=...``) flies
+    scenarios/helix.toml: four agents, the plant and the certificates on its file."""
+    out = tmp_path / "compose.yml"
+    cmd = [
+        sys.executable,
+        "-m",
+        "mission.cli",
+        "compose",
+        "--scenario",
+        str(ROOT / "scenarios" / "helix.toml"),
+    ]
+    done = subprocess.run([*cmd, "-o", str(out)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert (ROOT / "docker-compose.helix.yml").read_text() == out.read_text()
+    services = yaml.safe_load(out.read_text())["services"]
+    assert {"leader", "f1", "f2", "f3"} <= set(services)
+    for name in ("plant", "pki"):
+        assert "/scenarios/helix.toml" in services[name]["command"], name
+
+
 def test_compose_scales_agents_by_scenario(tmp_path: Path) -> None:
     out = tmp_path / "compose.yml"
     done = subprocess.run(
