@@ -323,6 +323,22 @@ def test_a_leader_that_crashes_hands_over_and_its_wreck_is_given_way(spawn) -> N
     assert doc["min_separation_m"] >= 0.3, doc["pair_min_separation_m"]
 
 
+def test_in_space_a_leader_that_crashes_hands_over_and_its_wreck_is_given_way(spawn) -> None:
+    """The helix's leader SIGKILLs itself at 3 s: f1 takes the lead of the tetrahedron in
+    space as in the plane, and nobody comes within 0.3 m of the wreck the plant flies on."""
+    crash = {"leader": ("--crash-at", "3")}
+    flags = ("--noise", "none", "--duration", "6", "--leader-method", "daqp", "--follower-method", "gn")
+    helix = scn.DEFAULT_SCENARIO.parent / "helix.toml"
+    run = spawn("peer", flags, extra_args=crash, scenario_file=helix)
+    assert run.codes["leader"] == -signal.SIGKILL, run.codes
+    assert all(code == 0 for name, code in run.codes.items() if name != "leader"), run.codes
+    doc = json.loads((run.run_dir / "metrics.json").read_text())
+    assert doc["steps_completed"] == 120 and [h["leader"] for h in doc["handovers"]] == ["f1"]
+    assert 60 <= doc["handovers"][0]["step"] <= 70, doc["handovers"]
+    assert doc["failsafe_steps"]["leader"] == 60  # from step 60 to the end
+    assert doc["min_separation_m"] >= 0.3, doc["pair_min_separation_m"]
+
+
 # The formation hovers in place for the restart test: f1, gone from step 40 to step 60, is
 # held where it was, and the test is of its return, not of re-forming from a distance
 # (bench.recovery measures that).  The plant holds the flight while f1 is relaunched, so
