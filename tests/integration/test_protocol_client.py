@@ -138,9 +138,10 @@ def reference(sc: dict, t: np.ndarray) -> np.ndarray:
     )
 
 
-def decode(samples: list, nonce: str, ids: list, steps: int, n: int, nx: int, nu: int) -> tuple:
+def decode(samples: list, nonce: str, ids: list, steps: int, n: int, sizes: tuple) -> tuple:
     """Every sample checked against its table: (truth rows per agent, the claims the solved
     plans of each step follow, the kinds seen, the metrics document)."""
+    nx, nu, position = sizes
     truth = {a: np.full((steps + 1, nx), np.nan) for a in ids}
     follows: dict[int, set] = {}
     kinds = set()
@@ -171,7 +172,8 @@ def decode(samples: list, nonce: str, ids: list, steps: int, n: int, nx: int, nu
         elif kind == "measurement":
             assert f64(raw["values"], len(raw["observed"])).size == len(raw["observed"])
             assert all(0 <= i < nx for i in raw["observed"])
-            assert all(f64(r, 2)[0] >= 0 for r in raw.get("relative", {}).values())
+            dim = len(position)  # range then one angle in the plane, two in space
+            assert all(f64(r, dim)[0] >= 0 for r in raw.get("relative", {}).values())
         elif kind == "control":
             f64(raw["u"], nu)
             f64(raw.get("ahead", b""), raw.get("ahead_rows", 0), nu)
@@ -196,7 +198,7 @@ def test_a_client_from_the_page_alone_decodes_every_message_and_scores_the_fligh
     nx, nu, position = SIZES[sc["vehicle"]["kind"]]
     ids, dt, n = sc["agents"]["ids"], sc["time"]["dt_s"], round(sc["time"]["horizon_s"] / sc["time"]["dt_s"])
     steps = round(sc["time"]["duration_s"] / dt)
-    truth, follows, kinds, metrics = decode(samples, nonce, ids, steps, n, nx, nu)
+    truth, follows, kinds, metrics = decode(samples, nonce, ids, steps, n, (nx, nu, position))
     assert kinds == set(FIELDS) and metrics is not None
     # who led: every solved plan of every step follows the same claim, the leader's of term 0
     assert {c for s in follows.values() for c in s} == {(0, sc["agents"]["leader"])}
