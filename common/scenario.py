@@ -31,7 +31,7 @@ from common.plugins import (
 from common.reference import SineReference
 from common.sensors import RelativeSensor, Sensor, SensorModel, SpatialRelativeSensor
 from common.spatial_model import SpatialParams
-from common.spatial_reference import HelixReference, LemniscateReference
+from common.spatial_reference import HelixReference, LemniscateReference, WaypointsReference
 
 NOISE_KINDS = ("none", "process", "localisation", "both")
 SENSOR_SETS = ("fix_imu", "full_state", "custom")
@@ -464,7 +464,7 @@ class PlantSpec:
         _one_of(f"{path}.model", self.model, PLANT_MODELS)
 
 
-REFERENCE_KINDS = {"sine": "planar", "helix": "spatial", "lemniscate": "spatial"}
+REFERENCE_KINDS = {"sine": "planar", "helix": "spatial", "lemniscate": "spatial", "waypoints": "spatial"}
 """The leader's references, and the vehicle kind each is drawn for."""
 
 
@@ -472,7 +472,8 @@ REFERENCE_KINDS = {"sine": "planar", "helix": "spatial", "lemniscate": "spatial"
 class ReferenceSpec:
     """The leader's reference: ``sine``, Gamma_r(t) = (y0 + v t, z0 + a sin(omega t)) in the
     plane; in space ``helix``, (cx + R cos(w t), cy + R sin(w t), z0 + c t), or
-    ``lemniscate``, (cx + R sin(w t), cy + (R / 2) sin(2 w t), z0) (common/spatial_reference.py)."""
+    ``lemniscate``, (cx + R sin(w t), cy + (R / 2) sin(2 w t), z0), or ``waypoints``, through
+    each of ``waypoints_m`` from rest to rest (common/spatial_reference.py)."""
 
     kind: str = "sine"
     y_speed_m_s: float = 0.5
@@ -490,6 +491,10 @@ class ReferenceSpec:
     """Helix, lemniscate: the axis or centre (cx, cy) (m)."""
     z_start_m: float = 1.0
     """Helix: the height at t = 0; lemniscate: its height (m)."""
+    waypoints_m: tuple[tuple[float, ...], ...] = ()
+    """Waypoints: the (x, y, z) points in order (m), two or more."""
+    speed_m_s: float = 0.5
+    """Waypoints: the most speed between two (m/s): each leg a minimum-jerk quintic."""
 
     def validate(self, path: str) -> None:
         if self.kind not in REFERENCE_KINDS:
@@ -498,14 +503,25 @@ class ReferenceSpec:
         _positive(f"{path}.radius_m", self.radius_m)
         if len(self.centre_m) != 2:
             raise ScenarioError(f"{path}.centre_m", f"needs (x, y), got {list(self.centre_m)}")
+        _positive(f"{path}.speed_m_s", self.speed_m_s)
+        if self.kind == "waypoints" and len(self.waypoints_m) < 2:
+            raise ScenarioError(
+                f"{path}.waypoints_m", f"needs two or more points, got {len(self.waypoints_m)}"
+            )
+        for i, point in enumerate(self.waypoints_m):
+            if len(point) != 3:
+                raise ScenarioError(f"{path}.waypoints_m[{i}]", f"needs (x, y, z), got {list(point)}")
 
-    def trajectory(self) -> SineReference | HelixReference | LemniscateReference:
+    def trajectory(self) -> SineReference | HelixReference | LemniscateReference | WaypointsReference:
         """The reference of this kind (``state(t_s)`` in its vehicle's layout)."""
         centre = (self.centre_m[0], self.centre_m[1])
         if self.kind == "helix":
             return HelixReference(self.radius_m, self.omega_rad_s, self.climb_m_s, centre, self.z_start_m)
         if self.kind == "lemniscate":
             return LemniscateReference(self.radius_m, self.omega_rad_s, centre, self.z_start_m)
+        if self.kind == "waypoints":
+            points = tuple((p[0], p[1], p[2]) for p in self.waypoints_m)
+            return WaypointsReference(points, self.speed_m_s)
         return SineReference(
             y_speed_m_s=self.y_speed_m_s,
             y_start_m=self.y_start_m,

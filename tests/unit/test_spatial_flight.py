@@ -208,3 +208,42 @@ def test_the_scene_draws_a_quadrotor_in_space_turned_by_its_euler_angles() -> No
     p = sm.SpatialParams()
     thrust_direction = np.array(sm.spatial_rates(x, [p.mass_kg, 0, 0, 0], p)[3:6]) + [0, 0, p.gravity_m_s2]
     np.testing.assert_allclose(_matrix(_euler_zyx(phi, theta, psi)) @ [0, 0, 1], thrust_direction, atol=1e-12)
+
+
+def test_the_waypoints_reference_stops_at_each_point_and_never_outruns_its_speed() -> None:
+    from common.spatial_reference import WaypointsReference
+
+    ref = WaypointsReference(((0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (1.0, 1.0, 1.5)), speed_m_s=0.5)
+    leg = 1.875 * 1.0 / 0.5  # the first leg's duration (s)
+    np.testing.assert_allclose(
+        ref.position([0.0, leg, 100.0]), [[0, 0, 1], [1, 0, 1], [1, 1, 1.5]], atol=1e-12
+    )
+    np.testing.assert_allclose(ref.velocity([0.0, leg, 100.0]), 0.0, atol=1e-12)  # at rest at each
+    t, h = np.linspace(0.0, 10.0, 2001), 1e-6
+    speed = np.linalg.norm(ref.velocity(t), axis=1)
+    assert speed.max() <= 0.5 + 1e-9 and speed.max() > 0.499
+    numeric = (ref.position(t + h) - ref.position(t - h)) / (2 * h)
+    np.testing.assert_allclose(ref.velocity(t), numeric, atol=1e-7)
+    x = ref.state(t)
+    accel = (ref.velocity(t + h) - ref.velocity(t - h)) / (2 * h)
+    np.testing.assert_allclose(9.81 * x[:, sm.THETA], accel[:, 0], atol=1e-5)
+
+
+def test_four_agents_fly_through_waypoints_with_no_noise() -> None:
+    raw = {
+        "vehicle": {"kind": "spatial"},
+        "time": {"duration_s": 4.0},
+        "noise": {"kind": "none"},
+        "agents": {"ids": ["leader", "f1", "f2", "f3"]},
+        "reference": {
+            "kind": "waypoints",
+            "waypoints_m": [[0.0, 0.0, 1.0], [1.0, 0.5, 1.2]],
+            "speed_m_s": 0.6,
+        },
+        "formation": {"kind": "ring", "spacing_m": 0.6},
+    }
+    s = scn.from_dict(raw)
+    result = run_closed_loop(s)
+    doc = closed_loop_metrics(s, result, run="waypoints")
+    assert doc["tracking_rmse_m"] < 1e-3 and max(doc["pair_distance_rmse_m"].values()) < 1e-2
+    np.testing.assert_allclose(result.states["leader"][-1, :3], [1.0, 0.5, 1.2], atol=1e-3)  # arrived in 3.55 s
