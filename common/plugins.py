@@ -136,7 +136,18 @@ ESTIMATORS = Registry("estimator", GROUP_PREFIX + "estimators", ("kalman", "ekf"
 FORMATIONS = Registry(
     "formation",
     GROUP_PREFIX + "formations",
-    ("triangle", "wedge", "line_abreast", "line_trail", "polygon", "slots", "tetrahedron", "cone", "ring"),
+    (
+        "triangle",
+        "wedge",
+        "line_abreast",
+        "line_trail",
+        "polygon",
+        "slots",
+        "tetrahedron",
+        "cone",
+        "ring",
+        "triangle_in_plane",
+    ),
 )
 LEADER_METHODS = Registry(
     "leader method", GROUP_PREFIX + "leader_methods", ("ipopt", "piqp", "daqp", "rti"), ("ipopt",)

@@ -115,3 +115,38 @@ def ring_formation(leader: str, followers: tuple[str, ...], **numbers) -> Format
     behind the leader (ring_offsets)."""
     spacing = numbers["spacing_m"]
     return from_offsets(leader, followers, ring_offsets(len(followers), spacing, spacing))
+
+
+def triangle_in_plane_formation(
+    leader: str, followers: tuple[str, ...], *, options: dict | None = None, **numbers
+) -> Formation:
+    """The paper's triangle (its two distances) in the plane through the leader whose unit
+    normal is ``formation.options.normal`` (default (0, 0, 1): level), behind it along +x."""
+    if len(followers) != 2:
+        raise ValueError(f"formation: the triangle needs exactly 2 followers, got {len(followers)}")
+    normal = np.asarray((options or {}).get("normal", (0.0, 0.0, 1.0)), dtype=float)
+    return triangle_in_plane(
+        leader,
+        (followers[0], followers[1]),
+        numbers["d_leader_follower_m"],
+        numbers["d_follower_follower_m"],
+        normal,
+    )
+
+
+def _validate_normal(options: dict, path: str) -> None:
+    """``formation.options`` of ``triangle_in_plane``: ``normal``, three finite numbers not all
+    zero and not along the direction of travel (x)."""
+    from common.scenario import ScenarioError  # the scenario imports this module's kinds
+
+    unknown = set(options) - {"normal"}
+    if unknown:
+        raise ScenarioError(f"{path}.{sorted(unknown)[0]}", "unknown option (known: normal)")
+    normal = options.get("normal", (0.0, 0.0, 1.0))
+    ok = isinstance(normal, list | tuple) and len(normal) == 3
+    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in normal)
+    if not ok or np.linalg.norm(np.cross(np.asarray(normal, dtype=float), TRAVEL)) < 1e-9:
+        raise ScenarioError(f"{path}.normal", f"needs (nx, ny, nz), not zero and not along x, got {normal!r}")
+
+
+triangle_in_plane_formation.validate_options = _validate_normal  # type: ignore[attr-defined]

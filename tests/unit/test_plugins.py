@@ -31,6 +31,7 @@ def test_the_built_in_names_in_their_order() -> None:
         "tetrahedron",
         "cone",
         "ring",
+        "triangle_in_plane",
     )
     assert plugins.FORMATIONS.names() == shapes
     assert plugins.LEADER_METHODS.names() == ("ipopt", "piqp", "daqp", "rti")

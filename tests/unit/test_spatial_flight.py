@@ -246,4 +246,21 @@ def test_four_agents_fly_through_waypoints_with_no_noise() -> None:
     result = run_closed_loop(s)
     doc = closed_loop_metrics(s, result, run="waypoints")
     assert doc["tracking_rmse_m"] < 1e-3 and max(doc["pair_distance_rmse_m"].values()) < 1e-2
-    np.testing.assert_allclose(result.states["leader"][-1, :3], [1.0, 0.5, 1.2], atol=1e-3)  # arrived in 3.55 s
+    np.testing.assert_allclose(
+        result.states["leader"][-1, :3], [1.0, 0.5, 1.2], atol=1e-3
+    )  # arrived in 3.55 s
+
+
+def test_the_papers_triangle_stands_in_the_plane_its_normal_names() -> None:
+    raw = {
+        "vehicle": {"kind": "spatial"},
+        "formation": {"kind": "triangle_in_plane", "options": {"normal": [0, 1, 0]}},
+    }
+    g = scn.from_dict(raw).formation_geometry()
+    for f in ("f1", "f2"):
+        assert g.offset(f)[1] == pytest.approx(0.0)  # in the XZ-plane
+        assert np.linalg.norm(g.offset(f)) == pytest.approx(0.5)
+    assert np.linalg.norm(g.offset("f1") - g.offset("f2")) == pytest.approx(0.5)
+    raw["formation"]["options"] = {"normal": [1, 0, 0]}
+    with pytest.raises(scn.ScenarioError, match=r"formation\.options\.normal: needs"):
+        scn.from_dict(raw)
