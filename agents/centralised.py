@@ -28,6 +28,7 @@ from agents.plan_model import plan_model
 from agents.solver_call import SolverCall
 from agents.terminal import terminal_weight
 from common.scenario import Scenario, ScenarioError
+from common.vehicle import InputMap
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ class CentralisedOCP:
         self.n = scenario.time.horizon_steps
         self._warm = warm_start
         self._layout = p.layout
-        self._input_map = p.input_map
+        self._inputs = InputMap.of(p.input_map)
         self._hover = p.hover_input
         self._reference = scenario.reference.trajectory()
         self._build()
@@ -158,7 +159,7 @@ class CentralisedOCP:
         }
         base = na * self._nxs
         inputs = {
-            a: z[base + i * nu * n : base + (i + 1) * nu * n].reshape(n, nu) @ self._input_map.T
+            a: self._inputs.inputs(z[base + i * nu * n : base + (i + 1) * nu * n].reshape(n, nu))
             for i, a in enumerate(self.ids)
         }
         return states, inputs
@@ -174,7 +175,7 @@ class CentralisedOCP:
                 s[:, list(self._layout.position)] += self.scenario.formation_geometry().offset(a)
                 s[0] = x0[a]
                 states.append(s.ravel())
-            inputs = np.tile(np.linalg.solve(self._input_map, self._hover), n * na)
+            inputs = np.tile(self._inputs.scaled(self._hover), n * na)
             guess = np.concatenate([*states, inputs, np.zeros(self._n_sep)])
             return guess, np.zeros(self._lbx.size), np.zeros(self._n_g)
 

@@ -25,7 +25,7 @@ from common.model import PROCESS_NOISE_ROWS, DiscreteModel, discretise, expm, no
 from common.plugins import ESTIMATORS
 from common.scenario import Scenario
 from common.sensors import SensorModel
-from common.vehicle import Vehicle
+from common.vehicle import InputMap, Vehicle
 
 JOIN_SIGMA = 1.0
 """Prior sigma of a state no sensor measures when an agent joins in flight (m/s, rad/s)."""
@@ -350,8 +350,8 @@ def unknown_input_cov(params: Vehicle) -> np.ndarray:
     [-u2_max, u2_max]; in space each rotor in [0, its most]), about the one assumed: a
     variance of (half the range)^2 / 3 each scaled input, through the input map."""
     lower, upper = params.scaled_bounds
-    g = params.input_map
-    if np.array_equal(np.diag(np.diag(g)), g):  # each input its own range
-        half_range = np.diag(g) * (upper - lower) / 2
+    g = InputMap.of(params.input_map)
+    if g.scale is not None:  # each input its own range
+        half_range = g.scale * (upper - lower) / 2
         return np.diag(half_range**2 / 3)
-    return g @ np.diag(((upper - lower) / 2) ** 2 / 3) @ g.T
+    return g.matrix @ np.diag(((upper - lower) / 2) ** 2 / 3) @ g.matrix.T

@@ -57,7 +57,7 @@ from agents.solver_call import SolverCall
 from agents.transcription import Transcription, transcribe
 from common.model import DiscreteModel
 from common.scenario import CostSpec, SafetySpec, SolverSpec
-from common.vehicle import Vehicle
+from common.vehicle import InputMap, Vehicle
 
 STOPPED_SHORT = ("Maximum_Iterations_Exceeded", "Line_Search_Failed")
 """A fast method's statuses whose iterate, when feasible, is the warm start improved."""
@@ -147,10 +147,7 @@ class AgentOCP:
             raise ValueError("plan: must be built on the OCP's own linear model")
         self._warm = warm_start
         self._layout = params.layout
-        self._input_map = params.input_map
-        diagonal = np.diag(self._input_map)
-        self._input_scale = diagonal if np.array_equal(np.diag(diagonal), self._input_map) else None
-        """G's diagonal when G is diagonal (the plane's bounds): u = v * scale, to the bit."""
+        self._inputs = InputMap.of(params.input_map)
         self._hover = params.hover_input
         if shape.n_others and safety is None:
             raise ValueError("n_others > 0 needs the safety spec (its penalty)")
@@ -437,19 +434,7 @@ class AgentOCP:
         nx, nu = self._layout.nx, self._layout.nu
         states = z[: self.transcription.n_dyn].reshape(n + 1, nx)
         scaled = z[self.transcription.n_dyn : self.transcription.n_dyn + nu * m].reshape(m, nu)
-        return states, problem.expand_moves(self._to_inputs(scaled), n, self.shape.move_block)
-
-    def _to_inputs(self, scaled: np.ndarray) -> np.ndarray:
-        """Inputs (..., nu) (N, N m) of the solver's scaled ones: ``u = G v``."""
-        if self._input_scale is not None:
-            return scaled * self._input_scale
-        return scaled @ self._input_map.T
-
-    def _to_scaled(self, inputs: np.ndarray) -> np.ndarray:
-        """The solver's scaled inputs of ``inputs`` (..., nu): ``v = G^-1 u``."""
-        if self._input_scale is not None:
-            return inputs / self._input_scale
-        return np.linalg.solve(self._input_map, inputs.T).T
+        return states, problem.expand_moves(self._inputs.inputs(scaled), n, self.shape.move_block)
 
     def _pack(self, states: np.ndarray, inputs: np.ndarray, slack: np.ndarray | None = None) -> np.ndarray:
         """The decision vector of ``states`` and per-interval ``inputs`` (each move the
@@ -457,7 +442,7 @@ class AgentOCP:
         t = self.transcription
         slack = np.zeros(t.n_roll + t.n_sep + t.n_stop) if slack is None else slack
         moves = inputs[:: self.shape.move_block]
-        return np.concatenate([states.ravel(), self._to_scaled(moves).ravel(), slack])
+        return np.concatenate([states.ravel(), self._inputs.scaled(moves).ravel(), slack])
 
     def _initial_guess(self, x0: np.ndarray, reference: np.ndarray) -> dict[str, np.ndarray]:
         n = self.shape.horizon_steps

@@ -38,7 +38,7 @@ class Reach:
         self.reach_m = reach_m
         self._since: dict[str, int] = {}
         for a in others:
-            if not self.limited or _distance(np.asarray(start[a]) - own) <= reach_m:
+            if not self.limited or np.linalg.norm(np.asarray(start[a]) - own) <= reach_m:
                 self._since[a] = FOLLOWED_FROM_START
 
     @property
@@ -66,8 +66,3 @@ class Reach:
     def usable(self, step: int) -> tuple[str, ...]:
         """The agents followed whose plans are used at ``step``: in reach for two steps."""
         return tuple(a for a in self.others if self._since.get(a, step) <= step - 2)
-
-
-def _distance(d: np.ndarray) -> float:
-    """|d| (m): the plane's hypot as it always was, the norm in space."""
-    return float(np.hypot(d[0], d[1])) if d.size == 2 else float(np.linalg.norm(d))

@@ -22,6 +22,7 @@ held: the vehicle stops where it is.  Pure: no bus, no clock.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class Hold:
         rate_ref = np.clip(kp * (roll_ref - x[PHI]), -RATE_LIMIT_RAD_S, RATE_LIMIT_RAD_S)
         torque = p.ixx_kg_m2 * kr * (rate_ref - x[DPHI])
         thrust = p.mass_kg * (g - CLIMB_GAIN_PER_S * x[VZ])
-        return np.clip([thrust, torque], [0.0, -p.torque_max_n_m], p.input_bounds)
+        return p.saturate(np.array([thrust, torque]))
 
 
 @dataclass(frozen=True)
@@ -78,13 +79,22 @@ class SpatialHold:
     params: sm.SpatialParams
     dt_s: float
 
-    def gains(self, axis: int) -> tuple[float, float, float]:
-        """(kr, kp, kv) of body axis ``axis`` (0 roll, 1 pitch, 2 yaw) (1/s)."""
-        inertia = (self.params.ixx_kg_m2, self.params.iyy_kg_m2, self.params.izz_kg_m2)[axis]
-        a_max = self.params.input_margins()[1 + axis] / inertia
-        kr = min(a_max / RATE_LIMIT_RAD_S, HOLD_RATE_GAIN_DT / self.dt_s)
-        kp = kr / LOOP_RATIO
-        return kr, kp, kp / LOOP_RATIO
+    @cached_property
+    def torque_margins(self) -> np.ndarray:
+        """How far each body torque may go from hover on its own (3,) (N m): the vehicle's
+        ``input_margins`` of tau_x, tau_y, tau_z."""
+        return self.params.input_margins()[1:]
+
+    @cached_property
+    def gains(self) -> tuple[tuple[float, float, float], ...]:
+        """(kr, kp, kv) of each body axis (roll, pitch, yaw) (1/s), as :class:`Hold`'s."""
+        p = self.params
+        out = []
+        for inertia, margin in zip((p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2), self.torque_margins, strict=True):
+            kr = min(margin / inertia / RATE_LIMIT_RAD_S, HOLD_RATE_GAIN_DT / self.dt_s)
+            kp = kr / LOOP_RATIO
+            out.append((kr, kp, kp / LOOP_RATIO))
+        return tuple(out)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """The input (4,) (N, N m) the vehicle flies from state ``x`` (12,), within its rotors."""
@@ -97,12 +107,12 @@ class SpatialHold:
         for axis, (angle, rate, ref) in enumerate(
             zip((sm.PHI, sm.THETA, sm.PSI), (sm.P, sm.Q, sm.R), angle_refs, strict=True)
         ):
-            kr, kp, kv = self.gains(axis)
+            kr, kp, kv = self.gains[axis]
             rate_ref = 0.0
             if ref is not None:
                 tilt_ref = np.clip(kv * ref, -ROLL_LIMIT_RAD, ROLL_LIMIT_RAD)
                 rate_ref = np.clip(kp * (tilt_ref - x[angle]), -RATE_LIMIT_RAD_S, RATE_LIMIT_RAD_S)
-            margin = p.input_margins()[1 + axis]
+            margin = self.torque_margins[axis]
             torques.append(np.clip(inertia[axis] * kr * (rate_ref - x[rate]), -margin, margin))
         thrust = p.mass_kg * (g - CLIMB_GAIN_PER_S * x[sm.VZ])
         return p.saturate(np.array([max(thrust, 0.0), *torques]))

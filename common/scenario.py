@@ -1077,8 +1077,7 @@ def from_dict(raw: dict[str, Any]) -> Scenario:
         rng = np.random.default_rng(scenario.seed)
         leader = scenario.agents.ids[int(rng.integers(len(scenario.agents.ids)))]
         scenario = dataclasses.replace(scenario, agents=dataclasses.replace(scenario.agents, leader=leader))
-    _check_dimensions(scenario)
-    scenario.formation_geometry()  # the agents must fit the formation
+    _check_dimensions(scenario)  # the agents fit the formation, in the vehicle's dimension
     for i, change in enumerate(scenario.formation.changes):
         if sorted(change.order) != sorted(scenario.agents.ids):
             raise ScenarioError(
@@ -1102,7 +1101,7 @@ def _check_dimensions(scenario: Scenario) -> None:
     sizes = {f"cost.{k}": n for k, n in scenario.cost.sizes(layout).items()}
     sizes |= {"noise.process_gain_diag": layout.nx, "noise.localisation_gain_diag": layout.nx}
     sizes["sensors.imu_sigma"] = len(layout.imu)
-    sizes["sensors.relative_sigma"] = 1 + (layout.dim - 1)  # range, then the angles
+    sizes["sensors.relative_sigma"] = layout.dim  # the range, then one angle in the plane, two in space
     for dotted, n in sizes.items():
         section, name = dotted.split(".")
         values = getattr(getattr(scenario, section), name)
@@ -1124,7 +1123,7 @@ def _check_dimensions(scenario: Scenario) -> None:
             "reference.kind",
             f"{scenario.reference.kind!r} is drawn for a {drawn_for} vehicle, not a {layout.kind} one",
         )
-    geometry = scenario.formation_geometry()
+    geometry = scenario.formation_geometry()  # raises if the agents do not fit it
     dims = {len(geometry.offset(a)) for a in scenario.agents.ids}
     if dims != {layout.dim}:
         raise ScenarioError(

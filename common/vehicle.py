@@ -7,6 +7,7 @@ in space's (common/spatial_model.py ``SpatialParams``) both give it; a scenario'
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -65,3 +66,32 @@ class Vehicle(Protocol):
     def jacobian(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """d(xdot)/dx (nx, nx) at ``x`` under ``u``."""
         ...
+
+
+@dataclass(frozen=True)
+class InputMap:
+    """``u = G v``: a vehicle's inputs (N, N m) from the solver's O(1) ones, both ways.
+    Build it with :meth:`of`; in the plane G is the bounds' diagonal and each input is
+    scaled on its own, to the bit as a product and a quotient."""
+
+    matrix: np.ndarray
+    """G (nu, nu)."""
+    scale: np.ndarray | None
+    """G's diagonal when G is diagonal (each input its own scale), else None."""
+
+    @staticmethod
+    def of(matrix: np.ndarray) -> InputMap:
+        """The map of ``matrix`` (a vehicle's ``input_map``)."""
+        g = np.asarray(matrix, dtype=float)
+        diagonal = np.diag(g)
+        return InputMap(g, diagonal if np.array_equal(np.diag(diagonal), g) else None)
+
+    def inputs(self, scaled: np.ndarray) -> np.ndarray:
+        """Inputs (..., nu) (N, N m) of the scaled ones ``v``: ``G v``."""
+        return scaled * self.scale if self.scale is not None else scaled @ self.matrix.T
+
+    def scaled(self, inputs: np.ndarray) -> np.ndarray:
+        """The scaled inputs (..., nu) of ``inputs``: ``G^-1 u``."""
+        if self.scale is not None:
+            return inputs / self.scale
+        return np.linalg.solve(self.matrix, np.asarray(inputs, dtype=float).T).T

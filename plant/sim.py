@@ -67,13 +67,13 @@ class Plant:
         in range, ``(range m, bearing rad)`` in the plane, ``(range m, azimuth rad,
         elevation rad)`` in space (common.sensors)."""
         out: dict[str, dict[str, np.ndarray]] = {}
+        pos = list(self.layout.position)
         for agent, x in self.states.items():
             out[agent] = {}
             for other, y in self.states.items():
                 if other == agent:
                     continue
                 draw = self._noise[agent].relative.standard_normal(self.relative.dim)  # in range or not
-                pos = list(self.layout.position)
                 reading = self.relative.read(x[pos], y[pos], draw)
                 if reading is not None:
                     out[agent][other] = reading

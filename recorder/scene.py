@@ -155,7 +155,7 @@ class SceneBuilder:
             if agent == view.leader
             else _FOLLOWER
         )
-        centre = self._world(x[self._pos])
+        centre = _world(x[self._pos])
         cubes, cylinders = self._body(x, centre, colour)
         state = "departed" if agent in view.departed else "fail-safe" if agent in view.failsafe else ""
         label = f"{agent}{' (leader)' if agent == view.leader else ''}{' ' + state if state else ''}"
@@ -183,10 +183,6 @@ class SceneBuilder:
             texts=[text],
             lines=lines,
         )
-
-    def _world(self, position: np.ndarray) -> np.ndarray:
-        """A position (dim,) in the scene's (x, y, z) (m): the plane's (y, z) at x = 0."""
-        return np.array([0.0, *position]) if self.layout.dim == 2 else np.asarray(position, dtype=float)
 
     def _body(
         self, x: np.ndarray, centre: np.ndarray, colour: RGBA
@@ -245,7 +241,7 @@ class SceneBuilder:
                 continue
             pa, pb = view.truth[a][self._pos], view.truth[b][self._pos]
             lines.append(_strip(np.vstack([pa, pb]), _TOO_CLOSE, 0.04))
-            mid = self._world((pa + pb) / 2.0)
+            mid = _world((pa + pb) / 2.0)
             texts.append(
                 fm.TextPrimitive(
                     pose=fm.Pose(position=_vector(mid - [0.0, 0.0, 0.12]), orientation=_roll(0.0)),
@@ -265,7 +261,7 @@ class SceneBuilder:
         for i, a in enumerate(ids):
             for b in ids[i + 1 :]:
                 d = view.truth[a][self._pos] - view.truth[b][self._pos]
-                out[(a, b)] = float(np.hypot(d[0], d[1])) if d.size == 2 else float(np.linalg.norm(d))
+                out[(a, b)] = float(np.linalg.norm(d))  # as recorder/metrics.py measures it
         return out
 
     def _reference_entity(self, stamp: fm.Timestamp) -> fm.SceneEntity:
@@ -361,10 +357,17 @@ def _color(rgba: RGBA) -> fm.Color:
     return fm.Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
+def _world(positions: np.ndarray) -> np.ndarray:
+    """Positions (..., dim) in the scene's (x, y, z) (m): the plane's (y, z) at x = 0."""
+    if positions.shape[-1] == 3:
+        return positions
+    return np.concatenate([np.zeros((*positions.shape[:-1], 1)), positions], axis=-1)
+
+
 def _strip(points: np.ndarray, colour: RGBA, thickness_m: float) -> fm.LinePrimitive:
     """A line through ``points`` (K, dim) in m: (y, z) in the plane (at x = 0), (x, y, z)
     in space."""
-    world = points if points.shape[1] == 3 else np.column_stack([np.zeros(len(points)), points])
+    world = _world(np.asarray(points, dtype=float))
     return fm.LinePrimitive(
         type=fm.LinePrimitiveLineType.LineStrip,
         pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=_roll(0.0)),

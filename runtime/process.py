@@ -15,6 +15,7 @@ import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, TypeVar
 
 import zenoh
@@ -116,7 +117,7 @@ class ProcessContext:
     run_nonce: str
     """This flight's identity: every message carries it, one of another flight is rejected."""
 
-    @property
+    @cached_property
     def registry(self) -> wire.Registry:
         """The message kinds of this flight's vehicle (runtime/wire/messages.py ``kinds``)."""
         return wire.kinds(self.scenario.layout)

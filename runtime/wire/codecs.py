@@ -288,6 +288,11 @@ class RelativeReadings:
     size: int = 2
     MAX_ENTRIES = 256
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Each reading's entries, as the flight log writes them."""
+        return ("range_m", "bearing_rad") if self.size == 2 else ("range_m", "azimuth_rad", "elevation_rad")
+
     def encode(self, name: str, value: dict[str, np.ndarray]) -> dict[str, Any]:
         return {name: {k: _floats(v) for k, v in value.items()}}
 
@@ -305,16 +310,11 @@ class RelativeReadings:
         return out
 
     def record(self, value: dict[str, np.ndarray]) -> Any:
-        if self.size == 2:
-            return {k: {"range_m": float(v[0]), "bearing_rad": float(v[1])} for k, v in value.items()}
-        return {
-            k: {"range_m": float(v[0]), "azimuth_rad": float(v[1]), "elevation_rad": float(v[2])}
-            for k, v in value.items()
-        }
+        return {k: {n: float(x) for n, x in zip(self.names, v, strict=True)} for k, v in value.items()}
 
     def schema(self, description: str) -> dict[str, Any]:
-        names = ("range_m", "bearing_rad") if self.size == 2 else ("range_m", "azimuth_rad", "elevation_rad")
-        reading = _named_schema(names, ("m",) + ("rad",) * (self.size - 1), {"type": "number"}, "one reading")
+        units = ("m",) + ("rad",) * (self.size - 1)
+        reading = _named_schema(self.names, units, {"type": "number"}, "one reading")
         return {"type": "object", "additionalProperties": reading, "description": description}
 
 
