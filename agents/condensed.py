@@ -24,7 +24,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from agents.packed_rows import PACK_ABOVE_ROWS, PackedDaqp
+from agents.packed_rows import PackedDaqp
 from agents.solver_call import SolverCall
 
 
@@ -118,7 +118,7 @@ class CondensedQP:
     dynamics rows (``n_dyn`` state variables first in its decision vector): box bounds, and
     the rows after the dynamics as general rows."""
 
-    def __init__(self, problem: dict, n_dyn: int, plugin: str = "daqp") -> None:
+    def __init__(self, problem: dict, n_dyn: int) -> None:
         self._cond = Condensing(problem, n_dyn)
         inputs, p = self._cond.inputs, self._cond.p
         f = self._cond.substitute(problem["f"])
@@ -132,14 +132,9 @@ class CondensedQP:
         offset = ca.substitute(f, inputs, zero)
         self._linear = SolverCall(ca.Function("qp_linear", [p], [linear, offset], ["p"], ["g", "f0"]))
         n = inputs.numel()
-        if plugin == "daqp" and self._cond.n_rows > PACK_ABOVE_ROWS:  # agents/packed_rows.py
-            self._packed: PackedDaqp | None = PackedDaqp("ocp_condensed", n, self._cond.n_rows)
-            self._packed.bind_hessian(self.hessian)
-        else:
-            self._packed = None
-            sparsity = {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(self._cond.n_rows, n)}
-            self._call = SolverCall(ca.conic("ocp_condensed", plugin, sparsity, {"error_on_fail": False}))
-            self._call(h=self.hessian)  # kept by the bound buffer for every later call
+        # many rows: only those the box does not imply (agents/packed_rows.py)
+        self._daqp = PackedDaqp("ocp_condensed", n, self._cond.n_rows)
+        self._daqp.bind_hessian(self.hessian)
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve from the full problem's arguments; the full solution (states from the inputs)."""
@@ -155,28 +150,24 @@ class CondensedQP:
             "lam_x0": np.ravel(args["lam_x0"])[n:],  # the active set of the shifted plan
         }
         if not cond.n_rows:
-            sol = self._call(**qp)  # no rows: never packed
+            sol = self._daqp(self._daqp.whole, **qp)
             return cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
         a, a0 = cond.rows(p)
         lower, upper = np.ravel(args["lbg"])[n:] - a0, np.ravel(args["ubg"])[n:] - a0
         lam_a0 = np.ravel(args["lam_g0"])[n:]
-        if self._packed is None:
-            sol = self._call(**qp, a=a.ravel(order="F"), lba=lower, uba=upper, lam_a0=lam_a0)
-            lam_rows = sol["lam_a"]
-        else:
-            zero = np.zeros_like(lower)  # the rows as A V with their offset in the bounds
-            pk = self._packed.packing_for(a, zero, lower, upper, qp["lbx"], qp["ubx"])
-            sol = self._packed(
-                pk, **qp, a=pk.take(a), lba=pk.take(lower), uba=pk.take(upper), lam_a0=pk.take(lam_a0)
-            )
-            lam_rows = pk.unpack(sol["lam_a"])
+        zero = np.zeros_like(lower)  # the rows as A V with their offset in the bounds
+        pk = self._daqp.packing_for(a, zero, lower, upper, qp["lbx"], qp["ubx"])
+        sol = self._daqp(
+            pk, **qp, a=pk.take(a), lba=pk.take(lower), uba=pk.take(upper), lam_a0=pk.take(lam_a0)
+        )
+        lam_rows = pk.unpack(sol["lam_a"])
         v = np.ravel(sol["x"])
         return cond.solution(
             v, p, sol["lam_x"], sol["cost"] + linear["f0"], lam_rows=lam_rows, rows=a @ v + a0
         )
 
     def stats(self) -> dict:
-        return self._call.stats() if self._packed is None else self._packed.stats()
+        return self._daqp.stats()
 
 
 def constant(expr: ca.SX, *symbols: ca.SX) -> np.ndarray:
