@@ -118,12 +118,17 @@ class SpatialParams:
         return np.diag([self.ixx_kg_m2, self.iyy_kg_m2, self.izz_kg_m2])
 
     @property
+    def rotor_offset_m(self) -> float:
+        """Each rotor's distance from the body's x and y axes (m): the arm at 45 degrees."""
+        return self.arm_m / np.sqrt(2.0)
+
+    @property
     def mixer(self) -> np.ndarray:
         """M (4, 4) with ``u = M f`` for the rotor thrusts ``f`` (N) of the X configuration:
         rotors 1-4 at front right, back right, back left, front left (x forward, y left),
         spinning alternately (1 and 3 clockwise seen from above, their reaction torque
         positive about z)."""
-        d = self.arm_m / np.sqrt(2.0)
+        d = self.rotor_offset_m
         k = self.yaw_torque_m
         return np.array(
             [
@@ -161,7 +166,7 @@ class SpatialParams:
         moving apart from hover by the same thrust, until one of them does."""
         hover = self.hover_thrust_n / 4
         apart = min(self.rotor_thrust_max_n - hover, hover)
-        d = self.arm_m / np.sqrt(2.0)
+        d = self.rotor_offset_m
         return np.array([4 * apart, 4 * d * apart, 4 * d * apart, 4 * self.yaw_torque_m * apart])
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
