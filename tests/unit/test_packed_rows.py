@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from agents.packed_rows import PACK_ABOVE_ROWS, ROW_STEP, PackedDaqp, implied_by_box
+from agents.packed_rows import PACK_ABOVE_ROWS, PackedDaqp, implied_by_box
 
 INF = np.inf
 
@@ -53,7 +53,7 @@ def _random_qp(rng: np.random.Generator, n_u: int, n_s: int, n_rows: int) -> dic
 
 def test_the_packed_solve_is_the_full_solve() -> None:
     rng = np.random.default_rng(3)
-    n_u, n_s, n_rows = 12, 4, PACK_ABOVE_ROWS + ROW_STEP + 5
+    n_u, n_s, n_rows = 12, 4, PACK_ABOVE_ROWS + 21
     n = n_u + n_s
     full = ca.conic(
         "full",
@@ -62,7 +62,6 @@ def test_the_packed_solve_is_the_full_solve() -> None:
         {"error_on_fail": False},
     )
     packed = PackedDaqp("packed", n, n_rows)
-    sizes_used = set()
     for _ in range(20):
         qp = _random_qp(rng, n_u, n_s, n_rows)
         ref = full(
@@ -71,8 +70,7 @@ def test_the_packed_solve_is_the_full_solve() -> None:
         keep = ~implied_by_box(qp["a"], np.zeros(n_rows), qp["lba"], qp["uba"], qp["lbx"], qp["ubx"])
         pk = packed.packing_for(qp["a"], np.zeros(n_rows), qp["lba"], qp["uba"], qp["lbx"], qp["ubx"])
         assert np.array_equal(pk.kept, np.flatnonzero(keep))
-        assert pk.size >= pk.kept.size and pk.size < n_rows  # the left-out rows made it smaller
-        sizes_used.add(pk.size)
+        assert pk.size == pk.kept.size < n_rows  # the left-out rows made it smaller
         sol = packed(
             pk,
             h=qp["h"],
@@ -87,7 +85,6 @@ def test_the_packed_solve_is_the_full_solve() -> None:
         lam_rows = pk.unpack(sol["lam_a"])
         np.testing.assert_allclose(lam_rows, np.ravel(ref["lam_a"]), atol=1e-9)
         assert np.all(lam_rows[~keep] == 0.0)
-    assert all(size % ROW_STEP == 0 or size == n_rows for size in sizes_used)
 
 
 def test_a_small_problem_is_solved_whole_with_its_own_arrays() -> None:
