@@ -56,11 +56,13 @@ class LeastDistanceQP:
         self.n = n
         self._bound: tuple[np.ndarray, np.ndarray] | None = None  # (H, L^-1) of a constant H
         self._rhs: dict[int, np.ndarray] = {}  # by row count: [I, A', g], I filled once
+        self._bound_rows: dict[int, np.ndarray] = {}  # by row count: [R^-1; A R^-1], R^-1 filled once
 
     def bind_hessian(self, h: np.ndarray) -> None:
         """Factorise the constant Hessian ``h`` (n, n) once, for every later solve without one."""
         h = np.asarray(h, dtype=float)
         self._bound = (h, _inverse_factor(h))
+        self._bound_rows.clear()
 
     def _right_hand_sides(self, m: int) -> np.ndarray:
         """The (n, n + m + 1) array ``[I, A', g]`` of ``m`` rows, its identity written once."""
@@ -69,6 +71,15 @@ class LeastDistanceQP:
             rhs = self._rhs[m] = np.zeros((self.n, self.n + m + 1), order="F")
             rhs[:, : self.n] = np.eye(self.n)
         return rhs
+
+    def _rows_of_bound(self, m: int) -> np.ndarray:
+        """The (n + m, n) array ``[R^-1; A R^-1]`` of the bound Hessian for ``m`` rows, its
+        ``R^-1`` written once."""
+        rows = self._bound_rows.get(m)
+        if rows is None:
+            rows = self._bound_rows[m] = np.zeros((self.n + m, self.n))
+            rows[: self.n] = self._bound[1].T
+        return rows
 
     def solve(
         self,
@@ -93,7 +104,8 @@ class LeastDistanceQP:
             if self._bound is None:
                 raise ValueError("no Hessian given and none bound")
             h, l_inv = self._bound
-            m_rows = np.vstack([l_inv.T, a @ l_inv.T])
+            m_rows = self._rows_of_bound(a.shape[0])
+            np.matmul(a, m_rows[:n], out=m_rows[n:])
             v = l_inv @ g
         else:
             h = np.asarray(h, dtype=float)
