@@ -16,7 +16,7 @@ is fast (a step about 1/200 of the one before, on the paper's problems).
 
 Structure, not a general solver, is what makes it fast: each residual depends on one
 planned position, so ``J`` is a sparse row per residual times the constant map from the
-inputs to the positions; each box QP is solved by DAQP (through CasADi), a dual active-set
+inputs to the positions; each box QP is solved by DAQP (agents/daqp_ldp.py), a dual active-set
 solver warm-started from the last QP's active set.  The rate being linear, the QP that
 would only confirm convergence is not solved once the next step is predicted below
 tolerance: most solves take two QPs (bench/ocp.py --record).
