@@ -23,9 +23,11 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 from agents.packed_rows import PackedDaqp
 from agents.solver_call import SolverCall
+from agents.sparse_pattern import SparsePattern
 
 
 class Condensing:
@@ -52,34 +54,26 @@ class Condensing:
         # and the disturbance, not the reference or the neighbours' plans): only their
         # columns are read in the loop, a third of the matrix
         self._p_read = np.flatnonzero(np.any(mp != 0.0, axis=0))
-        self._mp, self._m0 = np.ascontiguousarray(mp[:, self._p_read]), -inv @ b0
+        # and sparse (each state reads the initial state and the disturbances before it)
+        self._mp, self._m0 = sp.csr_matrix(mp[:, self._p_read]), -inv @ b0
         self._affine = ca.DM(self.mv) @ self.inputs + ca.DM(mp) @ p + ca.DM(self._m0)
         self.n_dyn = n_dyn
         self.n_g = g_all.numel()
         self.n_rows = extra.numel()
         """Constraint rows after the dynamics."""
-        rows = self.substitute(extra)
-        zero = ca.DM.zeros(self.inputs.numel())
-        self._rows = SolverCall(
-            ca.Function(
-                "condensed_rows",
-                [p],
-                [ca.densify(ca.jacobian(rows, self.inputs)), ca.substitute(rows, self.inputs, zero)],
-                ["p"],
-                ["a", "a0"],
-            )
-        )
+        self._row_map = _RowMap(extra, x, p, n_dyn, self.mv) if self.n_rows else None
 
     def substitute(self, expr: ca.SX) -> ca.SX:
         """``expr`` of the full decision vector as an expression of the inputs and parameters."""
         return ca.substitute(expr, self.states, self._affine)
 
-    def rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def rows(self, p: np.ndarray, offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The rows after the dynamics as ``(A, a0)`` with ``g = A V + a0`` under parameters
-        ``p``: (n_rows, n_inputs) and (n_rows,)."""
-        out = self._rows(p=p)
-        # CasADi's nonzeros of a dense matrix are column-major
-        return np.reshape(out["a"], (self.n_rows, -1), order="F"), np.ravel(out["a0"])
+        ``p``: (n_rows, n_inputs) and (n_rows,); ``offset``: :meth:`affine_offset` of ``p``,
+        when already at hand."""
+        if self._row_map is None:
+            return np.zeros((0, self.inputs.numel())), np.zeros(0)
+        return self._row_map(p, self.affine_offset(p) if offset is None else offset)
 
     def affine_offset(self, p: np.ndarray) -> np.ndarray:
         """The states at zero inputs under parameters ``p``, (n_dyn,)."""
@@ -111,6 +105,42 @@ class Condensing:
             "lam_x": np.concatenate([np.zeros(n), lam_inputs]),
             "lam_g": lam_g,
         }
+
+
+class _RowMap:
+    """The rows after the dynamics, ``g(X, V, p) = Gx(p) X + Gv(p) V + g0(p)`` (linear in the
+    decision variables), with the states condensed: ``A = Gx Mv + Gv`` and ``a0 = Gx X0 + g0``
+    (``X0`` the states at zero inputs).  CasADi evaluates the nonzeros of ``Gx`` and ``Gv``
+    and ``g0`` of ``p``; ``Gx``, sparse, is multiplied into the rows of ``Mv`` it reads
+    (agents/sparse_pattern.py).  CasADi forming the dense ``A`` from the condensed
+    expressions took a sixth of a follower's Gauss-Newton solve in space."""
+
+    def __init__(self, extra: ca.SX, x: ca.SX, p: ca.SX, n_dyn: int, mv: np.ndarray) -> None:
+        jac = ca.jacobian(extra, x)
+        g0 = ca.substitute(extra, x, ca.DM.zeros(x.numel()))
+        # a sparse output's buffer holds its nonzeros, in the order of its triplets
+        self._coeffs = SolverCall(ca.Function("row_coefficients", [p], [jac, g0], ["p"], ["nz", "g0"]))
+        row, col = (np.asarray(i, dtype=int) for i in jac.sparsity().get_triplet())
+        on_state = col < n_dyn
+        self._v_nz, self._v_row, self._v_col = (
+            np.flatnonzero(~on_state),
+            row[~on_state],
+            col[~on_state] - n_dyn,
+        )
+        self._x_nz = np.flatnonzero(on_state)
+        used, read = np.unique(col[on_state], return_inverse=True)
+        self._gx = SparsePattern(row[on_state], read, (extra.numel(), used.size))
+        self._used = used
+        self._mv_used = np.ascontiguousarray(mv[used])
+
+    def __call__(self, p: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, a0)`` under parameters ``p`` (``offset``: the states at zero inputs)."""
+        out = self._coeffs(p=p)
+        nz = out["nz"]
+        gx = self._gx.filled(nz[self._x_nz])
+        a = gx @ self._mv_used
+        a[self._v_row, self._v_col] += nz[self._v_nz]
+        return a, gx @ offset[self._used] + out["g0"]
 
 
 class CondensedQP:

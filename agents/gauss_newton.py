@@ -38,6 +38,7 @@ import numpy as np
 from agents.condensed import Condensing, constant
 from agents.packed_rows import PackedDaqp, Packing
 from agents.solver_call import SolverCall
+from agents.sparse_pattern import SparsePattern
 
 ARMIJO = 1e-4
 """Sufficient decrease of the line search (of the step's predicted decrease)."""
@@ -88,11 +89,9 @@ class GaussNewtonQP:
             ca.Function("gn_residuals", [read, p], [residuals, jac], ["x", "p"], ["r", "j"])
         )
         rows, cols = jac.sparsity().get_triplet()
-        self._jac_row, self._jac_col = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
+        self._jac = SparsePattern(rows, cols, (residuals.numel(), used.size))
         self._used = used
-        self._positions_map = cond.mv[used]  # d(states read) / dV, constant
-        self._n_res = residuals.numel()
-        self._n_used = used.size
+        self._positions_map = np.ascontiguousarray(cond.mv[used])  # d(states read) / dV, constant
         self._daqp = PackedDaqp("gn_qp", v.numel(), cond.n_rows)
         self._max_iter = int(max_iter)
         self._tol = float(tol)
@@ -105,11 +104,11 @@ class GaussNewtonQP:
         lb, ub = np.ravel(args["lbx"])[n:], np.ravel(args["ubx"])[n:]
         v = np.clip(np.ravel(args["x0"])[n:], lb, ub)
         lam = np.ravel(args["lam_x0"])[n:].copy()
-        rows = self._rows(args, p, lb, ub)
+        offset_states = self._cond.affine_offset(p)
+        rows = self._rows(args, p, lb, ub, offset_states)
         linear = self._linear(p=p)
         c, offset = linear["c"], float(linear["offset"][0])
         hq = self.hessian_quadratic
-        offset_states = self._cond.affine_offset(p)
         fixed = offset_states[self._used]
         r, raw = self._evaluate(v, fixed, p)
         cost = _cost(hq, c, offset, v, r)
@@ -168,15 +167,16 @@ class GaussNewtonQP:
         )
 
     def _rows(
-        self, args: dict[str, np.ndarray], p: np.ndarray, lb: np.ndarray, ub: np.ndarray
+        self, args: dict[str, np.ndarray], p: np.ndarray, lb: np.ndarray, ub: np.ndarray, offset: np.ndarray
     ) -> _Rows | None:
         """The rows after the dynamics under ``p`` that the box ``lb <= V <= ub`` does not
-        imply (None when the problem has none; agents/packed_rows.py)."""
+        imply (None when the problem has none; agents/packed_rows.py); ``offset``: the
+        states at zero inputs."""
         cond = self._cond
         if not cond.n_rows:
             return None
         n = cond.n_dyn
-        a, a0 = cond.rows(p)
+        a, a0 = cond.rows(p, offset)
         lower, upper = np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:]
         packing = self._daqp.packing_for(a, a0, lower, upper, lb, ub)
         lam = packing.take(np.ravel(args["lam_g0"])[n:]).copy()
@@ -194,9 +194,7 @@ class GaussNewtonQP:
 
     def _jacobian(self, nonzeros: np.ndarray) -> np.ndarray:
         """The residuals' Jacobian in the inputs (m, 2N) from its nonzeros in the states read."""
-        sparse = np.zeros((self._n_res, self._n_used))
-        sparse[self._jac_row, self._jac_col] = nonzeros
-        return sparse @ self._positions_map
+        return self._jac.filled(nonzeros) @ self._positions_map
 
     def _qp(
         self,

@@ -81,9 +81,9 @@ def test_the_packed_solve_is_the_full_solve() -> None:
             lba=pk.take(qp["lba"]),
             uba=pk.take(qp["uba"]),
         )
-        np.testing.assert_allclose(sol["x"], np.ravel(ref["x"]), atol=1e-10)
+        np.testing.assert_allclose(sol["x"], np.array(ref["x"]).ravel(), atol=1e-10)
         lam_rows = pk.unpack(sol["lam_a"])
-        np.testing.assert_allclose(lam_rows, np.ravel(ref["lam_a"]), atol=1e-9)
+        np.testing.assert_allclose(lam_rows, np.array(ref["lam_a"]).ravel(), atol=1e-9)
         assert np.all(lam_rows[~keep] == 0.0)
 
 
