@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
 from agents.packed_rows import PackedDaqp
 from agents.solver_call import SolverCall
@@ -54,8 +53,7 @@ class Condensing:
         # and the disturbance, not the reference or the neighbours' plans): only their
         # columns are read in the loop, a third of the matrix
         self._p_read = np.flatnonzero(np.any(mp != 0.0, axis=0))
-        # and sparse (each state reads the initial state and the disturbances before it)
-        self._mp, self._m0 = sp.csr_matrix(mp[:, self._p_read]), -inv @ b0
+        self._mp, self._m0 = np.ascontiguousarray(mp[:, self._p_read]), -inv @ b0
         self._affine = ca.DM(self.mv) @ self.inputs + ca.DM(mp) @ p + ca.DM(self._m0)
         self.n_dyn = n_dyn
         self.n_g = g_all.numel()
@@ -182,7 +180,8 @@ class CondensedQP:
         if not cond.n_rows:
             sol = self._daqp(self._daqp.whole, **qp)
             return cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
-        a, a0 = cond.rows(p)
+        offset = cond.affine_offset(p)
+        a, a0 = cond.rows(p, offset)
         lower, upper = np.ravel(args["lbg"])[n:] - a0, np.ravel(args["ubg"])[n:] - a0
         lam_a0 = np.ravel(args["lam_g0"])[n:]
         zero = np.zeros_like(lower)  # the rows as A V with their offset in the bounds
@@ -193,7 +192,7 @@ class CondensedQP:
         lam_rows = pk.unpack(sol["lam_a"])
         v = np.ravel(sol["x"])
         return cond.solution(
-            v, p, sol["lam_x"], sol["cost"] + linear["f0"], lam_rows=lam_rows, rows=a @ v + a0
+            v, p, sol["lam_x"], sol["cost"] + linear["f0"], offset, lam_rows=lam_rows, rows=a @ v + a0
         )
 
     def stats(self) -> dict:
