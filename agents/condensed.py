@@ -59,7 +59,7 @@ class Condensing:
         self.n_g = g_all.numel()
         self.n_rows = extra.numel()
         """Constraint rows after the dynamics."""
-        self._row_map = _RowMap(extra, x, p, n_dyn, self.mv) if self.n_rows else None
+        self._row_map = _row_map(self, extra, x, p) if self.n_rows else None
 
     def substitute(self, expr: ca.SX) -> ca.SX:
         """``expr`` of the full decision vector as an expression of the inputs and parameters."""
@@ -103,6 +103,48 @@ class Condensing:
             "lam_x": np.concatenate([np.zeros(n), lam_inputs]),
             "lam_g": lam_g,
         }
+
+
+SPARSE_ROWS_ABOVE = 20_000
+"""The rows are condensed by their pattern (:class:`_RowMap`) when the dense expressions'
+work, the nonzeros of their Jacobian in the states times the inputs, is above this; below
+it CasADi's dense expressions (:class:`_DenseRows`) cost no more, and less when the
+caches are cold (an agent among many processes on the cores).  Measured on the recorded
+problems, each solve after an Ipopt solve of the same problem: the helix's followers (288
+nonzeros, 132 inputs) 0.95 of the dense rows' solve time; the plane's leader (128, 66)
+1.10-1.13."""
+
+
+def _row_map(cond: Condensing, extra: ca.SX, x: ca.SX, p: ca.SX) -> _RowMap | _DenseRows:
+    """How ``cond`` condenses its rows after the dynamics (SPARSE_ROWS_ABOVE)."""
+    on_states = ca.jacobian(extra, cond.states).nnz()
+    if on_states * cond.inputs.numel() > SPARSE_ROWS_ABOVE:
+        return _RowMap(extra, x, p, cond.n_dyn, cond.mv)
+    return _DenseRows(cond.substitute(extra), cond.inputs, p)
+
+
+class _DenseRows:
+    """The rows after the dynamics as CasADi's dense expressions of the parameters, the
+    states put in (``condensed``, of the inputs ``v`` and ``p``)."""
+
+    def __init__(self, condensed: ca.SX, v: ca.SX, p: ca.SX) -> None:
+        zero = ca.DM.zeros(v.numel())
+        self._n_rows = condensed.numel()
+        self._rows = SolverCall(
+            ca.Function(
+                "condensed_rows",
+                [p],
+                [ca.densify(ca.jacobian(condensed, v)), ca.substitute(condensed, v, zero)],
+                ["p"],
+                ["a", "a0"],
+            )
+        )
+
+    def __call__(self, p: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, a0)`` under parameters ``p`` (``offset`` is in the expressions already)."""
+        out = self._rows(p=p)
+        # CasADi's nonzeros of a dense matrix are column-major
+        return np.reshape(out["a"], (self._n_rows, -1), order="F"), np.ravel(out["a0"])
 
 
 class _RowMap:
