@@ -35,7 +35,7 @@ class Condensing:
     the rest (the scaled inputs, any slacks) and the parameters; the rows after them
     (linear in the decision variables) as ``A(p) V + a0(p)`` (:meth:`rows`)."""
 
-    def __init__(self, problem: dict, n_dyn: int) -> None:
+    def __init__(self, problem: dict, n_dyn: int, sparse_rows_above: int | None = None) -> None:
         x, p, g_all = problem["x"], problem["p"], problem["g"]
         g, extra = g_all[:n_dyn], g_all[n_dyn:]
         if ca.depends_on(ca.jacobian(extra, x), x):
@@ -59,7 +59,8 @@ class Condensing:
         self.n_g = g_all.numel()
         self.n_rows = extra.numel()
         """Constraint rows after the dynamics."""
-        self._row_map = _row_map(self, extra, x, p) if self.n_rows else None
+        above = SPARSE_ROWS_ABOVE if sparse_rows_above is None else sparse_rows_above
+        self._row_map = _row_map(self, extra, x, p, above) if self.n_rows else None
 
     def substitute(self, expr: ca.SX) -> ca.SX:
         """``expr`` of the full decision vector as an expression of the inputs and parameters."""
@@ -109,16 +110,16 @@ SPARSE_ROWS_ABOVE = 20_000
 """The rows are condensed by their pattern (:class:`_RowMap`) when the dense expressions'
 work, the nonzeros of their Jacobian in the states times the inputs, is above this; below
 it CasADi's dense expressions (:class:`_DenseRows`) cost no more, and less when the
-caches are cold (an agent among many processes on the cores).  Measured on the recorded
-problems, each solve after an Ipopt solve of the same problem: the helix's followers (288
-nonzeros, 132 inputs) 0.95 of the dense rows' solve time; the plane's leader (128, 66)
-1.10-1.13."""
+caches are cold (an agent among many processes on the cores).  ``python -m bench.rows``:
+the plane's leader (work 8448) 0.92 of the dense solve time warm, 1.10 cold, its f1 0.97
+and 1.00; the helix's (38016) leader 0.82 and 1.01, f1 0.95 and 0.97."""
 
 
-def _row_map(cond: Condensing, extra: ca.SX, x: ca.SX, p: ca.SX) -> _RowMap | _DenseRows:
-    """How ``cond`` condenses its rows after the dynamics (SPARSE_ROWS_ABOVE)."""
+def _row_map(cond: Condensing, extra: ca.SX, x: ca.SX, p: ca.SX, above: int) -> _RowMap | _DenseRows:
+    """How ``cond`` condenses its rows after the dynamics: by their pattern when the dense
+    work is ``above`` (SPARSE_ROWS_ABOVE)."""
     on_states = ca.jacobian(extra, cond.states).nnz()
-    if on_states * cond.inputs.numel() > SPARSE_ROWS_ABOVE:
+    if on_states * cond.inputs.numel() > above:
         return _RowMap(extra, x, p, cond.n_dyn, cond.mv)
     return _DenseRows(cond.substitute(extra), cond.inputs, p)
 
@@ -188,8 +189,8 @@ class CondensedQP:
     dynamics rows (``n_dyn`` state variables first in its decision vector): box bounds, and
     the rows after the dynamics as general rows."""
 
-    def __init__(self, problem: dict, n_dyn: int) -> None:
-        self._cond = Condensing(problem, n_dyn)
+    def __init__(self, problem: dict, n_dyn: int, sparse_rows_above: int | None = None) -> None:
+        self._cond = Condensing(problem, n_dyn, sparse_rows_above)
         inputs, p = self._cond.inputs, self._cond.p
         f = self._cond.substitute(problem["f"])
         self.hessian = constant(ca.hessian(f, inputs)[0], problem["x"], p)

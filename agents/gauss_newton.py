@@ -64,11 +64,20 @@ class GaussNewtonQP:
     ``least_squares``: ``{"quadratic": expr, "residuals": expr}`` of the problem's ``x`` and
     ``p`` (the residuals of its states alone), adding up to its ``f``; ``tol`` bounds the
     next step of the scaled inputs (a fraction of each input's bound), as the last one
-    predicts it; at most ``max_iter`` QPs a solve.
+    predicts it; at most ``max_iter`` QPs a solve; ``sparse_rows_above``: how its rows are
+    condensed (agents/condensed.py, SPARSE_ROWS_ABOVE).
     """
 
-    def __init__(self, problem: dict, least_squares: dict, n_dyn: int, max_iter: int, tol: float) -> None:
-        cond = self._cond = Condensing(problem, n_dyn)
+    def __init__(
+        self,
+        problem: dict,
+        least_squares: dict,
+        n_dyn: int,
+        max_iter: int,
+        tol: float,
+        sparse_rows_above: int | None = None,
+    ) -> None:
+        cond = self._cond = Condensing(problem, n_dyn, sparse_rows_above)
         v, p, states = cond.inputs, cond.p, cond.states
         quadratic = cond.substitute(least_squares["quadratic"])
         residuals = least_squares["residuals"]

@@ -6,7 +6,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from agents import condensed
 from agents.condensed import Condensing
 from agents.controller import AgentController
 from common import scenario as scn
@@ -14,15 +13,13 @@ from common import scenario as scn
 
 @pytest.mark.parametrize("sparse_above", [0, None, 10**9], ids=["by-pattern", "by-size", "dense"])
 @pytest.mark.parametrize("path", [None, "scenarios/helix.toml"], ids=["plane", "space"])
-def test_the_condensed_rows_are_the_rows_with_the_states_put_in(path, sparse_above, monkeypatch) -> None:
+def test_the_condensed_rows_are_the_rows_with_the_states_put_in(path, sparse_above) -> None:
     """``A V + a0`` is the rows' expression with ``X = Mv V + X0(p)`` substituted, for any
     parameters (the rows are linear in them only through their coefficients), whichever
     way they are condensed."""
-    if sparse_above is not None:
-        monkeypatch.setattr(condensed, "SPARSE_ROWS_ABOVE", sparse_above)
     scenario = scn.load(path) if path else scn.load()
     t = AgentController(scenario, "f1").ocp.transcription
-    cond = Condensing(t.problem, t.n_dyn)
+    cond = Condensing(t.problem, t.n_dyn, sparse_above)
     rows = cond.substitute(t.problem["g"][t.n_dyn :])
     v = cond.inputs
     reference = ca.Function(
