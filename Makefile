@@ -32,8 +32,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
-## one worker per core (pytest-xdist): the tests hold whatever the load, so the suite may be its own
-TEST_WORKERS ?= 2
+## pytest-xdist workers: the integration tests wait on the processes they spawn part of the
+## time, so on two cores three workers keep them busy (two left them 82 % busy: user + sys
+## over wall of `make test`); the tests hold whatever the load
+TEST_WORKERS ?= 3
 test: lint
 	$(VENV)/bin/pytest -n $(TEST_WORKERS)
 
