@@ -64,20 +64,11 @@ class GaussNewtonQP:
     ``least_squares``: ``{"quadratic": expr, "residuals": expr}`` of the problem's ``x`` and
     ``p`` (the residuals of its states alone), adding up to its ``f``; ``tol`` bounds the
     next step of the scaled inputs (a fraction of each input's bound), as the last one
-    predicts it; at most ``max_iter`` QPs a solve; ``sparse_rows_above``: how its rows are
-    condensed (agents/condensed.py, SPARSE_ROWS_ABOVE).
+    predicts it; at most ``max_iter`` QPs a solve.
     """
 
-    def __init__(
-        self,
-        problem: dict,
-        least_squares: dict,
-        n_dyn: int,
-        max_iter: int,
-        tol: float,
-        sparse_rows_above: int | None = None,
-    ) -> None:
-        cond = self._cond = Condensing(problem, n_dyn, sparse_rows_above)
+    def __init__(self, problem: dict, least_squares: dict, n_dyn: int, max_iter: int, tol: float) -> None:
+        cond = self._cond = Condensing(problem, n_dyn)
         v, p, states = cond.inputs, cond.p, cond.states
         quadratic = cond.substitute(least_squares["quadratic"])
         residuals = least_squares["residuals"]
@@ -113,11 +104,11 @@ class GaussNewtonQP:
         lb, ub = np.ravel(args["lbx"])[n:], np.ravel(args["ubx"])[n:]
         v = np.clip(np.ravel(args["x0"])[n:], lb, ub)
         lam = np.ravel(args["lam_x0"])[n:].copy()
-        offset_states = self._cond.affine_offset(p)
-        rows = self._rows(args, p, lb, ub, offset_states)
+        rows = self._rows(args, p, lb, ub)
         linear = self._linear(p=p)
         c, offset = linear["c"], float(linear["offset"][0])
         hq = self.hessian_quadratic
+        offset_states = self._cond.affine_offset(p)
         fixed = offset_states[self._used]
         r, raw = self._evaluate(v, fixed, p)
         cost = _cost(hq, c, offset, v, r)
@@ -176,16 +167,15 @@ class GaussNewtonQP:
         )
 
     def _rows(
-        self, args: dict[str, np.ndarray], p: np.ndarray, lb: np.ndarray, ub: np.ndarray, offset: np.ndarray
+        self, args: dict[str, np.ndarray], p: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> _Rows | None:
         """The rows after the dynamics under ``p`` that the box ``lb <= V <= ub`` does not
-        imply (None when the problem has none; agents/packed_rows.py); ``offset``: the
-        states at zero inputs."""
+        imply (None when the problem has none; agents/packed_rows.py)."""
         cond = self._cond
         if not cond.n_rows:
             return None
         n = cond.n_dyn
-        a, a0 = cond.rows(p, offset)
+        a, a0 = cond.rows(p)
         lower, upper = np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:]
         packing = self._daqp.packing_for(a, a0, lower, upper, lb, ub)
         lam = packing.take(np.ravel(args["lam_g0"])[n:]).copy()

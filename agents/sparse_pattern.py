@@ -1,10 +1,11 @@
 """A sparse matrix of fixed pattern whose nonzeros CasADi evaluates, multiplied by numpy.
 
-The Jacobians of the agents' rows and residuals in their states are sparse (a separating
-half-plane, a distance residual reads one planned position: ``dim`` states) with a
-pattern fixed when the problem is built; only their values change with the parameters.
-Condensed, each is multiplied into the constant map from the inputs to the states: as a
-CSR matrix of that pattern, the product costs its nonzeros, not the dense matrix's size.
+The Jacobian of a follower's distance residuals in its states is sparse (each residual
+reads one planned position: ``dim`` states) with a pattern fixed when the problem is
+built; only its values change from one iterate to the next.  Condensed, it is multiplied
+into the constant map from the inputs to the states (agents/gauss_newton.py): as a CSR
+matrix of that pattern the product costs its nonzeros, not the dense matrix's size
+(13-18 us against 59-65 us on a follower's problem in space, docs/results.md "In space").
 """
 
 from __future__ import annotations
