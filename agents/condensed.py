@@ -74,6 +74,18 @@ class Condensing:
         """``expr`` of the full decision vector as an expression of the inputs and parameters."""
         return ca.substitute(expr, self.states, self._affine)
 
+    def hessian(self, expr: ca.SX) -> np.ndarray:
+        """The Hessian in the inputs of ``expr``, a quadratic of the full decision vector
+        whose Hessian is constant: ``T' H T`` with ``H`` its Hessian in the full vector and
+        ``T = [Mv; I]`` the full vector's derivative in the inputs, (n_inputs, n_inputs).
+        CasADi differentiating the condensed expression instead took 40 % of a follower's
+        construction in space."""
+        x = ca.vertcat(self.states, self.inputs)
+        full = constant(ca.hessian(expr, x)[0], x, self.p)
+        t = np.vstack([self.mv, np.eye(self.inputs.numel())])
+        h = t.T @ full @ t
+        return 0.5 * (h + h.T)
+
     def rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The rows after the dynamics as ``(A, a0)`` with ``g = A V + a0`` under parameters
         ``p``: (n_rows, n_inputs) and (n_rows,)."""
@@ -122,7 +134,7 @@ class CondensedQP:
         self._cond = Condensing(problem, n_dyn)
         inputs, p = self._cond.inputs, self._cond.p
         f = self._cond.substitute(problem["f"])
-        self.hessian = constant(ca.hessian(f, inputs)[0], problem["x"], p)
+        self.hessian = self._cond.hessian(problem["f"])
         """The condensed QP's Hessian (constant), (2N, 2N)."""
         # the linear term and the cost at zero inputs, of the parameters: the QP solver is
         # handed numbers, and its constant Hessian only once (qpsol would evaluate both

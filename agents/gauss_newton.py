@@ -35,7 +35,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from agents.condensed import Condensing, constant
+from agents.condensed import Condensing
 from agents.packed_rows import PackedDaqp, Packing
 from agents.solver_call import SolverCall
 from agents.sparse_pattern import SparsePattern
@@ -74,7 +74,7 @@ class GaussNewtonQP:
         residuals = least_squares["residuals"]
         if ca.depends_on(residuals, v):
             raise ValueError("the residuals must be of the states and parameters alone")
-        self.hessian_quadratic = constant(ca.hessian(quadratic, v)[0], problem["x"], p)
+        self.hessian_quadratic = cond.hessian(least_squares["quadratic"])
         """The quadratic part's Hessian (constant, positive definite), (2N, 2N)."""
         zero = ca.DM.zeros(v.numel())
         linear = ca.substitute(ca.gradient(quadratic, v), v, zero)
