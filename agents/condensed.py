@@ -40,6 +40,7 @@ class Condensing:
         if ca.depends_on(ca.jacobian(extra, x), x):
             raise ValueError("a condensed problem takes constraints linear in its decision variables only")
         self.states, self.inputs, self.p = x[:n_dyn], x[n_dyn:], p
+        self._x = x
         ax = constant(ca.jacobian(g, self.states), x, p)
         av = constant(ca.jacobian(g, self.inputs), x, p)
         bp = constant(ca.jacobian(g, p), x, p)
@@ -80,8 +81,7 @@ class Condensing:
         ``T = [Mv; I]`` the full vector's derivative in the inputs, (n_inputs, n_inputs).
         CasADi differentiating the condensed expression instead took 40 % of a follower's
         construction in space."""
-        x = ca.vertcat(self.states, self.inputs)
-        full = constant(ca.hessian(expr, x)[0], x, self.p)
+        full = constant(ca.hessian(expr, self._x)[0], self._x, self.p)
         t = np.vstack([self.mv, np.eye(self.inputs.numel())])
         h = t.T @ full @ t
         return 0.5 * (h + h.T)
@@ -145,7 +145,7 @@ class CondensedQP:
         self._linear = SolverCall(ca.Function("qp_linear", [p], [linear, offset], ["p"], ["g", "f0"]))
         n = inputs.numel()
         # many rows: only those the box does not imply (agents/packed_rows.py)
-        self._daqp = PackedDaqp("ocp_condensed", n, self._cond.n_rows)
+        self._daqp = PackedDaqp(n, self._cond.n_rows)
         self._daqp.bind_hessian(self.hessian)
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:

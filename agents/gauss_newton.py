@@ -92,7 +92,7 @@ class GaussNewtonQP:
         self._jac = SparsePattern(rows, cols, (residuals.numel(), used.size))
         self._used = used
         self._positions_map = np.ascontiguousarray(cond.mv[used])  # d(states read) / dV, constant
-        self._daqp = PackedDaqp("gn_qp", v.numel(), cond.n_rows)
+        self._daqp = PackedDaqp(v.numel(), cond.n_rows)
         self._max_iter = int(max_iter)
         self._tol = float(tol)
         self._stats: dict = {}

@@ -27,17 +27,20 @@ follower's QP took 0.16 ms against 0.29 ms."""
 
 @dataclass(frozen=True)
 class Packing:
-    """Which of a problem's ``n_rows`` rows a solve keeps (ascending), and how many rows
-    it solves (``size``: the kept ones)."""
+    """Which of a problem's ``n_rows`` rows a solve keeps (ascending)."""
 
     kept: np.ndarray
-    size: int
     n_rows: int
+
+    @property
+    def size(self) -> int:
+        """How many rows the solve is handed: the kept ones."""
+        return self.kept.size
 
     @property
     def whole(self) -> bool:
         """Every row kept: the problem's own arrays serve."""
-        return self.size == self.n_rows == self.kept.size
+        return self.kept.size == self.n_rows
 
     def take(self, values: np.ndarray) -> np.ndarray:
         """The kept entries (or rows) of the full ``values`` (n_rows, ...)."""
@@ -87,12 +90,11 @@ class PackedDaqp:
     for the kept rows only.  A constant Hessian may be bound once (:meth:`bind_hessian`).
     """
 
-    def __init__(self, name: str, n: int, n_rows: int) -> None:
-        self.name = name
+    def __init__(self, n: int, n_rows: int) -> None:
         self.packs = n_rows > PACK_ABOVE_ROWS
         """Whether solves are handed only the rows the box does not imply."""
         self.n_rows = n_rows
-        self.whole = Packing(np.arange(n_rows), n_rows, n_rows)
+        self.whole = Packing(np.arange(n_rows), n_rows)
         """Every row (a family that does not pack solves so)."""
         self._qp = LeastDistanceQP(n)
         self._stats: dict = {}
@@ -121,7 +123,7 @@ class PackedDaqp:
         if not self.packs:
             raise ValueError(f"{self.n_rows} rows are solved whole (PACK_ABOVE_ROWS)")
         kept = np.flatnonzero(keep)
-        return Packing(kept, kept.size, self.n_rows)
+        return Packing(kept, self.n_rows)
 
     def __call__(self, packing: Packing, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve with CasADi conic's arguments by name (``h`` unless bound, ``g``, ``lbx``,

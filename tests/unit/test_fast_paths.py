@@ -186,7 +186,7 @@ def test_a_row_violated_within_daqps_tolerance_counts_as_met_in_the_merit() -> N
     (14 of 3,606 gn solves, paper mission, seeds 0-2, 30 s) and Ipopt was called."""
     a = np.array([[1.0, 0.0], [0.0, 1.0]])
     rows = _Rows(
-        a, np.zeros(2), np.array([0.0, 0.0]), np.array([1.0, 1.0]), np.zeros(2), Packing(np.arange(2), 2, 2)
+        a, np.zeros(2), np.array([0.0, 0.0]), np.array([1.0, 1.0]), np.zeros(2), Packing(np.arange(2), 2)
     )
     rows.weight = 200.0
     assert rows.merit(np.array([-0.5 * ROW_TOL, 1.0 + 0.9 * ROW_TOL])) == 0.0

@@ -61,7 +61,7 @@ def test_the_packed_solve_is_the_full_solve() -> None:
         {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(n_rows, n)},
         {"error_on_fail": False},
     )
-    packed = PackedDaqp("packed", n, n_rows)
+    packed = PackedDaqp(n, n_rows)
     for _ in range(20):
         qp = _random_qp(rng, n_u, n_s, n_rows)
         ref = full(
@@ -90,7 +90,7 @@ def test_the_packed_solve_is_the_full_solve() -> None:
 def test_a_small_problem_is_solved_whole_with_its_own_arrays() -> None:
     rng = np.random.default_rng(4)
     qp = _random_qp(rng, 6, 2, PACK_ABOVE_ROWS)
-    family = PackedDaqp("small", 8, PACK_ABOVE_ROWS)
+    family = PackedDaqp(8, PACK_ABOVE_ROWS)
     assert not family.packs
     pk = family.packing_for(qp["a"], np.zeros(PACK_ABOVE_ROWS), qp["lba"], qp["uba"], qp["lbx"], qp["ubx"])
     assert pk.size == PACK_ABOVE_ROWS and pk.take(qp["a"]) is qp["a"]  # no test, no copy
