@@ -33,12 +33,16 @@ def test_a_position_twice_is_refused() -> None:
 
 @pytest.mark.parametrize("path", [None, "scenarios/helix.toml"], ids=["plane", "space"])
 def test_the_followers_jacobian_is_the_dense_product(path: str | None) -> None:
-    """Gauss-Newton's Jacobian in the inputs: the residuals' nonzeros scattered into the
-    states they read, times the map from the inputs to those states."""
+    """Gauss-Newton's Jacobian in the inputs: the residuals' nonzeros, in the order CasADi's
+    residual function gives them, scattered into the states they read, times the map from
+    the inputs to those states."""
     methods = {"solver.leader_method": "daqp", "solver.follower_method": "gn"}
     scenario = scn.load(path, overrides=methods) if path else scn.load(overrides=methods)
     gn = AgentController(scenario, "f1").ocp._fast
-    nonzeros = np.random.default_rng(3).normal(size=gn._jac.nnz)
-    dense = gn._jac.filled(nonzeros).toarray()
-    assert dense.shape[0] > 0 and np.count_nonzero(dense) == gn._jac.nnz
+    sparsity = gn._residuals.fn.sparsity_out("j")
+    nonzeros = np.random.default_rng(3).normal(size=sparsity.nnz())
+    rows, cols = sparsity.get_triplet()
+    dense = np.zeros(sparsity.shape)
+    dense[rows, cols] = nonzeros
+    assert dense.shape[0] > 0 and gn._jac.nnz == sparsity.nnz()
     np.testing.assert_allclose(gn._jacobian(nonzeros), dense @ gn._positions_map, rtol=1e-13, atol=1e-13)
