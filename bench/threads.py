@@ -11,7 +11,10 @@ outlast both: at several times real time a long ``--duration`` is needed (the de
 200 s of flight takes about 25 s here with the fast paths).
 
 Prints one JSON document.  Run: ``.venv/bin/python -m bench.threads [--agents 3]
-[--duration 200] [--leader-method daqp --follower-method gn] [--insecure]``.
+[--duration 200] [--leader-method daqp --follower-method gn] [--insecure]``; in space,
+``--scenario scenarios/helix.toml --formation cone --noise localisation`` (an agent there
+builds for about a second of CPU, twelve of them longer than the default ``--warmup``:
+give ``--warmup 30 --window 20`` or the window reads their construction).
 """
 
 from __future__ import annotations
@@ -107,10 +110,22 @@ def by_kind(before: dict[int, ThreadTime], after: dict[int, ThreadTime]) -> dict
 
 
 def measure(
-    n: int, duration: float, warmup_s: float, window_s: float, methods: tuple[str, ...], secure: bool = True
+    n: int,
+    duration: float,
+    warmup_s: float,
+    window_s: float,
+    methods: tuple[str, ...],
+    secure: bool = True,
+    scenario: Path = scn.DEFAULT_SCENARIO,
+    formation: str | None = None,
+    noise: str = "none",
 ) -> dict:
-    sc = scn.load(overrides={"agents.ids": agent_ids(n), "formation.kind": "triangle" if n == 3 else "wedge"})
-    flags = ("--scenario", str(scn.DEFAULT_SCENARIO), "--noise", "none", "--agents", str(n))
+    """Fly ``n`` agents of ``scenario`` in ``formation`` (default: a triangle for three,
+    else a wedge) under ``noise`` and return the CPU a step of each process and kind of
+    thread (ms)."""
+    kind = formation or ("triangle" if n == 3 else "wedge")
+    sc = scn.load(scenario, overrides={"agents.ids": agent_ids(n), "formation.kind": kind})
+    flags = ("--scenario", str(scenario), "--noise", noise, "--agents", str(n))
     flags += ("--formation", sc.formation.kind, "--duration", str(duration), *methods)
     run = f"threads-{os.getpid()}"
     with tempfile.TemporaryDirectory() as tmp:
@@ -145,6 +160,9 @@ def measure(
     return {
         "bench": "threads",
         "agents": n,
+        "scenario": sc.name,
+        "formation": kind,
+        "noise": noise,
         "methods": list(methods),
         "transport": "mutual TLS" if secure else "plain TCP",
         "exit_codes": result["codes"],
@@ -174,11 +192,26 @@ def main() -> None:
     parser.add_argument(
         "--insecure", action="store_true", help="plain TCP (default: mutual TLS, a fresh PKI)"
     )
+    parser.add_argument("--scenario", type=Path, default=scn.DEFAULT_SCENARIO, help="scenario file (TOML)")
+    parser.add_argument(
+        "--formation", default=None, help="formation kind (default: a triangle for three, else a wedge)"
+    )
+    parser.add_argument("--noise", default="none", help="noise kind (default: none)")
     args = parser.parse_args()
     if args.agents < 2 or args.warmup <= 0 or args.window <= 0:
         parser.error("--agents must be at least 2, --warmup and --window positive")
     methods = ("--leader-method", args.leader_method, "--follower-method", args.follower_method)
-    doc = measure(args.agents, args.duration, args.warmup, args.window, methods, secure=not args.insecure)
+    doc = measure(
+        args.agents,
+        args.duration,
+        args.warmup,
+        args.window,
+        methods,
+        secure=not args.insecure,
+        scenario=args.scenario,
+        formation=args.formation,
+        noise=args.noise,
+    )
     print(json.dumps(doc, indent=1))
 
 
