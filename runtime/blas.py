@@ -20,7 +20,18 @@ inherit them."""
 
 def single_threaded_blas() -> None:
     """Every BLAS this process has loaded, or will load, and its children's: one thread,
-    unless the environment already says how many."""
+    unless the environment already says how many (a variable set empty says nothing).
+    Raises ValueError naming ``OPENBLAS_NUM_THREADS`` when it is not a positive integer."""
     for name in THREAD_VARIABLES:
-        os.environ.setdefault(name, "1")
-    threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]), user_api="blas")
+        if not os.environ.get(name, "").strip():
+            os.environ[name] = "1"
+    value = os.environ["OPENBLAS_NUM_THREADS"]
+    try:
+        threads = int(value)
+    except ValueError:
+        threads = 0
+    if threads < 1:
+        raise ValueError(
+            f"OPENBLAS_NUM_THREADS={value!r}: a positive number of BLAS threads, or unset for one"
+        )
+    threadpool_limits(limits=threads, user_api="blas")

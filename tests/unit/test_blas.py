@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 PROBE = """
 import json, os
 import numpy
@@ -32,3 +34,23 @@ def test_importing_the_product_leaves_blas_alone_and_the_entry_points_call_sets_
     assert seen["before"]["env"] is None  # an import changes nothing
     assert seen["after"]["env"] == "1"
     assert seen["after"]["threads"] and set(seen["after"]["threads"]) == {1}
+
+
+def test_an_empty_thread_variable_means_one_thread_and_a_malformed_one_is_named() -> None:
+    from runtime.blas import single_threaded_blas
+
+    keep = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    try:
+        os.environ["OPENBLAS_NUM_THREADS"] = ""
+        single_threaded_blas()
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "1"
+        for bad in ("two", "0", "-3"):
+            os.environ["OPENBLAS_NUM_THREADS"] = bad
+            with pytest.raises(ValueError, match="OPENBLAS_NUM_THREADS"):
+                single_threaded_blas()
+    finally:
+        for k, v in keep.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
