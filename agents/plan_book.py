@@ -26,15 +26,25 @@ class PlanBook:
         self._cond = threading.Condition()
         self._solved: dict[str, dict[int, PlanBroadcast]] = {}
         self._prior: dict[str, PlanBroadcast] = {}
+        # what the loop's gather still waits for: (step, sources), None when not gathering
+        self._pending: tuple[int, set[str]] | None = None
 
     def add(self, msg: PlanBroadcast) -> None:
-        """Store a plan and wake the loop."""
+        """Store a plan, and wake the loop when it was the last one its gather waits for
+        (waking it on every plan cost the receiver a thread switch and a look over every
+        source per plan, nine a step at ten agents)."""
         with self._cond:
             if msg.prior:
                 self._prior[msg.agent] = msg
             else:
                 self._solved.setdefault(msg.agent, {})[msg.step] = msg
-            self._cond.notify_all()
+            if self._pending is None:
+                return
+            step, sources = self._pending
+            if msg.agent in sources and self.ready(msg.agent, step):
+                sources.discard(msg.agent)
+                if not sources:
+                    self._cond.notify_all()
 
     def forget(self, source: str) -> None:
         """Drop every plan of ``source`` (no longer followed: one kept would be flown stale
@@ -93,6 +103,13 @@ class PlanBook:
         def missing() -> tuple[str, ...]:
             return tuple(s for s in sources if awaited(s) and not self.ready(s, step))
 
+        def complete() -> bool:
+            # looked at when the wait begins and when woken (the last plan awaited, a
+            # measurement, a departure): what add() then counts down
+            lacking = missing()
+            self._pending = (step, set(lacking))
+            return not lacking
+
         with self._cond:
             # trimmed by our own step, not by what arrived: a plan from far ahead (forged,
             # or ours lagging) must not push out the ones this step needs
@@ -103,9 +120,10 @@ class PlanBook:
             with self._cond:
                 left = deadline - time.monotonic()
                 done = self._cond.wait_for(
-                    lambda: give_up() or not missing(),
+                    lambda: give_up() or complete(),
                     timeout=max(0.0, min(left, ask_every_s if ask is not None else left)),
                 )
+                self._pending = None
                 lacking = () if done else missing()
                 if done or time.monotonic() >= deadline or not lacking:
                     chosen = {s: self.select(s, step) for s in sources if alive(s)}
