@@ -11,6 +11,8 @@ what makes the distributed run reproduce the single-process one bit for bit.
 from __future__ import annotations
 
 import collections
+import copy
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,19 +83,39 @@ class AgentController:
         self._others = (
             tuple(a for a in scenario.agents.ids if a != agent_id) if scenario.safety.enabled else ()
         )
+        self._agent_rows = min(len(self._others), scenario.safety.nearest_others)
+        """Other agents whose separation rows a solve carries (``safety.nearest_others``)."""
+        self._role_under(scenario.leader, scenario.formation_order(0.0))
+        for change in scenario.formation.changes:  # built now, never in flight
+            self._role_under(scenario.leader, change.order)
+        self._begin_flight(estimator)
+
+    def for_seed(self, scenario: Scenario, estimator: Estimator | None = None) -> AgentController:
+        """This agent's controller for a flight of ``scenario``, which differs from this
+        one's only in its seed: the OCPs built here are shared (AgentOCP.for_new_flight),
+        everything a flight changes is new, so it flies as one built for ``scenario``
+        would (tests/unit/test_closed_loop.py), without building again.  ``estimator`` as
+        for a new controller.  Raises ValueError for a scenario that differs in more."""
+        if dataclasses.replace(scenario, seed=self.scenario.seed) != self.scenario:
+            raise ValueError("for_seed: the scenario differs from the controller's in more than its seed")
+        twin = copy.copy(self)
+        twin.scenario = scenario
+        twin._roles = {k: dataclasses.replace(r, ocp=r.ocp.for_new_flight()) for k, r in self._roles.items()}
+        twin._begin_flight(estimator)
+        return twin
+
+    def _begin_flight(self, estimator: Estimator | None) -> None:
+        """Everything a flight changes, as at its start (``estimator`` as for __init__)."""
+        scenario, agent_id = self.scenario, self.agent
         start = {a: x[list(self.layout.position)] for a, x in scenario.initial_states().items()}
         reach_m = scenario.safety.reach_m if scenario.sensors.relative_range_m > 0 else 0.0
         self.reach = Reach(self._others, reach_m, start, start[agent_id])
         """The other agents followed: read near by the relative sensor (agents/reach.py)."""
-        self._agent_rows = min(len(self._others), scenario.safety.nearest_others)
-        """Other agents whose separation rows a solve carries (``safety.nearest_others``)."""
         self.separation_dropped = 0
         """Others with a posed separation row left out of a solve (beyond the budget), summed."""
         self.nearest_dropped_m = float("inf")
         """The least predicted distance (m) of an other left out of a solve, over the flight."""
         self.role = self._role_under(scenario.leader, scenario.formation_order(0.0))
-        for change in scenario.formation.changes:  # built now, never in flight
-            self._role_under(scenario.leader, change.order)
         self.estimator = (
             build_estimator(scenario, scenario.initial_states()[agent_id]) if estimator is None else estimator
         )

@@ -39,6 +39,7 @@ with the hover input u_h = (m g, 0).  The choices behind it are in docs/architec
 from __future__ import annotations
 
 import collections
+import copy
 import logging
 import time
 from dataclasses import dataclass
@@ -154,6 +155,11 @@ class AgentOCP:
         self._safety = safety
         dist = np.asarray(neighbour_distances_m, dtype=float)
         self._build(model, cost, shape, solver, dist, compile_missing)
+        self._ipopt_cap_s = solver.max_wall_time_s
+        self._begin_flight()
+
+    def _begin_flight(self) -> None:
+        """What a flight changes: the last solution, the counts, the takeovers timed."""
         self._last: dict[str, np.ndarray] | None = None
         self._fallback_age = 0
         self.fast_failure_statuses: collections.Counter[str] = collections.Counter()
@@ -162,9 +168,16 @@ class AgentOCP:
         """Fast solves stopped short of convergence and flown as they were (solve_by)."""
         self._takeover_s: collections.deque[float] = collections.deque(maxlen=TAKEOVER_WINDOW)
         """Ipopt's recent takeover times (s)."""
-        self._ipopt_cap_s = solver.max_wall_time_s
         self.record: list[dict[str, np.ndarray]] | None = None
         """When a list: every solve's arguments are appended (bench/ocp.py --record)."""
+
+    def for_new_flight(self) -> AgentOCP:
+        """This OCP for another flight, as if just built: the problem and its solvers shared
+        (they keep nothing of a solve but scratch space and its statistics), the last
+        solution, counts and timings new.  Not to be solved at the same time as this one."""
+        twin = copy.copy(self)
+        twin._begin_flight()
+        return twin
 
     # -- construction -------------------------------------------------------------------
     def _build(

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from agents.controller import AgentController
 from common import scenario as scn
 from mission.closed_loop import closed_loop_metrics, run_closed_loop
 from mission.paper import paper_experiment
@@ -37,15 +40,41 @@ def test_closed_loop_is_deterministic(nominal: scn.Scenario) -> None:
     [("process", 0.12), ("localisation", 0.09), ("both", 0.16)],
 )
 def test_noisy_closed_loop_stays_in_a_band_over_ten_seeds(kind: str, leader_median_m: float) -> None:
-    """Noisy saturated loops are sensitive to the seed: a band over seeds 0-9, no runaway."""
+    """Noisy saturated loops are sensitive to the seed: a band over seeds 0-9, no runaway
+    (each seed's controllers from one build: AgentController.for_seed, tested below)."""
     tracking, pairs = [], []
+    built: dict[str, AgentController] = {}
     for seed in range(10):
         s = scn.load(overrides={"noise.kind": kind, "seed": seed, "time.duration_s": 5.0})
-        doc = closed_loop_metrics(s, run_closed_loop(s), run="t")
+        built = built or {a: AgentController(s, a) for a in s.agents.ids}
+        controllers = {a: c.for_seed(s) for a, c in built.items()}
+        doc = closed_loop_metrics(s, run_closed_loop(s, controllers=controllers), run="t")
         tracking.append(doc["tracking_rmse_m"])
         pairs.extend(doc["pair_distance_rmse_m"].values())
     assert 1e-3 < np.median(tracking) < leader_median_m, tracking
     assert max(tracking) < 0.5 and max(pairs) < 0.5, (tracking, pairs)  # no runaway
+
+
+@pytest.mark.parametrize("methods", [{}, {"solver.leader_method": "daqp", "solver.follower_method": "gn"}])
+def test_a_controller_for_another_seed_flies_as_one_built_for_it(methods: dict) -> None:
+    """AgentController.for_seed shares what was built: flights of two other seeds by
+    controllers of one build, itself flown first, equal those of controllers built for
+    them to the bit; a scenario that differs in more than its seed is refused."""
+    base = scn.load(overrides={"noise.kind": "both", "seed": 0, "time.duration_s": 1.0, **methods})
+    built = {a: AgentController(base, a) for a in base.agents.ids}
+    run_closed_loop(base, controllers=built)  # nothing of this flight may carry over
+    for seed in (1, 2):
+        s = dataclasses.replace(base, seed=seed)
+        shared = run_closed_loop(s, controllers={a: c.for_seed(s) for a, c in built.items()})
+        fresh = run_closed_loop(s)
+        for agent in s.agents.ids:
+            np.testing.assert_array_equal(shared.states[agent], fresh.states[agent])
+            np.testing.assert_array_equal(shared.estimates[agent], fresh.estimates[agent])
+            np.testing.assert_array_equal(shared.controls[agent], fresh.controls[agent])
+    with pytest.raises(ValueError, match="more than its seed"):
+        built["f1"].for_seed(
+            dataclasses.replace(base, seed=1, time=dataclasses.replace(base.time, duration_s=2.0))
+        )
 
 
 def test_paper_experiment_nominal_and_noisy() -> None:
