@@ -154,3 +154,38 @@ def test_the_newest_step_of_a_source_counts_solved_and_prior_plans() -> None:
     assert book.newest_step("f2") == 7
     book.add(_plan("f2", 9, prior=True))  # announced on resuming after a stall
     assert book.newest_step("f2") == 9
+
+
+def test_a_gather_is_woken_by_the_last_plan_it_waits_for_not_by_each() -> None:
+    """Nine plans a step at ten agents: each waking the loop to look over every source cost
+    a thread switch and nine looks a plan.  The loop looks when the wait begins and when
+    the last awaited plan is in (or wake() tells of a measurement or a departure)."""
+    book = PlanBook()
+    sources = ("f1", "f2", "f3", "f4")
+    looks: list[str] = []
+    got: dict[str, PlanBroadcast] = {}
+
+    def awaited(source: str) -> bool:
+        looks.append(source)
+        return True
+
+    def gather() -> None:
+        got.update(
+            book.gather(
+                sources, 5, awaited=awaited, alive=lambda s: True, give_up=lambda: False, timeout_s=10.0
+            )
+        )
+
+    waiting = threading.Thread(target=gather)
+    waiting.start()
+    deadline = time.monotonic() + 5.0
+    while len(looks) < len(sources) and time.monotonic() < deadline:
+        time.sleep(0.001)  # the wait has begun: one look over every source
+    for source in sources:
+        book.add(_plan(source, 3))  # not the plan of step 4: nothing to look at
+        book.add(_plan(source, 4))
+        time.sleep(0.01)  # the loop would look now if every plan woke it
+    waiting.join(timeout=5.0)
+    assert not waiting.is_alive()
+    assert {s: m.step for s, m in got.items()} == dict.fromkeys(sources, 4)
+    assert len(looks) == 2 * len(sources)  # as the wait began, and once all were in
