@@ -30,7 +30,7 @@ import numpy as np
 
 from common import scenario as scn
 from common.scenario_cli import add_set_argument
-from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.closed_loop import ClosedLoopResult, closed_loop_metrics, run_closed_loops
 from runtime.blas import single_threaded_blas
 from runtime.history import steps_arg
 
@@ -62,10 +62,16 @@ def overrides(config: dict[str, Any], seed: int) -> dict[str, Any]:
     return out
 
 
-def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
-    """One seed of one configuration: its figures."""
-    scenario = scn.load(SCENARIOS[config["scenario"]], overrides(config, seed))
-    result = run_closed_loop(scenario)
+def fly_seeds(config: dict[str, Any], seeds: list[int]) -> list[dict[str, Any]]:
+    """Seeds of one configuration, flown one after another by controllers built once
+    (mission.closed_loop.run_closed_loops): each seed's figures."""
+    scenarios = [scn.load(SCENARIOS[config["scenario"]], overrides(config, seed)) for seed in seeds]
+    flown = run_closed_loops(scenarios)
+    return [figures(s, seed, r) for s, seed, r in zip(scenarios, seeds, flown, strict=True)]
+
+
+def figures(scenario: scn.Scenario, seed: int, result: ClosedLoopResult) -> dict[str, Any]:
+    """One seed's flight: its figures."""
     doc = closed_loop_metrics(scenario, result, run=f"quality-{seed}")
     position, tilt = list(scenario.layout.position), list(scenario.layout.tilt)
     est_err = [
@@ -88,21 +94,23 @@ def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
 
 def fly_grid(
     bench: str,
-    fly_one: Callable[[dict[str, Any], int], dict[str, Any]],
+    fly_seeds: Callable[[dict[str, Any], list[int]], list[dict[str, Any]]],
     configs: list,
     seeds: list[int],
     jobs: int,
 ) -> list[list[dict[str, Any]]]:
     """Every configuration for every seed on ``jobs`` worker processes, with progress on
-    stderr; per configuration, its seeds' results in order."""
-    grid = [(c, s) for c in configs for s in seeds]
+    stderr; per configuration, its seeds' results in order.  Each worker is handed a run of
+    one configuration's seeds (``jobs`` runs a configuration), which ``fly_seeds(config,
+    seeds)`` flies in order: a single-process loop builds its controllers once a run."""
+    runs = [(c, [int(s) for s in part]) for c in configs for part in np.array_split(seeds, jobs) if len(part)]
+    total = len(configs) * len(seeds)
     print(f"{bench}: {len(configs)} configurations x {len(seeds)} seeds", file=sys.stderr)
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        results = []
-        for i, r in enumerate(pool.map(fly_one, *zip(*grid, strict=True)), 1):
-            results.append(r)
-            if i % len(seeds) == 0:
-                print(f"  {i}/{len(grid)} runs", file=sys.stderr, flush=True)
+        results: list[dict[str, Any]] = []
+        for flown in pool.map(fly_seeds, *zip(*runs, strict=True)):
+            results.extend(flown)
+            print(f"  {len(results)}/{total} runs", file=sys.stderr, flush=True)
     return [results[i * len(seeds) : (i + 1) * len(seeds)] for i in range(len(configs))]
 
 
@@ -222,8 +230,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--table", type=Path, help="write the markdown table of docs/results.md here")
     parser.add_argument("--png", type=Path, help="draw the boxes to this file (docs/quality.png)")
     args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs must be at least 1, got {args.jobs}")
     configs = configurations(args)
-    flown = fly_grid("bench.quality", fly, configs, sorted(args.seeds), args.jobs)
+    flown = fly_grid("bench.quality", fly_seeds, configs, sorted(args.seeds), args.jobs)
     rows = [summarise(c, runs) for c, runs in zip(configs, flown, strict=True)]
     if args.png:
         draw(rows, args.png)

@@ -40,7 +40,7 @@ from bench.quality import NOISE, SCENARIOS, band, fly_grid, save_figure
 from common import scenario as scn
 from common.model import POSITION
 from common.scenario_cli import add_set_argument, setting_args
-from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.closed_loop import ClosedLoopResult, closed_loop_metrics, run_closed_loops
 from mission.launcher import run_mission
 from runtime.blas import single_threaded_blas
 from runtime.history import steps_arg
@@ -86,13 +86,23 @@ def _figures(doc: dict[str, Any], seed: int, solver_failures: int) -> dict[str, 
     }
 
 
-def fly(config: dict[str, Any], seed: int) -> dict[str, Any]:
-    """One seed of one configuration: its figures."""
+def fly_seeds(config: dict[str, Any], seeds: list[int]) -> list[dict[str, Any]]:
+    """Seeds of one configuration, in order: each seed's figures (a single-process loop's
+    controllers built once for them all, mission.closed_loop.run_closed_loops)."""
     if config["scenario"] in DISTRIBUTED:
-        return fly_mission(config, seed)
-    overrides = {**config["set"], "noise.kind": config["noise"], "seed": seed}
-    scenario = scn.load(SCENARIOS[config["scenario"]], overrides)
-    result = run_closed_loop(scenario)
+        return [fly_mission(config, seed) for seed in seeds]
+    scenarios = [
+        scn.load(
+            SCENARIOS[config["scenario"]], {**config["set"], "noise.kind": config["noise"], "seed": seed}
+        )
+        for seed in seeds
+    ]
+    flown = run_closed_loops(scenarios)
+    return [figures(s, seed, r) for s, seed, r in zip(scenarios, seeds, flown, strict=True)]
+
+
+def figures(scenario: scn.Scenario, seed: int, result: ClosedLoopResult) -> dict[str, Any]:
+    """One seed's single-process flight: its figures."""
     doc = closed_loop_metrics(scenario, result, run=f"safety-{seed}")
     return {
         **_figures(doc, seed, int(sum(result.failures.values()))),
@@ -233,10 +243,12 @@ def main(argv: list[str] | None = None) -> int:
         docs = [json.loads(f.read_text()) for f in args.redraw]
         draw([r for d in docs for r in d["rows"]], docs[0]["separation_m"], args.png)
         return 0
+    if args.jobs < 1:
+        parser.error(f"--jobs must be at least 1, got {args.jobs}")
     sets = dict(args.settings)
     separation_m = float(sets.get("safety.separation_m", 0.3))
     configs = configurations(args.scenarios, args.noise, sets, args.kill_at)
-    flown = fly_grid("bench.safety", fly, configs, sorted(args.seeds), args.jobs)
+    flown = fly_grid("bench.safety", fly_seeds, configs, sorted(args.seeds), args.jobs)
     rows = [summarise(c, runs, separation_m) for c, runs in zip(configs, flown, strict=True)]
     print(json.dumps({"bench": "safety", "separation_m": separation_m, "rows": rows}, indent=1))
     if args.png is not None:

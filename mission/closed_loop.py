@@ -8,7 +8,7 @@ truth the distributed lockstep run must reproduce bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -129,6 +129,16 @@ def run_closed_loop(
     result = trace.result()
     result.suspects = {a: c.watch.suspects for a, c in controllers.items()}
     return result
+
+
+def run_closed_loops(scenarios: Iterable[Scenario]) -> Iterator[ClosedLoopResult]:
+    """Fly each of ``scenarios``, which differ only in their seeds, as :func:`run_closed_loop`
+    flies it, the controllers built once for them all (AgentController.for_seed): the same
+    flights, without building every agent's OCPs again for each seed."""
+    built: dict[str, AgentController] = {}
+    for scenario in scenarios:
+        built = built or {a: AgentController(scenario, a) for a in scenario.agents.ids}
+        yield run_closed_loop(scenario, controllers={a: c.for_seed(scenario) for a, c in built.items()})
 
 
 def run_centralised(scenario: Scenario, warm_start: bool = True, on_step=None) -> ClosedLoopResult:

@@ -9,7 +9,7 @@ import pytest
 
 from agents.controller import AgentController
 from common import scenario as scn
-from mission.closed_loop import closed_loop_metrics, run_closed_loop
+from mission.closed_loop import closed_loop_metrics, run_closed_loop, run_closed_loops
 from mission.paper import paper_experiment
 
 
@@ -41,14 +41,11 @@ def test_closed_loop_is_deterministic(nominal: scn.Scenario) -> None:
 )
 def test_noisy_closed_loop_stays_in_a_band_over_ten_seeds(kind: str, leader_median_m: float) -> None:
     """Noisy saturated loops are sensitive to the seed: a band over seeds 0-9, no runaway
-    (each seed's controllers from one build: AgentController.for_seed, tested below)."""
+    (the controllers built once: run_closed_loops, AgentController.for_seed, tested below)."""
     tracking, pairs = [], []
-    built: dict[str, AgentController] = {}
-    for seed in range(10):
-        s = scn.load(overrides={"noise.kind": kind, "seed": seed, "time.duration_s": 5.0})
-        built = built or {a: AgentController(s, a) for a in s.agents.ids}
-        controllers = {a: c.for_seed(s) for a, c in built.items()}
-        doc = closed_loop_metrics(s, run_closed_loop(s, controllers=controllers), run="t")
+    seeds = [scn.load(overrides={"noise.kind": kind, "seed": k, "time.duration_s": 5.0}) for k in range(10)]
+    for s, result in zip(seeds, run_closed_loops(seeds), strict=True):
+        doc = closed_loop_metrics(s, result, run="t")
         tracking.append(doc["tracking_rmse_m"])
         pairs.extend(doc["pair_distance_rmse_m"].values())
     assert 1e-3 < np.median(tracking) < leader_median_m, tracking
@@ -71,6 +68,8 @@ def test_a_controller_for_another_seed_flies_as_one_built_for_it(methods: dict) 
             np.testing.assert_array_equal(shared.states[agent], fresh.states[agent])
             np.testing.assert_array_equal(shared.estimates[agent], fresh.estimates[agent])
             np.testing.assert_array_equal(shared.controls[agent], fresh.controls[agent])
+    looped = list(run_closed_loops([dataclasses.replace(base, seed=k) for k in (1, 2)]))
+    np.testing.assert_array_equal(looped[1].states["f2"], fresh.states["f2"])  # seed 2's, as built
     with pytest.raises(ValueError, match="more than its seed"):
         built["f1"].for_seed(
             dataclasses.replace(base, seed=1, time=dataclasses.replace(base.time, duration_s=2.0))
