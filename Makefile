@@ -34,12 +34,10 @@ lint: $(STAMP)
 
 ## pytest-xdist workers: the integration tests wait on the processes they spawn part of the
 ## time, so on two cores three workers keep them busy (two left them 82 % busy: user + sys
-## over wall of `make test`); the tests hold whatever the load.  worksteal: a worker done
-## takes tests queued for another, so the minute-long band tests collected last do not
-## finish alone (566 tests in 8:42 against 9:41 dealt out once, one run each)
+## over wall of `make test`); the tests hold whatever the load
 TEST_WORKERS ?= 3
 test: lint
-	$(VENV)/bin/pytest -n $(TEST_WORKERS) --dist worksteal
+	$(VENV)/bin/pytest -n $(TEST_WORKERS)
 
 bench: $(STAMP)
 	$(PY) -m bench.ocp
