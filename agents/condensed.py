@@ -91,7 +91,8 @@ class Condensing:
         ``p``: (n_rows, n_inputs) and (n_rows,)."""
         out = self._rows(p=p)
         # CasADi's nonzeros of a dense matrix are column-major
-        return np.reshape(out["a"], (self.n_rows, -1), order="F"), np.ravel(out["a0"])
+        a = np.reshape(out["a"], (self.n_rows, self.inputs.numel()), order="F")
+        return a, np.ravel(out["a0"])
 
     def affine_offset(self, p: np.ndarray) -> np.ndarray:
         """The states at zero inputs under parameters ``p``, (n_dyn,)."""
