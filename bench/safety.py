@@ -91,14 +91,14 @@ def fly_seeds(config: dict[str, Any], seeds: list[int]) -> list[dict[str, Any]]:
     controllers built once for them all, mission.closed_loop.run_closed_loops)."""
     if config["scenario"] in DISTRIBUTED:
         return [fly_mission(config, seed) for seed in seeds]
-    scenarios = [
-        scn.load(
-            SCENARIOS[config["scenario"]], {**config["set"], "noise.kind": config["noise"], "seed": seed}
-        )
-        for seed in seeds
-    ]
+    scenarios = [scn.load(SCENARIOS[config["scenario"]], overrides(config, seed)) for seed in seeds]
     flown = run_closed_loops(scenarios)
     return [figures(s, seed, r) for s, seed, r in zip(scenarios, seeds, flown, strict=True)]
+
+
+def overrides(config: dict[str, Any], seed: int) -> dict[str, Any]:
+    """The scenario settings of one configuration's seed."""
+    return {**config["set"], "noise.kind": config["noise"], "seed": seed}
 
 
 def figures(scenario: scn.Scenario, seed: int, result: ClosedLoopResult) -> dict[str, Any]:
@@ -113,9 +113,9 @@ def figures(scenario: scn.Scenario, seed: int, result: ClosedLoopResult) -> dict
 
 def fly_mission(config: dict[str, Any], seed: int) -> dict[str, Any]:
     """One seed of the distributed mission with the leader killed at ``config["kill_at_s"]``."""
-    overrides = {**config["set"], "noise.kind": config["noise"], "seed": seed}
-    scenario = scn.load(SCENARIOS[config["scenario"]], overrides)
-    flags = ("--scenario", str(SCENARIOS[config["scenario"]]), *setting_args(overrides))
+    settings = overrides(config, seed)
+    scenario = scn.load(SCENARIOS[config["scenario"]], settings)
+    flags = ("--scenario", str(SCENARIOS[config["scenario"]]), *setting_args(settings))
     crash = {scenario.leader: ("--crash-at", str(config["kill_at_s"]))}
     with tempfile.TemporaryDirectory(prefix="bench-safety-") as out:
         codes, doc, wall_s = run_mission(
