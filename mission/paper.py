@@ -34,6 +34,10 @@ PAPER_TABLE_III = {
     "process_noise": {"leader": 0.0836, "f1": 1.4e-9, "f2": 1.3e-9},
 }
 """The paper's RMSE values (m), Table III."""
+OPEN_LOOP_WALL_TIME_S = 60.0
+"""Ipopt's time cap on one open-loop solve (s).  The experiment is offline: there is no
+tick to make, and the flight's cap (``solver.max_wall_time_s``, 0.5 s) cut a whole-mission
+solve short on a loaded machine and changed Table III (the hover fail-safe flown)."""
 
 
 @dataclasses.dataclass
@@ -65,9 +69,10 @@ def solve_open_loop(
     # the paper's problem: Table II's P = I6 and no terminal box, whatever the receding
     # horizon's terminal ingredient (agents/terminal.py)
     cost = dataclasses.replace(scenario.cost, terminal="diagonal", terminal_set="none")
+    solver = dataclasses.replace(scenario.solver, max_wall_time_s=OPEN_LOOP_WALL_TIME_S)
     solves: dict[str, list[SolveResult]] = {a: [] for a in scenario.agents.ids}
     # Cold starts: each solve is a different problem, the warm start would only mislead Ipopt.
-    leader_ocp = AgentOCP(model, params, cost, OcpShape(steps, 0, True), scenario.solver, warm_start=False)
+    leader_ocp = AgentOCP(model, params, cost, OcpShape(steps, 0, True), solver, warm_start=False)
     t = np.arange(steps + 1) * scenario.time.dt_s
     lead = leader_ocp.solve(
         x0[scenario.leader], scenario.reference.trajectory().state(t), disturbance=w.get(scenario.leader)
@@ -85,7 +90,7 @@ def solve_open_loop(
             params,
             cost,
             OcpShape(steps, len(geometry.neighbours(f)), False),
-            scenario.solver,
+            solver,
             tuple(geometry.neighbours(f).values()),
             warm_start=False,
         )

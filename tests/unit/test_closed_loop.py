@@ -99,6 +99,17 @@ def test_paper_experiment_nominal_and_noisy() -> None:
         assert doc["formation_rmse_m"]["f2"] == pytest.approx(f2, rel=5e-4), case
 
 
+def test_table_iii_does_not_depend_on_the_machines_speed() -> None:
+    """The open-loop experiment is offline: the flight's time cap on a solve does not reach
+    it.  A cap of 1 ms, which a whole-mission solve passes on any machine (a loaded one
+    passed 0.5 s), gives the same figures; with the flight's cap the process noise row
+    was 16.8 m (the hover fail-safe flown)."""
+    short_cap = scn.load(scn.TABLE2_SCENARIO, overrides={"solver.max_wall_time_s": 1e-3})
+    result = paper_experiment(short_cap)
+    assert result["process_noise"]["tracking_rmse_m"] == pytest.approx(9.636e-4, rel=5e-4)
+    assert result["nominal"]["tracking_rmse_m"] == pytest.approx(1.744e-5, rel=5e-4)
+
+
 def test_centralised_baseline_flies_the_same_mission(nominal: scn.Scenario) -> None:
     import dataclasses
 
