@@ -74,7 +74,9 @@ def _blocked_problem(method: str, agent: str):
     """``agent``'s OCP (its role's ``method``) at step 0 with another agent parked 0.1 m off
     the course its reference leads it along (posed as that agent's plan): the OCP, its
     solve arguments and the half-planes."""
-    sc = scn.load(overrides={"noise.kind": "none", **ON})
+    # the optimum is tested, not the tick: a loaded machine took 0.53 s over this first
+    # (cold) solve of a process, past the flight's cap of 0.5 s, and flew the fail-safe
+    sc = scn.load(overrides={"noise.kind": "none", "solver.max_wall_time_s": 30.0, **ON})
     role = "leader_method" if agent == sc.leader else "follower_method"
     sc = dataclasses.replace(sc, solver=dataclasses.replace(sc.solver, **{role: method}))
     ctl = AgentController(sc, agent)
