@@ -11,6 +11,15 @@ variables, 108 rows) and 0.08 ms against 0.13 ms in the plane (66 and 68): the w
 solves' ratios are ``python -m bench.ocp --record``'s.  A constant Hessian's factor is
 formed once (:meth:`LeastDistanceQP.bind_hessian`).
 
+A Gauss-Newton step moves its constraints little, and most of them sit far from their
+bounds: on the helix a follower's QP keeps its 12 slacks at zero and almost never a row
+of its 108 active, and its first step changes no row's value by more than 0.22 m, its
+second by more than 3 mm.  Handed a :class:`Reach` (the step's expected reach), a solve
+hands DAQP only the constraints within twice that of their bounds, and those its warm
+start holds active: ``M`` then has a few dozen rows, not ``n + m``.  The answer is checked
+against every constraint left out; one it breaks joins the next round, so the answer is
+always the whole QP's.
+
 The multipliers of the least-distance problem's rows are the QP's (the rows are the same
 constraints in other variables), with CasADi's sign: negative at a lower bound.
 """
@@ -35,6 +44,12 @@ inactive: an interior-point answer (Ipopt's, after a takeover) holds a tiny mult
 for every constraint, and DAQP started with all of them active spends its iterations
 dropping them (the helix followers' problems recorded from Ipopt: 4.7 ms a solve against
 1.7 ms)."""
+
+REACH_MARGIN = 2.0
+"""A constraint within this many times a step's expected reach of its bound is handed to
+DAQP (:class:`Reach`)."""
+BREAK_TOL = 1e-9
+"""A constraint left out is broken by an answer beyond it by more than this (its units)."""
 
 
 @dataclass(frozen=True)
@@ -92,51 +107,145 @@ class LeastDistanceQP:
         uba: np.ndarray | None = None,
         lam_a: np.ndarray | None = None,
         h: np.ndarray | None = None,
+        reach: Reach | None = None,
     ) -> QpAnswer | None:
         """The optimum, warm-started from the active set of the multipliers given; ``h``
         (default: the bound one) must be positive definite.  None when ``h`` is not, or
-        when DAQP reports no optimum (infeasible, cycling, its iteration limit)."""
+        when DAQP reports no optimum (infeasible, cycling, its iteration limit).
+
+        With ``reach``, DAQP is handed only the constraints that can bind (:class:`Reach`);
+        the others are checked at its answer, and any it breaks joins a solve again, so
+        the answer is the whole QP's."""
         n = self.n
         if a is None:
             a, lba, uba = np.zeros((0, n)), np.zeros(0), np.zeros(0)
         a = np.asarray(a, dtype=float).reshape(-1, n)
+        m = a.shape[0]
+        lam_x = np.zeros(n) if lam_x is None else np.asarray(lam_x, dtype=float)
+        lam_a = np.zeros(m) if lam_a is None else np.asarray(lam_a, dtype=float)
         if h is None:
             if self._bound is None:
                 raise ValueError("no Hessian given and none bound")
             h, l_inv = self._bound
-            m_rows = self._rows_of_bound(a.shape[0])
-            np.matmul(a, m_rows[:n], out=m_rows[n:])
-            v = l_inv @ g
+            factor = None
         else:
             h = np.asarray(h, dtype=float)
             # h is symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
-            lower_factor, info = lapack.dpotrf(h.T, lower=1, clean=1)
+            factor, info = lapack.dpotrf(h.T, lower=1, clean=1)
             if info != 0:
                 return None  # not positive definite
+            l_inv = None
+        if reach is None:
+            keep_x, keep_a = None, None
+        else:
+            active = _warm_sense(np.concatenate([lam_x, lam_a])) != 0
+            keep_x = _can_bind(lower, upper, active[:n], reach.bounds)
+            keep_a = _can_bind(lba, uba, active[n:], reach.rows)
+        for _ in range(n + m + 1):  # each round keeps one constraint more, at least
+            got = self._solve_kept(
+                g, (lower, upper, lam_x), (a, lba, uba, lam_a), h, factor, l_inv, keep_x, keep_a
+            )
+            if got is None or keep_x is None:
+                return got
+            broken_x = ~keep_x & _breaks(got.x, lower, upper)
+            broken_a = ~keep_a & _breaks(a @ got.x, lba, uba)
+            if not (broken_x.any() or broken_a.any()):
+                return got
+            keep_x, keep_a = keep_x | broken_x, keep_a | broken_a
+            lam_x, lam_a = got.lam_x, got.lam_a
+        raise AssertionError("unreachable: every constraint is kept by the last round")
+
+    def _solve_kept(
+        self,
+        g: np.ndarray,
+        box: tuple[np.ndarray, np.ndarray, np.ndarray],
+        rows: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        h: np.ndarray,
+        factor: np.ndarray | None,
+        l_inv: np.ndarray | None,
+        keep_x: np.ndarray | None,
+        keep_a: np.ndarray | None,
+    ) -> QpAnswer | None:
+        """The optimum under the ``box`` (lower, upper, start multipliers) where ``keep_x``
+        and the ``rows`` (A, lower, upper, start multipliers) where ``keep_a`` (all when
+        None), from the lower factor ``factor`` of ``h``, or from the bound Hessian's ``l_inv``."""
+        n = self.n
+        (lower, upper, lam_x), (a, lba, uba, lam_a) = box, rows
+        if keep_x is not None:
+            lower, upper, lam_x = lower[keep_x], upper[keep_x], lam_x[keep_x]
+            a, lba, uba, lam_a = a[keep_a], lba[keep_a], uba[keep_a], lam_a[keep_a]
+        k, m = lower.size, a.shape[0]
+        if factor is None:
+            if keep_x is None:
+                m_rows = self._rows_of_bound(m)
+                np.matmul(a, m_rows[:n], out=m_rows[n:])
+            else:
+                m_rows = np.concatenate([l_inv.T[keep_x], a @ l_inv.T])
+            v = l_inv @ g
+        elif keep_x is None:
             # one triangular solve gives L^-1, L^-1 A' and L^-1 g at once
-            rhs = self._right_hand_sides(a.shape[0])
+            rhs = self._right_hand_sides(m)
             rhs[:, n:-1] = a.T
             rhs[:, -1] = g
-            solved, info = lapack.dtrtrs(lower_factor, rhs, lower=1)
+            solved, info = lapack.dtrtrs(factor, rhs, lower=1)
             if info != 0:
                 return None
-            m_rows, v = np.ascontiguousarray(solved[:, :-1].T), solved[:, -1]
+            m_rows, v = solved[:, :-1].T, solved[:, -1]
             l_inv = solved[:, :n]
+        else:
+            # the kept bounds' columns of L^-1 only: the rows of M a solve is handed
+            rhs = np.zeros((n, k + m + 1), order="F")
+            rhs[np.flatnonzero(keep_x), np.arange(k)] = 1.0
+            rhs[:, k:-1] = a.T
+            rhs[:, -1] = g
+            solved, info = lapack.dtrtrs(factor, rhs, lower=1)
+            if info != 0:
+                return None
+            m_rows, v = solved[:, :-1].T, solved[:, -1]
         shift = m_rows @ v
         hi = np.minimum(np.concatenate([upper, uba]) + shift, INFINITY)
         lo = np.maximum(np.concatenate([lower, lba]) + shift, -INFINITY)
-        start = np.concatenate(
-            [
-                np.zeros(n) if lam_x is None else lam_x,
-                np.zeros(a.shape[0]) if lam_a is None else lam_a,
-            ]
-        )
-        u, _, flag, info = daqp.solve(None, None, m_rows, hi, lo, _warm_sense(start))
+        start = np.concatenate([lam_x, lam_a])
+        u, _, flag, info = daqp.solve(None, None, np.ascontiguousarray(m_rows), hi, lo, _warm_sense(start))
         if flag <= 0:
             return None
-        x = l_inv.T @ (np.asarray(u) - v)
+        if l_inv is not None:
+            x = l_inv.T @ (np.asarray(u) - v)
+        else:
+            x, info_t = lapack.dtrtrs(factor, np.asarray(u) - v, lower=1, trans=1)
+            if info_t != 0:
+                return None
         lam = np.asarray(info["lam"], dtype=float)
-        return QpAnswer(x, lam[:n], lam[n:], float(0.5 * x @ h @ x + g @ x))
+        if keep_x is None:
+            lam_x, lam_a = lam[:n], lam[n:]
+        else:
+            lam_x, lam_a = np.zeros(n), np.zeros(keep_a.size)
+            lam_x[keep_x], lam_a[keep_a] = lam[:k], lam[k:]
+        return QpAnswer(x, lam_x, lam_a, float(0.5 * x @ h @ x + g @ x))
+
+
+@dataclass(frozen=True)
+class Reach:
+    """How far a QP's answer is expected to move its constraints from ``x = 0``: at most
+    ``bounds`` for a variable and ``rows`` for a row's value (their units).  A constraint
+    farther than REACH_MARGIN times that from its bound at ``x = 0``, and inactive in the
+    warm start, binds only where the expectation is wrong: DAQP is not handed it, and
+    :meth:`LeastDistanceQP.solve` checks it at the answer instead."""
+
+    bounds: float
+    rows: float
+
+
+def _can_bind(lower: np.ndarray, upper: np.ndarray, active: np.ndarray, reach: float) -> np.ndarray:
+    """Which constraints ``lower <= . <= upper`` (whose value is 0 at the start) lie within
+    REACH_MARGIN times ``reach`` of a bound, or are ``active`` in the warm start."""
+    margin = REACH_MARGIN * reach
+    return active | (lower >= -margin) | (upper <= margin)
+
+
+def _breaks(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Which of ``lower <= values <= upper`` an answer breaks (beyond BREAK_TOL)."""
+    return (values < lower - BREAK_TOL) | (values > upper + BREAK_TOL)
 
 
 def _inverse_factor(h: np.ndarray) -> np.ndarray:

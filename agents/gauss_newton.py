@@ -36,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from agents.condensed import Condensing
+from agents.daqp_ldp import Reach
 from agents.packed_rows import PackedDaqp, Packing
 from agents.solver_call import SolverCall
 from agents.sparse_pattern import SparsePattern
@@ -96,6 +97,7 @@ class GaussNewtonQP:
         self._max_iter = int(max_iter)
         self._tol = float(tol)
         self._stats: dict = {}
+        self._first_reach: Reach | None = None  # of the last solve's first QP
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve from the full problem's arguments; the full solution (states from the inputs)."""
@@ -114,15 +116,21 @@ class GaussNewtonQP:
         cost = _cost(hq, c, offset, v, r)
         status, iterations = "Maximum_Iterations_Exceeded", 0
         previous: float | None = None  # the size of the last step (fraction of the bounds)
+        # a QP's step is expected within the last one's reach: its constraints beyond it
+        # are checked, not solved (agents/daqp_ldp.py); the first from the last solve's first
+        reach = self._first_reach
         while iterations < self._max_iter:
             iterations += 1
             jac = self._jacobian(raw)
             gradient = hq @ v + c + 2.0 * (jac.T @ r)
-            solved = self._qp(hq + 2.0 * (jac.T @ jac), gradient, lb - v, ub - v, lam, rows, v)
+            solved = self._qp(hq + 2.0 * (jac.T @ jac), gradient, lb - v, ub - v, lam, rows, v, reach)
             if solved is None:
                 status = "QP_Failed"
                 break
             d, lam = solved
+            reach = Reach(float(np.max(np.abs(d), initial=0.0)), rows.reach(d) if rows is not None else 0.0)
+            if iterations == 1:
+                self._first_reach = reach
             if rows is not None:
                 rows.weigh()
             # the merit's predicted decrease: the cost's, and the violation the step removes
@@ -204,14 +212,16 @@ class GaussNewtonQP:
         lam: np.ndarray,
         rows: _Rows | None = None,
         v: np.ndarray | None = None,
+        reach: Reach | None = None,
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """The QP's step and bound multipliers (CasADi's sign: negative at a lower bound) by
         DAQP, warm-started from the active set of ``lam`` (and of the ``rows``' multipliers,
-        which it updates, the rows taken at inputs ``v``); None when what it answers is not
+        which it updates, the rows taken at inputs ``v``), handed only the constraints
+        within the step's expected ``reach`` when given; None when what it answers is not
         the QP's optimum (checked here: cheaper than its statistics)."""
         if rows is None:
             sol = self._daqp(
-                self._daqp.whole, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam
+                self._daqp.whole, reach, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam
             )
             d, lam = sol["x"], sol["lam_x"]
             if not box_qp_optimal(h, g, d, lam):
@@ -220,6 +230,7 @@ class GaussNewtonQP:
         at = rows.a @ v + rows.a0
         sol = self._daqp(
             rows.packing,
+            reach,
             h=h,
             g=g,
             lbx=lower,
@@ -300,6 +311,10 @@ class _Rows:
     def weigh(self) -> None:
         """Keep the violation's weight above the rows' multipliers (the L1 merit is exact so)."""
         self.weight = max(self.weight, 2.0 * float(np.max(np.abs(self.lam), initial=0.0)))
+
+    def reach(self, d: np.ndarray) -> float:
+        """The most a step ``d`` of the inputs changes a row's value (its units)."""
+        return float(np.max(np.abs(self.a @ d), initial=0.0))
 
     def merit(self, v: np.ndarray) -> float:
         """The weighted violation of the rows at inputs ``v``, beyond ROW_TOL."""

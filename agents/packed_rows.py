@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.daqp_ldp import LeastDistanceQP
+from agents.daqp_ldp import LeastDistanceQP, Reach
 
 PACK_ABOVE_ROWS = 120
 """Problems of at most this many rows are solved with every row (no test, no copy): at
@@ -125,10 +125,13 @@ class PackedDaqp:
         kept = np.flatnonzero(keep)
         return Packing(kept, self.n_rows)
 
-    def __call__(self, packing: Packing, **args: np.ndarray) -> dict[str, np.ndarray]:
+    def __call__(
+        self, packing: Packing, reach: Reach | None = None, **args: np.ndarray
+    ) -> dict[str, np.ndarray]:
         """Solve with CasADi conic's arguments by name (``h`` unless bound, ``g``, ``lbx``,
         ``ubx``, ``lam_x0``; with rows the kept rows' ``a`` (k, n), ``lba``, ``uba``,
-        ``lam_a0``); its answer's ``x``, ``lam_x``, ``lam_a`` (the kept rows') and ``cost``,
+        ``lam_a0``), handed only the constraints within ``reach`` when given
+        (agents/daqp_ldp.py); its answer's ``x``, ``lam_x``, ``lam_a`` (the kept rows') and ``cost``,
         NaN when DAQP found no optimum (its statistics say so: :meth:`stats`)."""
         n, k = self._qp.n, packing.kept.size
         rows = k > 0 and "a" in args
@@ -142,6 +145,7 @@ class PackedDaqp:
             np.ravel(args["uba"]) if rows else None,
             np.ravel(args["lam_a0"]) if rows and "lam_a0" in args else None,
             h=args.get("h"),
+            reach=reach,
         )
         self._stats = {"success": got is not None, "return_status": "optimal" if got else "failed"}
         if got is None:

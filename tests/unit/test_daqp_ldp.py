@@ -1,0 +1,101 @@
+"""DAQP in least-distance form handed only the constraints within a step's reach
+(agents/daqp_ldp.py): the answer is the whole QP's, whatever the reach."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.daqp_ldp import LeastDistanceQP, Reach
+
+INF = np.inf
+
+
+def _qp(rng: np.random.Generator, n: int, n_rows: int) -> dict[str, np.ndarray]:
+    """A strictly convex QP in the step ``x`` from a feasible start ``x = 0``, whose
+    unconstrained optimum lies far outside its box and rows, so that some of each bind."""
+    m = rng.standard_normal((n, n))
+    h = m @ m.T + n * np.eye(n)
+    g = 8.0 * n * rng.standard_normal(n)
+    return {
+        "h": h,
+        "g": g,
+        "lower": -rng.uniform(0.05, 1.0, n),
+        "upper": rng.uniform(0.05, 1.0, n),
+        "a": rng.standard_normal((n_rows, n)),
+        "lba": np.where(rng.random(n_rows) < 0.5, -rng.uniform(0.1, 2.0, n_rows), -INF),
+        "uba": rng.uniform(0.1, 2.0, n_rows),
+    }
+
+
+def _solve(solver: LeastDistanceQP, qp: dict[str, np.ndarray], reach: Reach | None, bound: bool):
+    return solver.solve(
+        qp["g"],
+        qp["lower"],
+        qp["upper"],
+        a=qp["a"],
+        lba=qp["lba"],
+        uba=qp["uba"],
+        h=None if bound else qp["h"],
+        reach=reach,
+    )
+
+
+@pytest.mark.parametrize("bound", [False, True], ids=["hessian-given", "hessian-bound"])
+@pytest.mark.parametrize("reach", [0.0, 1e-3, 0.1, 10.0])
+def test_a_solve_handed_the_constraints_within_reach_is_the_whole_qps(reach: float, bound: bool) -> None:
+    rng = np.random.default_rng(11)
+    binding = 0
+    for _ in range(20):
+        qp = _qp(rng, 14, 9)
+        solver = LeastDistanceQP(14)
+        if bound:
+            solver.bind_hessian(qp["h"])
+        whole = _solve(solver, qp, None, bound)
+        screened = _solve(solver, qp, Reach(reach, reach), bound)
+        assert whole is not None and screened is not None
+        binding += int(np.count_nonzero(whole.lam_x) + np.count_nonzero(whole.lam_a))
+        np.testing.assert_allclose(screened.x, whole.x, atol=1e-9)
+        np.testing.assert_allclose(screened.lam_x, whole.lam_x, atol=1e-7)
+        np.testing.assert_allclose(screened.lam_a, whole.lam_a, atol=1e-7)
+        assert screened.cost == pytest.approx(whole.cost, rel=1e-10)
+    assert binding > 40  # the problems bind bounds and rows, so a reach of 0 leaves binding ones out
+
+
+def test_a_reach_too_short_costs_a_solve_again_and_a_long_enough_one_does_not(monkeypatch) -> None:
+    rng = np.random.default_rng(5)
+    qp = _qp(rng, 10, 6)
+    solver = LeastDistanceQP(10)
+    rounds: list[int] = []
+    kept = solver._solve_kept
+
+    def counted(*args, **kwargs):
+        rounds.append(1)
+        return kept(*args, **kwargs)
+
+    monkeypatch.setattr(solver, "_solve_kept", counted)
+    whole = _solve(solver, qp, None, False)
+    reach = float(np.max(np.abs(whole.x)))
+    moved = float(np.max(np.abs(qp["a"] @ whole.x)))
+    rounds.clear()
+    _solve(solver, qp, Reach(reach, moved), False)
+    assert len(rounds) == 1
+    rounds.clear()
+    _solve(solver, qp, Reach(0.0, 0.0), False)
+    assert len(rounds) > 1
+
+
+def test_a_start_active_constraint_is_handed_to_daqp_however_far_the_reach() -> None:
+    # min (x - 2)^2 / 2 on -1 <= x <= 1 from a start that knows the upper bound binds
+    solver = LeastDistanceQP(1)
+    got = solver.solve(
+        np.array([-2.0]),
+        np.array([-1.0]),
+        np.array([1.0]),
+        lam_x=np.array([1.0]),
+        h=np.eye(1),
+        reach=Reach(0.0, 0.0),
+    )
+    assert got is not None
+    assert got.x[0] == pytest.approx(1.0)
+    assert got.lam_x[0] == pytest.approx(1.0)
