@@ -20,6 +20,12 @@ start holds active: ``M`` then has a few dozen rows, not ``n + m``.  The answer 
 against every constraint left out; one it breaks joins the next round, so the answer is
 always the whole QP's.
 
+And most QPs are answered by their warm start's active set: given a Hessian, a solve whose
+start holds bounds active and no row first takes the Newton step of the free variables
+with those bounds held, and keeps it when the KKT conditions hold there (every bound and
+row kept, the held bounds' multipliers of their side's sign): a Cholesky factor of the
+free block and two triangular solves, no least-distance form and no DAQP.
+
 The multipliers of the least-distance problem's rows are the QP's (the rows are the same
 constraints in other variables), with CasADi's sign: negative at a lower bound.
 """
@@ -50,6 +56,9 @@ REACH_MARGIN = 2.0
 DAQP (:class:`Reach`)."""
 BREAK_TOL = 1e-9
 """A constraint left out is broken by an answer beyond it by more than this (its units)."""
+DUAL_TOL = 1e-12
+"""An active bound's multiplier of the wrong sign beyond this fraction of the gradient's
+largest entry (or of 1) rules its start's active set out."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +132,7 @@ class LeastDistanceQP:
         m = a.shape[0]
         lam_x = np.zeros(n) if lam_x is None else np.asarray(lam_x, dtype=float)
         lam_a = np.zeros(m) if lam_a is None else np.asarray(lam_a, dtype=float)
+        sense = _warm_sense(np.concatenate([lam_x, lam_a]))
         if h is None:
             if self._bound is None:
                 raise ValueError("no Hessian given and none bound")
@@ -130,6 +140,10 @@ class LeastDistanceQP:
             factor = None
         else:
             h = np.asarray(h, dtype=float)
+            if not sense[n:].any():
+                got = _on_start_active_set(h, g, (lower, upper, sense[:n]), (a, lba, uba))
+                if got is not None:
+                    return got
             # h is symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
             factor, info = lapack.dpotrf(h.T, lower=1, clean=1)
             if info != 0:
@@ -138,13 +152,10 @@ class LeastDistanceQP:
         if reach is None:
             keep_x, keep_a = None, None
         else:
-            active = _warm_sense(np.concatenate([lam_x, lam_a])) != 0
-            keep_x = _can_bind(lower, upper, active[:n], reach.bounds)
-            keep_a = _can_bind(lba, uba, active[n:], reach.rows)
+            keep_x = _can_bind(lower, upper, sense[:n] != 0, reach.bounds)
+            keep_a = _can_bind(lba, uba, sense[n:] != 0, reach.rows)
         for _ in range(n + m + 1):  # each round keeps one constraint more, at least
-            got = self._solve_kept(
-                g, (lower, upper, lam_x), (a, lba, uba, lam_a), h, factor, l_inv, keep_x, keep_a
-            )
+            got = self._solve_kept(g, (lower, upper), (a, lba, uba), sense, h, factor, l_inv, keep_x, keep_a)
             if got is None or keep_x is None:
                 return got
             broken_x = ~keep_x & _breaks(got.x, lower, upper)
@@ -152,28 +163,29 @@ class LeastDistanceQP:
             if not (broken_x.any() or broken_a.any()):
                 return got
             keep_x, keep_a = keep_x | broken_x, keep_a | broken_a
-            lam_x, lam_a = got.lam_x, got.lam_a
+            sense = _warm_sense(np.concatenate([got.lam_x, got.lam_a]))
         raise AssertionError("unreachable: every constraint is kept by the last round")
 
     def _solve_kept(
         self,
         g: np.ndarray,
-        box: tuple[np.ndarray, np.ndarray, np.ndarray],
-        rows: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        box: tuple[np.ndarray, np.ndarray],
+        rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+        sense: np.ndarray,
         h: np.ndarray,
         factor: np.ndarray | None,
         l_inv: np.ndarray | None,
         keep_x: np.ndarray | None,
         keep_a: np.ndarray | None,
     ) -> QpAnswer | None:
-        """The optimum under the ``box`` (lower, upper, start multipliers) where ``keep_x``
-        and the ``rows`` (A, lower, upper, start multipliers) where ``keep_a`` (all when
-        None), from the lower factor ``factor`` of ``h``, or from the bound Hessian's ``l_inv``."""
+        """The optimum under the ``box`` (lower, upper) where ``keep_x`` and the ``rows`` (A,
+        lower, upper) where ``keep_a`` (all when None), from the start's DAQP ``sense`` of
+        every constraint, the lower factor ``factor`` of ``h`` or the bound Hessian's ``l_inv``."""
         n = self.n
-        (lower, upper, lam_x), (a, lba, uba, lam_a) = box, rows
+        (lower, upper), (a, lba, uba) = box, rows
         if keep_x is not None:
-            lower, upper, lam_x = lower[keep_x], upper[keep_x], lam_x[keep_x]
-            a, lba, uba, lam_a = a[keep_a], lba[keep_a], uba[keep_a], lam_a[keep_a]
+            lower, upper, a, lba, uba = lower[keep_x], upper[keep_x], a[keep_a], lba[keep_a], uba[keep_a]
+            sense = sense[np.concatenate([keep_x, keep_a])]
         k, m = lower.size, a.shape[0]
         if factor is None:
             if keep_x is None:
@@ -205,8 +217,7 @@ class LeastDistanceQP:
         shift = m_rows @ v
         hi = np.minimum(np.concatenate([upper, uba]) + shift, INFINITY)
         lo = np.maximum(np.concatenate([lower, lba]) + shift, -INFINITY)
-        start = np.concatenate([lam_x, lam_a])
-        u, _, flag, info = daqp.solve(None, None, np.ascontiguousarray(m_rows), hi, lo, _warm_sense(start))
+        u, _, flag, info = daqp.solve(None, None, np.ascontiguousarray(m_rows), hi, lo, sense)
         if flag <= 0:
             return None
         if l_inv is not None:
@@ -246,6 +257,51 @@ def _can_bind(lower: np.ndarray, upper: np.ndarray, active: np.ndarray, reach: f
 def _breaks(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Which of ``lower <= values <= upper`` an answer breaks (beyond BREAK_TOL)."""
     return (values < lower - BREAK_TOL) | (values > upper + BREAK_TOL)
+
+
+def _on_start_active_set(
+    h: np.ndarray,
+    g: np.ndarray,
+    box: tuple[np.ndarray, np.ndarray, np.ndarray],
+    rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> QpAnswer | None:
+    """The optimum when it holds the start's active bounds (DAQP's ``sense`` of each in
+    ``box``, with its lower and upper) and no row: the free variables' Newton step with the
+    active ones at their bounds, if it keeps every bound and row (``rows``: A, lower, upper)
+    and its active bounds' multipliers have their side's sign (the KKT conditions, so it is
+    the optimum); None otherwise, and when ``h`` restricted to the free ones is not
+    positive definite."""
+    lower, upper, sense = box
+    a, lba, uba = rows
+    at_lower, at_upper = sense == _ACTIVE + _LOWER, sense == _ACTIVE
+    x = np.where(at_lower, lower, np.where(at_upper, upper, 0.0))
+    free = ~(at_lower | at_upper)
+    if free.all():
+        h_free, g_free = h, g
+    else:
+        # rows first, then columns: numpy's two one-axis takes cost a quarter of np.ix_'s
+        kept, fixed = np.flatnonzero(free), np.flatnonzero(~free)
+        h_rows = h[kept]
+        h_free, g_free = h_rows[:, kept], g[kept] + h_rows[:, fixed] @ x[fixed]
+    if g_free.size:
+        # symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
+        factor, info = lapack.dpotrf(h_free.T, lower=1, clean=0)
+        if info != 0:
+            return None
+        step, info = lapack.dpotrs(factor, -g_free, lower=1)
+        if info != 0:
+            return None
+        x[free] = step
+    else:
+        step = g_free
+    if _breaks(step, lower[free], upper[free]).any() or _breaks(a @ x, lba, uba).any():
+        return None
+    gradient = h @ x + g
+    lam_x = np.where(free, 0.0, -gradient)  # CasADi's sign: negative at a lower bound
+    tol = DUAL_TOL * (1.0 + float(np.max(np.abs(g), initial=0.0)))
+    if (lam_x[at_lower] > tol).any() or (lam_x[at_upper] < -tol).any():
+        return None
+    return QpAnswer(x, lam_x, np.zeros(a.shape[0]), float(0.5 * x @ (gradient + g)))
 
 
 def _inverse_factor(h: np.ndarray) -> np.ndarray:

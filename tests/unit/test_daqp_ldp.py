@@ -99,3 +99,53 @@ def test_a_start_active_constraint_is_handed_to_daqp_however_far_the_reach() -> 
     assert got is not None
     assert got.x[0] == pytest.approx(1.0)
     assert got.lam_x[0] == pytest.approx(1.0)
+
+
+def _box_qp(rng: np.random.Generator, n: int, n_rows: int) -> dict[str, np.ndarray]:
+    """A QP like :func:`_qp` whose rows do not bind (they lie beyond the box)."""
+    qp = _qp(rng, n, n_rows)
+    qp["lba"], qp["uba"] = np.full(n_rows, -INF), np.abs(qp["a"]).sum(axis=1) + 1.0
+    return qp
+
+
+def test_a_start_holding_the_optimums_active_bounds_is_solved_without_daqp(monkeypatch) -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        qp = _box_qp(rng, 12, 5)
+        solver = LeastDistanceQP(12)
+        whole = _solve(solver, qp, None, False)
+        assert np.count_nonzero(whole.lam_x) > 0 and not np.any(whole.lam_a)
+        with monkeypatch.context() as patch:
+            patch.setattr(solver, "_solve_kept", lambda *args, **kwargs: pytest.fail("DAQP was called"))
+            hot = solver.solve(
+                qp["g"], qp["lower"], qp["upper"], whole.lam_x, qp["a"], qp["lba"], qp["uba"], h=qp["h"]
+            )
+        np.testing.assert_allclose(hot.x, whole.x, atol=1e-9)
+        np.testing.assert_allclose(hot.lam_x, whole.lam_x, atol=1e-7)
+        assert hot.cost == pytest.approx(whole.cost, rel=1e-10)
+
+
+@pytest.mark.parametrize("wrong", ["a bound too many", "a bound too few", "the wrong side", "a row"])
+def test_a_start_whose_active_set_is_wrong_still_gives_the_whole_qps_optimum(wrong: str) -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(10):
+        qp = _qp(rng, 12, 5)
+        solver = LeastDistanceQP(12)
+        whole = _solve(solver, qp, None, False)
+        lam_x, lam_a = whole.lam_x.copy(), whole.lam_a.copy()
+        active, inactive = np.flatnonzero(lam_x), np.flatnonzero(lam_x == 0)
+        if wrong == "a bound too many":
+            lam_x[inactive[0]] = 1.0
+        elif wrong == "a bound too few":
+            lam_x[active[0]] = 0.0
+        elif wrong == "the wrong side":
+            lam_x[active[0]] = -lam_x[active[0]]
+        else:
+            lam_a[:] = 0.0
+            lam_a[0] = -1.0
+        got = solver.solve(
+            qp["g"], qp["lower"], qp["upper"], lam_x, qp["a"], qp["lba"], qp["uba"], lam_a, h=qp["h"]
+        )
+        np.testing.assert_allclose(got.x, whole.x, atol=1e-9)
+        np.testing.assert_allclose(got.lam_x, whole.lam_x, atol=1e-7)
+        np.testing.assert_allclose(got.lam_a, whole.lam_a, atol=1e-7)
