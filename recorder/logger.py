@@ -41,7 +41,7 @@ from runtime.history import format_steps, steps_arg
 from runtime.lifecycle import CpuMeter
 from runtime.liveliness import LiveSet
 from runtime.presence import PlantWatch, Presence
-from runtime.process import ProcessContext, process_main
+from runtime.process import ProcessContext, PulledSubscriber, process_main
 from runtime.receiver import Receiver
 
 KEPT = ("truth", "measurement", "plan", "control", "estimate")
@@ -50,8 +50,13 @@ RECOVER_TIMEOUT_S = 2.0
 """How long the logger waits for the senders' answers about what it missed (s)."""
 
 
+PUMP_S = 0.02
+"""The logger's main loop reads its subscribers every this many seconds (wall clock)."""
+
+
 class Recorder:
-    """What the logger has seen, filled by subscriber threads."""
+    """What the logger has seen: messages recorded by its main loop (:meth:`pump`),
+    presence and leadership by Zenoh's threads."""
 
     def __init__(
         self,
@@ -110,6 +115,8 @@ class Recorder:
         self.presence: Presence | None = None
         """Who is alive, to check leadership claims against: the Presence that calls
         :meth:`on_presence`, made once this recorder exists."""
+        self.pulled: list[PulledSubscriber] = []
+        """The subscribers whose messages :meth:`pump` hands to :meth:`record`."""
         self.lead = LeadRecord(
             scenario,
             log,
@@ -121,8 +128,12 @@ class Recorder:
         )
         """Who led: the handovers the leadership tokens tell of."""
 
+    def pump(self) -> int:
+        """Record every message waiting on the subscribers :attr:`pulled`; how many came."""
+        return sum(p.drain() for p in self.pulled)
+
     def record(self, msg: wire.Message) -> None:
-        """An admitted message (Zenoh's thread): stored for the metrics, and logged."""
+        """An admitted message: stored for the metrics, and logged."""
         self._store(msg)
         if self.flight is not None:
             self.flight.write_message(msg, self.scenario.time.dt_s)
@@ -239,10 +250,12 @@ class Recorder:
         """After the end event: wait until the truth of the ``steps`` flown is in and no
         message has come for ``quiet_s`` (s), at most ``timeout_s``.  Each sender's link is
         read on a thread of its own, so an agent's last plans and controls may come in well
-        after the plant's end event when the logger has fallen behind (a shared machine)."""
+        after the plant's end event when the logger has fallen behind (a shared machine).
+        Reads the subscribers meanwhile (:meth:`pump`)."""
         deadline = time.monotonic() + timeout_s
         seen = -1
         while time.monotonic() < deadline:
+            self.pump()
             if self.received == seen and self.truth_complete(steps):
                 return
             seen = self.received
@@ -419,10 +432,14 @@ def record_run(
     ctx.on_close(rec.presence.undeclare)
     feed = SceneFeed(rec, view)
     receiver = ctx.receiver(rec.expect, rec.rejects)
+    # the main loop reads the flight's messages in batches, not Zenoh's threads one by one:
+    # the logger takes every message of the flight (docs/results.md)
     for kind in ctx.registry:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         on_sample = receiver.callback(kind.cls, rec.record, rec.gate if kind.from_agent else None)
-        ctx.subscribe(key, on_sample if not miss_steps else _missing(on_sample, miss_steps))
+        rec.pulled.append(
+            ctx.subscribe_pulled(key, on_sample if not miss_steps else _missing(on_sample, miss_steps))
+        )
     votes = LiveSet(
         ctx.session,
         keys.votes,
@@ -445,11 +462,15 @@ def record_run(
     log.info("recording run %s into %s", run, run_dir)
     cpu = CpuMeter()
     cpu.start()  # the logger idles until step 0: its CPU is the mission's
-    while not (ctx.stop.is_set() or rec.ended.wait(0.02)):
+    while not ctx.stop.is_set():
+        rec.pump()
+        if rec.ended.is_set():
+            break
         # drawn as it flies for a viewer; else after the end, off the mission's CPU
         feed.pump(lag=0 if view.port is not None else SCENE_LAG_STEPS)
         rec.sync_if_due()
         rec.abort_if_lost()
+        ctx.stop.wait(PUMP_S)
     if rec.aborted is not None:
         raise MissionAborted(rec.aborted)  # nothing flown: no metrics to write
     steps = rec.end.step if rec.end else 0

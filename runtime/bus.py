@@ -241,6 +241,45 @@ def direct(callback: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
     return zenoh.handlers.Callback(callback, indirect=False)
 
 
+PULL_CAPACITY = 1 << 16
+"""Samples a pulled subscriber's FIFO channel holds before Zenoh's receiving thread waits
+for room (a FIFO never drops): minutes of a ten-agent flight's traffic."""
+
+
+@dataclass(frozen=True)
+class PulledSubscriber:
+    """A subscriber read on its owner's thread, in batches (:meth:`drain`): no Python runs
+    on Zenoh's receiving threads for it.  On a machine the processes keep busy, a callback
+    there costs the receiving thread many times its own work, the interpreter's state
+    brought back into cache on a core another process just left (docs/results.md)."""
+
+    subscriber: zenoh.Subscriber
+    callback: Callable[[zenoh.Sample], object]
+
+    @classmethod
+    def declare(
+        cls,
+        session: zenoh.Session,
+        key: str,
+        callback: Callable[[zenoh.Sample], object],
+        keep: int | None = None,
+    ) -> PulledSubscriber:
+        """Subscribe to ``key``; its samples wait in a FIFO channel, or, with ``keep``, in a
+        ring of the ``keep`` newest (older ones dropped: never a wait for room)."""
+        handler = (
+            zenoh.handlers.FifoChannel(PULL_CAPACITY) if keep is None else zenoh.handlers.RingChannel(keep)
+        )
+        return cls(session.declare_subscriber(key, handler), callback)
+
+    def drain(self) -> int:
+        """Hand every sample waiting to the callback, in order; how many there were."""
+        taken = 0
+        while (sample := self.subscriber.try_recv()) is not None:
+            self.callback(sample)
+            taken += 1
+        return taken
+
+
 ZENOH_RUNTIME = "(rx: (worker_threads: 4), tx: (worker_threads: 2), net: (worker_threads: 2))"
 """Zenoh's thread pools (its ``ZENOH_RUNTIME`` variable; one set in the environment wins):
 twice its defaults of 2 receiving, 1 sending and 1 network thread.  With the defaults, a

@@ -25,7 +25,7 @@ from common.errors import USAGE_EXIT, SetupError
 from common.scenario_cli import overrides_from_args
 from runtime import wire
 from runtime.blas import single_threaded_blas
-from runtime.bus import BusConfig, Keys, bus_config_from_args, direct, open_session
+from runtime.bus import BusConfig, Keys, PulledSubscriber, bus_config_from_args, direct, open_session
 from runtime.history import SentHistory
 from runtime.lifecycle import ignore_stop_signals, setup_logging, stop_on_signals
 from runtime.receiver import Receiver
@@ -133,6 +133,13 @@ class ProcessContext:
     def subscribe(self, key: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
         """A subscriber whose short callback runs on Zenoh's receiving thread (bus.direct)."""
         return self.hold(self.session.declare_subscriber(key, direct(callback)))
+
+    def subscribe_pulled(self, key: str, callback: Callable[[zenoh.Sample], None]) -> PulledSubscriber:
+        """A subscriber whose samples wait in a Zenoh channel until the caller's thread
+        hands them to ``callback`` (:meth:`PulledSubscriber.drain`)."""
+        pulled = PulledSubscriber.declare(self.session, key, callback)
+        self.hold(pulled.subscriber)
+        return pulled
 
     def receiver(self, expect: wire.Expect, rejects: wire.RejectCounter) -> Receiver:
         """How this process takes samples in (runtime/receiver.py), against ``expect``."""

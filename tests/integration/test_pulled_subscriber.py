@@ -1,0 +1,86 @@
+"""A subscriber read on its owner's thread (runtime/bus.py PulledSubscriber), over two real
+Zenoh sessions on 127.0.0.1: every sample, in order, on the reading thread; a ring keeps
+the newest."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+
+import zenoh
+
+from mission.launcher import free_port
+from runtime.bus import BusConfig, PulledSubscriber, endpoint, open_session
+
+KEY = "formation/pulled-test/plan/f1"
+
+
+@contextlib.contextmanager
+def _pair() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    port = free_port()
+    hub = BusConfig(listen=(endpoint("127.0.0.1", port, False),))
+    peer = BusConfig(connect=(endpoint("127.0.0.1", port, False),))
+    with open_session(hub) as a, open_session(peer) as b:
+        yield a, b
+
+
+def _drain_until(pulled: PulledSubscriber, got: list, count: int, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while len(got) < count and time.monotonic() < deadline:
+        pulled.drain()
+        time.sleep(0.01)
+
+
+def _publish_until_heard(sender: zenoh.Session, pulled: PulledSubscriber, got: list) -> None:
+    """Matching takes a moment after the declaration: probe until the subscriber hears."""
+    deadline = time.monotonic() + 10.0
+    while not got and time.monotonic() < deadline:
+        sender.put(KEY, b"probe")
+        time.sleep(0.05)
+        pulled.drain()
+    assert got, "the subscriber never heard the sender"
+    got.clear()
+
+
+def test_every_sample_is_handed_over_in_order_on_the_draining_thread() -> None:
+    got: list[tuple[bytes, str]] = []
+    with _pair() as (sender, receiver):
+        pulled = PulledSubscriber.declare(
+            receiver, KEY, lambda s: got.append((s.payload.to_bytes(), threading.current_thread().name))
+        )
+        _publish_until_heard(sender, pulled, got)
+        time.sleep(0.1)  # the probes still under way are read, then forgotten
+        pulled.drain()
+        got.clear()
+        sent = [f"plan {i}".encode() for i in range(200)]
+        for body in sent:
+            sender.put(KEY, body)
+        _drain_until(pulled, got, len(sent))
+        pulled.subscriber.undeclare()
+    assert [body for body, _ in got] == sent
+    assert {thread for _, thread in got} == {threading.current_thread().name}
+
+
+def test_a_ring_keeps_the_newest_samples_and_never_holds_the_sender() -> None:
+    got: list[bytes] = []
+    with _pair() as (sender, receiver):
+        pulled = PulledSubscriber.declare(receiver, KEY, lambda s: got.append(s.payload.to_bytes()), keep=3)
+        _publish_until_heard(sender, pulled, got)
+        time.sleep(0.1)
+        pulled.drain()
+        got.clear()
+        sent = [f"plan {i}".encode() for i in range(50)]
+        for body in sent:
+            sender.put(KEY, body)  # never held up by a ring nobody reads
+        batches = []
+        deadline = time.monotonic() + 10.0
+        while sent[-1] not in got and time.monotonic() < deadline:
+            time.sleep(0.2)  # not read meanwhile: the ring fills and drops its oldest
+            batches.append(pulled.drain())
+        pulled.subscriber.undeclare()
+    assert got[-1] == sent[-1]
+    assert max(batches) <= 3  # never more than the ring holds
+    assert len(got) < len(sent)  # the oldest were dropped, not queued
+    assert got == sorted(got, key=sent.index)  # what is kept comes in order
