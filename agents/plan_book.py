@@ -1,5 +1,6 @@
-"""An agent's store of its neighbours' broadcast plans, filled by the subscriber thread and
-read by the agent's loop (the Jacobi scheme: at step k, every source's plan of step k-1).
+"""An agent's store of its neighbours' broadcast plans, read by the agent's loop (the
+Jacobi scheme: at step k, every source's plan of step k-1) and filled by that loop from
+its pulled subscribers while it gathers, and by Zenoh's threads with answers asked for.
 """
 
 from __future__ import annotations
@@ -12,6 +13,10 @@ from runtime.wire import PlanBroadcast
 
 KEEP_STEPS = 8
 """Solved plans more than this many steps before the step being gathered are dropped."""
+PULL_POLL_S = 0.0005
+"""While a gather waits, its pulled subscribers are read at least this often (s): a plan
+delivered is in the book within this.  In lockstep the step k-1 plans went out before
+the measurement of step k, so a gather seldom waits at all."""
 ASK_EVERY_S = 0.25
 """How long a plan is waited for before its source is asked for it again (s): in lockstep
 a plan is in within milliseconds, unless the link that carried it was lost (a transport
@@ -92,11 +97,14 @@ class PlanBook:
         timeout_s: float,
         ask: Callable[[tuple[str, ...]], None] | None = None,
         ask_every_s: float = ASK_EVERY_S,
+        pump: Callable[[], object] | None = None,
     ) -> dict[str, PlanBroadcast]:
         """Wait until every ``awaited`` source's plan for ``step`` is here, ``give_up()`` holds
         or ``timeout_s`` (s) passes; then each ``alive`` source's :meth:`select` (a departed
         agent's last plan is a ghost: left out).  Every ``ask_every_s`` (s) of waiting,
-        ``ask(missing)`` is called with the sources still missing (to ask them again)."""
+        ``ask(missing)`` is called with the sources still missing (to ask them again).
+        ``pump()`` reads the plans waiting on the pulled subscribers into the book (:meth:`add`):
+        called before each look, and every PULL_POLL_S while waiting."""
         sources = tuple(sources)
         deadline = time.monotonic() + timeout_s
 
@@ -119,9 +127,10 @@ class PlanBook:
         while True:
             with self._cond:
                 left = deadline - time.monotonic()
-                done = self._cond.wait_for(
+                done = self._wait_for(
                     lambda: give_up() or complete(),
-                    timeout=max(0.0, min(left, ask_every_s if ask is not None else left)),
+                    max(0.0, min(left, ask_every_s if ask is not None else left)),
+                    pump,
                 )
                 self._pending = None
                 lacking = () if done else missing()
@@ -130,3 +139,20 @@ class PlanBook:
                     return {s: m for s, m in chosen.items() if m is not None}
             if ask is not None:
                 ask(lacking)  # outside the lock: the answers are added by another thread
+
+    def _wait_for(
+        self, predicate: Callable[[], bool], timeout_s: float, pump: Callable[[], object] | None
+    ) -> bool:
+        """The condition's ``wait_for`` (the caller holds it), reading the pulled
+        subscribers before each look at ``predicate`` when there is a ``pump``."""
+        if pump is None:
+            return self._cond.wait_for(predicate, timeout=timeout_s)
+        end = time.monotonic() + timeout_s
+        while True:
+            pump()
+            if predicate():
+                return True
+            left = end - time.monotonic()
+            if left <= 0.0:
+                return False
+            self._cond.wait(min(left, PULL_POLL_S))

@@ -27,7 +27,7 @@ from agents.plan_book import KEEP_STEPS, PlanBook
 from agents.step_budget import StepBudget
 from common.plan import Plan
 from runtime import wire
-from runtime.bus import direct
+from runtime.bus import PulledSubscriber
 from runtime.counters import Counters
 from runtime.history import SentHistory
 from runtime.lifecycle import CpuMeter
@@ -44,6 +44,9 @@ the transport's wait_before_drop (1 ms).  Zenoh sends queries and replies with B
 default, which waits up to wait_before_close (5 s) for room: the question is asked on the
 step's own thread, so a queue filled towards a neighbour gone silent would hold the step.
 A dropped question is a plan flown without, as one lost on the way."""
+PLANS_HELD = 4 * KEEP_STEPS
+"""Plans of one source waiting to be read (its solved and prior ones) before the oldest is
+dropped: more than the book keeps, so a drop only ever loses a plan it would discard."""
 PLANS_AHEAD = MEASUREMENT_QUEUE
 """Steps a neighbour's plan may be ahead of our newest measurement: one in lockstep, more
 in real time when our reading of the plant's link lags (a stall), never more than the
@@ -120,7 +123,7 @@ class AgentProcess:
         # handover adds subscriptions, and a source heard since step s is waited for from
         # step s + 2 on, when its step s plan is sure to have been sent after we subscribed.
         self._heard_since: dict[str, int] = {}
-        self._plan_subs: dict[str, zenoh.Subscriber] = {}
+        self._plan_subs: dict[str, PulledSubscriber] = {}
         ctx.on_close(self._close_plan_subscriptions)
         self.counts = Counters()
         """steps, fallbacks, stale_plans, plans_asked, plans_recovered (Zenoh's threads too)."""
@@ -185,6 +188,7 @@ class AgentProcess:
             try:
                 got = self.measurements.get(timeout=0.1)
             except queue.Empty:
+                self._read_plans()  # a mission paused: the book (and in-band leadership) kept current
                 self._abort_if_lost()
                 continue
             if got[1].step > self._last_step:
@@ -210,6 +214,7 @@ class AgentProcess:
             give_up=lambda: self._newest_measured > step,
             timeout_s=wait_s,
             ask=lambda missing: self._ask(missing, step),
+            pump=self._read_plans,
         )
         # a plan older than step k-1 (lost or late): flown aged, and counted
         self.counts.add("stale_plans", sum(1 for m in chosen.values() if m.step < step - 1))
@@ -303,18 +308,25 @@ class AgentProcess:
         for src in sources:
             if src not in self._heard_since:
                 key = self.ctx.keys.of(wire.PlanBroadcast, src)
-                self._plan_subs[src] = self.ctx.session.declare_subscriber(key, direct(self._on_plan))
+                self._plan_subs[src] = PulledSubscriber.declare(
+                    self.ctx.session, key, self._on_plan, PLANS_HELD
+                )
                 self._heard_since[src] = step
         for src in [s for s in self._plan_subs if s not in sources]:
-            self._plan_subs.pop(src).undeclare()
+            self._plan_subs.pop(src).subscriber.undeclare()
             del self._heard_since[src]
             self.book.forget(src)
             self.counts.add("sources_let_go")
 
     def _close_plan_subscriptions(self) -> None:
         for sub in self._plan_subs.values():
-            sub.undeclare()
+            sub.subscriber.undeclare()
         self._plan_subs.clear()
+
+    def _read_plans(self) -> int:
+        """Add the plans waiting on the sources' subscribers to the book (this thread reads
+        them, not Zenoh's: runtime/bus.py PulledSubscriber); how many came."""
+        return sum(sub.drain() for sub in self._plan_subs.values())
 
     def _awaited(self, source: str, step: int) -> bool:
         """Whether the loop waits for ``source``'s plan at ``step``: live, heard long enough,

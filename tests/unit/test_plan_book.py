@@ -189,3 +189,45 @@ def test_a_gather_is_woken_by_the_last_plan_it_waits_for_not_by_each() -> None:
     assert not waiting.is_alive()
     assert {s: m.step for s, m in got.items()} == dict.fromkeys(sources, 4)
     assert len(looks) == 2 * len(sources)  # as the wait began, and once all were in
+
+
+def test_a_gather_reads_its_pulled_plans_itself_and_ends_when_the_last_is_read() -> None:
+    # nothing notifies the book: the plans come only through the pump, a few per call, as a
+    # pulled subscriber hands them over (agents/process.py)
+    book = PlanBook()
+    waiting = [[_plan("f1", 4)], [], [_plan("f2", 4), _plan("f3", 3)], [_plan("f3", 4)]]
+    pumped = []
+
+    def pump() -> int:
+        batch = waiting.pop(0) if waiting else []
+        for msg in batch:
+            book.add(msg)
+        pumped.append(len(batch))
+        return len(batch)
+
+    got = book.gather(
+        ("f1", "f2", "f3"),
+        5,
+        awaited=lambda s: True,
+        alive=lambda s: True,
+        give_up=lambda: False,
+        timeout_s=30.0,
+        pump=pump,
+    )
+    assert {s: m.step for s, m in got.items()} == {"f1": 4, "f2": 4, "f3": 4}
+    assert pumped == [1, 0, 2, 1]  # read until complete, then no more
+
+
+def test_a_gather_with_a_pump_still_gives_up_at_its_timeout() -> None:
+    book = PlanBook()
+    book.add(_plan("f1", 2))
+    got = book.gather(
+        ("f1", "f2"),
+        4,
+        awaited=lambda s: True,
+        alive=lambda s: True,
+        give_up=lambda: False,
+        timeout_s=0.05,
+        pump=lambda: 0,
+    )
+    assert {s: m.step for s, m in got.items()} == {"f1": 2}  # the aged plan: f2 never came
