@@ -97,6 +97,11 @@ class GaussNewtonQP:
         self._max_iter = int(max_iter)
         self._tol = float(tol)
         self._stats: dict = {}
+        self.begin_flight()
+
+    def begin_flight(self) -> None:
+        """Forget how far the last flight's steps reached (agents/daqp_ldp.py ``Reach``): a
+        new flight's first QP hands DAQP every constraint, as a solver just built does."""
         self._first_reach: Reach | None = None  # of the last solve's first QP
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:

@@ -29,7 +29,9 @@ class Solve(Protocol):
     """A solver called like CasADi's nlpsol: ``solve(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` ->
     {"x", "f", "g", "lam_x", "lam_g", ...} flat arrays; ``stats()`` the last call's, with
     ``success`` and ``return_status``.  One with a true ``warm_only`` attribute (the
-    real-time iteration) is never handed a solve without a shifted plan: Ipopt takes those."""
+    real-time iteration) is never handed a solve without a shifted plan: Ipopt takes those.
+    One with a ``begin_flight()`` method keeps something of its solves that steers the next
+    (gn: how far a step is expected to reach): each new flight of its OCP calls it."""
 
     def __call__(self, **inputs: np.ndarray) -> dict[str, np.ndarray]: ...
 

@@ -173,10 +173,14 @@ class AgentOCP:
 
     def for_new_flight(self) -> AgentOCP:
         """This OCP for another flight, as if just built: the problem and its solvers shared
-        (they keep nothing of a solve but scratch space and its statistics), the last
-        solution, counts and timings new.  Not to be solved at the same time as this one."""
+        (they keep nothing of a solve but scratch space and its statistics, and what a fast
+        method's ``begin_flight`` forgets), the last solution, counts and timings new.  Not
+        to be solved at the same time as this one."""
         twin = copy.copy(self)
         twin._begin_flight()
+        begin = getattr(self._fast, "begin_flight", None)
+        if begin is not None:
+            begin()
         return twin
 
     # -- construction -------------------------------------------------------------------

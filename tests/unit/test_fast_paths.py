@@ -209,3 +209,19 @@ def test_a_fast_solve_at_its_cap_is_flown_only_when_ipopt_could_not_make_the_tic
     assert (ocp.fast_capped, ocp.fast_failures) == (1, 1)
     ocp.solve_problem(args, solve_by=time.monotonic() + 60.0)  # Ipopt, now timed, makes it
     assert (ocp.fast_capped, ocp.fast_failures) == (1, 2)
+
+
+def test_gauss_newton_for_a_new_flight_solves_as_one_just_built(recorded) -> None:
+    """gn keeps how far its last solve's first step reached, to hand DAQP only the
+    constraints the next can reach (agents/daqp_ldp.py): a new flight forgets it, so a
+    shared build (AgentOCP.for_new_flight) solves as a fresh one, to the bit."""
+    _, controllers = recorded
+    overrides = {"solver.follower_method": "gn", **ON}
+    problems = controllers["f1"].ocp.record
+    flown_before = AgentController(scn.load(overrides=overrides), "f1").ocp
+    for args in problems[::-1]:  # a flight of its own first, ending far from where the next begins
+        flown_before.solve_problem(args)
+    shared = flown_before.for_new_flight()
+    fresh = AgentController(scn.load(overrides=overrides), "f1").ocp
+    for args in problems[:20]:
+        np.testing.assert_array_equal(shared.solve_problem(args).inputs, fresh.solve_problem(args).inputs)
