@@ -110,7 +110,8 @@ def topic_name(kind: str, agent: str | None) -> str:
 
 
 class FlightLog:
-    """An MCAP file being written; thread-safe (Zenoh callbacks arrive on several threads)."""
+    """An MCAP file being written; thread-safe (the logger's main loop writes the flight's
+    messages, Zenoh's threads the leadership's, recorder/lead_record.py)."""
 
     def __init__(
         self,

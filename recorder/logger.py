@@ -36,12 +36,12 @@ from recorder.metrics import FlightRecord, flight_metrics
 from recorder.scene import TRAIL_STEPS, StepView
 from recorder.tables import rmse_table
 from runtime import wire
-from runtime.bus import add_bus_arguments
+from runtime.bus import PulledSubscriber, add_bus_arguments
 from runtime.history import format_steps, steps_arg
 from runtime.lifecycle import CpuMeter
 from runtime.liveliness import LiveSet
 from runtime.presence import PlantWatch, Presence
-from runtime.process import ProcessContext, PulledSubscriber, process_main
+from runtime.process import ProcessContext, process_main
 from runtime.receiver import Receiver
 
 KEPT = ("truth", "measurement", "plan", "control", "estimate")
@@ -433,7 +433,7 @@ def record_run(
     feed = SceneFeed(rec, view)
     receiver = ctx.receiver(rec.expect, rec.rejects)
     # the main loop reads the flight's messages in batches, not Zenoh's threads one by one:
-    # the logger takes every message of the flight (docs/results.md)
+    # the logger takes every message of the flight (docs/decisions.md "The many messages pulled")
     for kind in ctx.registry:
         key = keys.every(kind.cls) if kind.from_agent else keys.event
         on_sample = receiver.callback(kind.cls, rec.record, rec.gate if kind.from_agent else None)
