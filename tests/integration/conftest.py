@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 from common import names
 from common import scenario as scn
@@ -47,6 +48,16 @@ class MissionRun:
 
 
 OBSERVER = names.OBSERVER
+
+
+@contextlib.contextmanager
+def session_pair() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    """Two plain Zenoh sessions on 127.0.0.1, the second connected to the first."""
+    port = free_port()
+    hub = BusConfig(listen=(endpoint("127.0.0.1", port, False),))
+    peer = BusConfig(connect=(endpoint("127.0.0.1", port, False),))
+    with open_session(hub) as a, open_session(peer) as b:
+        yield a, b
 
 
 @contextlib.contextmanager

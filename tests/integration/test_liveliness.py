@@ -3,27 +3,15 @@ and the ask that repairs the ones it lost (runtime/liveliness.py)."""
 
 from __future__ import annotations
 
-import contextlib
 import threading
 import time
-from collections.abc import Iterator
-
-import zenoh
 
 from mission.launcher import free_port
 from runtime.bus import BusConfig, endpoint, open_session
 from runtime.liveliness import MISSES_TO_DROP, LiveSet, _Answer
+from tests.integration.conftest import session_pair
 
 PREFIX = "formation/mirror-test/alive"
-
-
-@contextlib.contextmanager
-def _pair() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    port = free_port()
-    hub = BusConfig(listen=(endpoint("127.0.0.1", port, False),))
-    peer = BusConfig(connect=(endpoint("127.0.0.1", port, False),))
-    with open_session(hub) as a, open_session(peer) as b:
-        yield a, b
 
 
 class _Changes:
@@ -42,7 +30,7 @@ class _Changes:
 
 
 def test_the_subscriber_delivers_each_change_once_and_in_order() -> None:
-    with _pair() as (a, b):
+    with session_pair() as (a, b):
         changes = _Changes()
         mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
         try:
@@ -58,7 +46,7 @@ def test_the_subscriber_delivers_each_change_once_and_in_order() -> None:
 
 
 def test_the_ask_finds_a_token_whose_arrival_was_lost() -> None:
-    with _pair() as (a, b):
+    with session_pair() as (a, b):
         changes = _Changes()
         mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
         token = b.liveliness().declare_token(f"{PREFIX}/f1")
@@ -73,7 +61,7 @@ def test_the_ask_finds_a_token_whose_arrival_was_lost() -> None:
 
 
 def test_a_token_whose_going_was_lost_is_dropped_after_two_complete_asks_not_one() -> None:
-    with _pair() as (a, _b):
+    with session_pair() as (a, _b):
         changes = _Changes()
         mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
         try:
@@ -89,7 +77,7 @@ def test_a_token_whose_going_was_lost_is_dropped_after_two_complete_asks_not_one
 
 
 def test_the_background_ask_repairs_within_its_period_and_stops_on_close() -> None:
-    with _pair() as (a, b):
+    with session_pair() as (a, b):
         changes = _Changes()
         mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0.2)
         token = b.liveliness().declare_token(f"{PREFIX}/f2")
@@ -128,7 +116,7 @@ def test_a_transport_opening_makes_the_mirror_ask_long_before_its_period() -> No
 def test_an_answer_older_than_a_change_heard_does_not_undo_it() -> None:
     """The race seen in the lab: an answer asked for before the leader's token went, applied
     after its going was heard, must not bring it back (nor count it as missed)."""
-    with _pair() as (a, b):
+    with session_pair() as (a, b):
         changes = _Changes()
         mirror = LiveSet(a, f"{PREFIX}/*", changes, period_s=0)
         try:
@@ -147,7 +135,7 @@ def test_an_answer_older_than_a_change_heard_does_not_undo_it() -> None:
 
 
 def test_an_ask_within_a_scope_takes_nothing_away_outside_it() -> None:
-    with _pair() as (a, _b):
+    with session_pair() as (a, _b):
         changes = _Changes()
         mirror = LiveSet(a, f"{PREFIX}/**", changes, period_s=0)
         try:

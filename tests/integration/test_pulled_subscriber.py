@@ -4,26 +4,15 @@ the newest."""
 
 from __future__ import annotations
 
-import contextlib
 import threading
 import time
-from collections.abc import Iterator
 
 import zenoh
 
-from mission.launcher import free_port
-from runtime.bus import BusConfig, PulledSubscriber, endpoint, open_session
+from runtime.bus import PulledSubscriber
+from tests.integration.conftest import session_pair
 
 KEY = "formation/pulled-test/plan/f1"
-
-
-@contextlib.contextmanager
-def _pair() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    port = free_port()
-    hub = BusConfig(listen=(endpoint("127.0.0.1", port, False),))
-    peer = BusConfig(connect=(endpoint("127.0.0.1", port, False),))
-    with open_session(hub) as a, open_session(peer) as b:
-        yield a, b
 
 
 def _drain_until(pulled: PulledSubscriber, got: list, count: int, timeout_s: float = 10.0) -> None:
@@ -46,7 +35,7 @@ def _publish_until_heard(sender: zenoh.Session, pulled: PulledSubscriber, got: l
 
 def test_every_sample_is_handed_over_in_order_on_the_draining_thread() -> None:
     got: list[tuple[bytes, str]] = []
-    with _pair() as (sender, receiver):
+    with session_pair() as (sender, receiver):
         pulled = PulledSubscriber.declare(
             receiver, KEY, lambda s: got.append((s.payload.to_bytes(), threading.current_thread().name))
         )
@@ -65,7 +54,7 @@ def test_every_sample_is_handed_over_in_order_on_the_draining_thread() -> None:
 
 def test_a_ring_keeps_the_newest_samples_and_never_holds_the_sender() -> None:
     got: list[bytes] = []
-    with _pair() as (sender, receiver):
+    with session_pair() as (sender, receiver):
         pulled = PulledSubscriber.declare(receiver, KEY, lambda s: got.append(s.payload.to_bytes()), keep=3)
         _publish_until_heard(sender, pulled, got)
         time.sleep(0.1)
