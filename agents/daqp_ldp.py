@@ -194,26 +194,21 @@ class LeastDistanceQP:
             else:
                 m_rows = np.concatenate([l_inv.T[keep_x], a @ l_inv.T])
             v = l_inv @ g
-        elif keep_x is None:
-            # one triangular solve gives L^-1, L^-1 A' and L^-1 g at once
-            rhs = self._right_hand_sides(m)
-            rhs[:, n:-1] = a.T
-            rhs[:, -1] = g
-            solved, info = lapack.dtrtrs(factor, rhs, lower=1)
-            if info != 0:
-                return None
-            m_rows, v = solved[:, :-1].T, solved[:, -1]
-            l_inv = solved[:, :n]
         else:
-            # the kept bounds' columns of L^-1 only: the rows of M a solve is handed
-            rhs = np.zeros((n, k + m + 1), order="F")
-            rhs[np.flatnonzero(keep_x), np.arange(k)] = 1.0
+            if keep_x is None:
+                rhs = self._right_hand_sides(m)
+            else:  # the kept bounds' columns of I only: the rows of M a solve is handed
+                rhs = np.zeros((n, k + m + 1), order="F")
+                rhs[np.flatnonzero(keep_x), np.arange(k)] = 1.0
             rhs[:, k:-1] = a.T
             rhs[:, -1] = g
+            # one triangular solve gives (the kept columns of) L^-1, L^-1 A' and L^-1 g at once
             solved, info = lapack.dtrtrs(factor, rhs, lower=1)
             if info != 0:
                 return None
             m_rows, v = solved[:, :-1].T, solved[:, -1]
+            if keep_x is None:
+                l_inv = solved[:, :n]
         shift = m_rows @ v
         hi = np.minimum(np.concatenate([upper, uba]) + shift, INFINITY)
         lo = np.maximum(np.concatenate([lower, lba]) + shift, -INFINITY)
