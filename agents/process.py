@@ -343,7 +343,7 @@ class AgentProcess:
             return False
         return self._heard_since.get(source, step) < step - 1 and self.presence.is_alive(source)
 
-    # -- callbacks (Zenoh's threads) ------------------------------------------------------
+    # -- callbacks (Zenoh's threads; a plan's on the loop's, when it reads them) -----------
     def _presence_changed(self, name: str, arrived: bool) -> None:
         self.watch.changed(name, arrived)
         if name in self.ctl.plan_sources:

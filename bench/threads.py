@@ -1,6 +1,7 @@
 """Where a mission's CPU goes, process by process and thread by thread: each process's
 CPU a step split into its Python main thread, its other Python threads, Zenoh's reading
-threads (``rx-*``: TLS, the link, and our subscriber callbacks, which run on them), its
+threads (``rx-*``: TLS, the link, and the subscriber callbacks that run on them; pulled
+messages are read by the main thread), its
 writing threads (``tx-*``) and Zenoh's others (``net-*``, ``acc-*``, ``app-*``).
 
 It flies one lockstep mission over mutual TLS (a fresh PKI; ``--insecure``: plain TCP)
