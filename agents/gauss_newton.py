@@ -133,14 +133,14 @@ class GaussNewtonQP:
                 status = "QP_Failed"
                 break
             d, lam = solved
-            reach = Reach(float(np.max(np.abs(d), initial=0.0)), rows.reach(d) if rows is not None else 0.0)
+            qp_size = float(np.max(np.abs(d), initial=0.0))
+            reach = Reach(qp_size, rows.reach(d) if rows is not None else 0.0)
             if iterations == 1:
                 self._first_reach = reach
             if rows is not None:
                 rows.weigh()
             # the merit's predicted decrease: the cost's, and the violation the step removes
             decrease = -float(gradient @ d) + (rows.merit(v) if rows is not None else 0.0)
-            qp_size = float(np.max(np.abs(d), initial=0.0))
             # converged: the step is below tolerance, or its predicted decrease below what
             # the cost (a sum of terms that cancel) can resolve
             if qp_size <= self._tol or decrease <= RESOLUTION * abs(cost):
