@@ -20,11 +20,15 @@ start holds active: ``M`` then has a few dozen rows, not ``n + m``.  The answer 
 against every constraint left out; one it breaks joins the next round, so the answer is
 always the whole QP's.
 
-And most QPs are answered by their warm start's active set: given a Hessian, a solve whose
-start holds bounds active and no row first takes the Newton step of the free variables
-with those bounds held, and keeps it when the KKT conditions hold there (every bound and
-row kept, the held bounds' multipliers of their side's sign): a Cholesky factor of the
-free block and two triangular solves, no least-distance form and no DAQP.
+And most QPs are answered by their warm start's active set: given a Hessian, a solve first
+takes the Newton step of the free variables with the start's active bounds held and no
+row, and keeps it when the KKT conditions hold there (every bound and row kept, the held
+bounds' multipliers of their side's sign): a Cholesky factor of the free block and two
+triangular solves, no least-distance form and no DAQP.  A start holding rows active is
+tried so too, unless the last such start's answer held a row (a swarm's close neighbour):
+the rows an interior point's answer holds active are mostly degenerate (the helix
+followers' problems recorded from Ipopt's flight start with their terminal box's rows
+active, and 0.4 % of their QPs then reach DAQP, against 44 % without the try).
 
 The multipliers of the least-distance problem's rows are the QP's (the rows are the same
 constraints in other variables), with CasADi's sign: negative at a lower bound.
@@ -81,6 +85,12 @@ class LeastDistanceQP:
         self._bound: tuple[np.ndarray, np.ndarray] | None = None  # (H, L^-1) of a constant H
         self._rhs: dict[int, np.ndarray] = {}  # by row count: [I, A', g], I filled once
         self._bound_rows: dict[int, np.ndarray] = {}  # by row count: [R^-1; A R^-1], R^-1 filled once
+        self.forget()
+
+    def forget(self) -> None:
+        """Forget what the last solves found (a solver just built): whether the last QP
+        whose start held a row active answered with one active (:meth:`solve`)."""
+        self._rows_held = False
 
     def bind_hessian(self, h: np.ndarray) -> None:
         """Factorise the constant Hessian ``h`` (n, n) once, for every later solve without one."""
@@ -140,7 +150,11 @@ class LeastDistanceQP:
             factor = None
         else:
             h = np.asarray(h, dtype=float)
-            if not sense[n:].any():
+            rows_start = bool(sense[n:].any())
+            # a start's active rows are often wrong (an interior point's degenerate
+            # multipliers, a neighbour that moved away): the answer with none is tried
+            # first unless the last such start's answer held a row
+            if not (rows_start and self._rows_held):
                 got = _on_start_active_set(h, g, (lower, upper, sense[:n]), (a, lba, uba))
                 if got is not None:
                     return got
@@ -149,6 +163,28 @@ class LeastDistanceQP:
             if info != 0:
                 return None  # not positive definite
             l_inv = None
+            got = self._solve_rounds(g, (lower, upper), (a, lba, uba), sense, h, factor, l_inv, reach)
+            if rows_start and got is not None:
+                self._rows_held = bool(got.lam_a.any())
+            return got
+        return self._solve_rounds(g, (lower, upper), (a, lba, uba), sense, h, factor, l_inv, reach)
+
+    def _solve_rounds(
+        self,
+        g: np.ndarray,
+        box: tuple[np.ndarray, np.ndarray],
+        rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+        sense: np.ndarray,
+        h: np.ndarray,
+        factor: np.ndarray | None,
+        l_inv: np.ndarray | None,
+        reach: Reach | None,
+    ) -> QpAnswer | None:
+        """DAQP's optimum, handed the constraints within ``reach`` (all when None) and then
+        every one its answer breaks, until it breaks none (:meth:`_solve_kept`'s arguments)."""
+        n = self.n
+        (lower, upper), (a, lba, uba) = box, rows
+        m = a.shape[0]
         if reach is None:
             keep_x, keep_a = None, None
         else:

@@ -100,9 +100,11 @@ class GaussNewtonQP:
         self.begin_flight()
 
     def begin_flight(self) -> None:
-        """Forget how far the last flight's steps reached (agents/daqp_ldp.py ``Reach``): a
-        new flight's first QP hands DAQP every constraint, as a solver just built does."""
+        """Forget how far the last flight's steps reached (agents/daqp_ldp.py ``Reach``) and
+        what its QPs' active rows were: a new flight's first QP is solved as a solver just
+        built solves it."""
         self._first_reach: Reach | None = None  # of the last solve's first QP
+        self._daqp.forget()
 
     def __call__(self, **args: np.ndarray) -> dict[str, np.ndarray]:
         """Solve from the full problem's arguments; the full solution (states from the inputs)."""

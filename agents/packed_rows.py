@@ -103,6 +103,10 @@ class PackedDaqp:
         """Factorise the constant Hessian ``h`` once, for every solve given none."""
         self._qp.bind_hessian(h)
 
+    def forget(self) -> None:
+        """Forget what the last solves found (agents/daqp_ldp.py ``LeastDistanceQP.forget``)."""
+        self._qp.forget()
+
     def packing_for(
         self,
         a: np.ndarray,

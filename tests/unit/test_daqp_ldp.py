@@ -149,3 +149,56 @@ def test_a_start_whose_active_set_is_wrong_still_gives_the_whole_qps_optimum(wro
         np.testing.assert_allclose(got.x, whole.x, atol=1e-9)
         np.testing.assert_allclose(got.lam_x, whole.lam_x, atol=1e-7)
         np.testing.assert_allclose(got.lam_a, whole.lam_a, atol=1e-7)
+
+
+def _no_daqp(patch: pytest.MonkeyPatch, solver: LeastDistanceQP) -> None:
+    patch.setattr(solver, "_solve_kept", lambda *args, **kwargs: pytest.fail("DAQP was called"))
+
+
+def _hot(solver: LeastDistanceQP, qp: dict[str, np.ndarray], lam_x: np.ndarray, lam_a: np.ndarray):
+    return solver.solve(
+        qp["g"], qp["lower"], qp["upper"], lam_x, qp["a"], qp["lba"], qp["uba"], lam_a, h=qp["h"]
+    )
+
+
+def test_a_start_holding_a_row_the_optimum_leaves_is_solved_without_daqp(monkeypatch) -> None:
+    """An interior point's degenerate multipliers hold rows active that the optimum does
+    not need: the answer with the start's bounds and no row is tried first."""
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        qp = _box_qp(rng, 12, 5)
+        solver = LeastDistanceQP(12)
+        whole = _solve(solver, qp, None, False)
+        lam_a = np.zeros(5)
+        lam_a[2] = 30.0
+        with monkeypatch.context() as patch:
+            _no_daqp(patch, solver)
+            hot = _hot(solver, qp, whole.lam_x, lam_a)
+        np.testing.assert_allclose(hot.x, whole.x, atol=1e-9)
+        assert not np.any(hot.lam_a)
+
+
+def test_a_start_holding_a_row_goes_to_daqp_first_after_one_whose_row_held_until_forgotten(
+    monkeypatch,
+) -> None:
+    rng = np.random.default_rng(5)
+    binding = _qp(rng, 12, 5)
+    solver = LeastDistanceQP(12)
+    whole = _solve(solver, binding, None, False)
+    assert np.any(whole.lam_a)
+    _hot(solver, binding, whole.lam_x, whole.lam_a)  # its row held: remembered
+    free = _box_qp(rng, 12, 5)
+    free_whole = _solve(LeastDistanceQP(12), free, None, False)
+    lam_a = np.zeros(5)
+    lam_a[0] = 30.0
+    calls = []
+    original = solver._solve_kept
+    with monkeypatch.context() as patch:
+        patch.setattr(solver, "_solve_kept", lambda *a, **k: calls.append(1) or original(*a, **k))
+        got = _hot(solver, free, free_whole.lam_x, lam_a)
+    assert calls, "the hot start was tried though the last such start's row held"
+    np.testing.assert_allclose(got.x, free_whole.x, atol=1e-9)
+    solver.forget()
+    with monkeypatch.context() as patch:
+        _no_daqp(patch, solver)
+        _hot(solver, free, free_whole.lam_x, lam_a)
