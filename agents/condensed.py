@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
 from agents.packed_rows import PackedDaqp
 from agents.solver_call import SolverCall
@@ -53,23 +54,15 @@ class Condensing:
         # and the disturbance, not the reference or the neighbours' plans): only their
         # columns are read in the loop, a third of the matrix
         self._p_read = np.flatnonzero(np.any(mp != 0.0, axis=0))
-        self._mp, self._m0 = np.ascontiguousarray(mp[:, self._p_read]), -inv @ b0
+        # block lower triangular and a tenth nonzero (the disturbance of a step moves the
+        # states after it only): sparse, its product reads 150 kB, not 1.1 MB (in space)
+        self._mp, self._m0 = sparse.csr_matrix(mp[:, self._p_read]), -inv @ b0
         self._affine = ca.DM(self.mv) @ self.inputs + ca.DM(mp) @ p + ca.DM(self._m0)
         self.n_dyn = n_dyn
         self.n_g = g_all.numel()
         self.n_rows = extra.numel()
         """Constraint rows after the dynamics."""
-        rows = self.substitute(extra)
-        zero = ca.DM.zeros(self.inputs.numel())
-        self._rows = SolverCall(
-            ca.Function(
-                "condensed_rows",
-                [p],
-                [ca.densify(ca.jacobian(rows, self.inputs)), ca.substitute(rows, self.inputs, zero)],
-                ["p"],
-                ["a", "a0"],
-            )
-        )
+        self._rows = _RowsOfStates(extra, x, p, n_dyn, self.mv)
 
     def substitute(self, expr: ca.SX) -> ca.SX:
         """``expr`` of the full decision vector as an expression of the inputs and parameters."""
@@ -86,13 +79,11 @@ class Condensing:
         h = t.T @ full @ t
         return 0.5 * (h + h.T)
 
-    def rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def rows(self, p: np.ndarray, offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The rows after the dynamics as ``(A, a0)`` with ``g = A V + a0`` under parameters
-        ``p``: (n_rows, n_inputs) and (n_rows,)."""
-        out = self._rows(p=p)
-        # CasADi's nonzeros of a dense matrix are column-major
-        a = np.reshape(out["a"], (self.n_rows, self.inputs.numel()), order="F")
-        return a, np.ravel(out["a0"])
+        ``p``: (n_rows, n_inputs) and (n_rows,) (``offset``: :meth:`affine_offset` of ``p``,
+        when already at hand)."""
+        return self._rows(p, self.affine_offset(p) if offset is None else offset)
 
     def affine_offset(self, p: np.ndarray) -> np.ndarray:
         """The states at zero inputs under parameters ``p``, (n_dyn,)."""
@@ -124,6 +115,43 @@ class Condensing:
             "lam_x": np.concatenate([np.zeros(n), lam_inputs]),
             "lam_g": lam_g,
         }
+
+
+class _RowsOfStates:
+    """Rows ``E_x(p) X + E_v(p) V + e0(p)`` linear in the decision vector, condensed:
+    ``A = E_x Mv + E_v`` and ``a0 = E_x X0 + e0`` (``X0`` the states at zero inputs).
+
+    ``E`` is a few nonzeros a row (a half-plane reads one planned position and a slack), so
+    CasADi evaluates those and the product with the constant ``Mv`` is a sparse one: CasADi
+    forming the dense ``A`` from the condensed expressions took 3.6x as long (a follower in
+    space, 108 rows of 132 inputs)."""
+
+    def __init__(self, extra: ca.SX, x: ca.SX, p: ca.SX, n_dyn: int, mv: np.ndarray) -> None:
+        jac = ca.jacobian(extra, x)
+        e0 = ca.substitute(extra, x, ca.DM.zeros(x.numel()))
+        self._call = SolverCall(ca.Function("condensed_rows", [p], [jac, e0], ["p"], ["e", "e0"]))
+        rows, cols = (np.asarray(i, dtype=int) for i in jac.sparsity().get_triplet())
+        on_states = cols < n_dyn
+        self._states_nz, self._inputs_nz = np.flatnonzero(on_states), np.flatnonzero(~on_states)
+        self._input_rows, self._input_cols = rows[~on_states], cols[~on_states] - n_dyn
+        # CSR of the state entries, its data refilled each call in CSR's order of CasADi's
+        # (column-major) nonzeros
+        numbers = np.arange(1, self._states_nz.size + 1, dtype=float)
+        numbered = sparse.csr_matrix(
+            (numbers, (rows[on_states], cols[on_states])), shape=(extra.numel(), n_dyn)
+        )
+        self._csr_order = numbered.data.astype(int) - 1
+        self._e_x = numbered.copy()
+        self._mv = np.ascontiguousarray(mv)
+
+    def __call__(self, p: np.ndarray, states_at_zero: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, a0)`` under parameters ``p``, the states at zero inputs ``states_at_zero``."""
+        out = self._call(p=p)
+        e = np.ravel(out["e"])
+        self._e_x.data[:] = e[self._states_nz][self._csr_order]
+        a = self._e_x @ self._mv
+        a[self._input_rows, self._input_cols] += e[self._inputs_nz]
+        return a, self._e_x @ states_at_zero + np.ravel(out["e0"])
 
 
 class CondensedQP:

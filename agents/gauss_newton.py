@@ -113,11 +113,11 @@ class GaussNewtonQP:
         lb, ub = np.ravel(args["lbx"])[n:], np.ravel(args["ubx"])[n:]
         v = np.clip(np.ravel(args["x0"])[n:], lb, ub)
         lam = np.ravel(args["lam_x0"])[n:].copy()
-        rows = self._rows(args, p, lb, ub)
+        offset_states = self._cond.affine_offset(p)
+        rows = self._rows(args, p, lb, ub, offset_states)
         linear = self._linear(p=p)
         c, offset = linear["c"], float(linear["offset"][0])
         hq = self.hessian_quadratic
-        offset_states = self._cond.affine_offset(p)
         fixed = offset_states[self._used]
         r, raw = self._evaluate(v, fixed, p)
         cost = _cost(hq, c, offset, v, r)
@@ -182,15 +182,16 @@ class GaussNewtonQP:
         )
 
     def _rows(
-        self, args: dict[str, np.ndarray], p: np.ndarray, lb: np.ndarray, ub: np.ndarray
+        self, args: dict[str, np.ndarray], p: np.ndarray, lb: np.ndarray, ub: np.ndarray, offset: np.ndarray
     ) -> _Rows | None:
         """The rows after the dynamics under ``p`` that the box ``lb <= V <= ub`` does not
-        imply (None when the problem has none; agents/packed_rows.py)."""
+        imply (None when the problem has none; agents/packed_rows.py); ``offset``: the
+        states at zero inputs."""
         cond = self._cond
         if not cond.n_rows:
             return None
         n = cond.n_dyn
-        a, a0 = cond.rows(p)
+        a, a0 = cond.rows(p, offset)
         lower, upper = np.ravel(args["lbg"])[n:], np.ravel(args["ubg"])[n:]
         packing = self._daqp.packing_for(a, a0, lower, upper, lb, ub)
         lam = packing.take(np.ravel(args["lam_g0"])[n:]).copy()
