@@ -37,6 +37,8 @@ constraints in other variables), with CasADi's sign: negative at a lower bound.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import Protocol
 
 import daqp
 import numpy as np
@@ -68,12 +70,77 @@ largest entry (or of 1) rules its start's active set out."""
 @dataclass(frozen=True)
 class QpAnswer:
     """A QP's solution ``x`` and multipliers (CasADi's sign): of the box ``lam_x`` (n,) and
-    of the general rows ``lam_a`` (m,); ``cost`` is ``1/2 x'H x + g'x``."""
+    of the general rows ``lam_a`` (m,); ``cost`` is ``1/2 x'H x + g'x``; ``kkt_checked``:
+    the solve checked the KKT conditions at it (the hot start's answer), so a caller's
+    check of DAQP's answers may skip it."""
 
     x: np.ndarray
     lam_x: np.ndarray
     lam_a: np.ndarray
     cost: float
+    kkt_checked: bool = False
+
+
+class Hessian(Protocol):
+    """A QP's Hessian (n, n), symmetric: what a solve reads of it."""
+
+    @property
+    def dense(self) -> np.ndarray:
+        """The whole matrix."""
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``H x``."""
+
+    def block(self, kept: np.ndarray) -> np.ndarray:
+        """The block of the variables ``kept`` (ascending indices), ``H[kept][:, kept]``."""
+
+
+@dataclass(frozen=True)
+class DenseHessian:
+    """A Hessian given whole."""
+
+    matrix: np.ndarray
+
+    @property
+    def dense(self) -> np.ndarray:
+        return self.matrix
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        return self.matrix @ x
+
+    def block(self, kept: np.ndarray) -> np.ndarray:
+        if kept[-1] == kept.size - 1:  # the leading block: a view, no gather
+            return self.matrix[: kept.size, : kept.size]
+        # rows first, then columns: numpy's two one-axis takes cost a quarter of np.ix_'s
+        return self.matrix[kept][:, kept]
+
+
+@dataclass(frozen=True)
+class GaussNewtonHessian:
+    """A Gauss-Newton step's Hessian ``base + 2 J'J`` by its parts (``base`` (n, n)
+    symmetric, ``jac`` (m, n)): the hot start forms only its free variables' block, and
+    the whole is formed when a solve comes to DAQP."""
+
+    base: np.ndarray
+    jac: np.ndarray
+
+    @cached_property
+    def dense(self) -> np.ndarray:
+        return self.base + 2.0 * (self.jac.T @ self.jac)
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        return self.base @ x + 2.0 * (self.jac.T @ (self.jac @ x))
+
+    def block(self, kept: np.ndarray) -> np.ndarray:
+        if kept[-1] == kept.size - 1:  # the leading block: views, no gather
+            k = kept.size
+            jac, base = self.jac[:, :k], self.base[:k, :k]
+        else:
+            jac, base = self.jac[:, kept], self.base[kept][:, kept]
+        out = jac.T @ jac
+        out *= 2.0
+        out += base
+        return out
 
 
 class LeastDistanceQP:
@@ -125,12 +192,13 @@ class LeastDistanceQP:
         lba: np.ndarray | None = None,
         uba: np.ndarray | None = None,
         lam_a: np.ndarray | None = None,
-        h: np.ndarray | None = None,
+        h: np.ndarray | Hessian | None = None,
         reach: Reach | None = None,
     ) -> QpAnswer | None:
         """The optimum, warm-started from the active set of the multipliers given; ``h``
-        (default: the bound one) must be positive definite.  None when ``h`` is not, or
-        when DAQP reports no optimum (infeasible, cycling, its iteration limit).
+        (an array or a :class:`Hessian`; default: the bound one) must be positive definite.
+        None when ``h`` is not, or when DAQP reports no optimum (infeasible, cycling, its
+        iteration limit).
 
         With ``reach``, DAQP is handed only the constraints that can bind (:class:`Reach`);
         the others are checked at its answer, and any it breaks joins a solve again, so
@@ -149,7 +217,8 @@ class LeastDistanceQP:
             h, l_inv = self._bound
             factor = None
         else:
-            h = np.asarray(h, dtype=float)
+            if isinstance(h, np.ndarray):
+                h = DenseHessian(np.asarray(h, dtype=float))
             rows_start = bool(sense[n:].any())
             # a start's active rows are often wrong (an interior point's degenerate
             # multipliers, a neighbour that moved away): the answer with none is tried
@@ -158,6 +227,7 @@ class LeastDistanceQP:
                 got = _on_start_active_set(h, g, (lower, upper, sense[:n]), (a, lba, uba))
                 if got is not None:
                     return got
+            h = h.dense
             # h is symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
             factor, info = lapack.dpotrf(h.T, lower=1, clean=1)
             if info != 0:
@@ -291,7 +361,7 @@ def _breaks(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndar
 
 
 def _on_start_active_set(
-    h: np.ndarray,
+    h: Hessian,
     g: np.ndarray,
     box: tuple[np.ndarray, np.ndarray, np.ndarray],
     rows: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -308,12 +378,14 @@ def _on_start_active_set(
     x = np.where(at_lower, lower, np.where(at_upper, upper, 0.0))
     free = ~(at_lower | at_upper)
     if free.all():
-        h_free, g_free = h, g
+        h_free, g_free = h.dense, g
+    elif free.any():
+        kept = np.flatnonzero(free)
+        h_free, g_free = h.block(kept), g[kept]
+        if x.any():  # x is zero but at the held bounds: (H x)[kept] is H[kept][:, held] x[held]
+            g_free = g_free + h.times(x)[kept]
     else:
-        # rows first, then columns: numpy's two one-axis takes cost a quarter of np.ix_'s
-        kept, fixed = np.flatnonzero(free), np.flatnonzero(~free)
-        h_rows = h[kept]
-        h_free, g_free = h_rows[:, kept], g[kept] + h_rows[:, fixed] @ x[fixed]
+        h_free, g_free = None, g[:0]
     if g_free.size:
         # symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
         factor, info = lapack.dpotrf(h_free.T, lower=1, clean=0)
@@ -327,12 +399,12 @@ def _on_start_active_set(
         step = g_free
     if _breaks(step, lower[free], upper[free]).any() or _breaks(a @ x, lba, uba).any():
         return None
-    gradient = h @ x + g
+    gradient = h.times(x) + g
     lam_x = np.where(free, 0.0, -gradient)  # CasADi's sign: negative at a lower bound
     tol = DUAL_TOL * (1.0 + float(np.max(np.abs(g), initial=0.0)))
     if (lam_x[at_lower] > tol).any() or (lam_x[at_upper] < -tol).any():
         return None
-    return QpAnswer(x, lam_x, np.zeros(a.shape[0]), float(0.5 * x @ (gradient + g)))
+    return QpAnswer(x, lam_x, np.zeros(a.shape[0]), float(0.5 * x @ (gradient + g)), kkt_checked=True)
 
 
 def _inverse_factor(h: np.ndarray) -> np.ndarray:
@@ -343,6 +415,7 @@ def _inverse_factor(h: np.ndarray) -> np.ndarray:
 
 def _warm_sense(start: np.ndarray) -> np.ndarray:
     """DAQP's senses of a start from multipliers ``start``: active on the side of its sign."""
-    floor = WARM_START_TOL * max(1.0, float(np.max(np.abs(start), initial=0.0)))
-    sense = np.where(start > floor, _ACTIVE, np.where(start < -floor, _ACTIVE + _LOWER, 0))
-    return sense.astype(np.intc)
+    floor = WARM_START_TOL * max(1.0, float(np.abs(start).max(initial=0.0)))
+    sense = (start > floor).astype(np.intc)  # _ACTIVE where true
+    sense[start < -floor] = _ACTIVE + _LOWER
+    return sense

@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from agents.condensed import Condensing
-from agents.daqp_ldp import Reach
+from agents.daqp_ldp import GaussNewtonHessian, Reach
 from agents.packed_rows import PackedDaqp, Packing
 from agents.solver_call import SolverCall
 from agents.sparse_pattern import SparsePattern
@@ -121,6 +121,7 @@ class GaussNewtonQP:
         fixed = offset_states[self._used]
         r, raw = self._evaluate(v, fixed, p)
         cost = _cost(hq, c, offset, v, r)
+        at = rows.values(v) if rows is not None else None  # the rows' values at v
         status, iterations = "Maximum_Iterations_Exceeded", 0
         previous: float | None = None  # the size of the last step (fraction of the bounds)
         # a QP's step is expected within the last one's reach: its constraints beyond it
@@ -130,19 +131,21 @@ class GaussNewtonQP:
             iterations += 1
             jac = self._jacobian(raw)
             gradient = hq @ v + c + 2.0 * (jac.T @ r)
-            solved = self._qp(hq + 2.0 * (jac.T @ jac), gradient, lb - v, ub - v, lam, rows, v, reach)
+            solved = self._qp(GaussNewtonHessian(hq, jac), gradient, lb - v, ub - v, lam, rows, at, reach)
             if solved is None:
                 status = "QP_Failed"
                 break
             d, lam = solved
             qp_size = float(np.max(np.abs(d), initial=0.0))
-            reach = Reach(qp_size, rows.reach(d) if rows is not None else 0.0)
+            moved = rows.a @ d if rows is not None else None  # what the step does to the rows
+            reach = Reach(qp_size, float(np.max(np.abs(moved), initial=0.0)) if rows is not None else 0.0)
             if iterations == 1:
                 self._first_reach = reach
             if rows is not None:
                 rows.weigh()
             # the merit's predicted decrease: the cost's, and the violation the step removes
-            decrease = -float(gradient @ d) + (rows.merit(v) if rows is not None else 0.0)
+            violated = rows.merit(at) if rows is not None else 0.0
+            decrease = -float(gradient @ d) + violated
             # converged: the step is below tolerance, or its predicted decrease below what
             # the cost (a sum of terms that cancel) can resolve
             if qp_size <= self._tol or decrease <= RESOLUTION * abs(cost):
@@ -151,11 +154,13 @@ class GaussNewtonQP:
                 cost = _cost(hq, c, offset, v, r)
                 status = "Solve_Succeeded"
                 break
-            found = self._line_search(v, d, decrease, cost, (c, offset), fixed, p, rows)
+            found = self._line_search(v, d, decrease, cost + violated, (c, offset), fixed, p, rows, at, moved)
             if found is None:
                 status = "Line_Search_Failed"
                 break
             v, r, raw, cost, step = found
+            if rows is not None:
+                at = at + step * moved
             size = step * qp_size
             # the rate is linear: once the next step is predicted below tolerance, the
             # QP that would only confirm it is not solved
@@ -172,7 +177,7 @@ class GaussNewtonQP:
             "success": status == "Solve_Succeeded",
             "iter_count": iterations,
             "return_status": status,
-            "feasible": rows is None or rows.violation(v) == 0.0,
+            "feasible": rows is None or rows.violation(rows.values(v)) == 0.0,
         }
         v = np.clip(v, lb, ub)  # a QP's step may overshoot a bound by its tolerance
         if rows is None:
@@ -213,29 +218,29 @@ class GaussNewtonQP:
 
     def _qp(
         self,
-        h: np.ndarray,
+        h: GaussNewtonHessian,
         g: np.ndarray,
         lower: np.ndarray,
         upper: np.ndarray,
         lam: np.ndarray,
         rows: _Rows | None = None,
-        v: np.ndarray | None = None,
+        at: np.ndarray | None = None,
         reach: Reach | None = None,
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """The QP's step and bound multipliers (CasADi's sign: negative at a lower bound) by
         DAQP, warm-started from the active set of ``lam`` (and of the ``rows``' multipliers,
-        which it updates, the rows taken at inputs ``v``), handed only the constraints
+        which it updates, the rows' values at the start ``at``), handed only the constraints
         within the step's expected ``reach`` when given; None when what it answers is not
-        the QP's optimum (checked here: cheaper than its statistics)."""
+        the QP's optimum (checked here, cheaper than its statistics, unless the answer's
+        solve checked it: agents/daqp_ldp.py's hot start)."""
         if rows is None:
             sol = self._daqp(
                 self._daqp.whole, reach, h=h, g=g, lbx=lower, ubx=upper, x0=np.zeros_like(g), lam_x0=lam
             )
             d, lam = sol["x"], sol["lam_x"]
-            if not box_qp_optimal(h, g, d, lam):
+            if not (sol["kkt_checked"] or box_qp_optimal(h.dense, g, d, lam)):
                 return None
             return d, lam
-        at = rows.a @ v + rows.a0
         sol = self._daqp(
             rows.packing,
             reach,
@@ -251,7 +256,7 @@ class GaussNewtonQP:
             lam_a0=rows.lam,
         )
         d, lam, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
-        if not box_qp_optimal(h, g + rows.a.T @ lam_a, d, lam):
+        if not (sol["kkt_checked"] or box_qp_optimal(h.dense, g + rows.a.T @ lam_a, d, lam)):
             return None
         rows.lam = lam_a
         return d, lam
@@ -261,23 +266,26 @@ class GaussNewtonQP:
         v: np.ndarray,
         d: np.ndarray,
         decrease: float,
-        cost: float,
+        merit: float,
         linear: tuple[np.ndarray, float],
         fixed: np.ndarray,
         p: np.ndarray,
         rows: _Rows | None = None,
+        at: np.ndarray | None = None,
+        moved: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float] | None:
         """The first of 1, 1/2, 1/4 ... along ``d`` that decreases the cost (with ``rows``,
-        the merit) enough (the QP's bounds keep every step inside the box): the new inputs,
-        their residuals, Jacobian nonzeros and cost, and the step; None when none does."""
+        the merit) from ``merit`` at ``v`` enough (the QP's bounds keep every step inside
+        the box): the new inputs, their residuals, Jacobian nonzeros and cost, and the step;
+        None when none does.  ``at``: the rows' values at ``v``, ``moved``: what ``d`` adds
+        to them."""
         c, offset = linear
-        merit = cost + (rows.merit(v) if rows is not None else 0.0)
         step = 1.0
         while step >= MIN_STEP:
             trial = v + step * d
             r, raw = self._evaluate(trial, fixed, p)
             trial_cost = _cost(self.hessian_quadratic, c, offset, trial, r)
-            trial_merit = trial_cost + (rows.merit(trial) if rows is not None else 0.0)
+            trial_merit = trial_cost + (rows.merit(at + step * moved) if rows is not None else 0.0)
             if trial_merit <= merit - ARMIJO * step * decrease:
                 return trial, r, raw, trial_cost, step
             step *= 0.5
@@ -320,18 +328,17 @@ class _Rows:
         """Keep the violation's weight above the rows' multipliers (the L1 merit is exact so)."""
         self.weight = max(self.weight, 2.0 * float(np.max(np.abs(self.lam), initial=0.0)))
 
-    def reach(self, d: np.ndarray) -> float:
-        """The most a step ``d`` of the inputs changes a row's value (its units)."""
-        return float(np.max(np.abs(self.a @ d), initial=0.0))
+    def values(self, v: np.ndarray) -> np.ndarray:
+        """``A V + a0`` of the rows at inputs ``v``."""
+        return self.a @ v + self.a0
 
-    def merit(self, v: np.ndarray) -> float:
-        """The weighted violation of the rows at inputs ``v``, beyond ROW_TOL."""
-        return self.weight * self.violation(v)
+    def merit(self, values: np.ndarray) -> float:
+        """The weighted violation of the rows at their ``values``, beyond ROW_TOL."""
+        return self.weight * self.violation(values)
 
-    def violation(self, v: np.ndarray) -> float:
-        """The rows' total violation at inputs ``v`` beyond ROW_TOL (their units)."""
-        g = self.a @ v + self.a0
-        over = np.maximum(self.lower - g - ROW_TOL, 0.0) + np.maximum(g - self.upper - ROW_TOL, 0.0)
+    def violation(self, values: np.ndarray) -> float:
+        """The rows' total violation at their ``values`` beyond ROW_TOL (their units)."""
+        over = np.maximum(self.lower - values - ROW_TOL, 0.0) + np.maximum(values - self.upper - ROW_TOL, 0.0)
         return float(np.sum(over))
 
 

@@ -136,7 +136,8 @@ class PackedDaqp:
         ``ubx``, ``lam_x0``; with rows the kept rows' ``a`` (k, n), ``lba``, ``uba``,
         ``lam_a0``), handed only the constraints within ``reach`` when given
         (agents/daqp_ldp.py); its answer's ``x``, ``lam_x``, ``lam_a`` (the kept rows') and ``cost``,
-        NaN when DAQP found no optimum (its statistics say so: :meth:`stats`)."""
+        NaN when DAQP found no optimum (its statistics say so: :meth:`stats`), and whether the
+        solve checked the KKT conditions at it (``kkt_checked``)."""
         n, k = self._qp.n, packing.kept.size
         rows = k > 0 and "a" in args
         got = self._qp.solve(
@@ -154,8 +155,20 @@ class PackedDaqp:
         self._stats = {"success": got is not None, "return_status": "optimal" if got else "failed"}
         if got is None:
             nan = np.full(n, np.nan)
-            return {"x": nan, "lam_x": nan, "lam_a": np.full(k, np.nan), "cost": np.array([np.nan])}
-        return {"x": got.x, "lam_x": got.lam_x, "lam_a": got.lam_a, "cost": np.array([got.cost])}
+            return {
+                "x": nan,
+                "lam_x": nan,
+                "lam_a": np.full(k, np.nan),
+                "cost": np.array([np.nan]),
+                "kkt_checked": False,
+            }
+        return {
+            "x": got.x,
+            "lam_x": got.lam_x,
+            "lam_a": got.lam_a,
+            "cost": np.array([got.cost]),
+            "kkt_checked": got.kkt_checked,
+        }
 
     def stats(self) -> dict:
         """The statistics of the last solve: ``success`` and ``return_status``."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.daqp_ldp import LeastDistanceQP, Reach
+from agents.daqp_ldp import DenseHessian, GaussNewtonHessian, LeastDistanceQP, Reach
 
 INF = np.inf
 
@@ -202,3 +202,32 @@ def test_a_start_holding_a_row_goes_to_daqp_first_after_one_whose_row_held_until
     with monkeypatch.context() as patch:
         _no_daqp(patch, solver)
         _hot(solver, free, free_whole.lam_x, lam_a)
+
+
+@pytest.mark.parametrize("kept", [np.arange(9), np.array([0, 2, 3, 7, 10, 11])], ids=["leading", "scattered"])
+def test_a_hessian_by_its_parts_reads_as_the_whole_matrix(kept: np.ndarray) -> None:
+    rng = np.random.default_rng(3)
+    m = rng.standard_normal((12, 12))
+    base, jac = m @ m.T + np.eye(12), rng.standard_normal((7, 12))
+    whole = base + 2.0 * jac.T @ jac
+    x = rng.standard_normal(12)
+    for h in (GaussNewtonHessian(base, jac), DenseHessian(whole)):
+        np.testing.assert_allclose(h.dense, whole, rtol=1e-13)
+        np.testing.assert_allclose(h.times(x), whole @ x, rtol=1e-12)
+        np.testing.assert_allclose(h.block(kept), whole[np.ix_(kept, kept)], rtol=1e-13)
+
+
+def test_a_solve_given_the_hessian_by_its_parts_is_the_one_given_it_whole() -> None:
+    rng = np.random.default_rng(17)
+    for _ in range(10):
+        qp = _qp(rng, 12, 5)
+        jac = rng.standard_normal((7, 12))
+        parts = GaussNewtonHessian(qp["h"], jac)
+        qp["h"] = qp["h"] + 2.0 * jac.T @ jac
+        whole = _solve(LeastDistanceQP(12), qp, None, False)
+        for lam_x, lam_a in ((None, None), (whole.lam_x, whole.lam_a)):
+            got = LeastDistanceQP(12).solve(
+                qp["g"], qp["lower"], qp["upper"], lam_x, qp["a"], qp["lba"], qp["uba"], lam_a, h=parts
+            )
+            np.testing.assert_allclose(got.x, whole.x, atol=1e-9)
+            np.testing.assert_allclose(got.lam_x, whole.lam_x, atol=1e-7)
