@@ -27,6 +27,7 @@ from scipy import sparse
 
 from agents.packed_rows import PackedDaqp
 from agents.solver_call import SolverCall
+from agents.sparse_pattern import SparsePattern
 
 
 class Condensing:
@@ -134,24 +135,17 @@ class _RowsOfStates:
         on_states = cols < n_dyn
         self._states_nz, self._inputs_nz = np.flatnonzero(on_states), np.flatnonzero(~on_states)
         self._input_rows, self._input_cols = rows[~on_states], cols[~on_states] - n_dyn
-        # CSR of the state entries, its data refilled each call in CSR's order of CasADi's
-        # (column-major) nonzeros
-        numbers = np.arange(1, self._states_nz.size + 1, dtype=float)
-        numbered = sparse.csr_matrix(
-            (numbers, (rows[on_states], cols[on_states])), shape=(extra.numel(), n_dyn)
-        )
-        self._csr_order = numbered.data.astype(int) - 1
-        self._e_x = numbered.copy()
+        self._e_x = SparsePattern(rows[on_states], cols[on_states], (extra.numel(), n_dyn))
         self._mv = np.ascontiguousarray(mv)
 
     def __call__(self, p: np.ndarray, states_at_zero: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(A, a0)`` under parameters ``p``, the states at zero inputs ``states_at_zero``."""
         out = self._call(p=p)
         e = np.ravel(out["e"])
-        self._e_x.data[:] = e[self._states_nz][self._csr_order]
-        a = self._e_x @ self._mv
+        e_x = self._e_x.filled(e[self._states_nz])
+        a = e_x @ self._mv
         a[self._input_rows, self._input_cols] += e[self._inputs_nz]
-        return a, self._e_x @ states_at_zero + np.ravel(out["e0"])
+        return a, e_x @ states_at_zero + np.ravel(out["e0"])
 
 
 class CondensedQP:

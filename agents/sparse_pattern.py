@@ -6,6 +6,7 @@ built; only its values change from one iterate to the next.  Condensed, it is mu
 into the constant map from the inputs to the states (agents/gauss_newton.py): as a CSR
 matrix of that pattern the product costs its nonzeros, not the dense matrix's size
 (13-18 us against 59-65 us on a follower's problem in space, docs/results.md "In space").
+The condensed rows after the dynamics are formed the same way (agents/condensed.py).
 """
 
 from __future__ import annotations
