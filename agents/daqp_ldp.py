@@ -214,40 +214,34 @@ class LeastDistanceQP:
         if h is None:
             if self._bound is None:
                 raise ValueError("no Hessian given and none bound")
-            h, l_inv = self._bound
-            factor = None
-        else:
-            if isinstance(h, np.ndarray):
-                h = DenseHessian(np.asarray(h, dtype=float))
-            rows_start = bool(sense[n:].any())
-            # a start's active rows are often wrong (an interior point's degenerate
-            # multipliers, a neighbour that moved away): the answer with none is tried
-            # first unless the last such start's answer held a row
-            if not (rows_start and self._rows_held):
-                got = _on_start_active_set(h, g, (lower, upper, sense[:n]), (a, lba, uba))
-                if got is not None:
-                    return got
-            h = h.dense
-            # h is symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
-            factor, info = lapack.dpotrf(h.T, lower=1, clean=1)
-            if info != 0:
-                return None  # not positive definite
-            l_inv = None
-            got = self._solve_rounds(g, (lower, upper), (a, lba, uba), sense, h, factor, l_inv, reach)
-            if rows_start and got is not None:
-                self._rows_held = bool(got.lam_a.any())
-            return got
-        return self._solve_rounds(g, (lower, upper), (a, lba, uba), sense, h, factor, l_inv, reach)
+            bound = _Objective(self._bound[0], g, None, self._bound[1])
+            return self._solve_rounds(bound, (lower, upper), (a, lba, uba), sense, reach)
+        if isinstance(h, np.ndarray):
+            h = DenseHessian(np.asarray(h, dtype=float))
+        rows_start = bool(sense[n:].any())
+        # a start's active rows are often wrong (an interior point's degenerate
+        # multipliers, a neighbour that moved away): the answer with none is tried
+        # first unless the last such start's answer held a row
+        if not (rows_start and self._rows_held):
+            got = _on_start_active_set(h, g, (lower, upper, sense[:n]), (a, lba, uba))
+            if got is not None:
+                return got
+        h = h.dense
+        # h is symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
+        factor, info = lapack.dpotrf(h.T, lower=1, clean=1)
+        if info != 0:
+            return None  # not positive definite
+        got = self._solve_rounds(_Objective(h, g, factor, None), (lower, upper), (a, lba, uba), sense, reach)
+        if rows_start and got is not None:
+            self._rows_held = bool(got.lam_a.any())
+        return got
 
     def _solve_rounds(
         self,
-        g: np.ndarray,
+        objective: _Objective,
         box: tuple[np.ndarray, np.ndarray],
         rows: tuple[np.ndarray, np.ndarray, np.ndarray],
         sense: np.ndarray,
-        h: np.ndarray,
-        factor: np.ndarray | None,
-        l_inv: np.ndarray | None,
         reach: Reach | None,
     ) -> QpAnswer | None:
         """DAQP's optimum, handed the constraints within ``reach`` (all when None) and then
@@ -261,7 +255,7 @@ class LeastDistanceQP:
             keep_x = _can_bind(lower, upper, sense[:n] != 0, reach.bounds)
             keep_a = _can_bind(lba, uba, sense[n:] != 0, reach.rows)
         for _ in range(n + m + 1):  # each round keeps one constraint more, at least
-            got = self._solve_kept(g, (lower, upper), (a, lba, uba), sense, h, factor, l_inv, keep_x, keep_a)
+            got = self._solve_kept(objective, (lower, upper), (a, lba, uba), sense, keep_x, keep_a)
             if got is None or keep_x is None:
                 return got
             broken_x = ~keep_x & _breaks(got.x, lower, upper)
@@ -274,20 +268,18 @@ class LeastDistanceQP:
 
     def _solve_kept(
         self,
-        g: np.ndarray,
+        objective: _Objective,
         box: tuple[np.ndarray, np.ndarray],
         rows: tuple[np.ndarray, np.ndarray, np.ndarray],
         sense: np.ndarray,
-        h: np.ndarray,
-        factor: np.ndarray | None,
-        l_inv: np.ndarray | None,
         keep_x: np.ndarray | None,
         keep_a: np.ndarray | None,
     ) -> QpAnswer | None:
         """The optimum under the ``box`` (lower, upper) where ``keep_x`` and the ``rows`` (A,
         lower, upper) where ``keep_a`` (all when None), from the start's DAQP ``sense`` of
-        every constraint, the lower factor ``factor`` of ``h`` or the bound Hessian's ``l_inv``."""
+        every constraint."""
         n = self.n
+        h, g, factor, l_inv = objective.h, objective.g, objective.factor, objective.l_inv
         (lower, upper), (a, lba, uba) = box, rows
         if keep_x is not None:
             lower, upper, a, lba, uba = lower[keep_x], upper[keep_x], a[keep_a], lba[keep_a], uba[keep_a]
@@ -334,6 +326,17 @@ class LeastDistanceQP:
             lam_x, lam_a = np.zeros(n), np.zeros(keep_a.size)
             lam_x[keep_x], lam_a[keep_a] = lam[:k], lam[k:]
         return QpAnswer(x, lam_x, lam_a, float(0.5 * x @ h @ x + g @ x))
+
+
+@dataclass(frozen=True)
+class _Objective:
+    """A QP's objective ``1/2 x'h x + g'x`` with ``h`` factorised: its lower Cholesky factor
+    ``factor``, or (a bound Hessian) ``l_inv``, the inverse of that factor; the other None."""
+
+    h: np.ndarray
+    g: np.ndarray
+    factor: np.ndarray | None
+    l_inv: np.ndarray | None
 
 
 @dataclass(frozen=True)
