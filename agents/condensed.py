@@ -187,7 +187,8 @@ class CondensedQP:
         if not cond.n_rows:
             sol = self._daqp(self._daqp.whole, **qp)
             return cond.solution(sol["x"], p, sol["lam_x"], sol["cost"] + linear["f0"])
-        a, a0 = cond.rows(p)
+        offset = cond.affine_offset(p)  # the rows' and the solution's
+        a, a0 = cond.rows(p, offset)
         lower, upper = np.ravel(args["lbg"])[n:] - a0, np.ravel(args["ubg"])[n:] - a0
         lam_a0 = np.ravel(args["lam_g0"])[n:]
         zero = np.zeros_like(lower)  # the rows as A V with their offset in the bounds
@@ -198,7 +199,7 @@ class CondensedQP:
         lam_rows = pk.unpack(sol["lam_a"])
         v = np.ravel(sol["x"])
         return cond.solution(
-            v, p, sol["lam_x"], sol["cost"] + linear["f0"], lam_rows=lam_rows, rows=a @ v + a0
+            v, p, sol["lam_x"], sol["cost"] + linear["f0"], offset, lam_rows=lam_rows, rows=a @ v + a0
         )
 
     def stats(self) -> dict:

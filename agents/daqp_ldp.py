@@ -109,10 +109,7 @@ class DenseHessian:
         return self.matrix @ x
 
     def block(self, kept: np.ndarray) -> np.ndarray:
-        if kept[-1] == kept.size - 1:  # the leading block: a view, no gather
-            return self.matrix[: kept.size, : kept.size]
-        # rows first, then columns: numpy's two one-axis takes cost a quarter of np.ix_'s
-        return self.matrix[kept][:, kept]
+        return _square_block(self.matrix, kept)
 
 
 @dataclass(frozen=True)
@@ -132,15 +129,25 @@ class GaussNewtonHessian:
         return self.base @ x + 2.0 * (self.jac.T @ (self.jac @ x))
 
     def block(self, kept: np.ndarray) -> np.ndarray:
-        if kept[-1] == kept.size - 1:  # the leading block: views, no gather
-            k = kept.size
-            jac, base = self.jac[:, :k], self.base[:k, :k]
-        else:
-            jac, base = self.jac[:, kept], self.base[kept][:, kept]
+        jac = self.jac[:, : kept.size] if _leading(kept) else self.jac[:, kept]
         out = jac.T @ jac
         out *= 2.0
-        out += base
+        out += _square_block(self.base, kept)
         return out
+
+
+def _leading(kept: np.ndarray) -> bool:
+    """Whether the ascending indices ``kept`` are the first ``kept.size``: their block is a
+    view, no gather."""
+    return bool(kept[-1] == kept.size - 1)
+
+
+def _square_block(matrix: np.ndarray, kept: np.ndarray) -> np.ndarray:
+    """``matrix[kept][:, kept]`` (a view when ``kept`` is leading)."""
+    if _leading(kept):
+        return matrix[: kept.size, : kept.size]
+    # rows first, then columns: numpy's two one-axis takes cost a quarter of np.ix_'s
+    return matrix[kept][:, kept]
 
 
 class LeastDistanceQP:
@@ -390,7 +397,8 @@ def _on_start_active_set(
     else:
         h_free, g_free = None, g[:0]
     if g_free.size:
-        # symmetric: its transpose is the Fortran-ordered array LAPACK takes, uncopied
+        # symmetric: its transpose is the Fortran-ordered array LAPACK takes (uncopied
+        # when contiguous)
         factor, info = lapack.dpotrf(h_free.T, lower=1, clean=0)
         if info != 0:
             return None
