@@ -149,9 +149,13 @@ def test_mumps_scaling_off_changes_no_solution(nominal: scn.Scenario, monkeypatc
 
 def test_compiled_path_gives_the_vm_solution_and_caches(nominal: scn.Scenario, tmp_path, monkeypatch) -> None:
     """solver.compiled: the closed loop on C compiled with cc equals CasADi's VM to 1e-12; the
-    libraries land in the cache (one per problem shape) and a second build compiles nothing."""
+    libraries land in the cache (one per problem shape) and a second build compiles nothing.
+    A 0.25 s horizon: the same code path, and C that compiles in a fraction of the paper's
+    problem's time (its compile is `formation up --compiled`'s test, tests/integration/test_up.py)."""
     monkeypatch.setenv("QUAD_FORMATION_CACHE", str(tmp_path))
-    short = dataclasses.replace(nominal, time=dataclasses.replace(nominal.time, duration_s=1.0))
+    short = dataclasses.replace(
+        nominal, time=dataclasses.replace(nominal.time, duration_s=1.0, horizon_s=0.25)
+    )
     compiled = dataclasses.replace(short, solver=dataclasses.replace(short.solver, compiled=True))
     vm_run = run_closed_loop(short)
     cc_run = run_closed_loop(compiled)
