@@ -151,7 +151,9 @@ class KalmanFilter:
         for _ in range(STEADY_STATE_ITERATIONS):
             k = self.gain(p)
             p_next = a @ (p - k @ c @ p) @ a.T + self.Q
-            if np.allclose(p_next, p, rtol=1e-13, atol=1e-18):
+            # np.allclose(p_next, p, rtol=1e-13, atol=1e-18) for finite arrays, without its
+            # generality's cost (most of this start-up loop's)
+            if np.all(np.abs(p_next - p) <= 1e-18 + 1e-13 * np.abs(p)):
                 return 0.5 * (p_next + p_next.T)
             p = p_next
         return 0.5 * (p + p.T)

@@ -105,6 +105,9 @@ def _weighs_position(q: np.ndarray, layout: Layout) -> bool:
 
 RESPONSE_STEPS = 4000
 """How long the LQR's response is followed for its peak input (steps: 200 s at dt 50 ms)."""
+SETTLE_BLOCK = 64
+"""Steps of a response between two tests of whether it has settled (the response ends
+at the first settled step all the same)."""
 
 
 def response(
@@ -118,11 +121,18 @@ def response(
     x = np.asarray(x0, dtype=float)
     settled = 1e-6 * np.abs(x).max()
     states = [x]
-    for _ in range(RESPONSE_STEPS - 1):
-        x = closed @ x
-        states.append(x)
-        if np.abs(x).max() < settled:
+    while len(states) < RESPONSE_STEPS:
+        # the settling test a block of steps at a time (the steps themselves one by one,
+        # as ever): a test a step was most of an agent's build
+        block = []
+        for _ in range(min(SETTLE_BLOCK, RESPONSE_STEPS - len(states))):
+            x = closed @ x
+            block.append(x)
+        done = np.flatnonzero(np.abs(np.array(block)).max(axis=1) < settled)
+        if done.size:
+            states += block[: done[0] + 1]
             break
+        states += block
     xs = np.array(states)
     return xs, -xs @ k.T
 
